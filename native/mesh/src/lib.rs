@@ -1,0 +1,20 @@
+//! meshflow-mesh: the geometry core of meshflow.
+//!
+//! Plain modules, one concept each: [`mesh`] holds the data types, [`io`] reads and
+//! writes files, [`icosphere`] builds templates, [`check`] tells whether a mesh is
+//! manifold and soft-body ready, [`bvh`] and [`predicates`] make that check fast and exact.
+pub mod bvh;
+pub mod check;
+pub mod error;
+pub mod icosphere;
+pub mod io;
+pub mod mesh;
+pub mod predicates;
+pub mod sample;
+pub mod smooth;
+pub mod triangle_intersection;
+pub mod weld;
+
+pub use error::{MeshError, Result};
+pub use glam::Vec3;
+pub use mesh::{Mesh, PointCloud};
