@@ -10,6 +10,7 @@ pub mod icosphere;
 pub mod io;
 pub mod mesh;
 pub mod predicates;
+pub mod progress;
 pub mod sample;
 pub mod smooth;
 pub mod triangle_intersection;
