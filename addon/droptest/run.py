@@ -1,0 +1,209 @@
+"""One drop test, frame by frame, so a modal operator and a headless loop share it.
+
+`DropTest.setup()` builds the scene, `step()` simulates and measures one frame, `finish()`
+returns the report. Blender's solver runs inside `frame_set`; everything else here is the
+test's own overhead, timed separately so `bench/droptest` can compare the two.
+"""
+import time
+
+import bpy
+import numpy as np
+
+from . import measure, precheck, scene as drop_scene
+from .settings import BODY_SIZE_M
+from .verdict import judge
+
+REPORT_FORMAT = "meshflow-drop-test/1"
+
+
+class Body:
+    """One dropped copy (the tested mesh, or the reference) and its measurements."""
+
+    def __init__(self, role, source, obj, scale, resolution, settings):
+        self.role = role
+        self.source_name = source.name
+        self.obj = obj
+        self.scale = scale
+        self.resolution = resolution
+        mesh = obj.data
+        positions, triangles, edges = drop_scene.mesh_arrays(mesh)
+        self.vertex_count = len(positions)
+        self._buffer = np.empty(self.vertex_count * 3, dtype=np.float32)
+        self.rest = measure.RestShape.from_mesh(positions, triangles, edges)
+        self.precheck = precheck.run_precheck(positions, triangles)
+        self.measurer = measure.FrameMeasurer(self.rest, settings.fps)
+
+    def read_world_positions(self, depsgraph):
+        evaluated = self.obj.evaluated_get(depsgraph)
+        vertices = evaluated.data.vertices
+        if len(vertices) != self.vertex_count:
+            raise RuntimeError(f"the soft body changed its vertex count ({len(vertices)} != {self.vertex_count})")
+        vertices.foreach_get("co", self._buffer)
+        local = self._buffer.reshape(-1, 3)
+        matrix = np.array(evaluated.matrix_world, dtype=np.float32)
+        return local @ matrix[:3, :3].T + matrix[:3, 3]
+
+    def result(self, settings):
+        series = self.measurer.series()
+        summary = measure.summarize(series, self.rest, settings.thresholds)
+        rest_volume_ok = self.rest.volume > 0.0
+        verdict = judge(summary, settings.thresholds, rest_volume_ok, self.precheck)
+        return {
+            "role": self.role,
+            "source": self.source_name,
+            "body_object": self.obj.name,
+            "scale_to_body_size": self.scale,
+            "resolution": self.resolution,
+            "vertex_count": self.vertex_count,
+            "triangle_count": int(len(self.rest.triangles)),
+            "edge_count": int(len(self.rest.edges)),
+            "rest_volume": self.rest.volume / BODY_SIZE_M**3,
+            "precheck": self.precheck,
+            "summary": summary,
+            "verdict": verdict,
+            "series": {name: [None if not np.isfinite(v) else float(v) for v in values] for name, values in series.items()},
+        }, series
+
+
+class DropTest:
+    def __init__(self, context, source, settings, reference=None):
+        settings.validate()
+        drop_scene.validate_source(source)
+        if reference is not None:
+            drop_scene.validate_source(reference)
+            if reference == source:
+                raise ValueError("the reference mesh must be a different object from the tested one")
+        self.context = context
+        self.source = source
+        self.reference = reference
+        self.settings = settings
+        self.scene = None
+        self.bodies = []
+        self.frame = 0
+        self.timing = {"setup_s": 0.0, "solver_s": 0.0, "read_s": 0.0, "measure_s": 0.0, "report_s": 0.0}
+        self._window = None
+        self._previous_scene = None
+
+    @property
+    def frame_count(self):
+        return self.settings.frame_count
+
+    @property
+    def done(self):
+        return self.frame >= self.settings.frame_count
+
+    def setup(self):
+        """Build the scene and show it. Raises ValueError for unusable input."""
+        start = time.perf_counter()
+        context = self.context
+        # Copies come from the artist's scene, where their modifiers evaluate.
+        sources = [("tested", self.source)] + ([("reference", self.reference)] if self.reference else [])
+        meshes = []
+        try:
+            for role, source in sources:
+                meshes.append(drop_scene.world_mesh_copy(context, source, f"{source.name} drop"))
+        except ValueError:
+            for mesh in meshes:
+                bpy.data.meshes.remove(mesh)
+            raise
+        self.scene = drop_scene.new_drop_scene(f"Drop test: {self.source.name}", self.settings)
+        self._show()
+        try:
+            drop_scene.add_floor(self.scene, self.settings, f"{self.source.name} drop floor")
+            drop_scene.add_camera_and_light(self.scene, f"{self.source.name} drop")
+            # Side by side, 1.5 sizes apart, so both bodies fall on one floor in one view.
+            offsets = [0.0] if len(meshes) == 1 else [-0.75 * BODY_SIZE_M, 0.75 * BODY_SIZE_M]
+            for index, ((role, source), mesh, offset) in enumerate(zip(sources, meshes, offsets)):
+                label = f"{source.name} drop" if role == "tested" else f"{source.name} reference drop"
+                meshes[index] = None
+                obj, scale, resolution = drop_scene.build_body(context, self.scene, mesh, self.settings, label, offset)
+                self.bodies.append(Body(role, source, obj, scale, resolution, self.settings))
+        except Exception:
+            for mesh in meshes:
+                if mesh is not None:
+                    bpy.data.meshes.remove(mesh)
+            self.discard()
+            raise
+        self.timing["setup_s"] += time.perf_counter() - start
+
+    def _show(self):
+        window = self.context.window or (self.context.window_manager.windows[0] if self.context.window_manager.windows else None)
+        if window is None:
+            raise RuntimeError("the drop test needs a Blender window to evaluate its scene in")
+        self._window = window
+        self._previous_scene = window.scene
+        # Blender simulates only a scene that a window shows (see scene.shown_scene).
+        window.scene = self.scene
+
+    def restore(self):
+        """Give the window its scene back (the drop-test scene stays, its cache in memory)."""
+        if self._window is not None and self._previous_scene is not None:
+            try:
+                self._window.scene = self._previous_scene
+            except ReferenceError:
+                pass
+        self._window = None
+
+    def step(self):
+        """Simulate and measure the next frame; returns the fraction of frames done."""
+        self.frame += 1
+        start = time.perf_counter()
+        # Frames must be stepped in order: the soft body integrates from the previous one.
+        self.scene.frame_set(self.frame)
+        depsgraph = self.context.evaluated_depsgraph_get()
+        solved = time.perf_counter()
+        self.timing["solver_s"] += solved - start
+        for body in self.bodies:
+            positions = body.read_world_positions(depsgraph)
+            read = time.perf_counter()
+            body.measurer.measure(positions)
+            measured = time.perf_counter()
+            self.timing["read_s"] += read - solved
+            self.timing["measure_s"] += measured - read
+            solved = measured
+        return self.frame / self.settings.frame_count
+
+    def run(self, progress=None):
+        """All frames; `progress(fraction)` may return False to cancel (returns False then)."""
+        while not self.done:
+            fraction = self.step()
+            if progress is not None and progress(fraction) is False:
+                return False
+        return True
+
+    def finish(self):
+        """The report as a dict (JSON-ready)."""
+        start = time.perf_counter()
+        results = []
+        series = []
+        for body in self.bodies:
+            result, body_series = body.result(self.settings)
+            results.append(result)
+            series.append(body_series)
+        report = {
+            "format": REPORT_FORMAT,
+            "object": self.source.name,
+            "scene": self.scene.name,
+            "blender_version": bpy.app.version_string,
+            "settings": self.settings.to_dict(),
+            "body_size_m": BODY_SIZE_M,
+            "frame_times_s": [f / self.settings.fps for f in range(self.settings.frame_count)],
+            "tested": results[0],
+            "passed": results[0]["verdict"]["passed"],
+        }
+        if len(results) > 1:
+            comparison = measure.compare_trajectories(series[0], series[1])
+            comparison["bounce_count_difference"] = results[0]["summary"]["bounce_count"] - results[1]["summary"]["bounce_count"]
+            report["reference"] = results[1]
+            report["comparison"] = comparison
+        self.timing["report_s"] += time.perf_counter() - start
+        report["timing"] = dict(self.timing)
+        return report
+
+    def discard(self):
+        """Remove the drop-test scene (after a cancel or a failure)."""
+        self.restore()
+        if self.scene is not None:
+            drop_scene.remove_drop_scene(self.scene)
+            self.scene = None
+        self.bodies = []

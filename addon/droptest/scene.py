@@ -1,0 +1,239 @@
+"""The drop-test scene: a floor with a Collision modifier and a soft-body copy of the mesh.
+
+The test runs in a scene of its own so the artist's scene, its frame range and the source
+object stay untouched; the scene is kept afterwards so the cached drop can be scrubbed.
+"""
+from contextlib import contextmanager
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+from .settings import BODY_SIZE_M
+
+
+def mesh_arrays(mesh):
+    """Vertices (V,3) float32, triangles (T,3) int32 and edges (E,2) int32 of a mesh."""
+    positions = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", positions)
+    mesh.calc_loop_triangles()
+    triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", triangles)
+    edges = np.empty(len(mesh.edges) * 2, dtype=np.int32)
+    mesh.edges.foreach_get("vertices", edges)
+    return positions.reshape(-1, 3), triangles.reshape(-1, 3), edges.reshape(-1, 2)
+
+
+def validate_source(obj):
+    """Raise ValueError naming what makes `obj` unusable as a drop-test body."""
+    if obj is None:
+        raise ValueError("no active object: select the mesh to drop")
+    if obj.type != "MESH":
+        raise ValueError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh")
+
+
+def world_mesh_copy(context, obj, name):
+    """A new mesh datablock: `obj` with its modifiers applied, in world space."""
+    validate_source(obj)
+    depsgraph = context.evaluated_depsgraph_get()
+    mesh = bpy.data.meshes.new_from_object(obj.evaluated_get(depsgraph), preserve_all_data_layers=False, depsgraph=depsgraph)
+    mesh.name = name
+    try:
+        if len(mesh.vertices) == 0:
+            raise ValueError(f"'{obj.name}' has no vertices")
+        if len(mesh.polygons) == 0:
+            raise ValueError(f"'{obj.name}' has no faces: a soft body needs a surface (reconstruct it first)")
+        mesh.transform(obj.matrix_world)
+        positions, _, _ = mesh_arrays(mesh)
+        if not np.isfinite(positions).all():
+            raise ValueError(f"'{obj.name}' has NaN or infinite vertex coordinates")
+    except ValueError:
+        bpy.data.meshes.remove(mesh)
+        raise
+    return mesh
+
+
+def place_body(mesh, drop_height):
+    """Scale `mesh` to BODY_SIZE_M, centre it over the origin, lift its lowest point.
+
+    Returns the scale factor applied. Raises ValueError for a mesh with no extent.
+    """
+    positions, _, _ = mesh_arrays(mesh)
+    low = positions.min(axis=0)
+    high = positions.max(axis=0)
+    extent = float((high - low).max())
+    if not extent > 0.0:
+        raise ValueError("the mesh has zero size: all vertices coincide")
+    scale = BODY_SIZE_M / extent
+    centre = (low + high) / 2.0
+    to_origin = Matrix.Translation(Vector((-centre[0], -centre[1], -low[2])))
+    lift = Matrix.Translation(Vector((0.0, 0.0, drop_height * BODY_SIZE_M)))
+    mesh.transform(lift @ Matrix.Scale(scale, 4) @ to_origin)
+    mesh.update()
+    return scale
+
+
+@contextmanager
+def shown_scene(context, scene):
+    """Show `scene` in the window while the block runs.
+
+    Blender evaluates, and so simulates, only scenes that a window shows: stepping the
+    frames of a scene no window shows leaves the soft body at rest.
+    """
+    window = context.window or (context.window_manager.windows[0] if context.window_manager.windows else None)
+    if window is None:
+        raise RuntimeError("the drop test needs a Blender window to evaluate its scene in")
+    previous = window.scene
+    window.scene = scene
+    try:
+        yield window
+    finally:
+        window.scene = previous
+
+
+def _surface_area(mesh):
+    positions, triangles, _ = mesh_arrays(mesh)
+    a, b, c = (positions[triangles[:, i]].astype(np.float64) for i in range(3))
+    return float(np.linalg.norm(np.cross(b - a, c - a), axis=1).sum() / 2.0)
+
+
+def remesh_to_budget(context, scene, mesh, budget, attempts=6, tolerance=0.05):
+    """Voxel-remesh `mesh` (already placed) to about `budget` vertices; returns (mesh, info).
+
+    A voxel remesh gives near-uniform edges, so pull/push/bend mean the same stiffness for
+    every input. Its vertex count scales as area / voxel_size^2; a few corrections land
+    within `tolerance` of the budget. `scene` must be the one the window shows.
+    """
+    area = _surface_area(mesh)
+    if not area > 0.0:
+        raise ValueError("the mesh has zero surface area and cannot be remeshed")
+    probe = bpy.data.objects.new("meshflow remesh probe", mesh)
+    scene.collection.objects.link(probe)
+    modifier = probe.modifiers.new("Remesh", "REMESH")
+    modifier.mode = "VOXEL"
+    modifier.adaptivity = 0.0
+    modifier.use_smooth_shade = False
+    voxel_size = (area / budget) ** 0.5
+    best = None
+    try:
+        for _ in range(attempts):
+            modifier.voxel_size = voxel_size
+            depsgraph = context.evaluated_depsgraph_get()
+            evaluated = probe.evaluated_get(depsgraph)
+            count = len(evaluated.data.vertices)
+            if count > 0 and (best is None or abs(count - budget) < abs(best[1] - budget)):
+                best = (voxel_size, count)
+            if count > 0 and abs(count - budget) <= tolerance * budget:
+                break
+            # Too few vertices (or none: voxels larger than the shape) means smaller voxels.
+            voxel_size *= (max(count, 1) / budget) ** 0.5 if count > 0 else 0.5
+        if best is None:
+            raise ValueError("voxel remesh produced no vertices; the mesh may be too thin")
+        modifier.voxel_size = best[0]
+        depsgraph = context.evaluated_depsgraph_get()
+        remeshed = bpy.data.meshes.new_from_object(probe.evaluated_get(depsgraph), depsgraph=depsgraph)
+    finally:
+        bpy.data.objects.remove(probe)
+    remeshed.name = mesh.name
+    info = {"mode": "VERTEX_BUDGET", "method": "voxel remesh", "vertex_budget": budget,
+            "vertex_count": len(remeshed.vertices), "original_vertex_count": len(mesh.vertices),
+            "voxel_size": best[0] / BODY_SIZE_M}
+    bpy.data.meshes.remove(mesh)
+    return remeshed, info
+
+
+def configure_soft_body(body, settings):
+    modifier = body.modifiers.new("Softbody", "SOFT_BODY")
+    soft = body.soft_body
+    material = settings.material
+    soft.use_goal = False  # Blender pins vertices to their rest place by default
+    soft.use_edges = True
+    soft.pull = material.pull
+    soft.push = material.push
+    soft.bend = material.bend
+    soft.mass = material.mass
+    soft.damping = material.damping
+    soft.friction = material.air_friction
+    soft.use_stiff_quads = material.use_stiff_quads
+    soft.shear = material.shear
+    soft.use_self_collision = material.use_self_collision
+    soft.ball_size = material.ball_size
+    soft.ball_stiff = material.ball_stiff
+    soft.ball_damp = material.ball_damp
+    modifier.point_cache.frame_start = 1
+    modifier.point_cache.frame_end = settings.frame_count
+    return modifier
+
+
+def add_floor(scene, settings, name):
+    half = 10.0 * BODY_SIZE_M  # wide enough that a body bouncing sideways stays over it
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([(-half, -half, 0.0), (half, -half, 0.0), (half, half, 0.0), (-half, half, 0.0)], [], [(0, 1, 2, 3)])
+    floor = bpy.data.objects.new(name, mesh)
+    scene.collection.objects.link(floor)
+    floor.modifiers.new("Collision", "COLLISION")
+    floor.collision.damping = settings.floor.damping
+    floor.collision.thickness_outer = settings.floor.thickness_outer
+    floor.collision.thickness_inner = settings.floor.thickness_inner
+    floor.collision.cloth_friction = settings.floor.friction
+    return floor
+
+
+def add_camera_and_light(scene, name):
+    """A view of the drop, so the scene renders as it is."""
+    camera = bpy.data.objects.new(f"{name} camera", bpy.data.cameras.new(f"{name} camera"))
+    camera.location = (0.0, -5.0 * BODY_SIZE_M, 1.5 * BODY_SIZE_M)
+    camera.rotation_euler = (1.35, 0.0, 0.0)
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    light = bpy.data.objects.new(f"{name} sun", bpy.data.lights.new(f"{name} sun", "SUN"))
+    light.rotation_euler = (0.6, 0.2, 0.4)
+    scene.collection.objects.link(light)
+
+
+def new_drop_scene(name, settings):
+    scene = bpy.data.scenes.new(name)
+    scene.frame_start = 1
+    scene.frame_end = settings.frame_count
+    scene.frame_current = 1
+    scene.render.fps = settings.fps
+    scene.render.fps_base = 1.0
+    scene.use_gravity = True
+    scene.gravity = (0.0, 0.0, -9.81)
+    return scene
+
+
+def build_body(context, scene, mesh, settings, label, x_offset=0.0):
+    """Turn `mesh` (a world-space copy) into the soft body in `scene`, which must be shown.
+
+    Returns (body, scale, resolution). Takes ownership of `mesh`.
+    """
+    try:
+        scale = place_body(mesh, settings.drop_height)
+    except ValueError:
+        bpy.data.meshes.remove(mesh)
+        raise
+    resolution = {"mode": "ORIGINAL", "method": "copy of the evaluated mesh", "vertex_count": len(mesh.vertices)}
+    if settings.resolution.mode == "VERTEX_BUDGET":
+        mesh, resolution = remesh_to_budget(context, scene, mesh, settings.resolution.vertex_budget)
+    if x_offset:
+        mesh.transform(Matrix.Translation(Vector((x_offset, 0.0, 0.0))))
+    body = bpy.data.objects.new(f"{label} body", mesh)
+    scene.collection.objects.link(body)
+    configure_soft_body(body, settings)
+    return body, scale, resolution
+
+
+def remove_drop_scene(scene):
+    """Delete the scene and everything the drop test created for it."""
+    for obj in list(scene.collection.objects):
+        data = obj.data
+        bpy.data.objects.remove(obj)
+        if data is not None and data.users == 0:
+            if isinstance(data, bpy.types.Mesh):
+                bpy.data.meshes.remove(data)
+            elif isinstance(data, bpy.types.Camera):
+                bpy.data.cameras.remove(data)
+            elif isinstance(data, bpy.types.Light):
+                bpy.data.lights.remove(data)
+    bpy.data.scenes.remove(scene)

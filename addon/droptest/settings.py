@@ -1,0 +1,133 @@
+"""Drop-test settings and the thresholds its verdict is judged on.
+
+The soft-body numbers reproduce the paper's rubber drop (Neural Mesh Flow, NeurIPS 2020,
+"Soft body simulation": Blender soft body with pull 0.9, push 0.9, bending 10). The paper
+gives nothing else, so every other value below is a documented choice, kept in one place so
+that a report can quote exactly what it ran.
+"""
+from dataclasses import asdict, dataclass, field
+
+# The body is scaled uniformly so that its largest extent is this many metres. Soft-body
+# springs, gravity and the floor's collision thickness are absolute, so without this the
+# same shape modelled in centimetres or in metres would behave differently.
+BODY_SIZE_M = 2.0
+
+
+@dataclass(frozen=True)
+class SoftBodyMaterial:
+    """Blender `SoftBodySettings` for a rubber-like body."""
+
+    # The paper's three values. Blender applies them per edge, so the body gets stiffer as
+    # its edges get shorter at lower vertex counts; `Resolution` exists for that reason.
+    pull: float = 0.9
+    push: float = 0.9
+    bend: float = 10.0
+    # Blender's default point mass (kg per vertex). The paper gives none; a heavier point
+    # only slows the springs' response, so the default keeps the paper's stiffness meaning.
+    mass: float = 1.0
+    # Edge spring damping: Blender's default 0.5 lets the shell ring briefly after impact
+    # and then settle, which is how a rubber ball behaves; higher values make it putty.
+    damping: float = 0.5
+    # `friction` is air drag in Blender, not contact friction. Default 0.5.
+    air_friction: float = 0.5
+    # Quads (a remeshed copy is all quads) need shear springs across their diagonals, or
+    # they shear flat; triangles are unaffected.
+    use_stiff_quads: bool = True
+    shear: float = 1.0
+    # Self collision stops the shell from passing through itself when it squashes.
+    use_self_collision: bool = True
+    ball_size: float = 0.49
+    ball_stiff: float = 1.0
+    ball_damp: float = 0.5
+
+
+@dataclass(frozen=True)
+class FloorMaterial:
+    """Blender `CollisionSettings` of the floor plane."""
+
+    # 0.3 (Blender's default is 0.1): a rubber ball dropped from its own height bounces
+    # visibly about once and then settles within the default frame range, so "comes to
+    # rest" is measurable. At 0.1 a 162-vertex sphere still bounces at 28% after 3 s.
+    damping: float = 0.3
+    # Blender's defaults: the body stops 0.02 m above the plane (1% of BODY_SIZE_M).
+    thickness_outer: float = 0.02
+    thickness_inner: float = 0.2
+    friction: float = 5.0
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Pass/fail limits. Lengths are fractions of the body's largest rest extent."""
+
+    # Deepest vertex below the floor plane. A well-formed 162-vertex sphere dips to about
+    # 5% of its size on impact (Blender has no continuous collision); 10% leaves margin.
+    max_penetration: float = 0.10
+    # Smallest enclosed volume over the run, as a fraction of the rest volume. A closed
+    # shell keeps most of its volume; a body that collapses or turns inside out does not.
+    min_volume_ratio: float = 0.5
+    # Volume and height once the run ends: a healthy body recovers its shape.
+    final_volume_ratio_low: float = 0.8
+    final_volume_ratio_high: float = 1.25
+    # Height extent over the rest height extent. Rubber squashes on impact and recovers.
+    min_squash_ratio: float = 0.5
+    final_squash_ratio: float = 0.75
+    # Longest edge over its rest length, over all frames. Springs at pull 0.9 keep edges
+    # within a few percent; 2x means the shell tore or a vertex was flung away.
+    max_edge_stretch: float = 2.0
+    # Highest bounce of the lowest point, as a fraction of the drop height. Rubber returns
+    # a fraction of its drop; more than this is the "over-bounciness" the paper notes for
+    # non-manifold meshes.
+    max_bounce_ratio: float = 0.9
+    # NaN coordinates, or a body whose bounding box grows beyond this multiple of its
+    # rest size, counts as an explosion.
+    explosion_extent_factor: float = 4.0
+    # Comes to rest (reported, not required): every vertex moves slower than this
+    # (body sizes per second) over the last `rest_window_frames` frames.
+    rest_speed: float = 0.05
+    rest_window_frames: int = 6
+    # The lowest point is in contact when it is this close to the floor (fractions of the
+    # size): the collision thickness plus a small tolerance.
+    contact_height: float = 0.02
+    # A rise of the lowest point above `contact_height` by at least this much counts as a
+    # bounce; smaller jitter while resting does not.
+    min_bounce_height: float = 0.01
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """Which mesh the test drops: the copy as it is, or a voxel remesh at a vertex budget."""
+
+    # 'ORIGINAL' or 'VERTEX_BUDGET'.
+    mode: str = "ORIGINAL"
+    # Target vertex count for 'VERTEX_BUDGET'; the remesh lands within a few percent.
+    vertex_budget: int = 2000
+
+
+@dataclass(frozen=True)
+class DropTestSettings:
+    # 72 frames at 24 fps = 3 s: a 1-size drop lands at frame ~20 and has time to settle.
+    frame_count: int = 72
+    fps: int = 24
+    # Height of the body's lowest point above the floor, in body sizes (the paper's videos
+    # drop objects from roughly their own height).
+    drop_height: float = 1.0
+    material: SoftBodyMaterial = field(default_factory=SoftBodyMaterial)
+    floor: FloorMaterial = field(default_factory=FloorMaterial)
+    thresholds: Thresholds = field(default_factory=Thresholds)
+    resolution: Resolution = field(default_factory=Resolution)
+
+    def validate(self):
+        """Raise ValueError naming the first setting out of range."""
+        if self.frame_count < 2:
+            raise ValueError(f"frame count must be at least 2, got {self.frame_count}")
+        if self.fps < 1:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        if not self.drop_height > 0.0:
+            raise ValueError(f"drop height must be positive, got {self.drop_height}")
+        if self.resolution.mode not in ("ORIGINAL", "VERTEX_BUDGET"):
+            raise ValueError(f"resolution mode must be ORIGINAL or VERTEX_BUDGET, got {self.resolution.mode!r}")
+        if self.resolution.mode == "VERTEX_BUDGET" and self.resolution.vertex_budget < 50:
+            raise ValueError(f"vertex budget must be at least 50, got {self.resolution.vertex_budget}")
+
+    def to_dict(self):
+        return asdict(self)
