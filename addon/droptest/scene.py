@@ -29,7 +29,7 @@ def validate_source(obj):
     if obj is None:
         raise ValueError("no active object: select the mesh to drop")
     if obj.type != "MESH":
-        raise ValueError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh")
+        raise ValueError(f"'{obj.name}' is not a mesh (its type is {obj.type.lower().replace('_', ' ')})")
 
 
 def world_mesh_copy(context, obj, name):

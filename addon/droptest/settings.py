@@ -82,8 +82,9 @@ class Thresholds:
     # rest size, counts as an explosion.
     explosion_extent_factor: float = 4.0
     # Comes to rest (reported, not required): every vertex moves slower than this
-    # (body sizes per second) over the last `rest_window_frames` frames.
-    rest_speed: float = 0.05
+    # (body sizes per second) over the last `rest_window_frames` frames. A settled shell
+    # still quivers at a few hundredths of its size per second.
+    rest_speed: float = 0.1
     rest_window_frames: int = 6
     # The lowest point is in contact when it is this close to the floor (fractions of the
     # size): the collision thickness plus a small tolerance.

@@ -1,0 +1,203 @@
+"""Operators for the paper's rubber drop test, and the panel section that shows its result.
+
+`meshflow.drop_test` does all its work in `execute()` (headless and from scripts); `invoke()`
+runs the same frames from a timer so the UI stays live, shows progress, and Esc cancels.
+"""
+import os
+import tempfile
+import time
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from .. import droptest
+
+# Latest result per tested object name, for the panel: passed, lines, report, plot, scene.
+RESULTS = {}
+
+# Longest stretch of frames one timer tick may simulate before giving the UI back.
+_TICK_BUDGET_S = 0.05
+
+
+def _default_report_path(obj_name):
+    """Next to the saved .blend (in droptest/), else in the system's temp folder."""
+    file_name = bpy.path.clean_name(obj_name) + ".json"
+    if bpy.data.filepath:
+        return os.path.join(os.path.dirname(bpy.data.filepath), "droptest", file_name)
+    return os.path.join(tempfile.gettempdir(), "meshflow_droptest", file_name)
+
+
+class MESHFLOW_OT_drop_test(bpy.types.Operator):
+    """Drop a soft-body copy of the active mesh onto a floor (the paper's rubber test) and judge it"""
+
+    bl_idname = "meshflow.drop_test"
+    bl_label = "Drop Test"
+    bl_options = {"REGISTER", "UNDO"}
+
+    report_path: StringProperty(
+        name="Report", subtype="FILE_PATH", default="",
+        description="JSON report path (the PNG plot goes beside it); empty: next to the .blend, or a temp folder")
+    frame_count: IntProperty(name="Frames", default=droptest.DropTestSettings.frame_count, min=2, max=2000,
+                             description="Frames to simulate at 24 fps")
+    drop_height: FloatProperty(name="Drop Height", default=droptest.DropTestSettings.drop_height, min=0.05, max=20.0,
+                               description="Height of the lowest point above the floor, in object sizes")
+    resolution: EnumProperty(
+        name="Resolution",
+        items=[("ORIGINAL", "Original", "Drop the mesh as it is (stiffness depends on its edge lengths)"),
+               ("VERTEX_BUDGET", "Vertex Budget", "Drop a voxel remesh at a fixed vertex count, so meshes compare at equal stiffness")],
+        default="ORIGINAL")
+    vertex_budget: IntProperty(name="Vertex Budget", default=droptest.Resolution.vertex_budget, min=50, max=200000,
+                               description="Target vertex count of the remeshed copy")
+    reference_object: StringProperty(name="Reference", default="",
+                                     description="Name of a mesh (e.g. the ground truth) dropped beside it for comparison")
+    keep_scene: BoolProperty(name="Keep Scene", default=True,
+                             description="Keep the drop-test scene (with its cached simulation) to inspect it")
+
+    def _settings(self):
+        return droptest.DropTestSettings(
+            frame_count=self.frame_count,
+            drop_height=self.drop_height,
+            resolution=droptest.Resolution(mode=self.resolution, vertex_budget=self.vertex_budget),
+        )
+
+    def _start(self, context):
+        """Build the test, or report why not and return None."""
+        if context.mode != "OBJECT":
+            self.report({"ERROR"}, "the drop test runs in Object Mode")
+            return None
+        source = context.active_object
+        reference = None
+        if self.reference_object:
+            reference = bpy.data.objects.get(self.reference_object)
+            if reference is None:
+                self.report({"ERROR"}, f"reference object '{self.reference_object}' not found")
+                return None
+        try:
+            test = droptest.DropTest(context, source, self._settings(), reference)
+            test.setup()
+        except (ValueError, RuntimeError) as error:
+            self.report({"ERROR"}, str(error))
+            return None
+        return test
+
+    def _finish(self, context, test):
+        try:
+            report = test.finish()
+            path = bpy.path.abspath(self.report_path) if self.report_path else _default_report_path(test.source.name)
+            start = time.perf_counter()
+            json_path, png_path = droptest.write_report(report, path)
+            report["timing"]["write_s"] = time.perf_counter() - start
+        except (OSError, ValueError) as error:
+            test.discard()
+            self.report({"ERROR"}, f"drop test report could not be written: {error}")
+            return {"CANCELLED"}
+        finally:
+            test.restore()
+        scene_name = test.scene.name
+        if not self.keep_scene:
+            test.discard()
+            scene_name = None
+        lines = droptest.summary_lines(report)
+        RESULTS[test.source.name] = {"passed": report["passed"], "lines": lines, "report": json_path,
+                                     "plot": png_path, "scene": scene_name}
+        level = {"INFO"} if report["passed"] else {"WARNING"}
+        self.report(level, f"Drop test {lines[0]}; report {json_path}")
+        return {"FINISHED"}
+
+    def execute(self, context):
+        test = self._start(context)
+        if test is None:
+            return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            test.run(progress=lambda fraction: wm.progress_update(int(100 * fraction)))
+        except RuntimeError as error:
+            test.discard()
+            self.report({"ERROR"}, f"drop test failed: {error}")
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        return self._finish(context, test)
+
+    def invoke(self, context, event):
+        self._test = self._start(context)
+        if self._test is None:
+            return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+
+    def modal(self, context, event):
+        test = self._test
+        if event.type == "ESC":
+            self._stop(context)
+            test.discard()
+            self.report({"INFO"}, "drop test cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        deadline = time.perf_counter() + _TICK_BUDGET_S
+        try:
+            while not test.done and time.perf_counter() < deadline:
+                test.step()
+        except RuntimeError as error:
+            self._stop(context)
+            test.discard()
+            self.report({"ERROR"}, f"drop test failed: {error}")
+            return {"CANCELLED"}
+        context.window_manager.progress_update(int(100 * test.frame / test.frame_count))
+        if not test.done:
+            return {"RUNNING_MODAL"}
+        self._stop(context)
+        return self._finish(context, test)
+
+
+class MESHFLOW_OT_drop_test_show_scene(bpy.types.Operator):
+    """Show the drop-test scene of the active object in this window, or go back"""
+
+    bl_idname = "meshflow.drop_test_show_scene"
+    bl_label = "Show Drop Scene"
+    bl_options = {"REGISTER"}
+
+    scene_name: StringProperty(name="Scene", default="")
+
+    def execute(self, context):
+        scene = bpy.data.scenes.get(self.scene_name)
+        if scene is None:
+            self.report({"ERROR"}, f"scene '{self.scene_name}' not found; run the drop test again")
+            return {"CANCELLED"}
+        context.window.scene = scene
+        self.report({"INFO"}, f"showing scene '{scene.name}'")
+        return {"FINISHED"}
+
+
+classes = (MESHFLOW_OT_drop_test, MESHFLOW_OT_drop_test_show_scene)
+
+
+def draw_panel(layout, context):
+    """The drop-test section of the Mesh Flow sidebar panel."""
+    box = layout.box()
+    box.label(text="Drop Test (rubber soft body)", icon="PHYSICS")
+    row = box.row(align=True)
+    row.operator(MESHFLOW_OT_drop_test.bl_idname, text="Drop Test", icon="PLAY")
+    obj = context.active_object
+    result = RESULTS.get(obj.name) if obj is not None else None
+    if result is None:
+        box.label(text="No result for the active object yet")
+        return
+    column = box.column(align=True)
+    column.label(text=result["lines"][0], icon="CHECKMARK" if result["passed"] else "ERROR")
+    for line in result["lines"][1:]:
+        column.label(text=line)
+    column.label(text=f"Report: {bpy.path.basename(result['report'])}", icon="FILE")
+    if result["scene"] and result["scene"] in bpy.data.scenes:
+        show = box.operator(MESHFLOW_OT_drop_test_show_scene.bl_idname, text="Show Drop Scene", icon="SCENE_DATA")
+        show.scene_name = result["scene"]
