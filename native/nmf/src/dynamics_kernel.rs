@@ -1,0 +1,619 @@
+//! The NMF dynamics network (official `ODEFunc`, see `official-nmf-code.md` §1.3) as one fused,
+//! allocation-free CPU kernel:
+//!
+//! ```text
+//! p = ReLU(l1(x));  s = tanh(cond(z));  h = p ⊙ s
+//! h = ReLU(l2(h)) + h;  h = ReLU(l3(h)) + h;  v = tanh(l4(h))
+//! ```
+//!
+//! `z` is constant during a solve, so `s` is one H-vector per shape, computed once in
+//! [`FusedDynamics::new`]; the official code recomputes `cond(z)` for every point at every
+//! evaluation, which is the same mathematics. Each evaluation is then two N×H×H matmuls.
+//!
+//! Layout: rows (points) are split into blocks that one thread carries through all four layers
+//! while they stay in its L2 cache. The two residual layers use an AVX-512 micro-kernel against
+//! weights packed once into 32-column panels, with bias, ReLU and the residual add applied to the
+//! accumulators before they are stored (no extra passes over memory). Without AVX-512 the same
+//! blocking runs on the `gemm` crate with a separate epilogue pass. Hidden activations are
+//! padded with zero columns to a multiple of 32; zero weights and biases keep the padding zero.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+
+use crate::ode::VectorField;
+
+/// Weights of one official `ODEFunc`, in torch `Linear` layout (`weight[out][in]`, row-major).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OdeFuncWeights {
+    pub hidden: usize,
+    pub latent: usize,
+    /// `l1.weight` [H, 3]
+    pub l1_w: Vec<f32>,
+    /// `l1.bias` [H]
+    pub l1_b: Vec<f32>,
+    /// `cond.weight` [H, Z]
+    pub cond_w: Vec<f32>,
+    /// `cond.bias` [H]
+    pub cond_b: Vec<f32>,
+    /// `l2.weight` [H, H]
+    pub l2_w: Vec<f32>,
+    pub l2_b: Vec<f32>,
+    /// `l3.weight` [H, H]
+    pub l3_w: Vec<f32>,
+    pub l3_b: Vec<f32>,
+    /// `l4.weight` [3, H]
+    pub l4_w: Vec<f32>,
+    /// `l4.bias` [3]
+    pub l4_b: Vec<f32>,
+}
+
+impl OdeFuncWeights {
+    /// Checks that every tensor has the length its layer needs and holds finite values.
+    pub fn validate(&self) -> Result<(), String> {
+        let (h, z) = (self.hidden, self.latent);
+        if h == 0 || z == 0 {
+            return Err(format!("ODEFunc sizes must be positive, got hidden {h}, latent {z}"));
+        }
+        let expected = [
+            ("l1.weight", &self.l1_w, h * 3),
+            ("l1.bias", &self.l1_b, h),
+            ("cond.weight", &self.cond_w, h * z),
+            ("cond.bias", &self.cond_b, h),
+            ("l2.weight", &self.l2_w, h * h),
+            ("l2.bias", &self.l2_b, h),
+            ("l3.weight", &self.l3_w, h * h),
+            ("l3.bias", &self.l3_b, h),
+            ("l4.weight", &self.l4_w, 3 * h),
+            ("l4.bias", &self.l4_b, 3),
+        ];
+        for (name, values, len) in expected {
+            if values.len() != len {
+                return Err(format!(
+                    "ODEFunc {name} has {} values, expected {len} (hidden {h}, latent {z})",
+                    values.len()
+                ));
+            }
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(format!("ODEFunc {name} has a non-finite value at index {i}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Seeded weights with torch's default `Linear` init range `U(−1/√fan_in, 1/√fan_in)`,
+    /// for tests and benchmarks.
+    pub fn random(hidden: usize, latent: usize, seed: u64) -> Self {
+        let mut rng = SplitMix64(seed);
+        let mut uniform = |len: usize, fan_in: usize| -> Vec<f32> {
+            let bound = 1.0 / (fan_in as f64).sqrt();
+            (0..len).map(|_| ((rng.next_f64() * 2.0 - 1.0) * bound) as f32).collect()
+        };
+        OdeFuncWeights {
+            hidden,
+            latent,
+            l1_w: uniform(hidden * 3, 3),
+            l1_b: uniform(hidden, 3),
+            cond_w: uniform(hidden * latent, latent),
+            cond_b: uniform(hidden, latent),
+            l2_w: uniform(hidden * hidden, hidden),
+            l2_b: uniform(hidden, hidden),
+            l3_w: uniform(hidden * hidden, hidden),
+            l3_b: uniform(hidden, hidden),
+            l4_w: uniform(3 * hidden, hidden),
+            l4_b: uniform(3, hidden),
+        }
+    }
+
+    /// Floating-point operations of one evaluation on `n_points` points with `cond(z)`
+    /// hoisted out (multiply and add counted separately).
+    pub fn flops_per_eval(&self, n_points: usize) -> f64 {
+        let (n, h) = (n_points as f64, self.hidden as f64);
+        2.0 * n * (3.0 * h + 2.0 * h * h + 3.0 * h)
+    }
+}
+
+/// `s = tanh(cond(z))`, accumulated in f64.
+pub fn shape_scale(weights: &OdeFuncWeights, z: &[f32]) -> Vec<f32> {
+    (0..weights.hidden)
+        .map(|j| {
+            let row = &weights.cond_w[j * weights.latent..(j + 1) * weights.latent];
+            let dot: f64 = row.iter().zip(z).map(|(&w, &zi)| w as f64 * zi as f64).sum();
+            (dot + weights.cond_b[j] as f64).tanh() as f32
+        })
+        .collect()
+}
+
+/// Columns per packed weight panel and the padding unit of the hidden width.
+const PANEL: usize = 32;
+/// Rows of the AVX-512 micro-tile.
+const TILE_ROWS: usize = 14;
+/// Rows a thread carries through all layers at once: 2 activation buffers of
+/// 112×512 floats (458 KB) plus one 1 MB weight matrix fit a 2 MB L2.
+const BLOCK_ROWS: usize = TILE_ROWS * 8;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kernel {
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+    Portable,
+}
+
+/// A residual layer `h ↦ ReLU(W h + b) + h` with weights prepared for the active kernel.
+struct ResidualLinear {
+    /// AVX-512: panels of 32 output columns, each `[k][32]`; portable: `Wᵀ` as `[H][Hp]`.
+    packed: Vec<f32>,
+    /// Bias padded to Hp with zeros.
+    bias: Vec<f32>,
+}
+
+impl ResidualLinear {
+    fn new(w: &[f32], b: &[f32], hidden: usize, padded: usize, kernel: Kernel) -> Self {
+        let mut packed = vec![0.0f32; hidden * padded];
+        match kernel {
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => {
+                for panel in 0..padded / PANEL {
+                    for k in 0..hidden {
+                        for c in 0..PANEL {
+                            let j = panel * PANEL + c;
+                            if j < hidden {
+                                packed[(panel * hidden + k) * PANEL + c] = w[j * hidden + k];
+                            }
+                        }
+                    }
+                }
+            }
+            Kernel::Portable => {
+                for k in 0..hidden {
+                    for j in 0..hidden {
+                        packed[k * padded + j] = w[j * hidden + k];
+                    }
+                }
+            }
+        }
+        let mut bias = vec![0.0f32; padded];
+        bias[..hidden].copy_from_slice(b);
+        ResidualLinear { packed, bias }
+    }
+}
+
+/// One worker's activation buffers, `BLOCK_ROWS × Hp` each, reused across evaluations.
+struct Scratch {
+    ping: Vec<f32>,
+    pong: Vec<f32>,
+}
+
+/// The official dynamics for one shape code, evaluated on `n_points` points (state N×3).
+pub struct FusedDynamics {
+    n_points: usize,
+    hidden: usize,
+    padded: usize,
+    kernel: Kernel,
+    /// `l1.weight` columns (one Hp vector per input coordinate), bias and `s`, zero-padded.
+    l1_cols: [Vec<f32>; 3],
+    l1_b: Vec<f32>,
+    shape_scale: Vec<f32>,
+    l2: ResidualLinear,
+    l3: ResidualLinear,
+    /// `l4.weight` rows padded to Hp.
+    l4_rows: [Vec<f32>; 3],
+    l4_b: [f32; 3],
+    workers: Vec<Scratch>,
+}
+
+impl FusedDynamics {
+    /// Builds the kernel for shape code `z` (length `weights.latent`).
+    ///
+    /// # Panics
+    /// If the weights or `z` are inconsistent; use [`FusedDynamics::try_new`] (or
+    /// [`OdeFuncWeights::validate`]) on untrusted input.
+    pub fn new(weights: &OdeFuncWeights, z: &[f32], n_points: usize) -> Self {
+        Self::try_new(weights, z, n_points).unwrap_or_else(|e| panic!("FusedDynamics::new: {e}"))
+    }
+
+    /// Like [`FusedDynamics::new`], but returns an error naming the problem.
+    pub fn try_new(weights: &OdeFuncWeights, z: &[f32], n_points: usize) -> Result<Self, String> {
+        Self::with_kernel(weights, z, n_points, Kernel::detect())
+    }
+
+    fn with_kernel(weights: &OdeFuncWeights, z: &[f32], n_points: usize, kernel: Kernel) -> Result<Self, String> {
+        weights.validate()?;
+        if z.len() != weights.latent {
+            return Err(format!("shape code has {} values, the ODEFunc expects {}", z.len(), weights.latent));
+        }
+        if let Some(i) = z.iter().position(|v| !v.is_finite()) {
+            return Err(format!("shape code is non-finite at index {i}"));
+        }
+        let hidden = weights.hidden;
+        let padded = hidden.div_ceil(PANEL) * PANEL;
+        let pad = |v: &[f32]| {
+            let mut p = vec![0.0f32; padded];
+            p[..v.len()].copy_from_slice(v);
+            p
+        };
+        let l1_cols = std::array::from_fn(|c| {
+            let col: Vec<f32> = (0..hidden).map(|j| weights.l1_w[j * 3 + c]).collect();
+            pad(&col)
+        });
+        let l4_rows = std::array::from_fn(|c| pad(&weights.l4_w[c * hidden..(c + 1) * hidden]));
+        let blocks = n_points.div_ceil(BLOCK_ROWS).max(1);
+        let workers = (0..rayon::current_num_threads().clamp(1, blocks))
+            .map(|_| Scratch { ping: vec![0.0; BLOCK_ROWS * padded], pong: vec![0.0; BLOCK_ROWS * padded] })
+            .collect();
+        Ok(FusedDynamics {
+            n_points,
+            hidden,
+            padded,
+            kernel,
+            l1_cols,
+            l1_b: pad(&weights.l1_b),
+            shape_scale: pad(&shape_scale(weights, z)),
+            l2: ResidualLinear::new(&weights.l2_w, &weights.l2_b, hidden, padded, kernel),
+            l3: ResidualLinear::new(&weights.l3_w, &weights.l3_b, hidden, padded, kernel),
+            l4_rows,
+            l4_b: [weights.l4_b[0], weights.l4_b[1], weights.l4_b[2]],
+            workers,
+        })
+    }
+
+    pub fn n_points(&self) -> usize {
+        self.n_points
+    }
+
+    /// Which matmul kernel runs: "avx512" or "portable" (the `gemm` crate).
+    pub fn kernel_name(&self) -> &'static str {
+        match self.kernel {
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => "avx512",
+            Kernel::Portable => "portable",
+        }
+    }
+
+    /// Runs one block of rows `[row0, row0 + rows)` through the network.
+    fn block(&self, scratch: &mut Scratch, state: &[f32], out: &mut [f32]) {
+        let rows = out.len() / 3;
+        let hp = self.padded;
+        let ping = &mut scratch.ping[..rows * hp];
+        let pong = &mut scratch.pong[..rows * hp];
+        match self.kernel {
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe {
+                // SAFETY: Kernel::Avx512 is only chosen when avx512f and fma are detected.
+                avx512::first_layer(self, state, ping);
+                avx512::residual(ping, pong, rows, hp, self.hidden, &self.l2);
+                avx512::residual(pong, ping, rows, hp, self.hidden, &self.l3);
+                avx512::last_layer(self, ping, out);
+            },
+            Kernel::Portable => {
+                first_layer(self, state, ping);
+                portable_residual(ping, pong, rows, hp, self.hidden, &self.l2);
+                portable_residual(pong, ping, rows, hp, self.hidden, &self.l3);
+                last_layer(self, ping, out);
+            }
+        }
+    }
+}
+
+impl Kernel {
+    fn detect() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
+            return Kernel::Avx512;
+        }
+        Kernel::Portable
+    }
+}
+
+/// `h = ReLU(l1(x)) ⊙ s` for the block's rows.
+#[inline(always)]
+fn first_layer(net: &FusedDynamics, state: &[f32], h: &mut [f32]) {
+    let hp = net.padded;
+    for (x, row) in state.chunks_exact(3).zip(h.chunks_exact_mut(hp)) {
+        let [c0, c1, c2] = &net.l1_cols;
+        for j in 0..hp {
+            let pre = x[0] * c0[j] + x[1] * c1[j] + x[2] * c2[j] + net.l1_b[j];
+            row[j] = pre.max(0.0) * net.shape_scale[j];
+        }
+    }
+}
+
+/// `v = tanh(l4(h))` for the block's rows.
+#[inline(always)]
+fn last_layer(net: &FusedDynamics, h: &[f32], out: &mut [f32]) {
+    const LANES: usize = 16;
+    let hp = net.padded;
+    for (row, v) in h.chunks_exact(hp).zip(out.chunks_exact_mut(3)) {
+        for c in 0..3 {
+            // Independent lanes so the compiler can vectorise without reassociating.
+            let mut acc = [0.0f32; LANES];
+            for (hc, wc) in row.chunks_exact(LANES).zip(net.l4_rows[c].chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    acc[l] += hc[l] * wc[l];
+                }
+            }
+            v[c] = (acc.iter().sum::<f32>() + net.l4_b[c]).tanh();
+        }
+    }
+}
+
+fn portable_residual(input: &[f32], output: &mut [f32], rows: usize, hp: usize, hidden: usize, layer: &ResidualLinear) {
+    // SAFETY: input/output are rows×hp row-major, packed is hidden×hp row-major.
+    unsafe {
+        gemm::gemm(
+            rows,
+            hp,
+            hidden,
+            output.as_mut_ptr(),
+            1,
+            hp as isize,
+            false,
+            input.as_ptr(),
+            1,
+            hp as isize,
+            layer.packed.as_ptr(),
+            1,
+            hp as isize,
+            0.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+    for (out_row, in_row) in output.chunks_exact_mut(hp).zip(input.chunks_exact(hp)) {
+        for j in 0..hp {
+            out_row[j] = (out_row[j] + layer.bias[j]).max(0.0) + in_row[j];
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{FusedDynamics, ResidualLinear, PANEL, TILE_ROWS};
+    use std::arch::x86_64::*;
+
+    /// The shared first layer compiled with AVX-512 and FMA enabled.
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) unsafe fn first_layer(net: &FusedDynamics, state: &[f32], h: &mut [f32]) {
+        super::first_layer(net, state, h)
+    }
+
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) unsafe fn last_layer(net: &FusedDynamics, h: &[f32], out: &mut [f32]) {
+        super::last_layer(net, h, out)
+    }
+
+    /// `output = ReLU(input · Wᵀ + b) + input` over `rows` rows of width `hp`.
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) unsafe fn residual(
+        input: &[f32],
+        output: &mut [f32],
+        rows: usize,
+        hp: usize,
+        hidden: usize,
+        layer: &ResidualLinear,
+    ) {
+        debug_assert!(input.len() >= rows * hp && output.len() >= rows * hp);
+        let a = input.as_ptr();
+        let o = output.as_mut_ptr();
+        let panels = hp / PANEL;
+        let mut r = 0;
+        while r < rows {
+            let tile_rows = (rows - r).min(TILE_ROWS);
+            for p in 0..panels {
+                let args = TileArgs {
+                    a: a.add(r * hp),
+                    lda: hp,
+                    k: hidden,
+                    b: layer.packed.as_ptr().add(p * hidden * PANEL),
+                    bias: layer.bias.as_ptr().add(p * PANEL),
+                    col: p * PANEL,
+                    out: o.add(r * hp),
+                };
+                match tile_rows {
+                    14 => tile::<14>(&args),
+                    13 => tile::<13>(&args),
+                    12 => tile::<12>(&args),
+                    11 => tile::<11>(&args),
+                    10 => tile::<10>(&args),
+                    9 => tile::<9>(&args),
+                    8 => tile::<8>(&args),
+                    7 => tile::<7>(&args),
+                    6 => tile::<6>(&args),
+                    5 => tile::<5>(&args),
+                    4 => tile::<4>(&args),
+                    3 => tile::<3>(&args),
+                    2 => tile::<2>(&args),
+                    _ => tile::<1>(&args),
+                }
+            }
+            r += tile_rows;
+        }
+    }
+
+    struct TileArgs {
+        /// First row of the tile in the input (row-major, stride `lda`).
+        a: *const f32,
+        lda: usize,
+        k: usize,
+        /// Packed panel `[k][32]`.
+        b: *const f32,
+        bias: *const f32,
+        /// First output column of the panel.
+        col: usize,
+        /// First row of the tile in the output (stride `lda`).
+        out: *mut f32,
+    }
+
+    /// An M×32 tile: 2M accumulators in registers over the full k, then the fused epilogue
+    /// `ReLU(acc + bias) + residual`.
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn tile<const M: usize>(t: &TileArgs) {
+        let mut acc0 = [_mm512_setzero_ps(); M];
+        let mut acc1 = [_mm512_setzero_ps(); M];
+        for kk in 0..t.k {
+            let b0 = _mm512_loadu_ps(t.b.add(kk * PANEL));
+            let b1 = _mm512_loadu_ps(t.b.add(kk * PANEL + 16));
+            for r in 0..M {
+                let av = _mm512_set1_ps(*t.a.add(r * t.lda + kk));
+                acc0[r] = _mm512_fmadd_ps(av, b0, acc0[r]);
+                acc1[r] = _mm512_fmadd_ps(av, b1, acc1[r]);
+            }
+        }
+        let bias0 = _mm512_loadu_ps(t.bias);
+        let bias1 = _mm512_loadu_ps(t.bias.add(16));
+        let zero = _mm512_setzero_ps();
+        for r in 0..M {
+            let res = t.a.add(r * t.lda + t.col);
+            let dst = t.out.add(r * t.lda + t.col);
+            let v0 = _mm512_add_ps(_mm512_max_ps(_mm512_add_ps(acc0[r], bias0), zero), _mm512_loadu_ps(res));
+            let v1 = _mm512_add_ps(_mm512_max_ps(_mm512_add_ps(acc1[r], bias1), zero), _mm512_loadu_ps(res.add(16)));
+            _mm512_storeu_ps(dst, v0);
+            _mm512_storeu_ps(dst.add(16), v1);
+        }
+    }
+}
+
+/// Lets workers write disjoint row ranges of the output.
+struct SharedOut(*mut f32);
+unsafe impl Sync for SharedOut {}
+unsafe impl Send for SharedOut {}
+
+impl SharedOut {
+    // A method (not a field access) so closures capture the whole Sync wrapper.
+    fn ptr(&self) -> *mut f32 {
+        self.0
+    }
+}
+
+impl VectorField for FusedDynamics {
+    fn dim(&self) -> usize {
+        self.n_points * 3
+    }
+
+    fn eval(&mut self, state: &[f32], out: &mut [f32]) {
+        assert!(
+            state.len() == self.dim() && out.len() == self.dim(),
+            "FusedDynamics::eval: state/out lengths {}/{} != {}",
+            state.len(),
+            out.len(),
+            self.dim()
+        );
+        let blocks = self.n_points.div_ceil(BLOCK_ROWS);
+        let next_block = AtomicUsize::new(0);
+        let shared_out = SharedOut(out.as_mut_ptr());
+        let mut workers = std::mem::take(&mut self.workers);
+        let this = &*self;
+        workers.par_iter_mut().for_each(|scratch| loop {
+            let b = next_block.fetch_add(1, Ordering::Relaxed);
+            if b >= blocks {
+                break;
+            }
+            let row0 = b * BLOCK_ROWS;
+            let rows = (this.n_points - row0).min(BLOCK_ROWS);
+            // SAFETY: each block index is claimed once, so the row ranges are disjoint.
+            let out_block = unsafe { std::slice::from_raw_parts_mut(shared_out.ptr().add(row0 * 3), rows * 3) };
+            this.block(scratch, &state[row0 * 3..(row0 + rows) * 3], out_block);
+        });
+        self.workers = workers;
+    }
+}
+
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// The official per-point formulation in f64 (cond applied to every point), for tests.
+#[cfg(test)]
+pub(crate) fn reference_eval(w: &OdeFuncWeights, z: &[f32], state: &[f32]) -> Vec<f32> {
+    let h = w.hidden;
+    let lin = |wt: &[f32], b: &[f32], x: &[f64], n_out: usize| -> Vec<f64> {
+        (0..n_out)
+            .map(|j| b[j] as f64 + x.iter().enumerate().map(|(i, &xi)| wt[j * x.len() + i] as f64 * xi).sum::<f64>())
+            .collect()
+    };
+    let zf: Vec<f64> = z.iter().map(|&v| v as f64).collect();
+    let mut out = Vec::with_capacity(state.len());
+    for x in state.chunks_exact(3) {
+        let x: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+        let p = lin(&w.l1_w, &w.l1_b, &x, h);
+        let s = lin(&w.cond_w, &w.cond_b, &zf, h);
+        let mut hv: Vec<f64> = p.iter().zip(&s).map(|(a, b)| a.max(0.0) * b.tanh()).collect();
+        for (lw, lb) in [(&w.l2_w, &w.l2_b), (&w.l3_w, &w.l3_b)] {
+            let y = lin(lw, lb, &hv, h);
+            hv = y.iter().zip(&hv).map(|(a, b)| a.max(0.0) + b).collect();
+        }
+        out.extend(lin(&w.l4_w, &w.l4_b, &hv, 3).iter().map(|v| v.tanh() as f32));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn points(n: usize, seed: u64) -> Vec<f32> {
+        let mut rng = SplitMix64(seed);
+        (0..n * 3).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect()
+    }
+
+    fn check(hidden: usize, latent: usize, n: usize, kernel: Kernel) {
+        let w = OdeFuncWeights::random(hidden, latent, 7);
+        let z: Vec<f32> = points(latent, 3).into_iter().take(latent).collect();
+        let x = points(n, 11);
+        let mut f = FusedDynamics::with_kernel(&w, &z, n, kernel).unwrap();
+        let mut out = vec![f32::NAN; n * 3];
+        f.eval(&x, &mut out);
+        // Evaluate twice: reused buffers must not leak state between evaluations.
+        f.eval(&x, &mut out);
+        let reference = reference_eval(&w, &z, &x);
+        let max_err = out.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(max_err < 2e-5, "hidden {hidden} n {n} {kernel:?}: max error {max_err}");
+    }
+
+    #[test]
+    fn fused_matches_reference_portable() {
+        for (h, n) in [(32, 1), (40, 37), (64, 250), (512, 120)] {
+            check(h, 16, n, Kernel::Portable);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fused_matches_reference_avx512() {
+        if Kernel::detect() != Kernel::Avx512 {
+            eprintln!("no AVX-512 on this CPU; skipping");
+            return;
+        }
+        for (h, n) in [(32, 1), (40, 37), (64, 250), (512, 120), (96, 113)] {
+            check(h, 16, n, Kernel::Avx512);
+        }
+    }
+
+    #[test]
+    fn bad_weights_are_named() {
+        let mut w = OdeFuncWeights::random(8, 4, 1);
+        w.l3_w.pop();
+        let err = FusedDynamics::try_new(&w, &[0.0; 4], 10).err().unwrap();
+        assert!(err.contains("l3.weight"), "{err}");
+        let w = OdeFuncWeights::random(8, 4, 1);
+        let err = FusedDynamics::try_new(&w, &[0.0; 3], 10).err().unwrap();
+        assert!(err.contains("shape code"), "{err}");
+        let mut w = OdeFuncWeights::random(8, 4, 1);
+        w.cond_b[2] = f32::NAN;
+        assert!(w.validate().unwrap_err().contains("cond.bias"));
+    }
+}
