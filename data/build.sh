@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Rebuild the training data set from nothing: `bash data/build.sh` (what `make data` runs).
+# Makes the data venv once, then runs data/build_dataset.py, which caches every download and
+# every shape under .cache/data/, so a second run takes seconds.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="$ROOT/.cache/venv-data"
+export PIP_CACHE_DIR="${PIP_CACHE_DIR:-$ROOT/.cache/pip}"
+if [[ ! -f "$VENV/.installed" || "$ROOT/data/requirements.txt" -nt "$VENV/.installed" ]]; then
+    python3 -m venv "$VENV"
+    "$VENV/bin/python" -m pip install -q -r "$ROOT/data/requirements.txt"
+    touch "$VENV/.installed"
+fi
+# One worker process, niced: the machine is shared with compilers.
+exec nice -n 10 "$VENV/bin/python" "$ROOT/data/build_dataset.py" --out "$ROOT/.cache/data" "$@"
