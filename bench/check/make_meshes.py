@@ -305,11 +305,15 @@ def tiny_cases():
     cases["tiny_vertex_shared_piercing"] = (
         np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [0.5, 0.5, -1], [0.5, 0.5, 1]], float),
         np.array([[0, 1, 2], [0, 3, 4]]))
-    # Exactly collinear sliver far from the origin (x ~ 1000): zero area exactly.
-    base = np.array([1024.0, 0.0, 0.0])
-    cases["tiny_far_collinear"] = (
-        np.array([base, base + [0.5, 0.25, 0.125], base + [0.25, 0.125, 0.0625], base + [0, 1, 0]]),
-        np.array([[0, 1, 2], [0, 1, 3]]))
+    # Exactly collinear sliver far from the origin: a, a + w, a + 2w on a 2**-10 grid (exact
+    # in float32 at |x| < 4096).  Its area is exactly zero, but Blender's calc_area (Newell's
+    # formula on absolute coordinates, float32) gives ~1.4e-4, above the Toolbox threshold.
+    grid = 2.0 ** -10
+    a = np.round(np.array([1000.3, 2000.7, 3000.1]) / grid) * grid
+    w = np.round(np.array([0.37, 0.61, 0.23]) / grid) * grid
+    far = np.array([a, a + 2 * w, a + w, a + [0.0, 1.0, 0.0]])
+    assert (far.astype(np.float32).astype(np.float64) == far).all()
+    cases["tiny_far_collinear"] = (far, np.array([[0, 1, 2], [1, 0, 3]]))
     # Distinct vertices at the same position, faces otherwise a closed tetrahedron.
     vs = np.concatenate([v, v[[1]]])
     fs = f.copy()
