@@ -54,7 +54,7 @@ def planted_expectations(name, entry):
     parts = p if "holes" in p and isinstance(p["holes"], dict) else {name.split("_", 1)[1]: p}
     exp = {"boundary_edges": 0, "non_manifold_edges": 0, "inconsistent_edges": 0,
            "duplicate_faces": 0, "degenerate_faces": 0, "shells": 1,
-           "non_manifold_vertices": 0}
+           "non_manifold_vertices": 0, "unwelded_extra_vertices": 0}
     for defect, d in parts.items():
         exp["boundary_edges"] += d.get("boundary_edges_added", 0)
         exp["non_manifold_edges"] += d.get("non_manifold_edges_added", 0)
@@ -62,6 +62,7 @@ def planted_expectations(name, entry):
         exp["duplicate_faces"] += d.get("duplicate_faces_added", 0)
         exp["degenerate_faces"] += d.get("degenerate_faces_added", 0)
         exp["shells"] += d.get("extra_shells", 0)
+        exp["unwelded_extra_vertices"] += d.get("seam_vertices", 0)
     if name.endswith("_clean"):
         exp["self_intersecting_faces"] = 0
     return exp
@@ -184,7 +185,7 @@ def compare(table, name, path, entry, blender, with_open3d_si):
     add("euler_characteristic", "trimesh", "same", o["euler_characteristic"],
         tm["euler_number"], "V - E + F")
     add("genus", "PyMeshLab", "info", o["genus"], pm["genus"], "-1 when not 2-manifold")
-    add("watertight", "trimesh", "info", o["watertight"], tm["is_watertight"],
+    add("watertight", "trimesh", "same", o["watertight"], tm["is_watertight"],
         "every edge exactly 2 faces (by index)")
     add("watertight", "Open3D", "info", o["watertight"], o3["is_watertight"],
         "also needs vertex-manifold and no self-intersection")
@@ -199,8 +200,9 @@ def compare(table, name, path, entry, blender, with_open3d_si):
     add("paper NM-faces ratio", "trimesh", "same", paper_value(paper, "face"),
         tm["nm_faces"] / e3 * 100 if e3 else 0.0, "% of E = 3F")
 
+    derived = dict(o, unwelded_extra_vertices=ours_unwelded_extra(o))
     for check, value in planted_expectations(name, entry).items():
-        add(check, "planted", "planted", o[check], value)
+        add(check, "planted", "planted", derived[check], value)
     return o
 
 
@@ -213,7 +215,9 @@ def ours_open3d_strict(o):
 
 
 def ours_unwelded_extra(o):
-    return o["unwelded_vertices"]
+    """Ours counts every vertex that shares its position (both copies); the peers count
+    the copies a merge would remove.  Positions with copies tell one from the other."""
+    return o["unwelded_vertices"] - o["unwelded_positions"]
 
 
 def paper_value(paper, word):

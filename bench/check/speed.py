@@ -29,7 +29,11 @@ MESHES = pathlib.Path("/work/main/.cache/bench/meshes")
 OUT = pathlib.Path("/work/main/.cache/bench")
 MESHFLOW = peers.REPO / "target" / "release" / "meshflow"
 OPEN3D_SELF_INTERSECTION_MAX_FACES = 21000  # all-pairs: 65 s at 80k faces, hours at 1.3M
-READ_KEYS = ("read", "load", "io", "parse")
+# timings_ms keys that are file reading, not checking (the CLI adds one if it times it).
+READ_KEYS = ("read", "read_mesh", "load", "parse", "io")
+# Our self-intersection check = building the face BVH + the exact pair tests, as the
+# Toolbox's figure includes BVHTree.FromBMesh.
+SELF_INTERSECTION_KEYS = ("bvh", "self_intersection")
 
 
 def run_ours(path):
@@ -42,14 +46,17 @@ def run_ours(path):
     report = json.loads(proc.stdout)
     rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1))
     timings = report.get("timings_ms", {})
-    read_ms = sum(v for k, v in timings.items() if any(w in k.lower() for w in READ_KEYS))
-    si_ms = next((v for k, v in timings.items() if "self" in k.lower() and "inter" in k.lower()),
-                 None)
+    read_ms = sum(v for k, v in timings.items() if k in READ_KEYS)
+    check_ms = sum(v for k, v in timings.items() if k not in READ_KEYS)
+    si_ms = sum(timings[k] for k in SELF_INTERSECTION_KEYS if k in timings) \
+        if "self_intersection" in timings else None
     return {
         "process_wall_s": wall,
         "read_s": read_ms / 1000.0,
         # The suite as the user waits for it: the process minus reading the file.
         "suite_s": wall - read_ms / 1000.0,
+        # The same from inside: the sum of the per-check timings.
+        "checks_sum_s": check_ms / 1000.0,
         "self_intersection_s": None if si_ms is None else si_ms / 1000.0,
         "max_rss_bytes": rss_kb * 1024,
         "timings_ms": timings,
@@ -114,7 +121,8 @@ def main():
                 med = {k: statistics.median(s) for k, s in samples.items()}
                 if len(f) > OPEN3D_SELF_INTERSECTION_MAX_FACES:
                     med["open3d_self_intersection"] = "skipped: all-pairs, >60 s"
-                for key in ("process_wall_s", "read_s", "suite_s", "self_intersection_s"):
+                for key in ("process_wall_s", "read_s", "suite_s", "checks_sum_s",
+                            "self_intersection_s"):
                     vals = [r[key] for r in ours_runs if r[key] is not None]
                     med[f"ours_{key}"] = statistics.median(vals) if vals else None
                 med["ours_max_rss_bytes"] = max(r["max_rss_bytes"] for r in ours_runs)
