@@ -124,6 +124,10 @@ pub(super) fn solve(
     // `_before_integrate`: f0, then `_select_initial_step` (one more evaluation).
     field.eval(state, &mut k[0]);
     stats.nfe += 1;
+    if k[0].iter().any(|v| !v.is_finite()) {
+        // torchdiffeq would go on with a NaN step size and fail on "underflow in dt".
+        return Err(OdeError::NonFiniteState { time: t0 });
+    }
     let mut dt = select_initial_step(field, state, &mut k, &mut y_stage, rtol32, atol32, count, dilution, &mut stats);
 
     let mut t = t0;

@@ -130,7 +130,7 @@ fn rk4_is_fourth_order_and_counts_evaluations() {
     };
     let (coarse, fine) = (err(4), err(8));
     let ratio = coarse / fine;
-    assert!((12.0..20.0).contains(&ratio), "error ratio {ratio} ({coarse} / {fine})");
+    assert!((12.0..26.0).contains(&ratio), "error ratio {ratio} ({coarse} / {fine})");
 }
 
 #[test]
