@@ -14,6 +14,8 @@ from .settings import BODY_SIZE_M
 from .verdict import judge
 
 REPORT_FORMAT = "meshflow-drop-test/1"
+# Custom property marking a scene as a drop-test scene, holding the tested object's name.
+SCENE_TAG = "meshflow_drop_test"
 
 
 class Body:
@@ -106,7 +108,11 @@ class DropTest:
             for mesh in meshes:
                 bpy.data.meshes.remove(mesh)
             raise
+        # A new run replaces the previous run's scene for the same object.
+        for stale in [s for s in bpy.data.scenes if s.get(SCENE_TAG) == self.source.name and s != context.scene]:
+            drop_scene.remove_drop_scene(stale)
         self.scene = drop_scene.new_drop_scene(f"Drop test: {self.source.name}", self.settings)
+        self.scene[SCENE_TAG] = self.source.name
         self._show()
         try:
             drop_scene.add_floor(self.scene, self.settings, f"{self.source.name} drop floor")
