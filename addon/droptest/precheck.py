@@ -8,6 +8,8 @@ import numpy as np
 
 
 def _native_module():
+    # The same import as the add-on's `lib.native()`; done here so this package also runs
+    # outside the add-on (the scene script and the benchmark load it on its own).
     try:
         import meshflow_native
     except ImportError as error:
@@ -38,10 +40,17 @@ def run_precheck(positions, triangles):
     except Exception as failure:  # the checker's own error names the problem; keep it
         return {"available": False, "error": f"checker failed: {failure}"}
     reasons = report.get("reasons", [])
-    return {
+    result = {
         "available": True,
         "error": None,
         "soft_body_ready": bool(report.get("soft_body_ready", False)),
         "self_intersecting_faces": _count(report.get("self_intersecting_faces")),
         "reasons": [str(r) for r in reasons],
     }
+    # A few of the checker's counts, so the drop-test report explains its verdict alone.
+    for key in ("self_intersections_checked", "watertight", "shells", "boundary_edges",
+                "non_manifold_edges", "unwelded_vertices", "degenerate_faces"):
+        if key in report:
+            value = report[key]
+            result[key] = bool(value) if isinstance(value, bool) else _count(value)
+    return result
