@@ -82,6 +82,8 @@ class DropTest:
         self.scene = None
         self.bodies = []
         self.frame = 0
+        # Frame after which every body was NaN and stepping stopped; None if it ran through.
+        self.stopped_at_frame = None
         self.timing = {"setup_s": 0.0, "solver_s": 0.0, "read_s": 0.0, "measure_s": 0.0, "report_s": 0.0}
         self._window = None
         self._previous_scene = None
@@ -167,6 +169,14 @@ class DropTest:
             self.timing["read_s"] += read - solved
             self.timing["measure_s"] += measured - read
             solved = measured
+        if all(body.measurer.rows[-1][-1] == 0.0 for body in self.bodies):
+            # NaN never recovers: the remaining frames are NaN too, without the solver's cost.
+            self.stopped_at_frame = self.frame
+            nan_positions = np.full((1, 3), np.nan, dtype=np.float32)
+            while self.frame < self.settings.frame_count:
+                self.frame += 1
+                for body in self.bodies:
+                    body.measurer.measure(nan_positions)
         return self.frame / self.settings.frame_count
 
     def run(self, progress=None):
@@ -194,6 +204,7 @@ class DropTest:
             "settings": self.settings.to_dict(),
             "body_size_m": BODY_SIZE_M,
             "frame_times_s": [f / self.settings.fps for f in range(self.settings.frame_count)],
+            "stopped_at_frame": self.stopped_at_frame,
             "tested": results[0],
             "passed": results[0]["verdict"]["passed"],
         }

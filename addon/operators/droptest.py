@@ -50,6 +50,8 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
                                description="Target vertex count of the remeshed copy")
     reference_object: StringProperty(name="Reference", default="",
                                      description="Name of a mesh (e.g. the ground truth) dropped beside it for comparison")
+    self_collision: BoolProperty(name="Self Collision", default=True,
+                                 description="Soft-body self collision (the paper's setup); off is faster")
     keep_scene: BoolProperty(name="Keep Scene", default=True,
                              description="Keep the drop-test scene (with its cached simulation) to inspect it")
 
@@ -58,6 +60,7 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
             frame_count=self.frame_count,
             drop_height=self.drop_height,
             resolution=droptest.Resolution(mode=self.resolution, vertex_budget=self.vertex_budget),
+            material=droptest.SoftBodyMaterial(use_self_collision=self.self_collision),
         )
 
     def _start(self, context):

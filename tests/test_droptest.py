@@ -1,0 +1,217 @@
+"""The paper's rubber drop test, through the installed extension's operator.
+
+Every test drives `bpy.ops.meshflow.drop_test` on real objects in a factory-startup scene
+with the built extension installed and enabled (the `addon` fixture of conftest.py), and
+reads the JSON report the operator writes. Bodies are kept small (162-vertex icospheres,
+48 frames) so each bake takes seconds.
+"""
+import json
+import struct
+
+import bpy
+import bmesh
+import numpy as np
+import pytest
+
+FRAMES = 48
+
+
+def make_object(name, build):
+    """A mesh object from a bmesh builder, linked to the scene and made active."""
+    mesh = bpy.data.meshes.new(name)
+    bm = bmesh.new()
+    build(bm)
+    bm.to_mesh(mesh)
+    bm.free()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def sphere(bm, subdivisions=3):
+    """162 vertices: Blender's subdivisions=3 is icosphere level 2."""
+    bmesh.ops.create_icosphere(bm, subdivisions=subdivisions, radius=1.0)
+
+
+def triangle_soup(bm):
+    """The same sphere with every face on its own vertices, as an STL import gives."""
+    sphere(bm)
+    bmesh.ops.split_edges(bm, edges=bm.edges[:])
+
+
+def folded_sphere(bm):
+    """The sphere with its top cap pushed down through its bottom: a self-intersecting fold."""
+    sphere(bm)
+    for vertex in bm.verts:
+        if vertex.co.z > 0.5:
+            vertex.co.z -= 1.6
+
+
+def vertex_buffer(obj):
+    buffer = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", buffer)
+    return buffer
+
+
+def drop(obj, tmp_path, **options):
+    bpy.context.view_layer.objects.active = obj
+    path = tmp_path / f"{obj.name}.json"
+    result = bpy.ops.meshflow.drop_test(report_path=str(path), frame_count=options.pop("frame_count", FRAMES), **options)
+    assert result == {"FINISHED"}
+    with open(path, encoding="utf-8") as handle:
+        return json.load(handle)
+
+
+def failed_checks(report, role="tested"):
+    return set(report[role]["verdict"]["failed"])
+
+
+def png_size(path):
+    with open(path, "rb") as handle:
+        head = handle.read(24)
+    assert head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_welded_sphere_passes(addon, tmp_path):
+    source = make_object("welded", sphere)
+    before = vertex_buffer(source)
+    matrix_before = [list(row) for row in source.matrix_world]
+    user_scene = bpy.context.scene
+
+    report = drop(source, tmp_path)
+
+    tested = report["tested"]
+    assert report["passed"], tested["verdict"]
+    assert tested["precheck"]["available"] and tested["precheck"]["soft_body_ready"]
+    assert tested["vertex_count"] == 162 and tested["resolution"]["mode"] == "ORIGINAL"
+    summary = tested["summary"]
+    assert not summary["exploded"]
+    assert 0.0 < summary["max_penetration"] <= 0.10  # it does land on the floor
+    assert summary["first_contact_frame_index"] is not None
+    assert summary["min_volume_ratio"] > 0.9 and abs(summary["final_volume_ratio"] - 1.0) < 0.05
+    assert summary["max_edge_stretch"] < 1.5
+    assert len(tested["series"]["volume_ratio"]) == FRAMES
+    # The source is untouched; the user's scene is shown again.
+    assert np.array_equal(vertex_buffer(source), before)
+    assert [list(row) for row in source.matrix_world] == matrix_before
+    assert not source.modifiers
+    assert bpy.context.scene == user_scene
+    # The drop scene is the paper's setup.
+    scene = bpy.data.scenes[report["scene"]]
+    body = scene.objects[tested["body_object"]]
+    soft = body.soft_body
+    assert (round(soft.pull, 3), round(soft.push, 3), soft.bend) == (0.9, 0.9, 10.0)
+    assert not soft.use_goal and soft.use_self_collision
+    floors = [obj for obj in scene.objects if any(m.type == "COLLISION" for m in obj.modifiers)]
+    assert len(floors) == 1
+    assert (scene.frame_start, scene.frame_end) == (1, FRAMES)
+    assert png_size(report["plot"]) == (800, 600)
+
+
+def test_triangle_soup_collapses_and_fails(addon, tmp_path):
+    soup = make_object("soup", triangle_soup)
+    welded = make_object("welded", sphere)
+
+    # Without self collision the unconnected faces fall through each other: a collapse.
+    collapsed = drop(soup, tmp_path, self_collision=False)
+    intact = drop(welded, tmp_path, self_collision=False)
+    assert not collapsed["passed"]
+    assert collapsed["tested"]["summary"]["min_squash_ratio"] < 0.5
+    assert "min_squash" in failed_checks(collapsed)
+    assert intact["tested"]["summary"]["min_squash_ratio"] > 0.8
+    assert not collapsed["tested"]["precheck"]["soft_body_ready"]
+
+    # With the paper's self collision, Blender's solver turns the coincident vertices into
+    # NaN at once; the test detects it, stops stepping and fails the run as unstable.
+    exploded = drop(soup, tmp_path)
+    assert not exploded["passed"]
+    assert exploded["tested"]["summary"]["exploded"]
+    assert "stable" in failed_checks(exploded)
+    assert exploded["stopped_at_frame"] is not None
+
+
+def test_self_intersecting_fold_is_flagged(addon, tmp_path):
+    fold = make_object("fold", folded_sphere)
+    report = drop(fold, tmp_path)
+    assert not report["passed"]
+    assert "checker" in failed_checks(report)
+    assert report["tested"]["precheck"]["self_intersecting_faces"] > 0
+    assert "self-intersecting" in " ".join(c["message"] for c in report["tested"]["verdict"]["checks"])
+
+
+def test_reference_trajectories_are_compared(addon, tmp_path):
+    same = make_object("twin", sphere)
+    squashed = make_object("squashed", sphere)
+    squashed.data.transform(np.diag([1.0, 1.0, 0.5, 1.0]))
+    tested = make_object("tested", sphere)
+
+    close = drop(tested, tmp_path, reference_object="twin")["comparison"]
+    far = drop(tested, tmp_path, reference_object="squashed")["comparison"]
+
+    assert close["frames_compared"] == FRAMES
+    assert close["rms_centroid_height"] < 0.02 and close["rms_volume_ratio"] < 0.01
+    assert far["rms_centroid_height"] > 5 * close["rms_centroid_height"]
+
+
+def test_vertex_budget_runs_on_a_remeshed_copy(addon, tmp_path):
+    source = make_object("budget", sphere)
+    before = vertex_buffer(source)
+    report = drop(source, tmp_path, frame_count=6, resolution="VERTEX_BUDGET", vertex_budget=400)
+    resolution = report["tested"]["resolution"]
+    assert resolution["mode"] == "VERTEX_BUDGET" and resolution["method"] == "voxel remesh"
+    assert abs(resolution["vertex_count"] - 400) <= 0.15 * 400
+    assert report["tested"]["vertex_count"] == resolution["vertex_count"]
+    assert np.array_equal(vertex_buffer(source), before)
+
+
+def _no_active_object():
+    bpy.context.view_layer.objects.active = None
+
+
+def _camera():
+    obj = bpy.data.objects.new("camera object", bpy.data.cameras.new("camera object"))
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+
+
+def _empty_mesh():
+    obj = bpy.data.objects.new("empty mesh", bpy.data.meshes.new("empty mesh"))
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+
+
+def _points_only():
+    mesh = bpy.data.meshes.new("points")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)], [], [])
+    obj = bpy.data.objects.new("points", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+
+
+def _nan_vertex():
+    obj = make_object("nan", sphere)
+    obj.data.vertices[0].co.x = float("nan")
+
+
+@pytest.mark.parametrize("setup, message", [
+    (_no_active_object, "no active object"),
+    (_camera, "not a mesh"),
+    (_empty_mesh, "has no vertices"),
+    (_points_only, "has no faces"),
+    (_nan_vertex, "NaN"),
+])
+def test_bad_input_is_a_clear_error(addon, tmp_path, setup, message):
+    setup()
+    scenes = len(bpy.data.scenes)
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.meshflow.drop_test(report_path=str(tmp_path / "bad.json"), frame_count=4)
+    assert len(bpy.data.scenes) == scenes
+    assert not (tmp_path / "bad.json").exists()
+
+
+def test_missing_reference_is_a_clear_error(addon, tmp_path):
+    make_object("alone", sphere)
+    with pytest.raises(RuntimeError, match="reference object 'nowhere' not found"):
+        bpy.ops.meshflow.drop_test(report_path=str(tmp_path / "r.json"), frame_count=4, reference_object="nowhere")
