@@ -1,1 +1,157 @@
-//! (in progress)
+//! Uniform surface sampling: the point clouds NMF trains and evaluates on (the paper
+//! samples meshes uniformly by area, with face normals) and the metric samples.
+use crate::mesh::{Mesh, PointCloud};
+
+/// splitmix64 (Steele, Lea, Flood 2014): tiny, fast, and good enough for sampling;
+/// seeded runs reproduce exactly on every platform.
+#[derive(Debug, Clone)]
+pub struct SplitMix64 {
+    state: u64,
+}
+
+impl SplitMix64 {
+    pub fn new(seed: u64) -> Self {
+        SplitMix64 { state: seed }
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1) with 53 random bits.
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Uniform in [0, 1) with 24 random bits.
+    pub fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 * (1.0 / (1u32 << 24) as f32)
+    }
+}
+
+/// `n` points on the surface, each face chosen with probability proportional to its
+/// area and a uniform point inside it, with the face's unit normal. Deterministic for
+/// a seed. Faces with zero or non-finite area, or indices out of range, are never
+/// chosen; a mesh with no positive area gives an empty cloud.
+pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> PointCloud {
+    let vertex_count = mesh.vertex_count();
+    let valid = |t: &[u32; 3]| t.iter().all(|&v| (v as usize) < vertex_count);
+    // Cumulative areas in f64, so that a million small faces still sum accurately.
+    let mut cumulative = Vec::with_capacity(mesh.face_count());
+    let mut total = 0f64;
+    for (f, t) in mesh.triangles.iter().enumerate() {
+        if valid(t) {
+            let area = 0.5 * mesh.face_cross(f).length() as f64;
+            if area.is_finite() && area > 0.0 {
+                total += area;
+            }
+        }
+        cumulative.push(total);
+    }
+    if !(total > 0.0) || !total.is_finite() || n == 0 {
+        return PointCloud { positions: Vec::new(), normals: Some(Vec::new()) };
+    }
+    let mut rng = SplitMix64::new(seed);
+    let mut positions = Vec::with_capacity(n);
+    let mut normals = Vec::with_capacity(n);
+    for _ in 0..n {
+        let target = rng.next_f64() * total;
+        // First face whose cumulative area exceeds the target: never a zero-area face,
+        // because such a face does not raise the running sum past any target.
+        let face = cumulative.partition_point(|&c| c <= target).min(cumulative.len() - 1);
+        let [a, b, c] = mesh.corners(face);
+        // Uniform barycentric coordinates (Osada et al. 2002).
+        let r1 = rng.next_f32().sqrt();
+        let r2 = rng.next_f32();
+        positions.push(a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2));
+        normals.push(mesh.face_cross(face).normalize_or_zero());
+    }
+    PointCloud { positions, normals: Some(normals) }
+}
+
+/// Total surface area (faces with indices out of range are skipped).
+pub fn surface_area(mesh: &Mesh) -> f64 {
+    let n = mesh.vertex_count();
+    (0..mesh.face_count())
+        .filter(|&f| mesh.triangles[f].iter().all(|&v| (v as usize) < n))
+        .map(|f| 0.5 * mesh.face_cross(f).length() as f64)
+        .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+
+/// Whether `p` lies in the plane and within the triangle `abc` (up to `eps`).
+fn inside_triangle(p: Vec3, [a, b, c]: [Vec3; 3], eps: f32) -> bool {
+    let n = (b - a).cross(c - a);
+    let area2 = n.length();
+    let w = |u: Vec3, v: Vec3| (v - u).cross(p - u).dot(n) / (area2 * area2);
+    (p - a).dot(n / area2).abs() < eps && w(a, b) > -eps && w(b, c) > -eps && w(c, a) > -eps
+}
+
+    /// Two separate triangles, the first with 9 times the area of the second.
+    fn big_and_small() -> Mesh {
+        let positions = vec![
+            Vec3::ZERO, Vec3::new(3.0, 0.0, 0.0), Vec3::new(0.0, 3.0, 0.0),
+            Vec3::new(10.0, 0.0, 0.0), Vec3::new(11.0, 0.0, 0.0), Vec3::new(10.0, 1.0, 0.0),
+        ];
+        Mesh::new(positions, vec![[0, 1, 2], [3, 4, 5]])
+    }
+
+    #[test]
+    fn samples_follow_area_and_lie_on_their_faces() {
+        let mesh = big_and_small();
+        let n = 100_000;
+        let cloud = sample_surface(&mesh, n, 42);
+        assert_eq!(cloud.len(), n);
+        let on_big = cloud.positions.iter().filter(|p| p.x < 5.0).count();
+        // Expected 90 %; the binomial standard deviation is about 0.1 %.
+        let fraction = on_big as f64 / n as f64;
+        assert!((fraction - 0.9).abs() < 0.005, "{fraction}");
+        for p in &cloud.positions {
+            let face = if p.x < 5.0 { 0 } else { 1 };
+            assert!(inside_triangle(*p, mesh.corners(face), 1e-5), "{p}");
+        }
+        assert!(cloud.normals.unwrap().iter().all(|&nrm| nrm == Vec3::Z));
+    }
+
+    #[test]
+    fn samples_are_uniform_inside_a_triangle() {
+        // The corner region x + y < 1 of the right triangle with legs 3 holds 1/9 of its area.
+        let mesh = Mesh::new(vec![Vec3::ZERO, Vec3::new(3.0, 0.0, 0.0), Vec3::new(0.0, 3.0, 0.0)], vec![[0, 1, 2]]);
+        let cloud = sample_surface(&mesh, 90_000, 1);
+        let near_corner = cloud.positions.iter().filter(|p| p.x + p.y < 1.0).count() as f64 / 90_000.0;
+        assert!((near_corner - 1.0 / 9.0).abs() < 0.005, "{near_corner}");
+    }
+
+    #[test]
+    fn deterministic_by_seed() {
+        let mesh = crate::icosphere::icosphere(2).unwrap();
+        let a = sample_surface(&mesh, 1000, 7);
+        assert_eq!(a, sample_surface(&mesh, 1000, 7));
+        assert_ne!(a.positions, sample_surface(&mesh, 1000, 8).positions);
+        // Points of a unit icosphere lie inside the sphere, close to it.
+        assert!(a.positions.iter().all(|p| p.length() <= 1.0 + 1e-6 && p.length() > 0.95));
+    }
+
+    #[test]
+    fn degenerate_and_invalid_faces_are_never_chosen() {
+        let mut mesh = big_and_small();
+        mesh.positions.push(Vec3::new(5.0, 5.0, 5.0));
+        mesh.triangles.insert(0, [6, 6, 6]);
+        mesh.triangles.push([0, 1, 99]);
+        mesh.triangles.push([6, 6, 6]);
+        let cloud = sample_surface(&mesh, 10_000, 3);
+        assert!(cloud.positions.iter().all(|p| p.z == 0.0));
+        let empty = Mesh::new(vec![Vec3::ZERO], vec![[0, 0, 0]]);
+        assert!(sample_surface(&empty, 10, 0).is_empty());
+        assert!(sample_surface(&Mesh::default(), 10, 0).is_empty());
+        assert!((surface_area(&big_and_small()) - 5.0).abs() < 1e-9);
+    }
+}

@@ -1,1 +1,119 @@
-//! (in progress)
+//! Laplacian smoothing with the uniform ("umbrella") operator: each vertex moves a
+//! fraction `lambda` of the way to the mean of its edge neighbours, `iterations` times.
+//! Topology is untouched (same vertices, same triangles); it shrinks a closed surface
+//! slightly, as plain Laplacian smoothing does. Used to post-process NMF outputs.
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::mesh::Mesh;
+
+/// Vertex neighbours (unique, from the triangles' edges) in compressed rows.
+struct Neighbours {
+    offsets: Vec<usize>,
+    indices: Vec<u32>,
+}
+
+impl Neighbours {
+    /// Triangles naming a vertex out of range are skipped.
+    fn of(mesh: &Mesh) -> Neighbours {
+        let n = mesh.vertex_count();
+        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(mesh.face_count() * 6);
+        for t in mesh.triangles.iter().filter(|t| t.iter().all(|&v| (v as usize) < n)) {
+            for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                if a != b {
+                    pairs.push((a, b));
+                    pairs.push((b, a));
+                }
+            }
+        }
+        pairs.par_sort_unstable();
+        pairs.dedup();
+        let mut offsets = vec![0usize; n + 1];
+        for &(a, _) in &pairs {
+            offsets[a as usize + 1] += 1;
+        }
+        for v in 0..n {
+            offsets[v + 1] += offsets[v];
+        }
+        Neighbours { offsets, indices: pairs.into_iter().map(|(_, b)| b).collect() }
+    }
+
+    fn of_vertex(&self, v: usize) -> &[u32] {
+        &self.indices[self.offsets[v]..self.offsets[v + 1]]
+    }
+}
+
+/// `iterations` steps of `p += lambda · (mean(neighbours) - p)`. Vertices without
+/// neighbours stay put. Normals, which smoothing invalidates, are dropped.
+pub fn laplacian(mesh: &Mesh, iterations: u32, lambda: f32) -> Mesh {
+    let neighbours = Neighbours::of(mesh);
+    let mut current = mesh.positions.clone();
+    let mut next = current.clone();
+    for _ in 0..iterations {
+        next.par_iter_mut().enumerate().for_each(|(v, out)| {
+            let ring = neighbours.of_vertex(v);
+            let p = current[v];
+            *out = if ring.is_empty() {
+                p
+            } else {
+                let mean = ring.iter().map(|&u| current[u as usize]).sum::<Vec3>() / ring.len() as f32;
+                p + lambda * (mean - p)
+            };
+        });
+        std::mem::swap(&mut current, &mut next);
+    }
+    Mesh { positions: current, triangles: mesh.triangles.clone(), normals: None }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::icosphere::icosphere;
+    use crate::sample::SplitMix64;
+
+    /// Standard deviation of the radius over the mean radius: the noise on a sphere.
+    fn roughness(mesh: &Mesh) -> f32 {
+        let r: Vec<f32> = mesh.positions.iter().map(|p| p.length()).collect();
+        let mean = r.iter().sum::<f32>() / r.len() as f32;
+        (r.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / r.len() as f32).sqrt() / mean
+    }
+
+    #[test]
+    fn smooths_a_noisy_sphere_and_keeps_topology() {
+        let sphere = icosphere(3).unwrap();
+        let mut noisy = sphere.clone();
+        let mut rng = SplitMix64::new(11);
+        for p in &mut noisy.positions {
+            *p *= 1.0 + 0.05 * (rng.next_f32() - 0.5);
+        }
+        let smooth = laplacian(&noisy, 10, 0.5);
+        assert_eq!(smooth.vertex_count(), noisy.vertex_count());
+        assert_eq!(smooth.triangles, noisy.triangles);
+        let (before, after) = (roughness(&noisy), roughness(&smooth));
+        assert!(after < 0.35 * before, "roughness {before} -> {after}");
+        // It shrinks the sphere a little, not a lot.
+        let radius = smooth.positions.iter().map(|p| p.length()).sum::<f32>() / smooth.vertex_count() as f32;
+        assert!(radius > 0.9 && radius < 1.0, "mean radius {radius}");
+    }
+
+    #[test]
+    fn zero_iterations_or_lambda_change_nothing_and_isolated_vertices_stay() {
+        let mut mesh = icosphere(1).unwrap();
+        mesh.positions.push(Vec3::splat(5.0));
+        mesh.triangles.push([0, 1, 999]);
+        assert_eq!(laplacian(&mesh, 0, 0.5).positions, mesh.positions);
+        assert_eq!(laplacian(&mesh, 3, 0.0).positions, mesh.positions);
+        let smooth = laplacian(&mesh, 3, 0.5);
+        assert_eq!(*smooth.positions.last().unwrap(), Vec3::splat(5.0));
+        assert_eq!(smooth.triangles, mesh.triangles);
+    }
+
+    #[test]
+    fn one_step_moves_to_the_neighbour_mean() {
+        // A square fan: the centre goes to the mean of the four corners.
+        let positions = vec![Vec3::new(0.2, 0.1, 1.0), Vec3::X, Vec3::Y, -Vec3::X, -Vec3::Y];
+        let mesh = Mesh::new(positions, vec![[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1]]);
+        let once = laplacian(&mesh, 1, 1.0);
+        assert!(once.positions[0].length() < 1e-7);
+    }
+}
