@@ -33,8 +33,11 @@ def write_report(report, json_path):
     plot_report(report, png_path)
     report["plot"] = png_path
     report["report"] = json_path
+    # One json.dumps call without indent runs the C encoder (json.dump and indent fall back
+    # to the pure-Python one, about 20x slower); `python -m json.tool` pretty-prints it.
+    text = json.dumps(report, allow_nan=False)
     with open(json_path, "w", encoding="utf-8") as handle:
-        json.dump(report, handle, indent=1, allow_nan=False)
+        handle.write(text)
     return json_path, png_path
 
 

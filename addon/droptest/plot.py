@@ -53,7 +53,7 @@ def encode_png(rgb):
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
     header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6)) + chunk(b"IEND", b"")
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows.tobytes(), 1)) + chunk(b"IEND", b"")
 
 
 class Canvas:
@@ -74,29 +74,36 @@ class Canvas:
             x += 6 * scale
 
     def polyline(self, xs, ys, color, width=2, dash=0):
-        """Connect the finite points in pixel coordinates; `dash` > 0 draws every other run."""
+        """Connect consecutive finite points (pixel coordinates); `dash` > 0 dashes it."""
         h, w, _ = self.pixels.shape
-        points = [(x, y) for x, y in zip(xs, ys) if np.isfinite(x) and np.isfinite(y)]
-        travelled = 0.0
-        for (xa, ya), (xb, yb) in zip(points, points[1:]):
-            length = max(abs(xb - xa), abs(yb - ya), 1.0)
-            t = np.linspace(0.0, 1.0, int(length) + 1)
-            px = np.round(xa + (xb - xa) * t).astype(int)
-            py = np.round(ya + (yb - ya) * t).astype(int)
-            if dash:
-                keep = ((travelled + t * length) // dash) % 2 == 0
-                px, py = px[keep], py[keep]
-            travelled += length
-            for dx in range(width):
-                for dy in range(width):
-                    qx, qy = px + dx - width // 2, py + dy - width // 2
-                    inside = (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
-                    self.pixels[qy[inside], qx[inside]] = color
+        xs = np.asarray(xs, dtype=np.float64)
+        ys = np.asarray(ys, dtype=np.float64)
+        finite = np.isfinite(xs) & np.isfinite(ys)
+        xs, ys = xs[finite], ys[finite]
+        if len(xs) < 2:
+            return
+        # Every segment sampled at about one point per pixel, all segments at once.
+        dx, dy = np.diff(xs), np.diff(ys)
+        lengths = np.maximum(np.maximum(np.abs(dx), np.abs(dy)), 1.0)
+        samples = np.ceil(lengths).astype(int) + 1
+        segment = np.repeat(np.arange(len(dx)), samples)
+        first = np.repeat(np.cumsum(samples) - samples, samples)
+        t = (np.arange(len(segment)) - first) / (samples[segment] - 1)
+        px = np.round(xs[segment] + dx[segment] * t).astype(int)
+        py = np.round(ys[segment] + dy[segment] * t).astype(int)
+        if dash:
+            travelled = (np.cumsum(lengths) - lengths)[segment] + t * lengths[segment]
+            keep = (travelled // dash) % 2 == 0
+            px, py = px[keep], py[keep]
+        for ox in range(width):
+            for oy in range(width):
+                qx, qy = px + ox - width // 2, py + oy - width // 2
+                inside = (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
+                self.pixels[qy[inside], qx[inside]] = color
 
 
 def _format(value):
     return f"{value:.2f}"
-
 
 
 def _panel(canvas, box, times, curves, title, guides=(), min_span=0.2):
@@ -113,6 +120,7 @@ def _panel(canvas, box, times, curves, title, guides=(), min_span=0.2):
     t_end = times[-1] if len(times) and times[-1] > 0 else 1.0
 
     def to_px(t, v):
+        t, v = np.asarray(t, dtype=np.float64), np.asarray(v, dtype=np.float64)
         return x0 + (x1 - x0) * (t / t_end), y1 - (y1 - y0) * ((v - low) / (high - low))
 
     canvas.rect(x0, y0, x1, y1, (250, 250, 250))
@@ -120,8 +128,8 @@ def _panel(canvas, box, times, curves, title, guides=(), min_span=0.2):
         _, gy = to_px(0.0, value)
         canvas.polyline([x0, x1], [gy, gy], color, width=1, dash=6)
     for values, color, dash in curves:
-        pts = [to_px(t, v if v is not None else float("nan")) for t, v in zip(times, values)]
-        canvas.polyline([p[0] for p in pts], [p[1] for p in pts], color, width=2, dash=dash)
+        px, py = to_px(times, [float("nan") if v is None else v for v in values])
+        canvas.polyline(px, py, color, width=2, dash=dash)
     for edge in ((x0, y0, x1, y0 + 1), (x0, y1 - 1, x1, y1), (x0, y0, x0 + 1, y1), (x1 - 1, y0, x1, y1)):
         canvas.rect(*edge, BLACK)
     canvas.text(x0, y0 - 20, title)

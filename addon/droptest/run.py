@@ -115,8 +115,8 @@ class DropTest:
             drop_scene.remove_drop_scene(stale)
         self.scene = drop_scene.new_drop_scene(f"Drop test: {self.source.name}", self.settings)
         self.scene[SCENE_TAG] = self.source.name
-        self._show()
         try:
+            self._show()
             drop_scene.add_floor(self.scene, self.settings, f"{self.source.name} drop floor")
             drop_scene.add_camera_and_light(self.scene, f"{self.source.name} drop")
             # Side by side, 1.5 sizes apart, so both bodies fall on one floor in one view.
@@ -140,7 +140,8 @@ class DropTest:
             raise RuntimeError("the drop test needs a Blender window to evaluate its scene in")
         self._window = window
         self._previous_scene = window.scene
-        # Blender simulates only a scene that a window shows (see scene.shown_scene).
+        # Blender evaluates, and so simulates, only a scene that a window shows: stepping
+        # the frames of a scene no window shows leaves the soft body at rest.
         window.scene = self.scene
 
     def restore(self):

@@ -3,8 +3,6 @@
 The test runs in a scene of its own so the artist's scene, its frame range and the source
 object stay untouched; the scene is kept afterwards so the cached drop can be scrubbed.
 """
-from contextlib import contextmanager
-
 import bpy
 import numpy as np
 from mathutils import Matrix, Vector
@@ -71,24 +69,6 @@ def place_body(mesh, drop_height):
     mesh.transform(lift @ Matrix.Scale(scale, 4) @ to_origin)
     mesh.update()
     return scale
-
-
-@contextmanager
-def shown_scene(context, scene):
-    """Show `scene` in the window while the block runs.
-
-    Blender evaluates, and so simulates, only scenes that a window shows: stepping the
-    frames of a scene no window shows leaves the soft body at rest.
-    """
-    window = context.window or (context.window_manager.windows[0] if context.window_manager.windows else None)
-    if window is None:
-        raise RuntimeError("the drop test needs a Blender window to evaluate its scene in")
-    previous = window.scene
-    window.scene = scene
-    try:
-        yield window
-    finally:
-        window.scene = previous
 
 
 def _surface_area(mesh):
