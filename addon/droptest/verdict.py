@@ -29,10 +29,8 @@ def precheck_entry(precheck):
     if ok:
         message = "soft-body ready, no self-intersections"
     else:
-        parts = []
-        if faces:
-            parts.append(f"{faces} self-intersecting faces")
-        parts.extend(r for r in reasons if r not in parts)
+        # The checker's reasons already name self-intersections when there are any.
+        parts = list(reasons) or ([f"{faces} self-intersecting faces"] if faces else [])
         message = "not soft-body ready: " + "; ".join(parts) if parts else "not soft-body ready"
     return _check("checker", ok, faces, 0, message)
 
