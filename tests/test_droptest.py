@@ -195,12 +195,17 @@ def _nan_vertex():
     obj.data.vertices[0].co.x = float("nan")
 
 
+def _too_many_vertices():
+    make_object("dense", lambda bm: bmesh.ops.create_grid(bm, x_segments=250, y_segments=250, size=1.0))
+
+
 @pytest.mark.parametrize("setup, message", [
     (_no_active_object, "no active object"),
     (_camera, "not a mesh"),
     (_empty_mesh, "has no vertices"),
     (_points_only, "has no faces"),
     (_nan_vertex, "NaN"),
+    (_too_many_vertices, "63,001 vertices .* vertex budget"),
 ])
 def test_bad_input_is_a_clear_error(addon, tmp_path, setup, message):
     setup()

@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 
 from . import measure, precheck, scene as drop_scene
-from .settings import BODY_SIZE_M
+from .settings import BODY_SIZE_M, SOLVER_SECONDS_PER_VERTEX_FRAME
 from .verdict import judge
 
 REPORT_FORMAT = "meshflow-drop-test/1"
@@ -106,6 +106,9 @@ class DropTest:
         try:
             for role, source in sources:
                 meshes.append(drop_scene.world_mesh_copy(context, source, f"{source.name} drop"))
+            if self.settings.resolution.mode == "ORIGINAL":
+                for (_, source), mesh in zip(sources, meshes):
+                    self._refuse_too_large(source, len(mesh.vertices))
         except ValueError:
             for mesh in meshes:
                 bpy.data.meshes.remove(mesh)
@@ -133,6 +136,13 @@ class DropTest:
             self.discard()
             raise
         self.timing["setup_s"] += time.perf_counter() - start
+
+    def _refuse_too_large(self, source, vertex_count):
+        limit = self.settings.max_body_vertices
+        if vertex_count > limit:
+            minutes = vertex_count * self.settings.frame_count * SOLVER_SECONDS_PER_VERTEX_FRAME / 60.0
+            raise ValueError(f"'{source.name}' has {vertex_count:,} vertices (limit {limit:,}): its soft body would take "
+                             f"about {minutes:.0f} minutes; drop it at a vertex budget instead")
 
     def _show(self):
         window = self.context.window or (self.context.window_manager.windows[0] if self.context.window_manager.windows else None)
@@ -222,6 +232,9 @@ class DropTest:
         """Remove the drop-test scene (after a cancel or a failure)."""
         self.restore()
         if self.scene is not None:
-            drop_scene.remove_drop_scene(self.scene)
+            try:
+                drop_scene.remove_drop_scene(self.scene)
+            except ReferenceError:  # already deleted by the artist
+                pass
             self.scene = None
         self.bodies = []

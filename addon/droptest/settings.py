@@ -104,6 +104,10 @@ class Resolution:
     vertex_budget: int = 2000
 
 
+# Measured cost of Blender's soft body, for the time estimate in the too-large message.
+SOLVER_SECONDS_PER_VERTEX_FRAME = 0.18e-3
+
+
 @dataclass(frozen=True)
 class DropTestSettings:
     # 72 frames at 24 fps = 3 s: a 1-size drop lands at frame ~20 and has time to settle.
@@ -112,6 +116,10 @@ class DropTestSettings:
     # Height of the body's lowest point above the floor, in body sizes (the paper's videos
     # drop objects from roughly their own height).
     drop_height: float = 1.0
+    # Blender's soft body costs about 0.18 ms per vertex per frame (bpy 5.0.1, one core):
+    # above this many vertices a drop takes many minutes, so the test asks for a vertex
+    # budget instead of freezing Blender.
+    max_body_vertices: int = 50_000
     material: SoftBodyMaterial = field(default_factory=SoftBodyMaterial)
     floor: FloorMaterial = field(default_factory=FloorMaterial)
     thresholds: Thresholds = field(default_factory=Thresholds)
@@ -127,8 +135,8 @@ class DropTestSettings:
             raise ValueError(f"drop height must be positive, got {self.drop_height}")
         if self.resolution.mode not in ("ORIGINAL", "VERTEX_BUDGET"):
             raise ValueError(f"resolution mode must be ORIGINAL or VERTEX_BUDGET, got {self.resolution.mode!r}")
-        if self.resolution.mode == "VERTEX_BUDGET" and self.resolution.vertex_budget < 50:
-            raise ValueError(f"vertex budget must be at least 50, got {self.resolution.vertex_budget}")
+        if self.resolution.mode == "VERTEX_BUDGET" and not 50 <= self.resolution.vertex_budget <= self.max_body_vertices:
+            raise ValueError(f"vertex budget must be between 50 and {self.max_body_vertices}, got {self.resolution.vertex_budget}")
 
     def to_dict(self):
         return asdict(self)

@@ -46,7 +46,8 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         items=[("ORIGINAL", "Original", "Drop the mesh as it is (stiffness depends on its edge lengths)"),
                ("VERTEX_BUDGET", "Vertex Budget", "Drop a voxel remesh at a fixed vertex count, so meshes compare at equal stiffness")],
         default="ORIGINAL")
-    vertex_budget: IntProperty(name="Vertex Budget", default=droptest.Resolution.vertex_budget, min=50, max=200000,
+    vertex_budget: IntProperty(name="Vertex Budget", default=droptest.Resolution.vertex_budget, min=50,
+                               max=droptest.DropTestSettings.max_body_vertices,
                                description="Target vertex count of the remeshed copy")
     reference_object: StringProperty(name="Reference", default="",
                                      description="Name of a mesh (e.g. the ground truth) dropped beside it for comparison")
@@ -151,7 +152,7 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         try:
             while not test.done and time.perf_counter() < deadline:
                 test.step()
-        except RuntimeError as error:
+        except (RuntimeError, ReferenceError) as error:  # e.g. the scene was deleted meanwhile
             self._stop(context)
             test.discard()
             self.report({"ERROR"}, f"drop test failed: {error}")
@@ -191,6 +192,8 @@ def draw_panel(layout, context):
     box.label(text="Drop Test (rubber soft body)", icon="PHYSICS")
     row = box.row(align=True)
     row.operator(MESHFLOW_OT_drop_test.bl_idname, text="Drop Test", icon="PLAY")
+    budget = row.operator(MESHFLOW_OT_drop_test.bl_idname, text="At Vertex Budget")
+    budget.resolution = "VERTEX_BUDGET"
     obj = context.active_object
     result = RESULTS.get(obj.name) if obj is not None else None
     if result is None:
