@@ -182,6 +182,8 @@ impl ResidualLinear {
 struct Scratch {
     ping: Vec<f32>,
     pong: Vec<f32>,
+    /// One k-major 14-row tile for the AVX-512 micro-kernel.
+    tile: Vec<f32>,
 }
 
 /// The official dynamics for one shape code, evaluated on `n_points` points (state N×3).
@@ -239,7 +241,11 @@ impl FusedDynamics {
         let l4_rows = std::array::from_fn(|c| pad(&weights.l4_w[c * hidden..(c + 1) * hidden]));
         let blocks = n_points.div_ceil(BLOCK_ROWS).max(1);
         let workers = (0..rayon::current_num_threads().clamp(1, blocks))
-            .map(|_| Scratch { ping: vec![0.0; BLOCK_ROWS * padded], pong: vec![0.0; BLOCK_ROWS * padded] })
+            .map(|_| Scratch {
+                ping: vec![0.0; BLOCK_ROWS * padded],
+                pong: vec![0.0; BLOCK_ROWS * padded],
+                tile: vec![0.0; TILE_ROWS * hidden],
+            })
             .collect();
         Ok(FusedDynamics {
             n_points,
@@ -274,18 +280,20 @@ impl FusedDynamics {
     fn block(&self, scratch: &mut Scratch, state: &[f32], out: &mut [f32]) {
         let rows = out.len() / 3;
         let hp = self.padded;
-        let ping = &mut scratch.ping[..rows * hp];
-        let pong = &mut scratch.pong[..rows * hp];
         match self.kernel {
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 => unsafe {
                 // SAFETY: Kernel::Avx512 is only chosen when avx512f and fma are detected.
-                avx512::first_layer(self, state, ping);
-                avx512::residual(ping, pong, rows, hp, self.hidden, &self.l2);
-                avx512::residual(pong, ping, rows, hp, self.hidden, &self.l3);
-                avx512::last_layer(self, ping, out);
+                // The residual layers run on whole 14-row tiles of the full scratch buffers.
+                let (ping, pong) = (&mut scratch.ping[..], &mut scratch.pong[..]);
+                avx512::first_layer(self, state, &mut ping[..rows * hp]);
+                avx512::residual(ping, pong, &mut scratch.tile, rows, hp, self.hidden, &self.l2);
+                avx512::residual(pong, ping, &mut scratch.tile, rows, hp, self.hidden, &self.l3);
+                avx512::last_layer(self, &ping[..rows * hp], out);
             },
             Kernel::Portable => {
+                let ping = &mut scratch.ping[..rows * hp];
+                let pong = &mut scratch.pong[..rows * hp];
                 first_layer(self, state, ping);
                 portable_residual(ping, pong, rows, hp, self.hidden, &self.l2);
                 portable_residual(pong, ping, rows, hp, self.hidden, &self.l3);
@@ -309,11 +317,12 @@ impl Kernel {
 #[inline(always)]
 fn first_layer(net: &FusedDynamics, state: &[f32], h: &mut [f32]) {
     let hp = net.padded;
+    let [c0, c1, c2] = &net.l1_cols;
     for (x, row) in state.chunks_exact(3).zip(h.chunks_exact_mut(hp)) {
-        let [c0, c1, c2] = &net.l1_cols;
-        for j in 0..hp {
-            let pre = x[0] * c0[j] + x[1] * c1[j] + x[2] * c2[j] + net.l1_b[j];
-            row[j] = pre.max(0.0) * net.shape_scale[j];
+        let (x0, x1, x2) = (x[0], x[1], x[2]);
+        let weights = c0.iter().zip(c1).zip(c2).zip(&net.l1_b).zip(&net.shape_scale);
+        for (h, ((((&w0, &w1), &w2), &b), &s)) in row.iter_mut().zip(weights) {
+            *h = (x0 * w0 + x1 * w1 + x2 * w2 + b).max(0.0) * s;
         }
     }
 }
@@ -363,8 +372,8 @@ fn portable_residual(input: &[f32], output: &mut [f32], rows: usize, hp: usize, 
         );
     }
     for (out_row, in_row) in output.chunks_exact_mut(hp).zip(input.chunks_exact(hp)) {
-        for j in 0..hp {
-            out_row[j] = (out_row[j] + layer.bias[j]).max(0.0) + in_row[j];
+        for ((o, &i), &b) in out_row.iter_mut().zip(in_row).zip(&layer.bias) {
+            *o = (*o + b).max(0.0) + i;
         }
     }
 }
@@ -386,93 +395,83 @@ mod avx512 {
     }
 
     /// `output = ReLU(input · Wᵀ + b) + input` over `rows` rows of width `hp`.
+    ///
+    /// Always computes whole 14-row tiles: rows past `rows` are spare capacity of the
+    /// scratch buffers (`BLOCK_ROWS` is a multiple of 14), whatever they hold only flows into
+    /// themselves since rows are independent, and they are never read back.
     #[target_feature(enable = "avx512f,fma")]
     pub(super) unsafe fn residual(
         input: &[f32],
         output: &mut [f32],
+        tile_buf: &mut [f32],
         rows: usize,
         hp: usize,
         hidden: usize,
         layer: &ResidualLinear,
     ) {
-        debug_assert!(input.len() >= rows * hp && output.len() >= rows * hp);
-        let a = input.as_ptr();
-        let o = output.as_mut_ptr();
+        let tiles = rows.div_ceil(TILE_ROWS);
+        assert!(input.len() >= tiles * TILE_ROWS * hp && output.len() >= tiles * TILE_ROWS * hp);
+        assert!(tile_buf.len() >= TILE_ROWS * hidden && layer.packed.len() >= hidden * hp);
         let panels = hp / PANEL;
-        let mut r = 0;
-        while r < rows {
-            let tile_rows = (rows - r).min(TILE_ROWS);
-            for p in 0..panels {
-                let args = TileArgs {
-                    a: a.add(r * hp),
-                    lda: hp,
-                    k: hidden,
-                    b: layer.packed.as_ptr().add(p * hidden * PANEL),
-                    bias: layer.bias.as_ptr().add(p * PANEL),
-                    col: p * PANEL,
-                    out: o.add(r * hp),
-                };
-                match tile_rows {
-                    14 => tile::<14>(&args),
-                    13 => tile::<13>(&args),
-                    12 => tile::<12>(&args),
-                    11 => tile::<11>(&args),
-                    10 => tile::<10>(&args),
-                    9 => tile::<9>(&args),
-                    8 => tile::<8>(&args),
-                    7 => tile::<7>(&args),
-                    6 => tile::<6>(&args),
-                    5 => tile::<5>(&args),
-                    4 => tile::<4>(&args),
-                    3 => tile::<3>(&args),
-                    2 => tile::<2>(&args),
-                    _ => tile::<1>(&args),
+        for t in 0..tiles {
+            let a = input.as_ptr().add(t * TILE_ROWS * hp);
+            // k-major copy of the tile, so the micro-kernel broadcasts from one stream.
+            for r in 0..TILE_ROWS {
+                let row = std::slice::from_raw_parts(a.add(r * hp), hidden);
+                for (kk, &v) in row.iter().enumerate() {
+                    *tile_buf.get_unchecked_mut(kk * TILE_ROWS + r) = v;
                 }
             }
-            r += tile_rows;
-        }
-    }
-
-    struct TileArgs {
-        /// First row of the tile in the input (row-major, stride `lda`).
-        a: *const f32,
-        lda: usize,
-        k: usize,
-        /// Packed panel `[k][32]`.
-        b: *const f32,
-        bias: *const f32,
-        /// First output column of the panel.
-        col: usize,
-        /// First row of the tile in the output (stride `lda`).
-        out: *mut f32,
-    }
-
-    /// An M×32 tile: 2M accumulators in registers over the full k, then the fused epilogue
-    /// `ReLU(acc + bias) + residual`.
-    #[target_feature(enable = "avx512f,fma")]
-    unsafe fn tile<const M: usize>(t: &TileArgs) {
-        let mut acc0 = [_mm512_setzero_ps(); M];
-        let mut acc1 = [_mm512_setzero_ps(); M];
-        for kk in 0..t.k {
-            let b0 = _mm512_loadu_ps(t.b.add(kk * PANEL));
-            let b1 = _mm512_loadu_ps(t.b.add(kk * PANEL + 16));
-            for r in 0..M {
-                let av = _mm512_set1_ps(*t.a.add(r * t.lda + kk));
-                acc0[r] = _mm512_fmadd_ps(av, b0, acc0[r]);
-                acc1[r] = _mm512_fmadd_ps(av, b1, acc1[r]);
+            let o = output.as_mut_ptr().add(t * TILE_ROWS * hp);
+            for p in 0..panels {
+                tile(
+                    tile_buf.as_ptr(),
+                    hidden,
+                    layer.packed.as_ptr().add(p * hidden * PANEL),
+                    layer.bias.as_ptr().add(p * PANEL),
+                    a.add(p * PANEL),
+                    o.add(p * PANEL),
+                    hp,
+                );
             }
         }
-        let bias0 = _mm512_loadu_ps(t.bias);
-        let bias1 = _mm512_loadu_ps(t.bias.add(16));
-        let zero = _mm512_setzero_ps();
-        for r in 0..M {
-            let res = t.a.add(r * t.lda + t.col);
-            let dst = t.out.add(r * t.lda + t.col);
-            let v0 = _mm512_add_ps(_mm512_max_ps(_mm512_add_ps(acc0[r], bias0), zero), _mm512_loadu_ps(res));
-            let v1 = _mm512_add_ps(_mm512_max_ps(_mm512_add_ps(acc1[r], bias1), zero), _mm512_loadu_ps(res.add(16)));
-            _mm512_storeu_ps(dst, v0);
-            _mm512_storeu_ps(dst.add(16), v1);
+    }
+
+    /// A 14×32 tile: 28 accumulators in registers over the full k, then the fused epilogue
+    /// `ReLU(acc + bias) + residual`. `ap` is the k-major tile `[k][14]`, `bp` the packed panel
+    /// `[k][32]`; `res` and `out` point at the tile's first row and panel column (stride `ld`).
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn tile(mut ap: *const f32, k: usize, mut bp: *const f32, bias: *const f32, res: *const f32, out: *mut f32, ld: usize) {
+        let mut lo = [_mm512_setzero_ps(); TILE_ROWS];
+        let mut hi = [_mm512_setzero_ps(); TILE_ROWS];
+        macro_rules! rows {
+            ($b0:ident, $b1:ident; $($r:literal)*) => {$(
+                let av = _mm512_set1_ps(*ap.add($r));
+                lo[$r] = _mm512_fmadd_ps(av, $b0, lo[$r]);
+                hi[$r] = _mm512_fmadd_ps(av, $b1, hi[$r]);
+            )*};
         }
+        for _ in 0..k {
+            let b0 = _mm512_loadu_ps(bp);
+            let b1 = _mm512_loadu_ps(bp.add(16));
+            rows!(b0, b1; 0 1 2 3 4 5 6 7 8 9 10 11 12 13);
+            ap = ap.add(TILE_ROWS);
+            bp = bp.add(PANEL);
+        }
+        let bias0 = _mm512_loadu_ps(bias);
+        let bias1 = _mm512_loadu_ps(bias.add(16));
+        let zero = _mm512_setzero_ps();
+        macro_rules! store {
+            ($($r:literal)*) => {$(
+                let rp = res.add($r * ld);
+                let dp = out.add($r * ld);
+                let v0 = _mm512_add_ps(_mm512_max_ps(_mm512_add_ps(lo[$r], bias0), zero), _mm512_loadu_ps(rp));
+                let v1 = _mm512_add_ps(_mm512_max_ps(_mm512_add_ps(hi[$r], bias1), zero), _mm512_loadu_ps(rp.add(16)));
+                _mm512_storeu_ps(dp, v0);
+                _mm512_storeu_ps(dp.add(16), v1);
+            )*};
+        }
+        store!(0 1 2 3 4 5 6 7 8 9 10 11 12 13);
     }
 }
 

@@ -1,0 +1,99 @@
+//! Times the fused NMF dynamics kernel: one evaluation (median of repeated runs) and a dopri5
+//! solve over [0, 0.2] with the official diluted norm, at the paper's size by default.
+//!
+//! `cargo run --release -p meshflow-nmf --example bench_dynamics -- [--hidden 512] [--latent 1000]
+//!  [--points 2520] [--evals 40] [--solves 7] [--tol 1e-5] [--json]`
+
+use std::time::Instant;
+
+use meshflow_nmf::dynamics_kernel::{FusedDynamics, OdeFuncWeights};
+use meshflow_nmf::ode::{solve, ErrorNorm, Method, VectorField};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+fn main() {
+    let mut hidden = 512usize;
+    let mut latent = 1000usize;
+    let mut points = 2520usize;
+    let mut evals = 40usize;
+    let mut solves = 7usize;
+    let mut tol = 1e-5f64;
+    let mut json = false;
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut i = 0;
+    while i < args.len() {
+        let value = || args.get(i + 1).unwrap_or_else(|| panic!("{} needs a value", args[i])).clone();
+        match args[i].as_str() {
+            "--hidden" => hidden = value().parse().expect("--hidden"),
+            "--latent" => latent = value().parse().expect("--latent"),
+            "--points" => points = value().parse().expect("--points"),
+            "--evals" => evals = value().parse().expect("--evals"),
+            "--solves" => solves = value().parse().expect("--solves"),
+            "--tol" => tol = value().parse().expect("--tol"),
+            "--json" => {
+                json = true;
+                i += 1;
+                continue;
+            }
+            other => panic!("unknown argument {other}"),
+        }
+        i += 2;
+    }
+
+    let weights = OdeFuncWeights::random(hidden, latent, 0);
+    let z: Vec<f32> = (0..latent).map(|j| ((j * 7919 % 1000) as f32 / 500.0 - 1.0) * 0.5).collect();
+    let mut field = FusedDynamics::new(&weights, &z, points);
+    // Points on a unit sphere (golden spiral), as a template would be.
+    let x: Vec<f32> = (0..points)
+        .flat_map(|k| {
+            let y = 1.0 - 2.0 * (k as f64 + 0.5) / points as f64;
+            let r = (1.0 - y * y).sqrt();
+            let phi = k as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+            [(r * phi.cos()) as f32, y as f32, (r * phi.sin()) as f32]
+        })
+        .collect();
+    let mut out = vec![0.0f32; points * 3];
+    for _ in 0..3 {
+        field.eval(&x, &mut out);
+    }
+    let eval_ms = median(
+        (0..evals)
+            .map(|_| {
+                let t = Instant::now();
+                field.eval(&x, &mut out);
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    );
+    let gflops = weights.flops_per_eval(points) / (eval_ms * 1e-3) / 1e9;
+
+    let method = Method::Dopri5 { rtol: tol, atol: tol, norm: ErrorNorm::official_diluted(&z) };
+    let mut nfe = 0;
+    let solve_ms = median(
+        (0..solves)
+            .map(|_| {
+                let mut y = x.clone();
+                let t = Instant::now();
+                let stats = solve(&mut field, &mut y, 0.0, 0.2f32 as f64, &method).expect("solve");
+                nfe = stats.nfe;
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    );
+    let threads = rayon::current_num_threads();
+    let kernel = field.kernel_name();
+    let dim = field.dim();
+    if json {
+        println!(
+            "{{\"hidden\":{hidden},\"latent\":{latent},\"points\":{points},\"threads\":{threads},\"kernel\":\"{kernel}\",\"eval_ms\":{eval_ms:.3},\"gflops\":{gflops:.1},\"solve_ms\":{solve_ms:.2},\"solve_nfe\":{nfe},\"dim\":{dim}}}"
+        );
+    } else {
+        println!("kernel {kernel}, {threads} threads, hidden {hidden}, N {points}");
+        println!("one evaluation: {eval_ms:.3} ms median of {evals} ({gflops:.1} GFLOP/s)");
+        println!("dopri5 solve [0, 0.2], tol {tol:e}, official norm: {solve_ms:.2} ms median of {solves}, nfe {nfe}");
+    }
+}
