@@ -11,5 +11,6 @@ if [[ ! -f "$VENV/.installed" || "$ROOT/data/requirements.txt" -nt "$VENV/.insta
     "$VENV/bin/python" -m pip install -q -r "$ROOT/data/requirements.txt"
     touch "$VENV/.installed"
 fi
-# One worker process, niced: the machine is shared with compilers.
+# One worker process, one BLAS thread, niced: the machine is shared with compilers.
+export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 exec nice -n 10 "$VENV/bin/python" "$ROOT/data/build_dataset.py" --out "$ROOT/.cache/data" "$@"

@@ -31,11 +31,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import procedural  # noqa: E402
 import sources  # noqa: E402
-from geometry import GeometryError, normalise, sample_surface, topology  # noqa: E402
+from geometry import (GeometryError, TriangleSoup, convex_parts_keep_outer, normalise,  # noqa: E402
+                      sample_surface, topology)
 
 # Bump when anything that changes a shape's points or record changes; cached shapes with another
 # version are rebuilt.
-BUILD_VERSION = 3
+BUILD_VERSION = 4
 POINTS_PER_SHAPE = 10_000
 SPLIT_FRACTIONS = {"test": 0.10, "val": 0.10}  # the rest is train
 SPLIT_SALT = "meshflow-split-v1"
@@ -57,6 +58,22 @@ def geometry_fingerprint(vertices: np.ndarray, triangle_count: int) -> str:
     return hashlib.sha1(rounded.astype(np.float32).tobytes() + str(triangle_count).encode()).hexdigest()[:16]
 
 
+def normalise_and_sample(loaded: sources.LoadedShape, rng: np.random.Generator, count: int = POINTS_PER_SHAPE):
+    """Normalise the shape to the unit sphere and sample `count` surface points with normals.
+
+    Convex parts, when given, are normalised with the same centre and scale as the whole, so
+    that the buried-sample test runs in the frame the samples are drawn in.
+    """
+    soup, centre, scale = normalise(loaded.soup)
+    keep = None
+    if loaded.convex_parts:
+        parts = [TriangleSoup((p.vertices - centre) / scale, p.triangles) for p in loaded.convex_parts]
+        offsets = np.cumsum([0] + [len(p.triangles) for p in parts[:-1]]).tolist()
+        keep = convex_parts_keep_outer(parts, offsets)
+    points, normals = sample_surface(soup, count, rng, keep=keep, oversample=3)
+    return soup, centre, scale, points, normals
+
+
 def process_shape(shape: sources.ShapeSource, out: str) -> dict:
     """Load, normalise, check and sample one shape; returns its record (cached on disk)."""
     record_path = os.path.join(out, "shapes", shape.shape_id + ".json")
@@ -75,7 +92,7 @@ def process_shape(shape: sources.ShapeSource, out: str) -> dict:
     }
     try:
         loaded = shape.load()
-        soup, centre, scale = normalise(loaded.soup)
+        soup, centre, scale, points, normals = normalise_and_sample(loaded, shape_seed(shape.shape_id))
         used = soup.vertices[np.unique(soup.triangles)]
         extent = np.ptp(used, axis=0)
         topo = topology(soup)
@@ -92,8 +109,6 @@ def process_shape(shape: sources.ShapeSource, out: str) -> dict:
         if extent.min() < FLAT_LIMIT:
             record["skipped"] = f"flat: thinnest side {extent.min():.4f} of the unit radius"
         else:
-            points, normals = sample_surface(soup, POINTS_PER_SHAPE, shape_seed(shape.shape_id),
-                                             keep=loaded.keep, oversample=3)
             os.makedirs(os.path.dirname(point_path), exist_ok=True)
             np.save(point_path + ".tmp.npy", np.concatenate([points, normals], axis=1).astype(np.float16))
             os.replace(point_path + ".tmp.npy", point_path)
@@ -126,9 +141,10 @@ def procedural_shapes(per_kind: int) -> list[sources.ShapeSource]:
 def assign_splits(records: list[dict]) -> None:
     """Split whole groups, stratified by category, deterministically (hash order, fixed salt).
 
-    Per category, test and val each get round(10% of its shapes) (half rounds up), taken from
-    groups in hash order; everything else is train. Categories with fewer than 5 shapes are all
-    train. A group never straddles splits, so variants of one object cannot leak into test.
+    Per category, test and val each get up to round(10% of its shapes) (half rounds up), filled
+    with whole groups in hash order that still fit; everything else is train. Categories with
+    fewer than 5 shapes are all train, and so is a group larger than a split's share. A group
+    never straddles splits, so variants of one object cannot leak into test.
     """
     by_category = defaultdict(lambda: defaultdict(list))
     for record in records:
@@ -139,8 +155,9 @@ def assign_splits(records: list[dict]) -> None:
         filled = Counter()
         order = sorted(groups, key=lambda g: hashlib.sha256(f"{SPLIT_SALT}/{g}".encode()).hexdigest())
         for group in order:
-            split = next((s for s in ("test", "val") if filled[s] < targets[s]), "train")
-            filled[split] += len(groups[group])
+            size = len(groups[group])
+            split = next((s for s in ("test", "val") if filled[s] + size <= targets[s]), "train")
+            filled[split] += size
             for record in groups[group]:
                 record["split"] = split
 

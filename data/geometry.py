@@ -214,16 +214,18 @@ def convex_parts_keep_outer(parts: list[TriangleSoup], offsets: list[int], toler
         good = areas > 1e-12
         n = normals[good]
         d = np.einsum("ij,ij->i", n, part.vertices[part.triangles[good, 0]])
-        planes.append((n, d))
+        planes.append((n, d, part.vertices.min(axis=0), part.vertices.max(axis=0)))
     bounds = np.asarray(offsets + [np.iinfo(np.int64).max])
 
     def keep(points, faces):
         owner = np.searchsorted(bounds, faces, side="right") - 1
         buried = np.zeros(len(points), dtype=bool)
-        for j, (n, d) in enumerate(planes):
-            signed = points @ n.T - d  # (P, planes)
-            inside = np.all(signed < -tolerance, axis=1) & (owner != j)
-            buried |= inside
+        for j, (n, d, low, high) in enumerate(planes):
+            # Only points in the part's bounding box can be inside it; testing those alone
+            # gives the same answer several times faster.
+            candidates = np.flatnonzero(np.all((points > low) & (points < high), axis=1) & (owner != j) & ~buried)
+            signed = points[candidates] @ n.T - d  # (candidates, planes)
+            buried[candidates[np.all(signed < -tolerance, axis=1)]] = True
         return ~buried
 
     return keep

@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from geometry import Z_UP_TO_Y_UP, GeometryError, TriangleSoup, convex_parts_keep_outer, parse_obj
+from geometry import Z_UP_TO_Y_UP, GeometryError, TriangleSoup, parse_obj
 
 PYBULLET_VERSION = "3.2.7"
 DEBIAN_PACKAGES = {
@@ -48,7 +48,9 @@ class ShapeSource:
 @dataclass
 class LoadedShape:
     soup: TriangleSoup  # Y-up, original units
-    keep: Callable | None = None  # sample rejection predicate (see geometry.sample_surface)
+    # Closed convex parts making up `soup` (its faces in this order) whose union is the shape:
+    # then only the union's boundary is sampled (see geometry.convex_parts_keep_outer).
+    convex_parts: list[TriangleSoup] | None = None
     topology_note: str = ""
     extra: dict = field(default_factory=dict)  # per-shape facts known only after loading
     genus_known: bool = True  # False when the sampled surface is not the mesh itself
@@ -326,14 +328,13 @@ def pybullet_shapes(archive_path: str) -> list[ShapeSource]:
             # Each `o convex_k` is one closed convex part; the parts overlap. Sample only the
             # boundary of their union: drop samples lying inside any other part.
             part_texts = _split_obj_objects(text)
-            parts, offsets, faces_so_far, vertices_so_far = [], [], 0, 0
+            parts, faces_so_far, vertices_so_far = [], 0, 0
             for part_text in part_texts:
                 if "\nf " not in "\n" + part_text:
                     continue
                 vcount = sum(1 for l in part_text.splitlines() if l.startswith("v "))
                 shifted = _shift_faces(part_text, vertices_so_far)
                 part = parse_obj(shifted)
-                offsets.append(faces_so_far)
                 parts.append(part.transformed(Z_UP_TO_Y_UP))
                 faces_so_far += len(part.triangles)
                 vertices_so_far += vcount
@@ -341,7 +342,7 @@ def pybullet_shapes(archive_path: str) -> list[ShapeSource]:
                 raise GeometryError("convex parts do not add up to the whole mesh")
             # The mesh's own topology (closed convex shells, genus 0 each) says nothing about the
             # union's genus, which is what the samples describe; so the genus is left unknown.
-            return LoadedShape(whole.transformed(Z_UP_TO_Y_UP), keep=convex_parts_keep_outer(parts, offsets),
+            return LoadedShape(whole.transformed(Z_UP_TO_Y_UP), convex_parts=parts,
                                topology_note="union of overlapping closed convex parts; union genus not computed",
                                genus_known=False)
 

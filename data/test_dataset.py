@@ -117,6 +117,20 @@ def test_convex_union_sampling_drops_buried_points():
     assert not on_buried_wall.any()
 
 
+def test_convex_union_rejection_runs_in_the_normalised_frame():
+    # Parts far from the origin and large: the rejection must use the same centre and scale as
+    # the samples, or buried points slip through.
+    a, b = cube((100, 50, 0), 10.0), cube((110, 50, 0), 10.0)
+    whole = TriangleSoup(np.concatenate([a.vertices, b.vertices]),
+                         np.concatenate([a.triangles, b.triangles + len(a.vertices)]))
+    loaded = sources.LoadedShape(whole, convex_parts=[a, b])
+    _, centre, scale, points, _ = build_dataset.normalise_and_sample(loaded, np.random.default_rng(3), 4000)
+    original = points * scale + centre
+    assert np.isclose(np.linalg.norm(points, axis=1).max(), 1.0, atol=0.05)
+    for c in ((100, 50, 0), (110, 50, 0)):
+        assert not np.all(np.abs(original - c) < 10 - 1e-4, axis=1).any()
+
+
 def test_z_up_conversion():
     assert np.allclose(Z_UP_TO_Y_UP @ [0, 0, 1], [0, 1, 0])
     assert np.isclose(np.linalg.det(Z_UP_TO_Y_UP), 1.0)
@@ -137,8 +151,9 @@ def test_procedural_shapes_are_closed_genus_zero_and_deterministic(kind):
 
 def test_splits_keep_groups_together_and_stratify():
     records = [{"id": f"c{i}", "category": "chair", "group": f"c{i}"} for i in range(50)]
-    records += [{"id": f"p{i}", "category": "plane", "group": f"g{i // 5}"} for i in range(30)]
+    records += [{"id": f"p{i}", "category": "plane", "group": f"g{i // 5}"} for i in range(60)]
     records += [{"id": "lone", "category": "boat", "group": "lone"}]
+    records += [{"id": f"b{i}", "category": "balloon", "group": "balloons"} for i in range(8)]
     build_dataset.assign_splits(records)
     chairs = [r["split"] for r in records if r["category"] == "chair"]
     assert (chairs.count("test"), chairs.count("val"), chairs.count("train")) == (5, 5, 40)
@@ -147,7 +162,11 @@ def test_splits_keep_groups_together_and_stratify():
         if r["category"] == "plane":
             planes.setdefault(r["group"], set()).add(r["split"])
     assert all(len(s) == 1 for s in planes.values())
+    plane_splits = [r["split"] for r in records if r["category"] == "plane"]
+    assert plane_splits.count("test") == 5 and plane_splits.count("val") == 5
     assert next(r["split"] for r in records if r["id"] == "lone") == "train"
+    # One group bigger than the 10% share cannot go to test or val as a whole: train.
+    assert {r["split"] for r in records if r["category"] == "balloon"} == {"train"}
     first = [r["split"] for r in records]
     build_dataset.assign_splits(records)
     assert [r["split"] for r in records] == first
