@@ -1,5 +1,10 @@
-//! `meshflow check MESH [--json] [--weld]` (in progress).
+//! `meshflow check MESH [--json] [--weld]`: the manifold and soft-body-readiness
+//! report. The mesh is checked as it was read (a soup stays a soup) unless `--weld`
+//! asks for an exact weld first, which is then reported too.
+use anyhow::Context;
 use clap::Args;
+use meshflow_mesh::check::{check, CheckOptions};
+use meshflow_mesh::{io, weld};
 
 #[derive(Args)]
 pub struct CheckArgs {
@@ -11,8 +16,52 @@ pub struct CheckArgs {
     /// Weld vertices at identical positions before checking (reported)
     #[arg(long)]
     pub weld: bool,
+    /// Also count faces with an area below this fraction of the mean face area as
+    /// degenerate (default: only exactly zero-area faces)
+    #[arg(long, default_value_t = 0.0, value_name = "FRACTION")]
+    pub degenerate_area: f64,
+    /// Skip the self-intersection check (the verdict then cannot be "ready")
+    #[arg(long)]
+    pub no_self_intersections: bool,
 }
 
-pub fn run(_args: CheckArgs) -> anyhow::Result<()> {
-    anyhow::bail!("check is not implemented yet")
+pub fn run(args: CheckArgs) -> anyhow::Result<()> {
+    if !(args.degenerate_area >= 0.0 && args.degenerate_area.is_finite()) {
+        anyhow::bail!("--degenerate-area must be a finite fraction >= 0, got {}", args.degenerate_area);
+    }
+    let mesh = io::read_mesh(&args.mesh).with_context(|| format!("cannot check {}", args.mesh.display()))?;
+    let (mesh, weld_report) = if args.weld {
+        let (welded, report) = weld::weld_exact(&mesh);
+        (welded, Some(report))
+    } else {
+        (mesh, None)
+    };
+    let options = CheckOptions {
+        degenerate_relative_area: args.degenerate_area,
+        self_intersections: !args.no_self_intersections,
+        collect_indices: false,
+    };
+    let report = check(&mesh, &options).with_context(|| format!("cannot check {}", args.mesh.display()))?;
+    if args.json {
+        let mut json = report.to_json();
+        if let (Some(w), Some(object)) = (weld_report, json.as_object_mut()) {
+            object.insert(
+                "weld".into(),
+                serde_json::json!({
+                    "vertices_before": w.vertices_before,
+                    "vertices_after": w.vertices_after,
+                    "merged": w.merged,
+                    "collapsed_faces": w.collapsed_faces,
+                }),
+            );
+        }
+        println!("{json}");
+    } else {
+        println!("{}", args.mesh.display());
+        if let Some(w) = weld_report {
+            println!("welded exactly: {} -> {} vertices ({} merged)", w.vertices_before, w.vertices_after, w.merged);
+        }
+        println!("{}", report.summary());
+    }
+    Ok(())
 }
