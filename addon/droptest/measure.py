@@ -9,15 +9,18 @@ import numpy as np
 
 
 def signed_volume(positions, triangles):
-    """Enclosed volume of a triangle mesh (divergence theorem); negative if wound inward."""
-    a = positions[triangles[:, 0]].astype(np.float64)
-    b = positions[triangles[:, 1]].astype(np.float64)
-    c = positions[triangles[:, 2]].astype(np.float64)
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    """Enclosed volume of a triangle mesh (divergence theorem); negative if wound inward.
+
+    Each triangle's (a, b, c) rows form a 3x3 matrix whose determinant is a . (b x c); one
+    batched determinant is several times faster per frame than np.cross.
+    """
+    corners = positions.astype(np.float64, copy=False)[triangles]
+    return float(np.linalg.det(corners).sum() / 6.0)
 
 
 def edge_lengths(positions, edges):
-    return np.linalg.norm(positions[edges[:, 1]] - positions[edges[:, 0]], axis=1)
+    delta = positions[edges[:, 1]] - positions[edges[:, 0]]
+    return np.sqrt(np.einsum("ij,ij->i", delta, delta))
 
 
 @dataclass
