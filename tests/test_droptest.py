@@ -7,6 +7,7 @@ reads the JSON report the operator writes. Bodies are kept small (162-vertex ico
 """
 import json
 import struct
+import zlib
 
 import bpy
 import bmesh
@@ -67,11 +68,22 @@ def failed_checks(report, role="tested"):
     return set(report[role]["verdict"]["failed"])
 
 
-def png_size(path):
+def read_png(path):
+    """(width, height, pixels [H, W, 3]) of an 8-bit RGB, unfiltered PNG like the plot."""
     with open(path, "rb") as handle:
-        head = handle.read(24)
-    assert head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR"
-    return struct.unpack(">II", head[16:24])
+        data = handle.read()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    position, chunks = 8, {}
+    while position < len(data):
+        (length,) = struct.unpack(">I", data[position:position + 4])
+        kind = data[position + 4:position + 8]
+        chunks[kind] = chunks.get(kind, b"") + data[position + 8:position + 8 + length]
+        position += 12 + length
+    width, height, depth, color_type = struct.unpack(">IIBB", chunks[b"IHDR"][:10])
+    assert (depth, color_type) == (8, 2)
+    rows = np.frombuffer(zlib.decompress(chunks[b"IDAT"]), dtype=np.uint8).reshape(height, 1 + 3 * width)
+    assert (rows[:, 0] == 0).all()
+    return width, height, rows[:, 1:].reshape(height, width, 3)
 
 
 def test_welded_sphere_passes(addon, tmp_path):
@@ -80,7 +92,11 @@ def test_welded_sphere_passes(addon, tmp_path):
     matrix_before = [list(row) for row in source.matrix_world]
     user_scene = bpy.context.scene
 
-    report = drop(source, tmp_path)
+    # With no report path, the report goes next to the saved .blend.
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    assert bpy.ops.meshflow.drop_test(frame_count=FRAMES) == {"FINISHED"}
+    with open(tmp_path / "droptest" / "welded.json", encoding="utf-8") as handle:
+        report = json.load(handle)
 
     tested = report["tested"]
     assert report["passed"], tested["verdict"]
@@ -107,7 +123,12 @@ def test_welded_sphere_passes(addon, tmp_path):
     floors = [obj for obj in scene.objects if any(m.type == "COLLISION" for m in obj.modifiers)]
     assert len(floors) == 1
     assert (scene.frame_start, scene.frame_end) == (1, FRAMES)
-    assert png_size(report["plot"]) == (800, 600)
+    assert report["settings"]["material"]["pull"] == 0.9 and report["settings"]["material"]["bend"] == 10.0
+    width, height, pixels = read_png(report["plot"])
+    assert (width, height) == (800, 600)
+    # The centroid curve (blue) and the lowest-point curve (orange) are drawn.
+    for color in ((31, 119, 180), (255, 127, 14)):
+        assert (pixels == color).all(axis=2).sum() > 500
 
 
 def test_triangle_soup_collapses_and_fails(addon, tmp_path):
