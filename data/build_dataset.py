@@ -36,7 +36,7 @@ from geometry import (GeometryError, TriangleSoup, convex_parts_keep_outer, norm
 
 # Bump when anything that changes a shape's points or record changes; cached shapes with another
 # version are rebuilt.
-BUILD_VERSION = 4
+BUILD_VERSION = 5
 POINTS_PER_SHAPE = 10_000
 SPLIT_FRACTIONS = {"test": 0.10, "val": 0.10}  # the rest is train
 SPLIT_SALT = "meshflow-split-v1"
@@ -97,7 +97,8 @@ def process_shape(shape: sources.ShapeSource, out: str) -> dict:
         extent = np.ptp(used, axis=0)
         topo = topology(soup)
         record.update({
-            "triangles": int(len(soup.triangles)), "shells": topo.shells, "closed": topo.closed, "genus": topo.genus,
+            "triangles": int(len(soup.triangles)), "surface_area": round(float(soup.face_areas_and_normals()[0].sum()), 5),
+            "shells": topo.shells, "closed": topo.closed, "genus": topo.genus,
             "centre": np.round(centre, 6).tolist(), "scale": round(scale, 6),
             "extent": np.round(extent, 4).tolist(), "fingerprint": geometry_fingerprint(used, len(soup.triangles)),
         })
@@ -162,6 +163,16 @@ def assign_splits(records: list[dict]) -> None:
                 record["split"] = split
 
 
+def topology_row(record: dict) -> str:
+    """The topology class a shape is reported under (genus > 0 shapes get their own rows)."""
+    if not record["closed"]:
+        return "open or non-manifold"
+    if record["genus"] is None:
+        return "closed convex parts, union genus unknown"
+    shells = "one shell" if record["shells"] == 1 else "several shells (genus summed)"
+    return f"closed, {shells}, genus {'0' if record['genus'] == 0 else '> 0'}"
+
+
 def summarise(records: list[dict], skipped: list[dict]) -> dict:
     table = defaultdict(Counter)
     for record in records:
@@ -170,10 +181,7 @@ def summarise(records: list[dict], skipped: list[dict]) -> dict:
     for record in records:
         per_source[record["source"]][record["split"]] += 1
     licences = Counter(r["licence"] for r in records)
-    genus_rows = Counter(
-        "closed, genus 0" if r["closed"] and r["genus"] == 0 else
-        "closed, genus unknown" if r["closed"] and r["genus"] is None else
-        f"closed, genus {r['genus']}" if r["closed"] else "open or non-manifold" for r in records)
+    genus_rows = Counter(topology_row(r) for r in records)
 
     def with_total(counter):
         return {"train": counter["train"], "val": counter["val"], "test": counter["test"],
@@ -188,6 +196,8 @@ def summarise(records: list[dict], skipped: list[dict]) -> dict:
         "per_source": {s: with_total(per_source[s]) for s in sorted(per_source)},
         "per_licence": dict(sorted(licences.items())),
         "topology": dict(sorted(genus_rows.items())),
+        "topology_per_source": {s: dict(sorted(Counter(topology_row(r) for r in records if r["source"] == s).items()))
+                                for s in sorted(per_source)},
         "closed_genus_positive_ids": sorted(r["id"] for r in records if r["closed"] and (r["genus"] or 0) > 0),
         "skipped": dict(Counter(s["skipped"].split(":")[0] for s in skipped)),
     }

@@ -101,7 +101,7 @@ def topology(soup: TriangleSoup, weld_tolerance: float = 1e-6) -> Topology:
     """Weld coincident vertices, then count shells and decide closedness and genus.
 
     Closed means a 2-manifold without boundary: each undirected edge has exactly two faces
-    and they traverse it in opposite directions. Genus comes from Euler's formula summed over
+    that traverse it in opposite directions, and each vertex's faces form a single fan. Genus comes from Euler's formula summed over
     shells, chi = V - E + F = 2 * (shells - genus), and is only given for closed meshes.
     """
     v = soup.vertices
@@ -119,8 +119,10 @@ def topology(soup: TriangleSoup, weld_tolerance: float = 1e-6) -> Topology:
     edge_keys, edge_count = np.unique(undirected, axis=0, return_counts=True)
     _, directed_count = np.unique(directed, axis=0, return_counts=True)
     closed = bool(np.all(edge_count == 2) and np.all(directed_count == 1))
-
     used = np.unique(tris)
+    if closed:
+        closed = _vertices_are_manifold(tris, len(used))
+
     shells = _count_components(used, edge_keys)
     genus = None
     if closed:
@@ -128,6 +130,28 @@ def topology(soup: TriangleSoup, weld_tolerance: float = 1e-6) -> Topology:
         twice_genus = 2 * shells - chi
         genus = twice_genus // 2 if twice_genus % 2 == 0 else None
     return Topology(len(used), len(edge_keys), len(tris), shells, closed, genus)
+
+
+def _vertices_are_manifold(tris: np.ndarray, used_vertices: int) -> bool:
+    """Whether every vertex's faces form one fan (no pinch points), for closed oriented meshes.
+
+    Nodes are face corners; the two corners at each end of an edge's two faces are joined.
+    Each vertex then has one connected set of corners per fan, so the mesh is vertex-manifold
+    exactly when there are as many corner sets as vertices.
+    """
+    faces = len(tris)
+    start = tris.reshape(-1)
+    end = tris[:, [1, 2, 0]].reshape(-1)
+    corner = np.arange(3 * faces)
+    corner_of_end = (corner // 3) * 3 + (corner % 3 + 1) % 3
+    base = int(start.max()) + 1
+    key = start * base + end
+    twin_key = end * base + start
+    order = np.argsort(key)
+    twin = order[np.searchsorted(key[order], twin_key)]  # exists: the mesh is closed and oriented
+    links = np.concatenate([np.stack([corner, corner_of_end[twin]], axis=1),
+                            np.stack([corner_of_end, twin], axis=1)])
+    return _count_components(corner, links) == used_vertices
 
 
 def _count_components(vertices: np.ndarray, edges: np.ndarray) -> int:

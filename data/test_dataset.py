@@ -58,6 +58,18 @@ def test_topology_sphere_torus_open_and_two_shells():
     assert (top.closed, top.genus, top.shells) == (True, 0, 2)
 
 
+def test_topology_rejects_pinched_vertices():
+    # Two tetrahedra sharing one vertex: every edge has two faces, but the shared vertex has
+    # two fans, so the surface is not a manifold (and Euler's formula would give a wrong genus).
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    soup = TriangleSoup(np.concatenate([tet, -tet[1:]]),
+                        np.concatenate([faces, np.where(faces == 0, 0, faces + 3)[:, ::-1]]))
+    top = topology(soup)
+    assert not top.closed and top.genus is None and top.shells == 1
+    assert topology(TriangleSoup(tet, faces)).closed
+
+
 def test_topology_welds_split_vertices_and_rejects_flipped_faces():
     # An OBJ that repeats each corner per face (as exporters do per UV seam) is still closed.
     c = cube((0, 0, 0), 1.0)
