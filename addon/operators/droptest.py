@@ -187,8 +187,8 @@ classes = (MESHFLOW_OT_drop_test, MESHFLOW_OT_drop_test_show_scene)
 
 
 def draw_panel(layout, context):
-    """The drop-test section of the Mesh Flow sidebar panel."""
-    box = layout.box()
+    """The drop-test section of the Mesh Flow sidebar panel, drawn into `layout` (a box)."""
+    box = layout
     box.label(text="Drop Test (rubber soft body)", icon="PHYSICS")
     row = box.row(align=True)
     row.operator(MESHFLOW_OT_drop_test.bl_idname, text="Drop Test", icon="PLAY")
