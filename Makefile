@@ -13,6 +13,10 @@ PYTHON ?= python3
 VENV := $(ROOT)/.venv
 PY := $(VENV)/bin/python
 MESHFLOW := $(ROOT)/target/release/meshflow
+# Blender's own extension CLI, shipped inside the pip bpy module (no Blender binary needed).
+BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+ADDON_VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' addon/blender_manifest.toml)
+ADDON_ZIP := $(ROOT)/dist/meshflow-$(ADDON_VERSION).zip
 
 .PHONY: all build test test-rust test-python venv demo addon wheel clean
 
@@ -32,7 +36,30 @@ build:
 test-rust: build
 	cargo test --release --locked
 
-test: test-rust
+# The pyo3 module, an abi3 (CPython 3.11+) wheel, built by maturin into addon/wheels/ with
+# the same target/ and CARGO_HOME as `build` (the crate is left out of the workspace's
+# default members, so plain cargo builds and tests never need libpython).
+wheel: venv
+	rm -f addon/wheels/meshflow_native-*.whl
+	$(PY) -m maturin build --release --locked --strip --quiet -m native/python/Cargo.toml -i $(PY) -o addon/wheels
+
+# The extension zip in dist/, built and validated by Blender's own `extension` CLI. The
+# manifest's wheels line is rewritten to the wheel just built (its platform tag depends on
+# the build machine).
+addon: wheel
+	@wheel=$$(cd addon && ls wheels/meshflow_native-*.whl); \
+	sed -i "s|^wheels = .*|wheels = [\"./$$wheel\"]|" addon/blender_manifest.toml
+	@mkdir -p dist
+	rm -f $(ADDON_ZIP)
+	$(PY) $(BLENDER_EXT) build --source-dir addon --output-filepath $(ADDON_ZIP)
+	$(PY) $(BLENDER_EXT) validate $(ADDON_ZIP)
+
+# The Python module and the add-on, in the real bpy module, installed from the zip into a
+# clean Blender profile (tests/conftest.py).
+test-python: addon build
+	MESHFLOW_ADDON_ZIP=$(ADDON_ZIP) MESHFLOW_CLI=$(MESHFLOW) $(PY) -m pytest -q tests
+
+test: test-rust test-python
 	@echo "make test: all suites passed"
 
 demo: build

@@ -1,0 +1,194 @@
+"""Small helpers between Blender data and the native module: numpy views of meshes and
+point clouds (always through `foreach_get`/`foreach_set`, never per-element Python loops),
+fingerprints for staleness, and new objects from arrays."""
+import hashlib
+
+import bpy
+import numpy as np
+
+# Above this many points the input is subsampled before it crosses into the native call:
+# the encoder sees a few thousand points, and 10 million float32 points are already 120 MB.
+MAX_INPUT_POINTS = 10_000_000
+
+
+def native():
+    """The native module, installed by Blender from the extension's wheel."""
+    try:
+        import meshflow_native
+    except ImportError as error:  # pragma: no cover - only when the wheel is missing
+        raise RuntimeError(
+            f"the native module meshflow_native is not installed ({error}); reinstall the Mesh Flow extension"
+        ) from error
+    return meshflow_native
+
+
+def native_threads(context=None):
+    from . import preferences
+
+    return preferences.get(context).threads
+
+
+# --- meshes -> arrays --------------------------------------------------------------------
+
+def triangle_arrays(mesh):
+    """(vertices float32 [V,3], triangles int32 [T,3], polygon of each triangle int32 [T]) of a
+    Mesh datablock; triangles are Blender's own loop triangulation, so n-gons are checked as
+    the triangles Blender renders and simulates."""
+    mesh.calc_loop_triangles()
+    vertices = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", vertices)
+    triangles = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", triangles)
+    polygon_of_triangle = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+    mesh.loop_triangles.foreach_get("polygon_index", polygon_of_triangle)
+    return vertices.reshape(-1, 3), triangles.reshape(-1, 3), polygon_of_triangle
+
+
+def edge_array(mesh):
+    """Edges of a Mesh datablock as int32 [E,2] vertex pairs."""
+    edges = np.empty(len(mesh.edges) * 2, dtype=np.int32)
+    mesh.edges.foreach_get("vertices", edges)
+    return edges.reshape(-1, 2)
+
+
+def mesh_fingerprint(mesh):
+    """Digest of positions and polygon corners: equal exactly when the geometry is."""
+    vertices = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", vertices)
+    corners = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    return _digest(vertices, corners, sizes)
+
+
+def bmesh_fingerprint(bm):
+    """The same digest as `mesh_fingerprint`, for the edit-mode BMesh (the Mesh datablock
+    is not synced while in Edit Mode). Python loops: used only for moderate sizes."""
+    bm.verts.index_update()
+    vertices = np.array([v.co[:] for v in bm.verts], dtype=np.float32).ravel()
+    corners = np.array([loop.vert.index for face in bm.faces for loop in face.loops], dtype=np.int32)
+    sizes = np.array([len(face.loops) for face in bm.faces], dtype=np.int32)
+    return _digest(vertices, corners, sizes)
+
+
+def _digest(*arrays):
+    digest = hashlib.blake2b(digest_size=16)
+    for array in arrays:
+        digest.update(np.int64(array.size).tobytes())
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
+class EvaluatedMesh:
+    """The object's mesh with modifiers applied, for the duration of a `with` block."""
+
+    def __init__(self, obj, depsgraph):
+        self.evaluated = obj.evaluated_get(depsgraph)
+        self.mesh = None
+
+    def __enter__(self):
+        self.mesh = self.evaluated.to_mesh()
+        return self.mesh
+
+    def __exit__(self, *exc):
+        self.evaluated.to_mesh_clear()
+        return False
+
+
+# --- point clouds -> arrays ---------------------------------------------------------------
+
+class InputError(Exception):
+    """Input an operator cannot use; the message is shown to the artist as it is."""
+
+
+def point_array(obj, depsgraph):
+    """Points (float32 [N,3], object space) of a Point Cloud object or a mesh without faces,
+    evaluated with modifiers. Raises InputError with the reason otherwise."""
+    evaluated = obj.evaluated_get(depsgraph)
+    if obj.type == "POINTCLOUD":
+        cloud = evaluated.data
+        points = np.empty(len(cloud.points) * 3, dtype=np.float32)
+        if len(cloud.points):
+            cloud.attributes["position"].data.foreach_get("vector", points)
+        return points.reshape(-1, 3)
+    if obj.type == "MESH":
+        with EvaluatedMesh(obj, depsgraph) as mesh:
+            points = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+            mesh.vertices.foreach_get("co", points)
+        return points.reshape(-1, 3)
+    raise InputError(f'"{obj.name}" is a {obj.type.lower()} object; use a mesh or a point cloud')
+
+
+def validated_points(points):
+    """Checks a point array for what reconstruction needs, and subsamples above
+    MAX_INPUT_POINTS. Returns (points, note) where note says what was done, or ''."""
+    if len(points) == 0:
+        raise InputError("the input has no points")
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        bad = int((~finite).sum())
+        first = int(np.flatnonzero(~finite)[0])
+        raise InputError(f"{bad} of {len(points)} points have NaN or infinite coordinates (first: point {first})")
+    if len(points) < 4:
+        raise InputError(f"the input has only {len(points)} points; at least 4 are needed for a surface")
+    note = ""
+    if len(points) > MAX_INPUT_POINTS:
+        keep = np.random.default_rng(0).choice(len(points), MAX_INPUT_POINTS, replace=False)
+        note = f"subsampled {len(points):,} points to {MAX_INPUT_POINTS:,}"
+        points = points[np.sort(keep)]
+    return np.ascontiguousarray(points, dtype=np.float32), note
+
+
+# --- arrays -> objects --------------------------------------------------------------------
+
+def new_mesh(name, vertices, faces, uvs=None, uv_name="SphereUV"):
+    """A Mesh datablock from float32 [V,3] vertices and [F,3] triangles; per-vertex uvs
+    [V,2] become a UV map, with the u seam unwrapped per face so no face spans the sphere."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float32)
+    faces = np.ascontiguousarray(faces, dtype=np.int32)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(vertices))
+    mesh.vertices.foreach_set("co", vertices.ravel())
+    mesh.loops.add(faces.size)
+    mesh.loops.foreach_set("vertex_index", faces.ravel())
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
+    mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3, dtype=np.int32))
+    mesh.update(calc_edges=True)
+    if uvs is not None:
+        corner_uvs = seam_unwrapped_corner_uvs(np.asarray(uvs, dtype=np.float32), faces)
+        layer = mesh.uv_layers.new(name=uv_name)
+        layer.data.foreach_set("uv", corner_uvs.ravel())
+    return mesh
+
+
+def seam_unwrapped_corner_uvs(uvs, faces):
+    """Per-corner UVs [F*3,2] from per-vertex sphere UVs: a face whose corners straddle the
+    u = 0/1 seam gets its small u values shifted by +1, so it maps to a thin strip instead of
+    a band across the whole texture."""
+    corner = uvs[faces]  # [F,3,2]
+    u = corner[:, :, 0]
+    straddles = (u.max(axis=1) - u.min(axis=1)) > 0.5
+    u_fixed = np.where(straddles[:, None] & (u < 0.5), u + 1.0, u)
+    corner = np.stack([u_fixed, corner[:, :, 1]], axis=2)
+    return corner.reshape(-1, 2).astype(np.float32)
+
+
+def link_like(new_obj, source, context):
+    """Put `new_obj` in the collections of `source` (or the active collection)."""
+    collections = list(source.users_collection) if source is not None else []
+    if not collections:
+        collections = [context.collection or context.scene.collection]
+    for collection in collections:
+        collection.objects.link(new_obj)
+
+
+def unique_name(base):
+    """`base` if free among objects, else `base.001`, like Blender would name it."""
+    if base not in bpy.data.objects:
+        return base
+    index = 1
+    while f"{base}.{index:03d}" in bpy.data.objects:
+        index += 1
+    return f"{base}.{index:03d}"

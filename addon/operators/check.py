@@ -1,0 +1,123 @@
+"""Check: the native exact checker on the active mesh, stored for the panel's rows."""
+import json
+import os
+
+import bpy
+from bpy.props import BoolProperty, FloatProperty, StringProperty
+
+from .. import lib, report
+
+# Object types whose evaluated geometry is a surface the checker can look at.
+SURFACE_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
+
+
+def checkable_object(context):
+    """(object, None) or (None, reason)."""
+    obj = context.active_object
+    if obj is None:
+        return None, "No active object: select a mesh to check"
+    if obj.type == "POINTCLOUD":
+        return None, f'"{obj.name}" is a point cloud and has no surface to check; reconstruct it first'
+    if obj.type not in SURFACE_TYPES:
+        return None, f'"{obj.name}" is a {obj.type.lower()} object; Check needs a mesh'
+    return obj, None
+
+
+class MESHFLOW_OT_check(bpy.types.Operator):
+    """Check the active mesh (with its modifiers; the base mesh in Edit Mode): manifoldness,
+    orientation, self-intersections and soft-body readiness, exactly"""
+
+    bl_idname = "meshflow.check"
+    bl_label = "Check Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+
+    self_intersections: BoolProperty(
+        name="Self-Intersections", default=True,
+        description="Test every pair of nearby faces for intersection (exact; the slowest check)")
+    degenerate_relative_area: FloatProperty(
+        name="Degenerate Area", default=0.0, min=0.0, max=1.0, precision=8,
+        description="Also count faces whose area is below this fraction of the mean face area as "
+        "degenerate (0: only exactly zero-area faces)")
+    report_path: StringProperty(
+        name="Report File", subtype="FILE_PATH", default="",
+        description="Also write the report as JSON to this file (for pipelines)")
+
+    def execute(self, context):
+        obj, problem = checkable_object(context)
+        if problem:
+            self.report({"ERROR"}, problem)
+            return {"CANCELLED"}
+        native = lib.native()
+
+        in_edit_mode = obj.mode == "EDIT"
+        if in_edit_mode:
+            # Indices must match the elements the rows will select: the base mesh.
+            obj.update_from_editmode()
+        base_vertices = len(obj.data.vertices) if obj.type == "MESH" else -1
+        base_edges = len(obj.data.edges) if obj.type == "MESH" else -1
+        base_faces = len(obj.data.polygons) if obj.type == "MESH" else -1
+        base_fingerprint = lib.mesh_fingerprint(obj.data) if obj.type == "MESH" else ""
+
+        depsgraph = context.evaluated_depsgraph_get()
+        if in_edit_mode:
+            mesh = obj.data
+            vertices, triangles, polygon_of_triangle = lib.triangle_arrays(mesh)
+            checked_fingerprint = base_fingerprint
+            indices_match_base = True
+        else:
+            with lib.EvaluatedMesh(obj, depsgraph) as mesh:
+                vertices, triangles, polygon_of_triangle = lib.triangle_arrays(mesh)
+                checked_fingerprint = lib.mesh_fingerprint(mesh)
+                # Deform-only modifiers keep every index; anything that adds or removes
+                # elements does not, and then the rows cannot select on the base mesh.
+                indices_match_base = (len(mesh.vertices), len(mesh.edges), len(mesh.polygons)) == (
+                    base_vertices, base_edges, base_faces)
+        if len(triangles) == 0:
+            self.report({"ERROR"}, f'"{obj.name}" has no faces to check (a point cloud? use Reconstruct)')
+            return {"CANCELLED"}
+
+        try:
+            result = native.check(
+                vertices, triangles,
+                degenerate_relative_area=self.degenerate_relative_area,
+                self_intersections=self.self_intersections,
+                threads=lib.native_threads(context),
+            )
+        except (ValueError, native.MeshflowError) as error:
+            self.report({"ERROR"}, f'Check failed on "{obj.name}": {error}')
+            return {"CANCELLED"}
+        defects = result.pop("defects")
+        entry = report.StoredCheck(
+            object_name=obj.name,
+            report=result,
+            defects=defects,
+            source="BASE" if in_edit_mode else "EVALUATED",
+            checked_fingerprint=checked_fingerprint,
+            base_fingerprint=base_fingerprint,
+            indices_match_base=indices_match_base,
+            polygon_of_triangle=polygon_of_triangle,
+        )
+        report.store(entry)
+
+        if self.report_path:
+            path = bpy.path.abspath(self.report_path)
+            try:
+                os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+                with open(path, "w", encoding="utf-8") as out:
+                    json.dump(result, out, indent=1)
+            except OSError as error:
+                self.report({"ERROR"}, f"Cannot write the report to {path}: {error}")
+                return {"CANCELLED"}
+
+        problems = [f"{entry.count(key)} {label.lower()}" for key, label, _ in report.ROWS if entry.count(key)]
+        where = "base mesh" if in_edit_mode else "with modifiers"
+        if result.get("soft_body_ready"):
+            self.report({"INFO"}, f'"{obj.name}" ({where}): manifold and soft-body ready')
+        else:
+            reasons = result.get("reasons") or problems
+            self.report({"WARNING"}, f'"{obj.name}" ({where}) is not soft-body ready: '
+                        + "; ".join(str(r) for r in reasons))
+        return {"FINISHED"}
+
+
+classes = (MESHFLOW_OT_check,)

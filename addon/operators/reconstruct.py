@@ -1,0 +1,223 @@
+"""Reconstruct: a certified manifold mesh from a point cloud (or from a mesh, re-meshed),
+by Neural Mesh Flow. The result is a new object; the source is never modified.
+
+Headless and from scripts `execute()` does all the work. In the UI `invoke()` runs the same
+native call on a worker thread (it releases the GIL), polls its `Progress` from a timer for
+the progress bar, and Esc cancels it."""
+import os
+import threading
+import time
+
+import bpy
+import numpy as np
+from bpy.props import IntProperty, StringProperty
+
+from .. import lib, preferences, report
+
+# Loaded models, keyed by (path, modification time), so a second run does not reload.
+_MODELS = {}
+
+
+def load_model(path):
+    native = lib.native()
+    key = (path, os.stat(path).st_mtime_ns)
+    if key not in _MODELS:
+        _MODELS.clear()
+        _MODELS[key] = native.Model(path)
+    return _MODELS[key]
+
+
+class Job:
+    """Everything a reconstruction needs, gathered on the main thread."""
+
+    def __init__(self, points, source, name, matrix, note, model_path, rtol, threads, template_level):
+        self.points = points
+        self.source_name = source.name if source is not None else None
+        self.name = name
+        self.matrix = matrix
+        self.note = note
+        self.model_path = model_path
+        self.rtol = rtol
+        self.threads = threads
+        self.template_level = template_level
+        self.progress = lib.native().Progress()
+        self.result = None
+        self.error = None
+        self.seconds = 0.0
+
+    def run(self):
+        """The native part; safe to call off the main thread (touches no Blender data)."""
+        start = time.perf_counter()
+        try:
+            model = load_model(self.model_path)
+            self.result = lib.native().reconstruct(
+                model, self.points, template_level=self.template_level, rtol=self.rtol,
+                progress=self.progress, threads=self.threads)
+        except Exception as error:  # reported on the main thread, by type
+            self.error = error
+        self.seconds = time.perf_counter() - start
+
+
+class MESHFLOW_OT_reconstruct(bpy.types.Operator):
+    """Reconstruct a closed manifold mesh from the active point cloud (a mesh without faces, a
+    Point Cloud object), a mesh to re-mesh, or a point-cloud file; the result is a new object"""
+
+    bl_idname = "meshflow.reconstruct"
+    bl_label = "Reconstruct"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(
+        name="Point File", subtype="FILE_PATH", default="",
+        description="Reconstruct this point cloud file (PLY, OBJ, XYZ, NPY) instead of the active object")
+    template_level: IntProperty(
+        name="Template Level", default=4, min=2, max=6,
+        description="Icosphere subdivision of the template: 4 gives 2562 vertices, as in the paper")
+    surface_samples: IntProperty(
+        name="Surface Samples", default=30000, min=1000, max=10_000_000,
+        description="Points sampled from a mesh's surface when a mesh with faces is re-meshed")
+
+    _job = None
+    _thread = None
+    _timer = None
+
+    # --- input ------------------------------------------------------------------------
+    def _gather(self, context):
+        """A Job, or raises lib.InputError with the reason."""
+        prefs = preferences.get(context)
+        model_path = preferences.model_path(context)
+        if not model_path:
+            raise lib.InputError("No NMF model file: set one in Preferences > Add-ons > Mesh Flow "
+                                 "(this build ships no trained model)")
+        if not os.path.isfile(model_path):
+            raise lib.InputError(f"The model file {model_path} does not exist")
+        native = lib.native()
+
+        if self.filepath:
+            path = bpy.path.abspath(self.filepath)
+            try:
+                points = native.read_points(path)
+            except (OSError, ValueError) as error:
+                raise lib.InputError(f"Cannot read points from {path}: {error}") from error
+            source, name, matrix = None, os.path.splitext(os.path.basename(path))[0], None
+        else:
+            source = context.active_object
+            if source is None:
+                raise lib.InputError("No active object: select a point cloud or a mesh, or give a point file")
+            if source.type not in {"MESH", "POINTCLOUD"}:
+                raise lib.InputError(f'"{source.name}" is a {source.type.lower()} object; '
+                                     "Reconstruct needs a point cloud or a mesh")
+            if source.mode == "EDIT":
+                source.update_from_editmode()
+            depsgraph = context.evaluated_depsgraph_get()
+            if source.type == "MESH" and len(source.data.polygons) > 0:
+                with lib.EvaluatedMesh(source, depsgraph) as mesh:
+                    vertices, triangles, _ = lib.triangle_arrays(mesh)
+                try:
+                    points = native.sample_surface(vertices, triangles, self.surface_samples, seed=0)
+                except ValueError as error:
+                    raise lib.InputError(f'Cannot sample the surface of "{source.name}": {error}') from error
+            else:
+                points = lib.point_array(source, depsgraph)
+            name, matrix = source.name, source.matrix_world.copy()
+        points, note = lib.validated_points(points)
+        return Job(points, source, name, matrix, note, model_path,
+                   prefs.solver_tolerance, prefs.threads, self.template_level)
+
+    # --- output -----------------------------------------------------------------------
+    def _finish(self, context, job):
+        native = lib.native()
+        if isinstance(job.error, native.Cancelled):
+            self.report({"WARNING"}, "Reconstruction cancelled; nothing was created")
+            return {"CANCELLED"}
+        if isinstance(job.error, (OSError, ValueError)):
+            self.report({"ERROR"}, f"Reconstruction failed: {job.error}")
+            return {"CANCELLED"}
+        if job.error is not None:
+            self.report({"ERROR"}, f"Reconstruction failed ({type(job.error).__name__}): {job.error}")
+            return {"CANCELLED"}
+        result = job.result
+        mesh = lib.new_mesh(job.name + "_meshflow", result["vertices"], result["faces"], uvs=result["uvs"])
+        obj = bpy.data.objects.new(lib.unique_name(job.name + "_meshflow"), mesh)
+        source = bpy.data.objects.get(job.source_name) if job.source_name else None
+        lib.link_like(obj, source, context)
+        if job.matrix is not None:
+            obj.matrix_world = job.matrix
+        obj["meshflow_source"] = job.name
+        obj["meshflow_template_level"] = job.template_level
+        obj["meshflow_certified"] = bool(result["certified"])
+        for other in context.view_layer.objects.selected:
+            other.select_set(False)
+        obj.select_set(True)
+        context.view_layer.objects.active = obj
+        self._store_report(obj, mesh, result)
+
+        summary = (f'"{obj.name}" from {len(job.points):,} points: {len(result["vertices"])} vertices, '
+                   f'{len(result["faces"])} faces in {job.seconds:.1f} s')
+        if job.note:
+            summary += f" ({job.note})"
+        if result["certified"]:
+            rounds = result["certification_rounds"]
+            self.report({"INFO"}, summary + ", certified manifold"
+                        + (f" after {rounds} stricter re-solve{'s' if rounds > 1 else ''}" if rounds else ""))
+        else:
+            self.report({"WARNING"}, summary + ", NOT certified: " + "; ".join(result["defects"]))
+        return {"FINISHED"}
+
+    @staticmethod
+    def _store_report(obj, mesh, result):
+        checked = dict(result["report"])
+        defects = checked.pop("defects")
+        fingerprint = lib.mesh_fingerprint(mesh)
+        report.store(report.StoredCheck(
+            object_name=obj.name, report=checked, defects=defects, source="BASE",
+            checked_fingerprint=fingerprint, base_fingerprint=fingerprint, indices_match_base=True,
+            polygon_of_triangle=np.arange(len(result["faces"]), dtype=np.int32)))
+
+    # --- headless: everything in execute() ----------------------------------------------
+    def execute(self, context):
+        try:
+            job = self._gather(context)
+        except lib.InputError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            job.run()
+        finally:
+            wm.progress_end()
+        return self._finish(context, job)
+
+    # --- UI: worker thread + timer, Esc cancels ------------------------------------------
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._job = self._gather(context)
+        except lib.InputError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        self._thread = threading.Thread(target=self._job.run, name="meshflow-reconstruct", daemon=True)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        self._thread.start()
+        self.report({"INFO"}, "Reconstructing... (Esc cancels)")
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._job.progress.cancel()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(100.0 * self._job.progress.fraction)
+        if self._thread.is_alive():
+            return {"PASS_THROUGH"}
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        return self._finish(context, self._job)
+
+
+classes = (MESHFLOW_OT_reconstruct,)

@@ -1,0 +1,74 @@
+"""Add-on preferences: the NMF model file, the solver tolerance and the native thread count."""
+import os
+
+import bpy
+from bpy.props import FloatProperty, IntProperty, StringProperty
+
+# A model shipped inside the extension (models/*.safetensors) is the default when the
+# preference is empty.
+_SHIPPED_MODEL_DIR = os.path.join(os.path.dirname(__file__), "models")
+
+
+def shipped_model_path():
+    """The first model file shipped in the extension's models/ folder, or ''."""
+    try:
+        names = sorted(os.listdir(_SHIPPED_MODEL_DIR))
+    except OSError:
+        return ""
+    for name in names:
+        if name.endswith((".safetensors", ".pt", ".pth")):
+            return os.path.join(_SHIPPED_MODEL_DIR, name)
+    return ""
+
+
+class MeshflowPreferences(bpy.types.AddonPreferences):
+    bl_idname = __package__
+
+    model_path: StringProperty(
+        name="Model File",
+        subtype="FILE_PATH",
+        default="",
+        description="NMF weights (.safetensors with its .json config, or the authors' torch checkpoint); "
+        "empty: the model shipped with the extension",
+    )
+    solver_tolerance: FloatProperty(
+        name="Solver Tolerance",
+        default=1e-5,
+        min=1e-9,
+        max=1e-1,
+        precision=7,
+        description="Relative and absolute tolerance of the adaptive ODE solver (the paper uses 1e-5); "
+        "smaller is slower and follows the flow more closely",
+    )
+    threads: IntProperty(
+        name="Threads",
+        default=0,
+        min=0,
+        max=256,
+        description="Threads for native work (check, reconstruct); 0 uses every core",
+    )
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "model_path")
+        if not self.model_path:
+            shipped = shipped_model_path()
+            layout.label(text=f"Using shipped model: {os.path.basename(shipped)}" if shipped
+                         else "No model is shipped yet: choose a model file", icon="INFO")
+        layout.prop(self, "solver_tolerance")
+        layout.prop(self, "threads")
+
+
+def get(context=None):
+    """This add-on's preferences."""
+    context = context or bpy.context
+    return context.preferences.addons[__package__].preferences
+
+
+def model_path(context=None):
+    """The model file to use: the preference, else the shipped one; '' when there is none."""
+    path = bpy.path.abspath(get(context).model_path) if get(context).model_path else shipped_model_path()
+    return path
+
+
+classes = (MeshflowPreferences,)

@@ -1,0 +1,57 @@
+//! Mapping from the core's errors to Python exceptions, and the guard that keeps a
+//! Rust panic from ever reaching Python as anything but a `MeshflowError`.
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use meshflow_mesh::MeshError;
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
+use pyo3::prelude::*;
+
+pyo3::create_exception!(
+    meshflow_native,
+    MeshflowError,
+    pyo3::exceptions::PyRuntimeError,
+    "An error inside meshflow's native core that is not about the caller's input."
+);
+pyo3::create_exception!(
+    meshflow_native,
+    Cancelled,
+    MeshflowError,
+    "The job stopped because Progress.cancel() was called."
+);
+
+/// Bad arguments: wrong shape, dtype, NaN, indices out of range.
+pub fn value_error(message: impl Into<String>) -> PyErr {
+    PyValueError::new_err(message.into())
+}
+
+pub fn mesh_error(err: MeshError) -> PyErr {
+    match err {
+        MeshError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(err.to_string())
+        }
+        MeshError::Io { .. } => PyOSError::new_err(err.to_string()),
+        // A file that exists but is not a mesh we can read: still "cannot read this file".
+        MeshError::Parse { .. } | MeshError::UnsupportedFormat(_) => PyOSError::new_err(err.to_string()),
+        MeshError::Invalid(message) => PyValueError::new_err(message),
+    }
+}
+
+/// Runs `job` without the GIL and turns a panic into `MeshflowError`, so that no input,
+/// however broken, can abort Blender.
+pub fn run_detached<T, F>(py: Python<'_>, job: F) -> PyResult<T>
+where
+    T: Send,
+    F: FnOnce() -> PyResult<T> + Send,
+{
+    py.detach(|| match catch_unwind(AssertUnwindSafe(job)) {
+        Ok(result) => result,
+        Err(payload) => {
+            let what = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".to_string());
+            Err(MeshflowError::new_err(format!("internal error in meshflow_native (please report): {what}")))
+        }
+    })
+}
