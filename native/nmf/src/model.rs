@@ -1,0 +1,242 @@
+//! `NeuralMeshFlow` (official-nmf-code.md §1.1): encoder → z; template → norm0; then
+//! three deform blocks, each followed by its InstanceNorm. The three normalised outputs are
+//! the paper's stages M_p0, M_p1, M_p2 (one main flow and two refinement flows).
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Module, Tensor};
+use candle_nn::VarBuilder;
+use meshflow_mesh::progress::Progress;
+
+use crate::checkpoint;
+use crate::config::NmfConfig;
+use crate::deform_block::DeformBlock;
+use crate::encoder::Encoder;
+use crate::error::{NmfError, Result};
+use crate::instance_norm::InstanceNorm;
+use crate::node_block::{Dynamics, NodeBlock};
+use crate::ode::{ErrorNorm, Method, SolveStats};
+
+/// The paper's solver tolerance (`--tolerance`, rtol = atol).
+pub const PAPER_TOLERANCE: f64 = 1e-5;
+
+/// How the six NODE solves are integrated. Unlike [`Method`] this does not depend on the
+/// shape: the official error norm needs the shape code, which the forward pass supplies.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Solver {
+    /// torchdiffeq dopri5. `official_norm` reproduces the official run's error norm over the
+    /// [x | z] state (1000 zero-error latent channels dilute it, official-nmf-code.md §2);
+    /// without it the norm runs over the 3-D positions only, which is ~18× stricter.
+    Dopri5 { rtol: f64, atol: f64, official_norm: bool },
+    /// torchdiffeq `rk4` (3/8 rule) with a fixed number of steps per solve.
+    Rk4 { steps: usize },
+}
+
+impl Default for Solver {
+    /// The paper's test settings: dopri5, rtol = atol = 1e-5, official norm.
+    fn default() -> Self {
+        Solver::Dopri5 { rtol: PAPER_TOLERANCE, atol: PAPER_TOLERANCE, official_norm: true }
+    }
+}
+
+impl Solver {
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            Solver::Dopri5 { rtol, atol, .. } => {
+                let ok = |v: f64| v.is_finite() && v > 0.0;
+                if !ok(rtol) || !ok(atol) {
+                    return Err(NmfError::Input(format!(
+                        "dopri5 tolerances must be positive and finite, got rtol {rtol}, atol {atol}"
+                    )));
+                }
+            }
+            Solver::Rk4 { steps } => {
+                if steps == 0 || steps > 100_000 {
+                    return Err(NmfError::Input(format!("rk4 steps must be in 1..=100000, got {steps}")));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The solver method for one shape with code `code`.
+    pub fn method(&self, code: &[f32]) -> Method {
+        match *self {
+            Solver::Dopri5 { rtol, atol, official_norm } => Method::Dopri5 {
+                rtol,
+                atol,
+                norm: if official_norm { ErrorNorm::official_diluted(code) } else { ErrorNorm::State },
+            },
+            Solver::Rk4 { steps } => Method::Rk4 { steps },
+        }
+    }
+
+    /// A stricter solver for re-solving an uncertified mesh: tolerances ÷10, or twice the steps.
+    pub fn tightened(&self) -> Self {
+        match *self {
+            Solver::Dopri5 { rtol, atol, official_norm } => {
+                Solver::Dopri5 { rtol: rtol / 10.0, atol: atol / 10.0, official_norm }
+            }
+            Solver::Rk4 { steps } => Solver::Rk4 { steps: steps.saturating_mul(2) },
+        }
+    }
+}
+
+/// Reports progress of one forward pass into the sub-range [start, end] of a [`Progress`],
+/// and is where cancellation is honoured (between solves).
+#[derive(Clone, Copy)]
+pub struct ProgressSpan<'a> {
+    pub progress: &'a Progress,
+    pub start: f32,
+    pub end: f32,
+}
+
+impl<'a> ProgressSpan<'a> {
+    pub fn whole(progress: &'a Progress) -> Self {
+        ProgressSpan { progress, start: 0.0, end: 1.0 }
+    }
+
+    fn at(&self, fraction: f32) -> Result<()> {
+        self.progress.checkpoint()?;
+        self.progress.set(self.start + (self.end - self.start) * fraction);
+        Ok(())
+    }
+}
+
+/// Everything one forward pass produces.
+#[derive(Clone, Debug)]
+pub struct FlowOutput {
+    /// The shape code z.
+    pub code: Vec<f32>,
+    /// M_p0, M_p1, M_p2: template vertices after each deform block + InstanceNorm, flat V×3.
+    pub stages: [Vec<f32>; 3],
+    /// One entry per NODE solve, in order db1.l1, db1.l2, db2.l1, …, db3.l2.
+    pub solves: Vec<SolveStats>,
+}
+
+impl FlowOutput {
+    pub fn nfe(&self) -> Vec<usize> {
+        self.solves.iter().map(|s| s.nfe).collect()
+    }
+
+    /// The final vertices (M_p2), flat V×3.
+    pub fn vertices(&self) -> &[f32] {
+        &self.stages[2]
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct NeuralMeshFlow {
+    pub config: NmfConfig,
+    pub encoder: Encoder,
+    pub db1: DeformBlock,
+    pub db2: DeformBlock,
+    pub db3: DeformBlock,
+    pub norm0: InstanceNorm,
+    pub norm1: InstanceNorm,
+    pub norm2: InstanceNorm,
+    pub norm3: InstanceNorm,
+}
+
+impl NeuralMeshFlow {
+    /// Build from a `VarBuilder` whose names are the official keys (without `module.`).
+    pub fn new(config: &NmfConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        let (h, z, nh) = (config.hidden, config.latent, config.norm_hidden);
+        Ok(NeuralMeshFlow {
+            config: config.clone(),
+            encoder: Encoder::new(config, vb.pp("encoder"))?,
+            db1: DeformBlock::new(h, z, vb.pp("db1"))?,
+            db2: DeformBlock::new(h, z, vb.pp("db2"))?,
+            db3: DeformBlock::new(h, z, vb.pp("db3"))?,
+            norm0: InstanceNorm::new(z, nh, vb.pp("norm0"))?,
+            norm1: InstanceNorm::new(z, nh, vb.pp("norm1"))?,
+            norm2: InstanceNorm::new(z, nh, vb.pp("norm2"))?,
+            norm3: InstanceNorm::new(z, nh, vb.pp("norm3"))?,
+        })
+    }
+
+    /// Load weights: this project's safetensors (+ `.json` config next to it) or an authors'
+    /// `torch.save`d DataParallel state_dict (zip or legacy format). Tensors are checked
+    /// against the config first, so a bad checkpoint names the offending key.
+    pub fn load(path: &Path) -> Result<Self> {
+        let loaded = checkpoint::load(path)?;
+        Self::from_tensors(&loaded.config, loaded.tensors)
+    }
+
+    /// Build from already-checked f32 tensors keyed like the official state_dict.
+    pub fn from_tensors(config: &NmfConfig, tensors: HashMap<String, Tensor>) -> Result<Self> {
+        let vb = VarBuilder::from_tensors(tensors, DType::F32, &Device::Cpu);
+        Ok(Self::new(config, vb)?)
+    }
+
+    pub fn node_blocks(&self) -> [&NodeBlock; 6] {
+        [&self.db1.l1, &self.db1.l2, &self.db2.l1, &self.db2.l2, &self.db3.l1, &self.db3.l2]
+    }
+
+    /// The shape code z for points (flat N×3), fed to the encoder as given.
+    pub fn encode(&self, points: &[f32]) -> Result<Vec<f32>> {
+        let n = check_points("points", points)?;
+        let x = Tensor::from_slice(points, (n, 3), &Device::Cpu)?;
+        Ok(self.encoder.forward(&x)?.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// The raw network: encode `points`, flow the `template` vertices (flat V×3) through the
+    /// three deform blocks. Progress goes into `span`; cancellation is checked between solves.
+    pub fn forward(
+        &self,
+        points: &[f32],
+        template: &[f32],
+        solver: &Solver,
+        dynamics: Dynamics,
+        span: ProgressSpan<'_>,
+    ) -> Result<FlowOutput> {
+        solver.validate()?;
+        let v = check_points("template vertices", template)?;
+        span.at(0.0)?;
+        let code = self.encode(points)?;
+        if let Some(i) = code.iter().position(|c| !c.is_finite()) {
+            return Err(NmfError::Input(format!("the encoder produced a non-finite code (entry {i}): bad weights?")));
+        }
+        let code_t = Tensor::from_slice(&code, (1, code.len()), &Device::Cpu)?;
+        let method = solver.method(&code);
+        // The official time grid is f32 (`torch.tensor([0, time]).type_as(x)`), so its end time
+        // is 0.2f32, not 0.2; use the same value for identical step sizes.
+        let time = self.config.time as f32 as f64;
+
+        let normalise = |norm: &InstanceNorm, x: &[f32]| -> Result<Vec<f32>> {
+            let t = Tensor::from_slice(x, (v, 3), &Device::Cpu)?;
+            Ok(norm.forward(&t, &code_t)?.flatten_all()?.to_vec1::<f32>()?)
+        };
+        let mut x = normalise(&self.norm0, template)?;
+        let mut stages: Vec<Vec<f32>> = Vec::with_capacity(3);
+        let mut solves = Vec::with_capacity(6);
+        for (i, (db, norm)) in [(&self.db1, &self.norm1), (&self.db2, &self.norm2), (&self.db3, &self.norm3)]
+            .into_iter()
+            .enumerate()
+        {
+            for (j, block) in db.blocks().into_iter().enumerate() {
+                span.at((2 * i + j) as f32 / 6.0)?;
+                solves.push(block.integrate(&mut x, &code, time, &method, dynamics)?);
+            }
+            x = normalise(norm, &x)?;
+            stages.push(x.clone());
+        }
+        span.at(1.0)?;
+        let [s0, s1, s2]: [Vec<f32>; 3] = stages.try_into().expect("three deform blocks");
+        Ok(FlowOutput { code, stages: [s0, s1, s2], solves })
+    }
+}
+
+/// Number of points in a flat N×3 buffer, after checking it is non-empty and finite.
+fn check_points(what: &str, flat: &[f32]) -> Result<usize> {
+    if flat.is_empty() {
+        return Err(NmfError::Input(format!("{what}: no points")));
+    }
+    if flat.len() % 3 != 0 {
+        return Err(NmfError::Input(format!("{what}: {} values are not N×3", flat.len())));
+    }
+    if let Some(i) = flat.iter().position(|c| !c.is_finite()) {
+        return Err(NmfError::Input(format!("{what}: point {} has a non-finite coordinate", i / 3)));
+    }
+    Ok(flat.len() / 3)
+}

@@ -1,0 +1,257 @@
+//! The user-facing reconstruction: any point cloud in, a certified manifold mesh out.
+//!
+//! Steps: normalise the points into the unit sphere (centre on the mean, divide by the
+//! largest distance), resample to the encoder's point count with a fixed seed, run the
+//! network, map the vertices back to the input's position and scale, and certify: the
+//! continuous flow cannot self-intersect but a discrete solve can, so the checker runs on
+//! the result and, if it finds self-intersections or flipped faces, the flows are re-solved
+//! with a stricter solver until the mesh is clean or the round limit is reached. A mesh that
+//! is still not clean is returned with `certified == false` and the reasons — never silently.
+use std::time::Instant;
+
+use meshflow_mesh::check::{check, CheckOptions, Report};
+use meshflow_mesh::progress::Progress;
+use meshflow_mesh::{Mesh, PointCloud, Vec3};
+
+use crate::error::{NmfError, Result};
+use crate::model::{NeuralMeshFlow, ProgressSpan, Solver};
+use crate::node_block::Dynamics;
+use crate::template::Template;
+
+/// The encoder's input size at the paper's test settings (2562 points).
+pub const DEFAULT_ENCODER_POINTS: usize = 2562;
+/// The paper's test template: icosphere level 4 (2562 vertices).
+pub const DEFAULT_TEMPLATE_LEVEL: u32 = 4;
+
+#[derive(Debug, Clone)]
+pub struct ReconstructOptions {
+    /// Points fed to the encoder; the input is subsampled or upsampled to this count.
+    pub encoder_points: usize,
+    /// Seed of that resampling (the output is deterministic for a given seed).
+    pub seed: u64,
+    pub template: Template,
+    pub solver: Solver,
+    pub dynamics: Dynamics,
+    /// Re-solves allowed after the first attempt when the mesh is not clean.
+    pub max_certification_rounds: usize,
+    pub check: CheckOptions,
+}
+
+impl Default for ReconstructOptions {
+    fn default() -> Self {
+        ReconstructOptions {
+            encoder_points: DEFAULT_ENCODER_POINTS,
+            seed: 0,
+            template: Template::icosphere(DEFAULT_TEMPLATE_LEVEL).expect("level 4 is within the icosphere limit"),
+            solver: Solver::default(),
+            dynamics: Dynamics::Fused,
+            max_certification_rounds: 3,
+            check: CheckOptions::default(),
+        }
+    }
+}
+
+/// One solve of the whole network and what the checker said about it.
+#[derive(Debug, Clone)]
+pub struct Attempt {
+    pub solver: Solver,
+    /// Function evaluations of the six NODE solves.
+    pub nfe: Vec<usize>,
+    /// Why this attempt's mesh is not clean (empty when it is).
+    pub defects: Vec<String>,
+    pub forward_ms: f64,
+    pub check_ms: f64,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Timings {
+    pub prepare_ms: f64,
+    pub forward_ms: f64,
+    pub check_ms: f64,
+    pub total_ms: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Reconstruction {
+    /// The template's faces with the reconstructed vertices, in the input's coordinates.
+    pub mesh: Mesh,
+    /// Sphere UVs of the template vertices (shared by every reconstruction).
+    pub uvs: Vec<[f32; 2]>,
+    /// The checker's report on `mesh`.
+    pub report: Report,
+    /// True when `mesh` has no self-intersections, no flipped faces and positive volume.
+    pub certified: bool,
+    /// Re-solves done after the first attempt.
+    pub certification_rounds: usize,
+    /// Every attempt, the last one being `mesh`.
+    pub attempts: Vec<Attempt>,
+    /// The normalisation that was undone: input ≈ unit-sphere output × scale + centre.
+    pub centre: Vec3,
+    pub scale: f32,
+    pub timings: Timings,
+}
+
+impl Reconstruction {
+    /// The reasons certification failed, from the last attempt (empty when certified).
+    pub fn defects(&self) -> &[String] {
+        self.attempts.last().map(|a| a.defects.as_slice()).unwrap_or(&[])
+    }
+
+    /// Function evaluations of every solve of every attempt.
+    pub fn nfe(&self) -> Vec<Vec<usize>> {
+        self.attempts.iter().map(|a| a.nfe.clone()).collect()
+    }
+}
+
+/// Centre (mean) and scale (largest distance from it) that map `points` into the unit sphere.
+pub fn unit_sphere_normalisation(points: &[Vec3]) -> Result<(Vec3, f32)> {
+    if points.is_empty() {
+        return Err(NmfError::Input("the point cloud is empty".into()));
+    }
+    let mean = points.iter().fold(Vec3::ZERO.as_dvec3(), |acc, p| acc + p.as_dvec3()) / points.len() as f64;
+    let centre = mean.as_vec3();
+    let scale = points.iter().map(|p| (*p - centre).length()).fold(0.0f32, f32::max);
+    if !(scale.is_finite() && scale > 0.0) {
+        return Err(NmfError::Input("all points coincide: there is no shape to reconstruct".into()));
+    }
+    Ok((centre, scale))
+}
+
+/// Exactly `n` of `points`, deterministic in `seed`: distinct points when there are enough,
+/// otherwise every point once plus draws with replacement.
+pub fn resample(points: &[Vec3], n: usize, seed: u64) -> Vec<Vec3> {
+    let mut rng = SplitMix64(seed ^ 0x6d65_7368_666c_6f77);
+    if points.len() >= n {
+        // Partial Fisher–Yates over indices.
+        let mut index: Vec<usize> = (0..points.len()).collect();
+        for i in 0..n {
+            let j = i + rng.below(points.len() - i);
+            index.swap(i, j);
+        }
+        index[..n].iter().map(|&i| points[i]).collect()
+    } else {
+        let mut out = points.to_vec();
+        while out.len() < n {
+            out.push(points[rng.below(points.len())]);
+        }
+        out
+    }
+}
+
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    fn below(&mut self, bound: usize) -> usize {
+        ((self.next() as u128 * bound as u128) >> 64) as usize
+    }
+}
+
+/// Signed volume of a closed mesh (positive when the faces wind outward).
+pub fn signed_volume(mesh: &Mesh) -> f64 {
+    (0..mesh.face_count())
+        .map(|f| {
+            let [a, b, c] = mesh.corners(f);
+            a.as_dvec3().dot(b.as_dvec3().cross(c.as_dvec3())) / 6.0
+        })
+        .sum()
+}
+
+/// What keeps a reconstruction from being certified, in words.
+pub fn certification_defects(report: &Report, volume: f64) -> Vec<String> {
+    let mut defects = Vec::new();
+    if report.self_intersecting_faces > 0 {
+        defects.push(format!("{} self-intersecting faces", report.self_intersecting_faces));
+    }
+    if report.nm_faces > 0 {
+        defects.push(format!("{} flipped (folded-over) adjacent face pairs", report.nm_faces));
+    }
+    if report.inconsistent_edges > 0 {
+        defects.push(format!("{} edges with inconsistent face orientation", report.inconsistent_edges));
+    }
+    if !(volume > 0.0) {
+        defects.push(format!("the mesh is inside out (signed volume {volume:.3e})"));
+    }
+    defects
+}
+
+/// Reconstruct a mesh from `points` with `model`. Honours `progress` (fractions and
+/// cancellation between solves).
+pub fn reconstruct(
+    model: &NeuralMeshFlow,
+    points: &PointCloud,
+    options: &ReconstructOptions,
+    progress: &Progress,
+) -> Result<Reconstruction> {
+    let start = Instant::now();
+    progress.checkpoint()?;
+    points.validate()?;
+    options.solver.validate()?;
+    if options.encoder_points == 0 {
+        return Err(NmfError::Input("encoder_points must be at least 1".into()));
+    }
+    let (centre, scale) = unit_sphere_normalisation(&points.positions)?;
+    let unit: Vec<Vec3> = points.positions.iter().map(|&p| (p - centre) / scale).collect();
+    let fed: Vec<f32> = resample(&unit, options.encoder_points, options.seed).iter().flat_map(|p| p.to_array()).collect();
+    let template_vertices = options.template.flat_vertices();
+    let faces = options.template.mesh().triangles.clone();
+    let mut timings = Timings { prepare_ms: ms(start), ..Timings::default() };
+    progress.set(0.02);
+
+    let mut solver = options.solver.clone();
+    let mut attempts: Vec<Attempt> = Vec::new();
+    let mut span_start = 0.02f32;
+    loop {
+        let span_end = span_start + (0.97 - span_start) * 0.8;
+        let t = Instant::now();
+        let out = model.forward(
+            &fed,
+            &template_vertices,
+            &solver,
+            options.dynamics,
+            ProgressSpan { progress, start: span_start, end: span_end },
+        )?;
+        let forward_ms = ms(t);
+        let positions: Vec<Vec3> =
+            out.vertices().chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2]) * scale + centre).collect();
+        let mesh = Mesh::new(positions, faces.clone());
+        let t = Instant::now();
+        let report = check(&mesh, &options.check)?;
+        let check_ms = ms(t);
+        let defects = certification_defects(&report, signed_volume(&mesh));
+        timings.forward_ms += forward_ms;
+        timings.check_ms += check_ms;
+        let certified = defects.is_empty();
+        attempts.push(Attempt { solver: solver.clone(), nfe: out.nfe(), defects, forward_ms, check_ms });
+        let rounds = attempts.len() - 1;
+        if certified || rounds >= options.max_certification_rounds {
+            progress.set(1.0);
+            timings.total_ms = ms(start);
+            return Ok(Reconstruction {
+                mesh,
+                uvs: options.template.uvs(),
+                report,
+                certified,
+                certification_rounds: rounds,
+                attempts,
+                centre,
+                scale,
+                timings,
+            });
+        }
+        progress.checkpoint()?;
+        solver = solver.tightened();
+        span_start = span_end;
+    }
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
