@@ -1,7 +1,7 @@
 """The paper's rubber drop test, through the installed extension's operator.
 
 Every test drives `bpy.ops.meshflow.drop_test` on real objects in a factory-startup scene
-with the built extension installed and enabled (the `addon` fixture of conftest.py), and
+with the built extension installed and enabled (the `factory_scene` fixture of conftest.py), and
 reads the JSON report the operator writes. Bodies are kept small (162-vertex icospheres,
 48 frames) so each bake takes seconds.
 """
@@ -86,7 +86,7 @@ def read_png(path):
     return width, height, rows[:, 1:].reshape(height, width, 3)
 
 
-def test_welded_sphere_passes(addon, tmp_path):
+def test_welded_sphere_passes(factory_scene, tmp_path):
     source = make_object("welded", sphere)
     before = vertex_buffer(source)
     matrix_before = [list(row) for row in source.matrix_world]
@@ -131,7 +131,7 @@ def test_welded_sphere_passes(addon, tmp_path):
         assert (pixels == color).all(axis=2).sum() > 500
 
 
-def test_triangle_soup_collapses_and_fails(addon, tmp_path):
+def test_triangle_soup_collapses_and_fails(factory_scene, tmp_path):
     soup = make_object("soup", triangle_soup)
     welded = make_object("welded", sphere)
 
@@ -153,7 +153,7 @@ def test_triangle_soup_collapses_and_fails(addon, tmp_path):
     assert exploded["stopped_at_frame"] is not None
 
 
-def test_self_intersecting_fold_is_flagged(addon, tmp_path):
+def test_self_intersecting_fold_is_flagged(factory_scene, tmp_path):
     fold = make_object("fold", folded_sphere)
     report = drop(fold, tmp_path)
     assert not report["passed"]
@@ -162,7 +162,7 @@ def test_self_intersecting_fold_is_flagged(addon, tmp_path):
     assert "self-intersecting" in " ".join(c["message"] for c in report["tested"]["verdict"]["checks"])
 
 
-def test_reference_trajectories_are_compared(addon, tmp_path):
+def test_reference_trajectories_are_compared(factory_scene, tmp_path):
     same = make_object("twin", sphere)
     squashed = make_object("squashed", sphere)
     squashed.data.transform(np.diag([1.0, 1.0, 0.5, 1.0]))
@@ -176,7 +176,7 @@ def test_reference_trajectories_are_compared(addon, tmp_path):
     assert far["rms_centroid_height"] > 5 * close["rms_centroid_height"]
 
 
-def test_vertex_budget_runs_on_a_remeshed_copy(addon, tmp_path):
+def test_vertex_budget_runs_on_a_remeshed_copy(factory_scene, tmp_path):
     source = make_object("budget", sphere)
     before = vertex_buffer(source)
     report = drop(source, tmp_path, frame_count=6, resolution="VERTEX_BUDGET", vertex_budget=400)
@@ -228,7 +228,7 @@ def _too_many_vertices():
     (_nan_vertex, "NaN"),
     (_too_many_vertices, "63,001 vertices .* vertex budget"),
 ])
-def test_bad_input_is_a_clear_error(addon, tmp_path, setup, message):
+def test_bad_input_is_a_clear_error(factory_scene, tmp_path, setup, message):
     setup()
     scenes = len(bpy.data.scenes)
     with pytest.raises(RuntimeError, match=message):
@@ -237,7 +237,7 @@ def test_bad_input_is_a_clear_error(addon, tmp_path, setup, message):
     assert not (tmp_path / "bad.json").exists()
 
 
-def test_missing_reference_is_a_clear_error(addon, tmp_path):
+def test_missing_reference_is_a_clear_error(factory_scene, tmp_path):
     make_object("alone", sphere)
     with pytest.raises(RuntimeError, match="reference object 'nowhere' not found"):
         bpy.ops.meshflow.drop_test(report_path=str(tmp_path / "r.json"), frame_count=4, reference_object="nowhere")
