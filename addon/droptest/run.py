@@ -127,7 +127,8 @@ class DropTest:
             for index, ((role, source), mesh, offset) in enumerate(zip(sources, meshes, offsets)):
                 label = f"{source.name} drop" if role == "tested" else f"{source.name} reference drop"
                 meshes[index] = None
-                obj, scale, resolution = drop_scene.build_body(context, self.scene, mesh, self.settings, label, offset)
+                color = drop_scene.TESTED_COLOR if role == "tested" else drop_scene.REFERENCE_COLOR
+                obj, scale, resolution = drop_scene.build_body(context, self.scene, mesh, self.settings, label, offset, color)
                 self.bodies.append(Body(role, source, obj, scale, resolution, self.settings))
         except Exception:
             for mesh in meshes:

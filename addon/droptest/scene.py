@@ -151,6 +151,7 @@ def add_floor(scene, settings, name):
     mesh.from_pydata([(-half, -half, 0.0), (half, -half, 0.0), (half, half, 0.0), (-half, half, 0.0)], [], [(0, 1, 2, 3)])
     floor = bpy.data.objects.new(name, mesh)
     scene.collection.objects.link(floor)
+    floor.color = (0.55, 0.57, 0.6, 1.0)  # object colours show in Workbench renders
     floor.modifiers.new("Collision", "COLLISION")
     floor.collision.damping = settings.floor.damping
     floor.collision.thickness_outer = settings.floor.thickness_outer
@@ -162,8 +163,10 @@ def add_floor(scene, settings, name):
 def add_camera_and_light(scene, name):
     """A view of the drop, so the scene renders as it is."""
     camera = bpy.data.objects.new(f"{name} camera", bpy.data.cameras.new(f"{name} camera"))
-    camera.location = (0.0, -5.0 * BODY_SIZE_M, 1.5 * BODY_SIZE_M)
-    camera.rotation_euler = (1.35, 0.0, 0.0)
+    # One size above the floor, 6 sizes away, tilted 2 degrees down: the whole fall (top
+    # starts 2 sizes up) and the floor contact fit in a 16:9 frame.
+    camera.location = (0.0, -6.0 * BODY_SIZE_M, 1.0 * BODY_SIZE_M)
+    camera.rotation_euler = (1.53, 0.0, 0.0)
     scene.collection.objects.link(camera)
     scene.camera = camera
     light = bpy.data.objects.new(f"{name} sun", bpy.data.lights.new(f"{name} sun", "SUN"))
@@ -183,7 +186,11 @@ def new_drop_scene(name, settings):
     return scene
 
 
-def build_body(context, scene, mesh, settings, label, x_offset=0.0):
+TESTED_COLOR = (0.95, 0.45, 0.1, 1.0)
+REFERENCE_COLOR = (0.15, 0.45, 0.8, 1.0)
+
+
+def build_body(context, scene, mesh, settings, label, x_offset=0.0, color=TESTED_COLOR):
     """Turn `mesh` (a world-space copy) into the soft body in `scene`, which must be shown.
 
     Returns (body, scale, resolution). Takes ownership of `mesh`.
@@ -199,6 +206,7 @@ def build_body(context, scene, mesh, settings, label, x_offset=0.0):
     if x_offset:
         mesh.transform(Matrix.Translation(Vector((x_offset, 0.0, 0.0))))
     body = bpy.data.objects.new(f"{label} body", mesh)
+    body.color = color
     scene.collection.objects.link(body)
     configure_soft_body(body, settings)
     return body, scale, resolution

@@ -1,6 +1,6 @@
 """Build the paper's rubber drop-test scene and save it as a .blend.
 
-    .venv/bin/python blend-scenes/drop_test/build_scene.py OUT.blend [--mesh FILE] [--bake]
+    .venv/bin/python blend-scenes/drop_test/build_scene.py OUT.blend [--mesh FILE] [--bake] [--render DIR]
     blender -b --factory-startup -P blend-scenes/drop_test/build_scene.py -- OUT.blend [...]
 
 The scene is exactly what the add-on's drop-test operator builds (this script loads the
@@ -9,6 +9,7 @@ modifier and, raised above it, a soft-body copy of the mesh (pull 0.9, push 0.9,
 bending 10, no goal, self collision), a fixed frame range, a camera and a sun. Without
 --mesh the body is an icosphere of 642 vertices. --bake steps every frame so the
 saved file carries the simulation in its point cache; otherwise play it in Blender.
+--render DIR also renders a few frames of the drop (Workbench) as PNGs.
 """
 import argparse
 import importlib.util
@@ -39,6 +40,9 @@ def script_arguments():
     parser.add_argument("--mesh", help="OBJ, PLY or STL file to drop instead of the sample sphere")
     parser.add_argument("--frames", type=int, default=72, help="frames at 24 fps (default 72)")
     parser.add_argument("--bake", action="store_true", help="simulate every frame before saving")
+    parser.add_argument("--render", metavar="DIR", help="also render frames (Workbench) as PNGs into DIR")
+    parser.add_argument("--render-frames", default="1,18,21,24,30,72",
+                        help="comma-separated frames to render (default 1,18,21,24,30,72)")
     return parser.parse_args(argv)
 
 
@@ -65,6 +69,31 @@ def sample_sphere():
     obj = bpy.data.objects.new("sample sphere", mesh)
     bpy.context.scene.collection.objects.link(obj)
     return obj
+
+
+def parse_frames(text, frame_count):
+    try:
+        frames = sorted({int(part) for part in text.split(",") if part.strip()})
+    except ValueError:
+        raise SystemExit(f"error: --render-frames must be comma-separated integers, got {text!r}")
+    bad = [frame for frame in frames if not 1 <= frame <= frame_count]
+    if bad:
+        raise SystemExit(f"error: frames {bad} are outside 1-{frame_count}")
+    return frames
+
+
+def render_frame(scene, frame, path):
+    """A Workbench still of one (already simulated) frame: fast and software-only."""
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "STUDIO"
+    scene.display.shading.color_type = "OBJECT"
+    scene.render.resolution_x, scene.render.resolution_y = 640, 360
+    scene.render.resolution_percentage = 100
+    scene.render.film_transparent = False
+    scene.frame_set(frame)
+    scene.render.filepath = os.path.abspath(path)
+    os.makedirs(os.path.dirname(scene.render.filepath), exist_ok=True)
+    bpy.ops.render.render(write_still=True)
 
 
 def main():
@@ -95,10 +124,13 @@ def main():
     drop_scene.add_floor(scene, settings, "floor")
     drop_scene.add_camera_and_light(scene, "drop")
     body, scale, resolution = drop_scene.build_body(context, scene, mesh, settings, label)
-    if args.bake:
+    render_frames = parse_frames(args.render_frames, settings.frame_count) if args.render else []
+    if args.bake or render_frames:
         # Frames must be stepped in order; the memory cache is saved with the file.
         for frame in range(1, settings.frame_count + 1):
             scene.frame_set(frame)
+        for frame in render_frames:
+            render_frame(scene, frame, os.path.join(args.render, f"drop_{frame:03d}.png"))
         scene.frame_set(1)
     output = os.path.abspath(args.output)
     os.makedirs(os.path.dirname(output), exist_ok=True)
