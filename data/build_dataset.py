@@ -37,6 +37,8 @@ from geometry import (GeometryError, TriangleSoup, convex_parts_keep_outer, norm
 # Bump when anything that changes a shape's points or record changes; cached shapes with another
 # version are rebuilt.
 BUILD_VERSION = 5
+# Per-source recipe numbers, so a change to one source's handling rebuilds only that source.
+SOURCE_RECIPES = {"pybullet": 2}
 POINTS_PER_SHAPE = 10_000
 SPLIT_FRACTIONS = {"test": 0.10, "val": 0.10}  # the rest is train
 SPLIT_SALT = "meshflow-split-v1"
@@ -82,13 +84,13 @@ def process_shape(shape: sources.ShapeSource, out: str) -> dict:
     if os.path.exists(record_path) and os.path.exists(point_path):
         with open(record_path) as handle:
             record = json.load(handle)
-        if record.get("build_version") == BUILD_VERSION:
+        if record.get("build_version") == BUILD_VERSION and record.get("recipe", 1) == SOURCE_RECIPES.get(shape.source, 1):
             return record
 
     record = {
         "id": shape.shape_id, "source": shape.source, "licence": shape.licence, "category": shape.category,
         "up_axis": shape.up_axis, "original_file": shape.original_file, "group": shape.group,
-        **shape.extra, "build_version": BUILD_VERSION,
+        **shape.extra, "build_version": BUILD_VERSION, "recipe": SOURCE_RECIPES.get(shape.source, 1),
     }
     try:
         loaded = shape.load()
@@ -102,6 +104,13 @@ def process_shape(shape: sources.ShapeSource, out: str) -> dict:
             "centre": np.round(centre, 6).tolist(), "scale": round(scale, 6),
             "extent": np.round(extent, 4).tolist(), "fingerprint": geometry_fingerprint(used, len(soup.triangles)),
         })
+        if loaded.convex_parts:
+            # The source is a set of closed convex solids: it is closed when every part is (the
+            # parts touch and overlap, so welding the whole would see pinches that the solid
+            # union does not have). The union's genus is not computed.
+            part_topology = [topology(p) for p in loaded.convex_parts]
+            record.update({"closed": all(t.closed for t in part_topology), "shells": len(part_topology),
+                           "parts_genus": [t.genus for t in part_topology]})
         if not loaded.genus_known:
             record["genus"] = None
         record.update(loaded.extra)
@@ -261,6 +270,12 @@ def main(argv=None) -> int:
         with open(os.path.join(out, "splits", f"{split}.txt"), "w") as handle:
             handle.writelines(r["id"] + "\n" for r in records if r["split"] == split)
     summary = summarise(records, skipped)
+    # One digest over every point file, in id order: two builds made the same data iff it matches.
+    digest = hashlib.sha256()
+    for record in records:
+        with open(os.path.join(out, record["point_file"]), "rb") as handle:
+            digest.update(handle.read())
+    summary["points_sha256"] = digest.hexdigest()
     manifest = {
         "description": "meshflow training shapes; points/<id>.npy is float16 (N, 6): x y z nx ny nz, "
                        "Y-up, centred on the bounding-box centre, max norm 1",
