@@ -16,12 +16,21 @@ struct Cli {
 enum Command {
     /// Check a mesh: manifoldness, self-intersections, soft-body readiness.
     Check(commands::check::CheckArgs),
+    /// Run the raw NMF network on an N×3 .npy and a template; write the vertices as .npy.
+    Forward(commands::forward::ForwardArgs),
+    /// Reconstruct a certified manifold mesh from a point cloud or a mesh.
+    Reconstruct(commands::reconstruct::ReconstructArgs),
+    /// Convert an NMF checkpoint (official torch.save or safetensors) to safetensors + JSON.
+    ConvertCheckpoint(commands::convert_checkpoint::ConvertCheckpointArgs),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Check(args) => commands::check::run(args),
+        Command::Forward(args) => commands::forward::run(args),
+        Command::Reconstruct(args) => commands::reconstruct::run(args),
+        Command::ConvertCheckpoint(args) => commands::convert_checkpoint::run(args),
     };
     if let Err(err) = result {
         // One line, the whole cause chain, so that pipelines can log it.

@@ -1,1 +1,4 @@
 pub mod check;
+pub mod convert_checkpoint;
+pub mod forward;
+pub mod reconstruct;

@@ -1,0 +1,173 @@
+//! `meshflow reconstruct INPUT -o OUT.(obj|ply|stl) --model PATH`: the user-facing path.
+//! The input is a point cloud (.ply, .obj `v` lines, .xyz, .npy) or a mesh to re-mesh
+//! (its surface is sampled). The result keeps the template's faces; an .obj output also
+//! carries the template's sphere UVs. The checker's report and the certification verdict
+//! are printed; an uncertified result is always announced on stderr.
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use clap::Args;
+use meshflow_mesh::progress::Progress;
+use meshflow_mesh::{io, sample, PointCloud};
+use meshflow_nmf::reconstruct::{DEFAULT_ENCODER_POINTS, DEFAULT_TEMPLATE_LEVEL};
+use meshflow_nmf::{reconstruct, NeuralMeshFlow, ReconstructOptions, Solver, Template};
+
+use super::forward::SolverArgs;
+
+/// Surface samples taken from a mesh input before the encoder's resampling.
+const MESH_INPUT_SAMPLES: usize = 10_000;
+
+#[derive(Args, Debug)]
+pub struct ReconstructArgs {
+    /// Point cloud (.ply, .obj, .xyz, .txt, .npy) or mesh (.obj, .ply, .stl) to re-mesh
+    pub input: PathBuf,
+    /// Output mesh (.obj with UVs, .ply or .stl)
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Weights: .safetensors (+ .json config) or an official torch checkpoint
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Icosphere template level (4: 2562 vertices, the paper's test template)
+    #[arg(long, default_value_t = DEFAULT_TEMPLATE_LEVEL)]
+    pub template_level: u32,
+    /// A genus-0 template mesh instead of the icosphere
+    #[arg(long, conflicts_with = "template_level")]
+    pub template: Option<PathBuf>,
+    /// Points fed to the encoder (the input is resampled to this count)
+    #[arg(long, default_value_t = DEFAULT_ENCODER_POINTS)]
+    pub encoder_points: usize,
+    /// Seed of the resampling
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Re-solves with a stricter solver allowed when the mesh is not clean
+    #[arg(long, default_value_t = 3)]
+    pub max_rounds: usize,
+    #[command(flatten)]
+    pub solver: SolverArgs,
+    /// Exit with status 1 when the result could not be certified
+    #[arg(long)]
+    pub require_certified: bool,
+    /// Print one JSON object instead of the human-readable report
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A mesh file with faces is re-meshed from surface samples; anything else is read as points.
+fn read_input(path: &Path, seed: u64) -> anyhow::Result<(PointCloud, &'static str)> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if matches!(ext.as_str(), "obj" | "ply" | "stl") {
+        if let Ok(mesh) = io::read_mesh(path) {
+            if mesh.face_count() > 0 {
+                mesh.validate().with_context(|| format!("input mesh {}", path.display()))?;
+                return Ok((sample::sample_surface(&mesh, MESH_INPUT_SAMPLES, seed), "mesh surface samples"));
+            }
+        }
+    }
+    Ok((io::read_points(path)?, "points"))
+}
+
+pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
+    let Some(model_path) = &args.model else {
+        bail!(
+            "no model given: pass --model PATH (a .safetensors file with its .json config, or an official \
+             NMF torch checkpoint); meshflow does not ship trained weights yet"
+        );
+    };
+    let (points, kind) = read_input(&args.input, args.seed)?;
+    if points.is_empty() {
+        bail!("{} holds no points", args.input.display());
+    }
+    let model = NeuralMeshFlow::load(model_path)?;
+    let template = match &args.template {
+        Some(path) => Template::from_file(path)?,
+        None => Template::icosphere(args.template_level)?,
+    };
+    let solver: Solver = args.solver.solver();
+    let options = ReconstructOptions {
+        encoder_points: args.encoder_points,
+        seed: args.seed,
+        template,
+        solver,
+        dynamics: args.solver.dynamics(),
+        max_certification_rounds: args.max_rounds,
+        ..ReconstructOptions::default()
+    };
+    let progress = Progress::new();
+    let result = reconstruct(&model, &points, &options, &progress)
+        .with_context(|| format!("reconstructing {}", args.input.display()))?;
+
+    let is_obj = args.output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("obj"));
+    if is_obj {
+        io::write_mesh_uv_obj(&args.output, &result.mesh, &result.uvs)?;
+    } else {
+        io::write_mesh(&args.output, &result.mesh)?;
+    }
+
+    let attempts: Vec<_> = result
+        .attempts
+        .iter()
+        .map(|a| {
+            serde_json::json!({
+                "solver": format!("{:?}", a.solver),
+                "nfe": a.nfe,
+                "defects": a.defects,
+                "forward_ms": a.forward_ms,
+                "check_ms": a.check_ms,
+            })
+        })
+        .collect();
+    if args.json {
+        let summary = serde_json::json!({
+            "input": args.input,
+            "input_kind": kind,
+            "input_points": points.len(),
+            "output": args.output,
+            "vertices": result.mesh.vertex_count(),
+            "faces": result.mesh.face_count(),
+            "certified": result.certified,
+            "certification_rounds": result.certification_rounds,
+            "defects": result.defects(),
+            "attempts": attempts,
+            "centre": result.centre.to_array(),
+            "scale": result.scale,
+            "timings_ms": {
+                "prepare": result.timings.prepare_ms,
+                "forward": result.timings.forward_ms,
+                "check": result.timings.check_ms,
+                "total": result.timings.total_ms,
+            },
+            "report": result.report.to_json(),
+        });
+        println!("{summary}");
+    } else {
+        println!(
+            "reconstructed {} ({} {kind}) -> {}: {} vertices, {} faces in {:.0} ms",
+            args.input.display(),
+            points.len(),
+            args.output.display(),
+            result.mesh.vertex_count(),
+            result.mesh.face_count(),
+            result.timings.total_ms
+        );
+        for (i, a) in result.attempts.iter().enumerate() {
+            let verdict = if a.defects.is_empty() { "clean".to_string() } else { a.defects.join("; ") };
+            println!("  solve {}: {:?}, nfe {:?}, {:.0} ms: {verdict}", i + 1, a.solver, a.nfe, a.forward_ms);
+        }
+        println!("{}", result.report.summary());
+    }
+    if result.certified {
+        if !args.json {
+            println!("certified: no self-intersections, no flipped faces, positive volume");
+        }
+    } else {
+        eprintln!(
+            "meshflow: warning: certification FAILED after {} re-solve(s): {}",
+            result.certification_rounds,
+            result.defects().join("; ")
+        );
+        if args.require_certified {
+            std::process::exit(1);
+        }
+    }
+    Ok(())
+}
