@@ -118,7 +118,8 @@ def main():
         "# Drop test overhead vs Blender's soft-body bake",
         "",
         f"`bench/droptest/bench_droptest.py --runs {args.runs}`; bpy {bpy.app.version_string}, "
-        f"{os.cpu_count()} CPU cores (shared with other jobs), {frames} frames, medians of {args.runs} runs; {checker}.",
+        f"{os.cpu_count()} CPU cores (shared with other jobs; load average {os.getloadavg()[0]:.1f} at the end), "
+        f"{frames} frames, medians of {args.runs} runs; {checker}.",
         "",
         "Overhead = scene setup + per-frame vertex reading + per-frame measurements + report + JSON/PNG writing.",
         "Bake = `bpy.ops.ptcache.bake` of the same scene alone. Solver = `frame_set` inside the drop test.",
@@ -130,7 +131,14 @@ def main():
         lines.append(f"| level {level} | {vertices} | {bake:.3f} | {median['solver']:.3f} | {median['overhead'] * 1000:.1f} | "
                      f"{median['setup'] * 1000:.1f} | {median['read'] * 1000:.1f} | {median['measure'] * 1000:.1f} | "
                      f"{median['report'] * 1000:.1f} | **{100 * median['overhead'] / bake:.2f}%** |")
-    lines += ["", "Goal: overhead <= 5% of the bake time."]
+    lines += [
+        "",
+        "Goal: overhead <= 5% of the bake time.",
+        "",
+        "The per-frame part (reading + measuring, a few numpy calls on the vertex array) grows with the",
+        "vertex count like the solver does but is ~50x cheaper per vertex; setup and the report are a",
+        "fixed ~10-15 ms. So the ratio is worst for the smallest bodies and falls with size.",
+    ]
     with open(args.out, "w", encoding="utf-8") as handle:
         handle.write("\n".join(lines) + "\n")
     print(f"wrote {args.out}")
