@@ -34,8 +34,9 @@ fn rows_of_three<T: Element + Copy, U>(
 ) -> PyResult<Vec<U>> {
     let view = array.as_array();
     let mut out = Vec::with_capacity(view.nrows());
-    // Fast path for C-contiguous input (what foreach_get and np.asarray produce).
-    if let Ok(flat) = array.as_slice() {
+    // Fast path for C-contiguous input (what foreach_get and np.asarray produce). `as_slice`
+    // alone also accepts Fortran order, whose flat data is column-major.
+    if let (true, Ok(flat)) = (array.is_c_contiguous(), array.as_slice()) {
         for (row, chunk) in flat.chunks_exact(3).enumerate() {
             out.push(convert(row, [chunk[0], chunk[1], chunk[2]])?);
         }

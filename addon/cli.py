@@ -1,0 +1,205 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Headless Mesh Flow, through the installed extension's own operators.
+
+    blender -b -P addon/cli.py -- check MESH [--json] [--report OUT.json]
+    blender -b -P addon/cli.py -- reconstruct INPUT -o OUT.obj [--model PATH] [--template-level 4]
+    blender -b -P addon/cli.py -- droptest MESH [--reference MESH] [--frames N] [--report OUT.json]
+
+The same works with the pip `bpy` module: `python addon/cli.py -- check MESH`. Arguments
+after `--` are ours. The extension must be installed in the Blender profile (or pass
+`--install dist/meshflow-X.zip`); this script enables it and calls `bpy.ops.meshflow.*`,
+never the add-on's modules directly. Exit codes: 0 when the input was read and the job
+ran, 1 when the job itself failed, 2 for unusable arguments or input.
+"""
+import argparse
+import json
+import os
+import sys
+import tempfile
+
+import bpy
+
+MESH_IMPORTERS = {".obj": "obj_import", ".ply": "ply_import", ".stl": "stl_import"}
+MESH_EXPORTERS = {".obj": "obj_export", ".ply": "ply_export", ".stl": "stl_export"}
+
+
+class CliError(Exception):
+    def __init__(self, message, code=2):
+        super().__init__(message)
+        self.code = code
+
+
+def parse(argv):
+    parser = argparse.ArgumentParser(prog="blender -b -P addon/cli.py --", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--install", metavar="ZIP", help="install this extension zip into the profile first")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    check = sub.add_parser("check", help="check a mesh file (as Blender imports it)")
+    check.add_argument("mesh")
+    check.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    check.add_argument("--report", help="also write the JSON report to this file")
+    check.add_argument("--no-self-intersections", action="store_true", help="skip the self-intersection test")
+
+    rec = sub.add_parser("reconstruct", help="reconstruct a manifold mesh from a point-cloud file")
+    rec.add_argument("input", help="point cloud: .ply, .obj (vertices), .xyz or .npy")
+    rec.add_argument("-o", "--output", required=True, help="output mesh: .obj (with the sphere UVs), .ply or .stl")
+    rec.add_argument("--model", help="NMF model file (default: the add-on preference, else the shipped model)")
+    rec.add_argument("--template-level", type=int, default=4)
+    rec.add_argument("--tolerance", type=float, help="solver tolerance (default: the add-on preference)")
+    rec.add_argument("--threads", type=int, help="native threads (default: the add-on preference)")
+
+    drop = sub.add_parser("droptest", help="the paper's rubber soft-body drop test on a mesh file")
+    drop.add_argument("mesh")
+    drop.add_argument("--reference", help="a reference mesh (e.g. the ground truth) to compare the drop with")
+    drop.add_argument("--frames", type=int)
+    drop.add_argument("--vertex-budget", type=int, help="drop a remesh at this vertex count instead of the mesh itself")
+    drop.add_argument("--report", help="JSON report path (the PNG plot goes beside it)")
+    return parser.parse_args(argv)
+
+
+def our_argv():
+    return sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+
+
+def enable_extension(install_zip):
+    """Enable the installed Mesh Flow extension (installing `install_zip` first if given)
+    and return its module name."""
+    import addon_utils
+
+    if install_zip:
+        if not os.path.isfile(install_zip):
+            raise CliError(f"--install: {install_zip} does not exist")
+        bpy.ops.extensions.package_install_files(filepath=os.path.abspath(install_zip), repo="user_default",
+                                                 enable_on_install=True)
+    for name in bpy.context.preferences.addons.keys():
+        if name.startswith("bl_ext.") and name.endswith(".meshflow"):
+            return name
+    for module in addon_utils.modules(refresh=True):
+        if module.__name__.startswith("bl_ext.") and module.__name__.endswith(".meshflow"):
+            if addon_utils.enable(module.__name__, default_set=True) is None:
+                raise CliError(f"the Mesh Flow extension {module.__name__} is installed but failed to enable")
+            return module.__name__
+    raise CliError("the Mesh Flow extension is not installed in this Blender profile: install the zip "
+                   "(Preferences > Get Extensions > Install from Disk) or pass --install dist/meshflow-X.zip")
+
+
+def call(operator, **props):
+    """Run one of our operators; an operator error becomes a CliError with its message."""
+    try:
+        result = operator(**props)
+    except RuntimeError as error:
+        raise CliError(str(error).strip().removeprefix("Error: "), code=1) from error
+    if "FINISHED" not in result:
+        raise CliError(f"{operator.idname_py()} did not finish ({', '.join(result)})", code=1)
+
+
+def import_mesh(path):
+    """Import a mesh file with Blender's own importer, coordinates unchanged, nothing merged."""
+    extension = os.path.splitext(path)[1].lower()
+    if extension not in MESH_IMPORTERS:
+        raise CliError(f"unsupported mesh file type {extension!r} (expected {', '.join(MESH_IMPORTERS)})")
+    if not os.path.isfile(path):
+        raise CliError(f"cannot read {path}: no such file")
+    before = set(bpy.data.objects)
+    options = {"filepath": os.path.abspath(path), "forward_axis": "Y", "up_axis": "Z"}
+    if extension == ".ply":
+        options["merge_verts"] = False
+    try:
+        getattr(bpy.ops.wm, MESH_IMPORTERS[extension])(**options)
+    except RuntimeError as error:
+        raise CliError(f"cannot read {path}: {error}") from error
+    new = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]
+    if not new:
+        raise CliError(f"cannot read {path}: no mesh in the file")
+    obj = new[0]
+    for other in bpy.context.view_layer.objects:
+        other.select_set(other is obj)
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def run_check(args):
+    import_mesh(args.mesh)
+    path = args.report or os.path.join(tempfile.mkdtemp(prefix="meshflow-"), "check.json")
+    call(bpy.ops.meshflow.check, report_path=path, self_intersections=not args.no_self_intersections)
+    with open(path, encoding="utf-8") as report_file:
+        report = json.load(report_file)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        verdict = "soft-body ready" if report.get("soft_body_ready") else "NOT soft-body ready"
+        print(f"{args.mesh}: {report.get('vertices')} vertices, {report.get('faces')} faces, {verdict}")
+        for reason in report.get("reasons", []):
+            print(f"  - {reason}")
+
+
+def run_reconstruct(args, module):
+    extension = os.path.splitext(args.output)[1].lower()
+    if extension not in MESH_EXPORTERS:
+        raise CliError(f"unsupported output type {extension!r} (expected {', '.join(MESH_EXPORTERS)})")
+    prefs = bpy.context.preferences.addons[module].preferences
+    if args.model:
+        prefs.model_path = os.path.abspath(args.model)
+    if args.tolerance is not None:
+        prefs.solver_tolerance = args.tolerance
+    if args.threads is not None:
+        prefs.threads = args.threads
+    call(bpy.ops.meshflow.reconstruct, filepath=os.path.abspath(args.input), template_level=args.template_level)
+    obj = bpy.context.view_layer.objects.active
+    options = {"filepath": os.path.abspath(args.output), "export_selected_objects": True,
+               "forward_axis": "Y", "up_axis": "Z"}
+    if extension == ".obj":
+        options.update(export_uv=True, export_materials=False, export_normals=False)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
+    getattr(bpy.ops.wm, MESH_EXPORTERS[extension])(**options)
+    certified = bool(obj.get("meshflow_certified"))
+    print(f"{args.output}: {len(obj.data.vertices)} vertices, {len(obj.data.polygons)} faces, "
+          + ("certified manifold" if certified else "NOT certified"))
+
+
+def run_droptest(args):
+    if args.reference:
+        reference = import_mesh(args.reference)
+        reference_name = reference.name
+    else:
+        reference_name = ""
+    import_mesh(args.mesh)
+    props = {"report_path": os.path.abspath(args.report) if args.report else "",
+             "reference_object": reference_name}
+    if args.frames:
+        props["frame_count"] = args.frames
+    if args.vertex_budget:
+        props.update(resolution="VERTEX_BUDGET", vertex_budget=args.vertex_budget)
+    call(bpy.ops.meshflow.drop_test, **props)
+    if args.report:
+        with open(args.report, encoding="utf-8") as report_file:
+            report = json.load(report_file)
+        print(f"{args.mesh}: drop test {'passed' if report.get('passed') else 'FAILED'}; report {args.report}")
+
+
+def main():
+    try:
+        args = parse(our_argv())
+    except SystemExit as exit_request:  # argparse: --help (0) or bad arguments (2)
+        return int(exit_request.code or 0)
+    try:
+        module = enable_extension(args.install)
+        bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+        if args.command == "check":
+            run_check(args)
+        elif args.command == "reconstruct":
+            run_reconstruct(args, module)
+        else:
+            run_droptest(args)
+    except CliError as error:
+        print(f"meshflow: error: {error}", file=sys.stderr)
+        return error.code
+    return 0
+
+
+if __name__ == "__main__":
+    code = main()
+    sys.stdout.flush()
+    # Under `blender -b -P` a plain return would leave Blender running its own exit path
+    # with status 0; exit with ours.
+    sys.exit(code)

@@ -1,0 +1,201 @@
+"""The native module as Blender installed it from the extension's wheel: numpy in, the
+same report as the `meshflow check --json` CLI out, and clear errors for bad input."""
+import json
+import os
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+
+def open_icosphere(native, level=2):
+    """An icosphere with face 0 removed: one hole of three boundary edges."""
+    sphere = native.icosphere(level)
+    return sphere["vertices"], sphere["faces"][1:], sphere["faces"][0]
+
+
+def test_installed_from_the_extension_wheel(native):
+    from conftest import PROFILE
+
+    assert os.path.realpath(native.__file__).startswith(os.path.realpath(PROFILE)), native.__file__
+    assert native.version() == native.__version__
+
+
+def test_clean_icosphere_is_soft_body_ready(native):
+    sphere = native.icosphere(3)
+    assert sphere["vertices"].shape == (642, 3) and sphere["vertices"].dtype == np.float32
+    assert sphere["faces"].shape == (1280, 3) and sphere["faces"].dtype == np.uint32
+    report = native.check(sphere["vertices"], sphere["faces"])
+    assert report["vertices"] == 642 and report["faces"] == 1280
+    assert report["soft_body_ready"] is True, report["reasons"]
+    assert report["shells"] == 1 and report["watertight"] and report["genus"] == 0
+    for key, indices in report["defects"].items():
+        assert len(indices) == 0, key
+
+
+def test_hole_is_reported_with_its_edges(native):
+    vertices, faces, removed = open_icosphere(native)
+    report = native.check(vertices, faces)
+    assert report["boundary_edges"] == 3 and not report["soft_body_ready"]
+    edges = report["defects"]["boundary_edges"]
+    assert edges.shape == (3, 2) and edges.dtype == np.uint32
+    expected = {frozenset((int(removed[i]), int(removed[(i + 1) % 3]))) for i in range(3)}
+    assert {frozenset(map(int, e)) for e in edges} == expected
+    assert any("boundary" in reason for reason in report["reasons"])
+
+
+def test_triangle_soup_is_unwelded_and_weld_fixes_it(native):
+    sphere = native.icosphere(2)
+    soup_vertices = sphere["vertices"][sphere["faces"].ravel()]
+    soup_faces = np.arange(len(soup_vertices), dtype=np.int64).reshape(-1, 3)
+    soup = native.check(soup_vertices, soup_faces)
+    assert soup["unwelded_vertices"] > 0 and soup["shells"] == len(soup_faces)
+    assert not soup["soft_body_ready"]
+    welded = native.weld(soup_vertices, soup_faces)
+    assert welded["vertices_after"] == len(sphere["vertices"]) and welded["merged"] == len(soup_vertices) - 162
+    assert native.check(welded["vertices"], welded["faces"])["soft_body_ready"]
+
+
+def test_accepts_float64_int32_and_strided_input(native):
+    sphere = native.icosphere(2)
+    reference = native.check(sphere["vertices"], sphere["faces"])
+    as64 = native.check(sphere["vertices"].astype(np.float64), sphere["faces"].astype(np.int32))
+    strided_vertices = np.asfortranarray(sphere["vertices"])
+    strided_faces = np.hstack([sphere["faces"], sphere["faces"]])[:, :3]
+    strided = native.check(strided_vertices, strided_faces)
+    for report in (as64, strided):
+        for key in ("vertices", "faces", "volume", "area", "soft_body_ready", "shells"):
+            assert report[key] == reference[key], key
+
+
+@pytest.mark.parametrize("vertices, faces, message", [
+    (np.zeros((4, 2), np.float32), np.zeros((1, 3), np.int32), "shape"),
+    (np.zeros((4, 3), np.int32), np.zeros((1, 3), np.int32), "float32 or float64"),
+    (np.zeros((4, 3), np.float16), np.zeros((1, 3), np.int32), "float32 or float64"),
+    ([[0, 0, 0]], np.zeros((1, 3), np.int32), "numpy array"),
+    (np.zeros((4, 3), np.float32), np.zeros((1, 3), np.float32), "int32"),
+    (np.zeros((4, 3), np.float32), np.zeros((1, 4), np.int32), "shape"),
+    (np.zeros((4, 3), np.float32), np.array([[0, 1, 4]], np.int32), "4 vertices"),
+    (np.zeros((4, 3), np.float32), np.array([[0, 1, -1]], np.int64), "not a valid vertex index"),
+    (np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]], np.float32), np.array([[0, 1, 2]], np.int32), "non-finite"),
+    (np.array([[0, 0, 0], [1, 0, 0], [0, np.inf, 0]], np.float64), np.array([[0, 1, 2]], np.int32), "non-finite"),
+])
+def test_bad_input_raises_value_error(native, vertices, faces, message):
+    with pytest.raises(ValueError, match=message):
+        native.check(vertices, faces)
+
+
+def test_bad_arguments_raise_value_error(native):
+    sphere = native.icosphere(1)
+    with pytest.raises(ValueError, match="degenerate_relative_area"):
+        native.check(sphere["vertices"], sphere["faces"], degenerate_relative_area=float("nan"))
+    with pytest.raises(ValueError, match="threads"):
+        native.check(sphere["vertices"], sphere["faces"], threads=-1)
+    with pytest.raises(ValueError, match="iterations"):
+        native.smooth(sphere["vertices"], sphere["faces"], -3)
+    with pytest.raises(ValueError, match="lam"):
+        native.smooth(sphere["vertices"], sphere["faces"], 3, lam=2.0)
+    with pytest.raises(ValueError, match="level"):
+        native.icosphere(7)
+    with pytest.raises(ValueError, match="positive area"):
+        native.sample_surface(np.zeros((3, 3), np.float32), np.array([[0, 1, 2]], np.int32), 10)
+
+
+def test_files_round_trip_and_unreadable_files_raise_os_error(native, tmp_path):
+    vertices, faces, _ = open_icosphere(native)
+    for extension in ("obj", "ply", "stl"):
+        path = str(tmp_path / f"open.{extension}")
+        native.write_mesh(path, vertices, faces)
+        mesh = native.read_mesh(path)
+        assert len(mesh["faces"]) == len(faces)
+    points_path = str(tmp_path / "points.npy")
+    np.save(points_path, vertices.astype(np.float64))
+    assert np.allclose(native.read_points(points_path), vertices)
+    with pytest.raises(FileNotFoundError):
+        native.read_mesh(str(tmp_path / "missing.obj"))
+    garbage = tmp_path / "garbage.ply"
+    garbage.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99999999\n"
+                        b"property float x\nproperty float y\nproperty float z\nend_header\n\x01\x02")
+    with pytest.raises(OSError, match="PLY"):
+        native.read_mesh(str(garbage))
+    with pytest.raises(OSError):
+        native.read_points(str(tmp_path / "points.unknown"))
+
+
+def test_smooth_keeps_topology_and_shrinks_noise(native):
+    sphere = native.icosphere(3)
+    rng = np.random.default_rng(1)
+    noisy = sphere["vertices"] + rng.normal(0, 0.02, sphere["vertices"].shape).astype(np.float32)
+    smoothed = native.smooth(noisy, sphere["faces"], 5, lam=0.5)
+    assert smoothed.shape == noisy.shape and smoothed.dtype == np.float32
+
+    def roughness(v):
+        return np.linalg.norm(v[sphere["faces"][:, 0]] - v[sphere["faces"][:, 1]], axis=1).std()
+    assert roughness(smoothed) < 0.5 * roughness(noisy)
+
+
+def test_sample_surface_is_on_the_surface_and_deterministic(native):
+    sphere = native.icosphere(4)
+    points = native.sample_surface(sphere["vertices"], sphere["faces"], 5000, seed=3)
+    assert points.shape == (5000, 3)
+    radius = np.linalg.norm(points, axis=1)
+    assert radius.max() <= 1.0 + 1e-5 and radius.min() > 0.99
+    assert np.array_equal(points, native.sample_surface(sphere["vertices"], sphere["faces"], 5000, seed=3))
+
+
+def test_progress_object(native):
+    progress = native.Progress()
+    assert progress.fraction == 0.0 and not progress.cancelled
+    progress.cancel()
+    assert progress.cancelled
+    assert issubclass(native.Cancelled, native.MeshflowError)
+
+
+def test_check_releases_the_gil(native):
+    """While a long check runs on a worker thread, the main thread keeps running Python."""
+    sphere = native.icosphere(6)  # 81920 faces
+    busy = threading.Event()
+    done = threading.Event()
+
+    def work():
+        busy.set()
+        for _ in range(3):
+            native.check(sphere["vertices"], sphere["faces"])
+        done.set()
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    busy.wait()
+    ticks = 0
+    start = time.perf_counter()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0)
+    elapsed = time.perf_counter() - start
+    worker.join()
+    # Holding the GIL for the whole call would leave the loop only a few switch intervals.
+    assert elapsed > 0.02 and ticks > 200, (elapsed, ticks)
+
+
+def test_report_equals_cli_json(native, tmp_path):
+    cli = os.environ.get("MESHFLOW_CLI", os.path.join(ROOT, "target", "release", "meshflow"))
+    if not os.path.isfile(cli):
+        pytest.fail(f"the meshflow CLI is not built at {cli}: run `make build`")
+    vertices, faces, _ = open_icosphere(native, 3)
+    path = str(tmp_path / "open.ply")
+    native.write_mesh(path, vertices, faces)
+    run = subprocess.run([cli, "check", path, "--json"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    from_cli = json.loads(run.stdout)
+    mesh = native.read_mesh(path)
+    from_python = native.check(mesh["vertices"], mesh["faces"])
+    from_python.pop("defects")
+    from_cli.pop("timings_ms")
+    from_python.pop("timings_ms")
+    assert set(from_cli) <= set(from_python)
+    for key, value in from_cli.items():
+        assert from_python[key] == value, key
