@@ -59,7 +59,7 @@ class Body:
             "vertex_count": self.vertex_count,
             "triangle_count": int(len(self.rest.triangles)),
             "edge_count": int(len(self.rest.edges)),
-            "rest_volume": self.rest.volume / BODY_SIZE_M**3,
+            "rest_volume_in_size_units": self.rest.volume / BODY_SIZE_M**3,
             "precheck": self.precheck,
             "summary": summary,
             "verdict": verdict,
@@ -164,13 +164,18 @@ class DropTest:
                 pass
         self._window = None
 
-    def step(self):
-        """Simulate and measure the next frame; returns the fraction of frames done."""
+    def step(self, context=None):
+        """Simulate and measure the next frame; returns the fraction of frames done.
+
+        A modal operator passes the context of its current call: Blender's context must not
+        be kept across operator calls.
+        """
+        context = context or self.context
         self.frame += 1
         start = time.perf_counter()
         # Frames must be stepped in order: the soft body integrates from the previous one.
         self.scene.frame_set(self.frame)
-        depsgraph = self.context.evaluated_depsgraph_get()
+        depsgraph = context.evaluated_depsgraph_get()
         solved = time.perf_counter()
         self.timing["solver_s"] += solved - start
         for body in self.bodies:

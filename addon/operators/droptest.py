@@ -88,9 +88,7 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         try:
             report = test.finish()
             path = bpy.path.abspath(self.report_path) if self.report_path else _default_report_path(test.source.name)
-            start = time.perf_counter()
             json_path, png_path = droptest.write_report(report, path)
-            report["timing"]["write_s"] = time.perf_counter() - start
         except (OSError, ValueError) as error:
             test.discard()
             self.report({"ERROR"}, f"drop test report could not be written: {error}")
@@ -151,7 +149,7 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         deadline = time.perf_counter() + _TICK_BUDGET_S
         try:
             while not test.done and time.perf_counter() < deadline:
-                test.step()
+                test.step(context)
         except (RuntimeError, ReferenceError) as error:  # e.g. the scene was deleted meanwhile
             self._stop(context)
             test.discard()
