@@ -15,6 +15,17 @@ fn median(mut v: Vec<f64>) -> f64 {
     if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
+/// User + system CPU time of this process in ms (from /proc; 10 ms resolution). On a busy
+/// machine CPU time per evaluation is steadier than wall time.
+fn process_cpu_ms() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the ")" of the command name: state is field 3, utime 14, stime 15.
+    let after = stat.rsplit_once(')').map(|(_, rest)| rest).unwrap_or("");
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (ticks(11) + ticks(12)) * 10.0
+}
+
 fn main() {
     let mut hidden = 512usize;
     let mut latent = 1000usize;
@@ -60,6 +71,7 @@ fn main() {
     for _ in 0..3 {
         field.eval(&x, &mut out);
     }
+    let cpu0 = process_cpu_ms();
     let eval_ms = median(
         (0..evals)
             .map(|_| {
@@ -69,6 +81,7 @@ fn main() {
             })
             .collect(),
     );
+    let cpu_ms_per_eval = (process_cpu_ms() - cpu0) / evals as f64;
     let gflops = weights.flops_per_eval(points) / (eval_ms * 1e-3) / 1e9;
 
     let method = Method::Dopri5 { rtol: tol, atol: tol, norm: ErrorNorm::official_diluted(&z) };
@@ -89,11 +102,11 @@ fn main() {
     let dim = field.dim();
     if json {
         println!(
-            "{{\"hidden\":{hidden},\"latent\":{latent},\"points\":{points},\"threads\":{threads},\"kernel\":\"{kernel}\",\"eval_ms\":{eval_ms:.3},\"gflops\":{gflops:.1},\"solve_ms\":{solve_ms:.2},\"solve_nfe\":{nfe},\"dim\":{dim}}}"
+            "{{\"hidden\":{hidden},\"latent\":{latent},\"points\":{points},\"threads\":{threads},\"kernel\":\"{kernel}\",\"eval_ms\":{eval_ms:.3},\"gflops\":{gflops:.1},\"cpu_ms_per_eval\":{cpu_ms_per_eval:.2},\"solve_ms\":{solve_ms:.2},\"solve_nfe\":{nfe},\"dim\":{dim}}}"
         );
     } else {
         println!("kernel {kernel}, {threads} threads, hidden {hidden}, N {points}");
-        println!("one evaluation: {eval_ms:.3} ms median of {evals} ({gflops:.1} GFLOP/s)");
+        println!("one evaluation: {eval_ms:.3} ms median of {evals} ({gflops:.1} GFLOP/s); CPU time {cpu_ms_per_eval:.2} ms/eval");
         println!("dopri5 solve [0, 0.2], tol {tol:e}, official norm: {solve_ms:.2} ms median of {solves}, nfe {nfe}");
     }
 }

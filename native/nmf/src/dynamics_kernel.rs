@@ -128,9 +128,23 @@ pub fn shape_scale(weights: &OdeFuncWeights, z: &[f32]) -> Vec<f32> {
 const PANEL: usize = 32;
 /// Rows of the AVX-512 micro-tile.
 const TILE_ROWS: usize = 14;
-/// Rows a thread carries through all layers at once: 2 activation buffers of
+/// Most rows a thread carries through all layers at once: 2 activation buffers of
 /// 112×512 floats (458 KB) plus one 1 MB weight matrix fit a 2 MB L2.
 const BLOCK_ROWS: usize = TILE_ROWS * 8;
+
+/// Splits `n_points` rows into blocks of whole 14-row tiles (at most `BLOCK_ROWS` rows), with a
+/// block count that is a multiple of `workers` and tile counts differing by at most one, so
+/// the workers finish together. Returns the first row of each block and a final `n_points`.
+fn block_starts(n_points: usize, workers: usize) -> Vec<usize> {
+    let tiles = n_points.div_ceil(TILE_ROWS);
+    let per_block = BLOCK_ROWS / TILE_ROWS;
+    let workers = workers.max(1);
+    let blocks = tiles.div_ceil(per_block).div_ceil(workers) * workers;
+    let blocks = blocks.clamp(1, tiles.max(1));
+    let mut starts: Vec<usize> = (0..blocks).map(|b| (b * tiles / blocks * TILE_ROWS).min(n_points)).collect();
+    starts.push(n_points);
+    starts
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Kernel {
@@ -202,6 +216,8 @@ pub struct FusedDynamics {
     l4_rows: [Vec<f32>; 3],
     l4_b: [f32; 3],
     workers: Vec<Scratch>,
+    /// Row ranges of the blocks: block b is `block_starts[b]..block_starts[b + 1]`.
+    block_starts: Vec<usize>,
 }
 
 impl FusedDynamics {
@@ -239,8 +255,9 @@ impl FusedDynamics {
             pad(&col)
         });
         let l4_rows = std::array::from_fn(|c| pad(&weights.l4_w[c * hidden..(c + 1) * hidden]));
-        let blocks = n_points.div_ceil(BLOCK_ROWS).max(1);
-        let workers = (0..rayon::current_num_threads().clamp(1, blocks))
+        let threads = rayon::current_num_threads().max(1);
+        let block_starts = block_starts(n_points, threads);
+        let workers = (0..threads.min(block_starts.len() - 1).max(1))
             .map(|_| Scratch {
                 ping: vec![0.0; BLOCK_ROWS * padded],
                 pong: vec![0.0; BLOCK_ROWS * padded],
@@ -260,6 +277,7 @@ impl FusedDynamics {
             l4_rows,
             l4_b: [weights.l4_b[0], weights.l4_b[1], weights.l4_b[2]],
             workers,
+            block_starts,
         })
     }
 
@@ -500,7 +518,7 @@ impl VectorField for FusedDynamics {
             out.len(),
             self.dim()
         );
-        let blocks = self.n_points.div_ceil(BLOCK_ROWS);
+        let blocks = self.block_starts.len() - 1;
         let next_block = AtomicUsize::new(0);
         let shared_out = SharedOut(out.as_mut_ptr());
         let mut workers = std::mem::take(&mut self.workers);
@@ -510,8 +528,11 @@ impl VectorField for FusedDynamics {
             if b >= blocks {
                 break;
             }
-            let row0 = b * BLOCK_ROWS;
-            let rows = (this.n_points - row0).min(BLOCK_ROWS);
+            let row0 = this.block_starts[b];
+            let rows = this.block_starts[b + 1] - row0;
+            if rows == 0 {
+                continue;
+            }
             // SAFETY: each block index is claimed once, so the row ranges are disjoint.
             let out_block = unsafe { std::slice::from_raw_parts_mut(shared_out.ptr().add(row0 * 3), rows * 3) };
             this.block(scratch, &state[row0 * 3..(row0 + rows) * 3], out_block);
@@ -600,6 +621,21 @@ mod tests {
         for (h, n) in [(32, 1), (40, 37), (64, 250), (512, 120), (96, 113)] {
             check(h, 16, n, Kernel::Avx512);
         }
+    }
+
+    #[test]
+    fn blocks_cover_the_rows_in_whole_tiles() {
+        for n in [0, 1, 13, 14, 15, 111, 112, 113, 2520, 2562, 10_000] {
+            for workers in [1, 2, 3, 16] {
+                let s = block_starts(n, workers);
+                assert_eq!((s[0], *s.last().unwrap()), (0, n));
+                for w in s.windows(2) {
+                    assert!(w[0] <= w[1] && w[1] - w[0] <= BLOCK_ROWS, "{n} {workers}: {s:?}");
+                    assert!(w[0] % TILE_ROWS == 0, "{n} {workers}: {s:?}");
+                }
+            }
+        }
+        assert_eq!(block_starts(2520, 2).len() - 1, 24);
     }
 
     #[test]
