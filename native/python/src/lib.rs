@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 mod convert;
 mod errors;
 mod mesh_api;
-// mod nmf_api;
+mod nmf_api;
 mod progress;
 mod threads;
 
@@ -25,7 +25,7 @@ fn meshflow_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MeshflowError", py.get_type::<errors::MeshflowError>())?;
     m.add("Cancelled", py.get_type::<errors::Cancelled>())?;
     m.add_class::<progress::PyProgress>()?;
-//    m.add_class::<nmf_api::PyModel>()?;
+    m.add_class::<nmf_api::PyModel>()?;
     m.add_function(wrap_pyfunction!(mesh_api::check, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::read_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::read_points, m)?)?;
@@ -34,7 +34,7 @@ fn meshflow_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_api::smooth, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::sample_surface, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::icosphere, m)?)?;
-//    m.add_function(wrap_pyfunction!(nmf_api::reconstruct, m)?)?;
+    m.add_function(wrap_pyfunction!(nmf_api::reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
