@@ -1,0 +1,374 @@
+"""The extension's operators on real objects, in the real bpy module, with the extension
+installed from its zip (conftest.py). Everything goes through `bpy.ops.meshflow.*`."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+from conftest import ADDON_MODULE, ROOT, undo_context
+
+# The parity fixture's small seeded random-weight checkpoint: a real model file in the
+# authors' torch format. No trained weights exist yet, so reconstructions here test the
+# pipeline (input, certification, output object), not the shapes' fidelity.
+TEST_MODEL = os.path.join(ROOT, "native", "nmf", "tests", "fixtures", "nmf_small.pt")
+
+
+def vertex_buffer(mesh):
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3)
+
+
+def make_object(bpy, name, vertices, faces=(), edges=()):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(map(float, v)) for v in vertices], list(edges), [tuple(map(int, f)) for f in faces])
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    for other in bpy.context.view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def check_report(bpy, tmp_path, name="report.json", **props):
+    path = str(tmp_path / name)
+    assert bpy.ops.meshflow.check(report_path=path, **props) == {"FINISHED"}
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def set_model(bpy, path=TEST_MODEL):
+    bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = path
+
+
+def sampled_ellipsoid_points(native, n=4000):
+    sphere = native.icosphere(3)
+    stretched = sphere["vertices"] * np.array([1.0, 0.7, 0.5], np.float32)
+    return native.sample_surface(stretched, sphere["faces"], n, seed=1)
+
+
+# --- installation ---------------------------------------------------------------------
+
+def test_extension_registers_operators_and_panel(factory_scene):
+    bpy = factory_scene
+    for name in ("check", "select_report_row", "reconstruct", "smooth", "morph_add", "drop_test"):
+        assert hasattr(bpy.ops.meshflow, name), name
+    assert hasattr(bpy.types, "VIEW3D_PT_meshflow")
+    prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
+    assert prefs.solver_tolerance == pytest.approx(1e-5) and prefs.threads == 0
+
+
+# --- check ------------------------------------------------------------------------------
+
+def test_check_on_the_evaluated_mesh_with_modifiers(factory_scene, tmp_path):
+    bpy = factory_scene
+    bpy.ops.mesh.primitive_cube_add()
+    cube = bpy.context.active_object
+    plain = check_report(bpy, tmp_path, "plain.json")
+    assert plain["vertices"] == 8 and plain["faces"] == 12 and plain["soft_body_ready"]
+    cube.modifiers.new("Subdivision", "SUBSURF").levels = 1
+    subdivided = check_report(bpy, tmp_path, "subsurf.json")
+    assert subdivided["vertices"] == 26 and subdivided["faces"] == 48
+    assert len(cube.data.vertices) == 8
+
+
+# A mesh with planted defects: an open cube (top missing: 4 boundary edges), a bowtie (two
+# triangles sharing only vertex 8: a non-manifold vertex, 6 boundary edges), and an exactly
+# collinear zero-area triangle far from the origin (3 more boundary edges).
+PLANTED_VERTICES = [
+    (0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1),
+    (3, 0, 0), (4, 0, 0), (4, 1, 0), (2, 0, 0), (2, -1, 0),
+    (1000, 1000, 1000), (1001, 1001, 1001), (1002, 1002, 1002),
+]
+PLANTED_FACES = [
+    (0, 3, 2, 1), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7),  # open cube
+    (8, 9, 10), (8, 11, 12),  # bowtie
+    (13, 14, 15),  # zero area
+]
+
+
+def edges_with_one_face(mesh):
+    """Boundary edges counted independently of the checker, from Blender's own topology."""
+    uses = {}
+    for polygon in mesh.polygons:
+        for key in polygon.edge_keys:
+            uses[key] = uses.get(key, 0) + 1
+    return {frozenset(k) for k, n in uses.items() if n == 1}
+
+
+def selected(mesh):
+    import bmesh
+
+    bm = bmesh.from_edit_mesh(mesh)
+    return ({v.index for v in bm.verts if v.select},
+            {frozenset((e.verts[0].index, e.verts[1].index)) for e in bm.edges if e.select},
+            {f.index for f in bm.faces if f.select})
+
+
+def test_rows_select_the_planted_defects_in_edit_mode(factory_scene, tmp_path):
+    bpy = factory_scene
+    obj = make_object(bpy, "Planted", PLANTED_VERTICES, PLANTED_FACES)
+    expected_boundary = edges_with_one_face(obj.data)
+    assert len(expected_boundary) == 13
+    bpy.ops.object.mode_set(mode="EDIT")
+    report = check_report(bpy, tmp_path)
+    assert report["boundary_edges"] == 13
+    assert report["non_manifold_vertices"] == 1
+    assert report["degenerate_faces"] == 1
+    assert not report["soft_body_ready"]
+
+    assert bpy.ops.meshflow.select_report_row(row="boundary_edges") == {"FINISHED"}
+    _, edges, _ = selected(obj.data)
+    assert edges == expected_boundary
+
+    assert bpy.ops.meshflow.select_report_row(row="non_manifold_vertices") == {"FINISHED"}
+    verts, _, _ = selected(obj.data)
+    assert verts == {8}
+
+    assert bpy.ops.meshflow.select_report_row(row="degenerate_faces") == {"FINISHED"}
+    _, _, faces = selected(obj.data)
+    assert faces == {7}
+    assert tuple(bpy.context.tool_settings.mesh_select_mode) == (False, False, True)
+
+
+def test_rows_refuse_when_the_report_is_stale(factory_scene, tmp_path):
+    import bmesh
+
+    bpy = factory_scene
+    obj = make_object(bpy, "Planted", PLANTED_VERTICES, PLANTED_FACES)
+    bpy.ops.object.mode_set(mode="EDIT")
+    check_report(bpy, tmp_path)
+    assert bpy.ops.meshflow.select_report_row(row="boundary_edges") == {"FINISHED"}
+    bm = bmesh.from_edit_mesh(obj.data)
+    bm.verts.ensure_lookup_table()
+    bm.verts[0].co.x -= 0.5
+    bmesh.update_edit_mesh(obj.data)
+    with pytest.raises(RuntimeError, match="changed since it was checked"):
+        bpy.ops.meshflow.select_report_row(row="boundary_edges")
+    check_report(bpy, tmp_path, "again.json")
+    assert bpy.ops.meshflow.select_report_row(row="boundary_edges") == {"FINISHED"}
+
+
+def test_rows_refuse_indices_from_topology_changing_modifiers(factory_scene, tmp_path):
+    bpy = factory_scene
+    obj = make_object(bpy, "Planted", PLANTED_VERTICES, PLANTED_FACES)
+    obj.modifiers.new("Subdivision", "SUBSURF").levels = 1
+    check_report(bpy, tmp_path)  # Object Mode: the evaluated mesh
+    bpy.ops.object.mode_set(mode="EDIT")
+    with pytest.raises(RuntimeError, match="check again in Edit Mode|run Check again in Edit Mode"):
+        bpy.ops.meshflow.select_report_row(row="boundary_edges")
+
+
+def test_check_bad_input(factory_scene):
+    bpy = factory_scene
+    with pytest.raises(RuntimeError, match="No active object"):
+        bpy.ops.meshflow.check()
+    make_object(bpy, "Cloud", [(0, 0, 0), (1, 0, 0), (0, 1, 0)])
+    with pytest.raises(RuntimeError, match="no faces"):
+        bpy.ops.meshflow.check()
+    bpy.ops.object.camera_add()
+    with pytest.raises(RuntimeError, match="camera object"):
+        bpy.ops.meshflow.check()
+    nan = make_object(bpy, "NaN", [(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 1, 2)])
+    nan.data.vertices[1].co.x = float("nan")
+    with pytest.raises(RuntimeError, match="non-finite"):
+        bpy.ops.meshflow.check()
+
+
+# --- smooth -----------------------------------------------------------------------------
+
+def test_smooth_changes_vertices_and_undo_restores_them(factory_scene):
+    bpy = factory_scene
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=3)
+    name = bpy.context.active_object.name
+    before = vertex_buffer(bpy.context.active_object.data).copy()
+    with undo_context(bpy):
+        bpy.ops.ed.undo_push(message="before smooth")
+        # Called the way the UI calls it: with an undo push (the operator's UNDO flag).
+        assert bpy.ops.meshflow.smooth("EXEC_DEFAULT", True, iterations=5, factor=0.5) == {"FINISHED"}
+        after = vertex_buffer(bpy.context.active_object.data)
+        assert not np.allclose(after, before)
+        assert len(after) == len(before)
+        bpy.ops.ed.undo()
+    # Undo reloads the data: look the object up again.
+    assert np.array_equal(vertex_buffer(bpy.data.objects[name].data), before)
+
+
+def test_smooth_bad_input(factory_scene):
+    bpy = factory_scene
+    with pytest.raises(RuntimeError, match="No active object"):
+        bpy.ops.meshflow.smooth()
+    make_object(bpy, "Cloud", [(0, 0, 0), (1, 0, 0)])
+    with pytest.raises(RuntimeError, match="no faces"):
+        bpy.ops.meshflow.smooth()
+
+
+# --- reconstruct ------------------------------------------------------------------------
+
+def test_reconstruct_point_cloud_mesh(factory_scene, native, tmp_path):
+    bpy = factory_scene
+    set_model(bpy)
+    points = sampled_ellipsoid_points(native)
+    source = make_object(bpy, "Scan", points)
+    source.location = (2.0, -1.0, 0.5)
+    source.rotation_euler = (0.3, 0.0, 1.1)
+    bpy.context.view_layer.update()
+    before = vertex_buffer(source.data).copy()
+    matrix = np.array(source.matrix_world)
+
+    assert bpy.ops.meshflow.reconstruct(template_level=3) == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result is not source and result.name == "Scan_meshflow"
+    assert len(result.data.vertices) == 642 and len(result.data.polygons) == 1280
+    assert np.allclose(np.array(result.matrix_world), matrix, atol=1e-6)
+    assert "SphereUV" in result.data.uv_layers and len(result.data.uv_layers["SphereUV"].data) == 3 * 1280
+    assert result.get("meshflow_certified") is True
+    # The source is untouched.
+    assert np.array_equal(vertex_buffer(source.data), before) and len(source.data.polygons) == 0
+
+    # A single closed manifold shell with no self-intersections, by the add-on's own check.
+    report = check_report(bpy, tmp_path)
+    assert report["shells"] == 1 and report["watertight"]
+    assert report["boundary_edges"] == 0 and report["non_manifold_edges"] == 0
+    assert report["non_manifold_vertices"] == 0 and report["inconsistent_edges"] == 0
+    assert report["self_intersecting_faces"] == 0 and report["volume"] > 0
+    # The output sits on the input: its bounds match the points' (object space).
+    out = vertex_buffer(result.data)
+    scale = np.abs(points).max()
+    assert np.abs(out.mean(axis=0) - points.mean(axis=0)).max() < 0.5 * scale
+
+
+def test_reconstruct_undo_removes_the_result(factory_scene, native):
+    bpy = factory_scene
+    set_model(bpy)
+    make_object(bpy, "Scan", sampled_ellipsoid_points(native))
+    with undo_context(bpy):
+        bpy.ops.ed.undo_push(message="before reconstruct")
+        assert bpy.ops.meshflow.reconstruct("EXEC_DEFAULT", True, template_level=2) == {"FINISHED"}
+        assert "Scan_meshflow" in bpy.data.objects
+        bpy.ops.ed.undo()
+    assert "Scan_meshflow" not in bpy.data.objects
+    assert "Scan" in bpy.data.objects
+
+
+def test_reconstruct_remeshes_a_mesh_and_a_point_cloud_object(factory_scene):
+    bpy = factory_scene
+    set_model(bpy)
+    bpy.ops.mesh.primitive_torus_add()
+    torus = bpy.context.active_object
+    before = vertex_buffer(torus.data).copy()
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.context.active_object.name == "Torus_meshflow"
+    assert np.array_equal(vertex_buffer(torus.data), before)
+
+    bpy.ops.mesh.primitive_uv_sphere_add()
+    sphere = bpy.context.active_object
+    bpy.ops.object.convert(target="POINTCLOUD")
+    cloud = bpy.context.active_object
+    assert cloud.type == "POINTCLOUD" and cloud is sphere or cloud.name == sphere.name
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.context.active_object.name == f"{cloud.name}_meshflow"
+
+
+def test_reconstruct_from_a_point_file(factory_scene, native, tmp_path):
+    bpy = factory_scene
+    set_model(bpy)
+    path = str(tmp_path / "scan.npy")
+    np.save(path, sampled_ellipsoid_points(native))
+    assert bpy.ops.meshflow.reconstruct(filepath=path, template_level=2) == {"FINISHED"}
+    assert bpy.context.active_object.name == "scan_meshflow"
+
+
+def test_reconstruct_bad_input(factory_scene, tmp_path):
+    bpy = factory_scene
+    set_model(bpy, "")
+    make_object(bpy, "Scan", [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)])
+    with pytest.raises(RuntimeError, match="No NMF model file"):
+        bpy.ops.meshflow.reconstruct()
+    set_model(bpy, str(tmp_path / "missing.pt"))
+    with pytest.raises(RuntimeError, match="does not exist"):
+        bpy.ops.meshflow.reconstruct()
+    not_a_model = tmp_path / "bad.pt"
+    not_a_model.write_bytes(b"not a checkpoint")
+    set_model(bpy, str(not_a_model))
+    with pytest.raises(RuntimeError, match="Reconstruction failed.*checkpoint"):
+        bpy.ops.meshflow.reconstruct()
+
+    set_model(bpy)
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    with pytest.raises(RuntimeError, match="No active object"):
+        bpy.ops.meshflow.reconstruct()
+    bpy.ops.object.camera_add()
+    with pytest.raises(RuntimeError, match="camera object"):
+        bpy.ops.meshflow.reconstruct()
+    make_object(bpy, "Empty", [])
+    with pytest.raises(RuntimeError, match="no points"):
+        bpy.ops.meshflow.reconstruct()
+    nan = make_object(bpy, "NaN", [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)])
+    nan.data.vertices[3].co.y = float("nan")
+    with pytest.raises(RuntimeError, match="1 of 5 points have NaN"):
+        bpy.ops.meshflow.reconstruct()
+    with pytest.raises(RuntimeError, match="Cannot read points"):
+        bpy.ops.meshflow.reconstruct(filepath=str(tmp_path / "missing.ply"))
+    assert not [o for o in bpy.data.objects if o.name.endswith("_meshflow")]
+
+
+def test_reconstruct_subsamples_ten_million_points_and_says_so(factory_scene, capfd):
+    bpy = factory_scene
+    set_model(bpy)
+    n = 10_000_001
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(n, 3)).astype(np.float32)
+    points /= np.linalg.norm(points, axis=1, keepdims=True)
+    mesh = bpy.data.meshes.new("Huge")
+    mesh.vertices.add(n)
+    mesh.vertices.foreach_set("co", points.ravel())
+    del points
+    obj = bpy.data.objects.new("Huge", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    capfd.readouterr()
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "subsampled 10,000,001 points to 10,000,000" in out, out
+
+
+# --- morph ------------------------------------------------------------------------------
+
+def test_morph_adds_the_second_reconstruction_as_a_shape_key(factory_scene, native):
+    bpy = factory_scene
+    set_model(bpy)
+    make_object(bpy, "A", sampled_ellipsoid_points(native))
+    bpy.ops.meshflow.reconstruct(template_level=2)
+    first = bpy.context.active_object
+    sphere = native.icosphere(3)
+    other = native.sample_surface(sphere["vertices"] * np.float32(1.5), sphere["faces"], 3000, seed=2)
+    make_object(bpy, "B", other)
+    bpy.ops.meshflow.reconstruct(template_level=2)
+    second = bpy.context.active_object
+    second.location = (5.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+
+    first.select_set(True)
+    second.select_set(True)
+    bpy.context.view_layer.objects.active = first
+    assert bpy.ops.meshflow.morph_add() == {"FINISHED"}
+    keys = first.data.shape_keys.key_blocks
+    assert [k.name for k in keys] == ["Basis", second.name]
+    target = vertex_buffer(second.data) + np.array([5.0, 0.0, 0.0], np.float32)
+    morph = np.empty(len(keys[1].data) * 3, np.float32)
+    keys[1].data.foreach_get("co", morph)
+    assert np.allclose(morph.reshape(-1, 3), target, atol=1e-5)
+
+    # A mesh with another topology cannot be a morph target.
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)
+    cube = bpy.context.active_object
+    first.select_set(True)
+    cube.select_set(True)
+    bpy.context.view_layer.objects.active = first
+    second.select_set(False)
+    with pytest.raises(RuntimeError, match="different topology"):
+        bpy.ops.meshflow.morph_add()
