@@ -7,10 +7,49 @@
 //! Vertices keep the order of their first occurrence, and a merged vertex keeps the
 //! position and normal of the first vertex of its group, so the result is deterministic.
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use glam::Vec3;
 
 use crate::mesh::Mesh;
+
+/// Multiply-rotate hashing (as in rustc's FxHash) for the small integer keys here:
+/// several times faster than the default SipHash, and these keys are not attacker-chosen
+/// in a way that matters (a bad file costs time, not correctness).
+#[derive(Default)]
+struct FastHasher(u64);
+
+impl Hasher for FastHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u32(&mut self, n: u32) {
+        self.write_u64(n as u64);
+    }
+    fn write_i64(&mut self, n: i64) {
+        self.write_u64(n as u64);
+    }
+    fn write_usize(&mut self, n: usize) {
+        self.write_u64(n as u64);
+    }
+    fn write_u64(&mut self, n: u64) {
+        self.0 = (self.0.rotate_left(5) ^ n).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    /// Multiplication only carries low bits upward; folding the high half down gives
+    /// the table's index bits a share of every input bit (integer-valued coordinates
+    /// have all-zero low mantissa bits).
+    fn finish(&self) -> u64 {
+        self.0 ^ (self.0 >> 32)
+    }
+}
+
+type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<FastHasher>>;
+
+fn fast_map<K, V>(capacity: usize) -> FastMap<K, V> {
+    FastMap::with_capacity_and_hasher(capacity, Default::default())
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct WeldReport {
@@ -27,13 +66,23 @@ fn position_key(p: Vec3) -> [u32; 3] {
     p.to_array().map(|c| if c == 0.0 { 0 } else { c.to_bits() })
 }
 
+/// Vertex groups: `remap[v]` is the group of vertex `v`, `representatives[g]` the
+/// first vertex of group `g`.
+struct Groups {
+    remap: Vec<u32>,
+    representatives: Vec<u32>,
+}
+
 /// Merges vertices at bit-identical positions (-0.0 and 0.0 count as equal; NaN
 /// coordinates weld only with the same NaN bits).
 pub fn weld_exact(mesh: &Mesh) -> (Mesh, WeldReport) {
-    let mut first_at: HashMap<[u32; 3], u32> = HashMap::with_capacity(mesh.vertex_count());
+    rebuild(mesh, &exact_groups(&mesh.positions))
+}
+
+fn exact_groups(positions: &[Vec3]) -> Groups {
+    let mut first_at: FastMap<[u32; 3], u32> = fast_map(positions.len());
     let mut representatives: Vec<u32> = Vec::new();
-    let remap: Vec<u32> = mesh
-        .positions
+    let remap = positions
         .iter()
         .enumerate()
         .map(|(i, &p)| {
@@ -43,71 +92,88 @@ pub fn weld_exact(mesh: &Mesh) -> (Mesh, WeldReport) {
             })
         })
         .collect();
-    rebuild(mesh, &remap, &representatives)
+    Groups { remap, representatives }
 }
 
 /// Merges each vertex into the first earlier vertex within `tolerance` (Euclidean),
-/// found through a hash grid of cell size `tolerance`. Greedy in vertex order: a
-/// chain of points each within tolerance of the next may weld into several groups.
-/// A tolerance of zero (or negative, or NaN) is an exact weld; non-finite positions
-/// weld only exactly.
+/// found through a hash grid. Greedy in vertex order: a chain of points each within
+/// tolerance of the next may weld into several groups. A tolerance of zero (or
+/// negative, or NaN) is an exact weld; non-finite positions weld only exactly.
 pub fn weld(mesh: &Mesh, tolerance: f32) -> (Mesh, WeldReport) {
     if !(tolerance > 0.0) || !tolerance.is_finite() {
         return weld_exact(mesh);
     }
-    let tolerance_sq = tolerance * tolerance;
-    let cell_of = |p: Vec3| -> Option<[i64; 3]> {
-        let c = (p / tolerance).floor();
-        // Saturating casts keep huge coordinates in the outermost cells; still exact enough
-        // because the distance test below decides.
-        c.is_finite().then(|| [c.x as i64, c.y as i64, c.z as i64])
+    // Exact duplicates first (one hash lookup each; a soup has six copies of most
+    // positions), then the grid search over the distinct positions only. The result
+    // is the same as searching every vertex: a copy of a position always joins the
+    // group its first occurrence joined, as every group created since has a larger number.
+    let exact = exact_groups(&mesh.positions);
+    let distinct: Vec<Vec3> = exact.representatives.iter().map(|&r| mesh.positions[r as usize]).collect();
+    let near = tolerance_groups(&distinct, tolerance);
+    let groups = Groups {
+        remap: exact.remap.iter().map(|&e| near.remap[e as usize]).collect(),
+        representatives: near.representatives.iter().map(|&d| exact.representatives[d as usize]).collect(),
     };
-    let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::with_capacity(mesh.vertex_count());
-    let mut exact: HashMap<[u32; 3], u32> = HashMap::new();
+    rebuild(mesh, &groups)
+}
+
+fn tolerance_groups(positions: &[Vec3], tolerance: f32) -> Groups {
+    let tolerance_sq = tolerance * tolerance;
+    // Cells twice the tolerance wide: a ball of radius `tolerance` then touches at
+    // most two cells per axis, its own and the neighbour on the side it is nearer to,
+    // so 8 cells are searched instead of 27.
+    let scale = 1.0 / (2.0 * tolerance);
+    // Each grid cell holds a chain of groups: `head[cell]`, then `next[group]`.
+    let mut head: FastMap<[i64; 3], u32> = fast_map(positions.len());
+    let mut next: Vec<u32> = Vec::with_capacity(positions.len());
+    let mut exact: FastMap<[u32; 3], u32> = fast_map(0);
     let mut representatives: Vec<u32> = Vec::new();
-    let mut remap = Vec::with_capacity(mesh.vertex_count());
-    for (i, &p) in mesh.positions.iter().enumerate() {
-        let found = match cell_of(p) {
-            Some(cell) => {
-                let mut best: Option<u32> = None;
-                for dx in -1..=1i64 {
-                    for dy in -1..=1i64 {
-                        for dz in -1..=1i64 {
-                            let neighbour = [
-                                cell[0].saturating_add(dx),
-                                cell[1].saturating_add(dy),
-                                cell[2].saturating_add(dz),
-                            ];
-                            for &group in grid.get(&neighbour).into_iter().flatten() {
-                                let q = mesh.positions[representatives[group as usize] as usize];
-                                if p.distance_squared(q) <= tolerance_sq && best.map_or(true, |b| group < b) {
-                                    best = Some(group);
-                                }
-                            }
-                        }
-                    }
-                }
-                best.unwrap_or_else(|| {
-                    representatives.push(i as u32);
-                    let group = (representatives.len() - 1) as u32;
-                    grid.entry(cell).or_default().push(group);
-                    group
-                })
-            }
-            None => *exact.entry(position_key(p)).or_insert_with(|| {
+    let mut remap = Vec::with_capacity(positions.len());
+    const END: u32 = u32::MAX;
+    for (i, &p) in positions.iter().enumerate() {
+        let scaled = p * scale;
+        let cell = scaled.floor();
+        if !cell.is_finite() || cell.abs().max_element() > 1e15 {
+            // Non-finite (or absurdly far) positions: exact weld only.
+            let group = *exact.entry(position_key(p)).or_insert_with(|| {
                 representatives.push(i as u32);
+                next.push(END);
                 (representatives.len() - 1) as u32
-            }),
-        };
-        remap.push(found);
+            });
+            remap.push(group);
+            continue;
+        }
+        let base = [cell.x as i64, cell.y as i64, cell.z as i64];
+        let side = (scaled - cell).to_array().map(|f| if f < 0.5 { -1i64 } else { 1 });
+        let mut best: Option<u32> = None;
+        for corner in 0..8 {
+            let key = [0, 1, 2].map(|axis| base[axis] + if corner >> axis & 1 == 1 { side[axis] } else { 0 });
+            let mut group = head.get(&key).copied().unwrap_or(END);
+            while group != END {
+                let q = positions[representatives[group as usize] as usize];
+                if p.distance_squared(q) <= tolerance_sq && best.map_or(true, |b| group < b) {
+                    best = Some(group);
+                }
+                group = next[group as usize];
+            }
+        }
+        let group = best.unwrap_or_else(|| {
+            representatives.push(i as u32);
+            let group = (representatives.len() - 1) as u32;
+            let previous = head.insert(base, group).unwrap_or(END);
+            next.push(previous);
+            group
+        });
+        remap.push(group);
     }
-    rebuild(mesh, &remap, &representatives)
+    Groups { remap, representatives }
 }
 
 /// The welded mesh: vertex `g` is `representatives[g]` of the input, triangles remapped.
 /// Triangles naming vertices out of range are kept as they are (unwelded indices past
 /// the end stay past the end), so that `validate` still reports them.
-fn rebuild(mesh: &Mesh, remap: &[u32], representatives: &[u32]) -> (Mesh, WeldReport) {
+fn rebuild(mesh: &Mesh, groups: &Groups) -> (Mesh, WeldReport) {
+    let (remap, representatives) = (&groups.remap, &groups.representatives);
     let after = representatives.len() as u32;
     let map = |v: u32| match remap.get(v as usize) {
         Some(&welded) => welded,
@@ -205,6 +271,43 @@ mod tests {
         // Zero and NaN tolerances fall back to the exact weld.
         assert_eq!(weld(&noisy, 0.0).1.vertices_after, noisy.vertex_count());
         assert_eq!(weld(&noisy, f32::NAN).1.vertices_after, noisy.vertex_count());
+    }
+
+    /// The greedy rule the grid implements, by brute force over all earlier groups.
+    fn brute_force_groups(positions: &[Vec3], tolerance: f32) -> Vec<u32> {
+        let mut representatives: Vec<Vec3> = Vec::new();
+        positions
+            .iter()
+            .map(|&p| match representatives.iter().position(|&q| p.distance_squared(q) <= tolerance * tolerance) {
+                Some(g) => g as u32,
+                None => {
+                    representatives.push(p);
+                    (representatives.len() - 1) as u32
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn grid_weld_equals_brute_force() {
+        let mut rng = crate::sample::SplitMix64::new(5);
+        for (count, tolerance) in [(500, 0.05f32), (2000, 0.02), (2000, 0.1), (300, 0.3)] {
+            let mut positions: Vec<Vec3> =
+                (0..count).map(|_| Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) - 0.5).collect();
+            // Exact copies too, as in a soup.
+            for k in 0..count / 4 {
+                positions.push(positions[(k * 7) % count]);
+            }
+            let triangles = (0..positions.len() as u32 / 3).map(|f| [3 * f, 3 * f + 1, 3 * f + 2]).collect();
+            let mesh = Mesh::new(positions.clone(), triangles);
+            let (welded, report) = weld(&mesh, tolerance);
+            let expected = brute_force_groups(&positions, tolerance);
+            let groups = *expected.iter().max().unwrap() as usize + 1;
+            assert_eq!(report.vertices_after, groups, "{count} {tolerance}");
+            for (f, t) in mesh.triangles.iter().enumerate() {
+                assert_eq!(welded.triangles[f], t.map(|v| expected[v as usize]), "{count} {tolerance}");
+            }
+        }
     }
 
     #[test]

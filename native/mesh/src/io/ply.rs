@@ -181,14 +181,25 @@ fn parse_header(bytes: &[u8]) -> Result<Header> {
 /// The body as a stream of numbers, whatever the encoding.
 trait Values {
     fn read(&mut self, kind: Scalar) -> Result<f64>;
-    fn location(&self) -> String;
+    /// A cheap marker of the current position; turned into words only for an error.
+    fn mark(&self) -> Mark;
+    fn describe(&self, mark: Mark) -> String;
     fn remaining_bytes(&self) -> usize;
+}
+
+/// Byte offset in the body and, for ascii, the line reached there.
+#[derive(Clone, Copy)]
+struct Mark {
+    pos: usize,
+    line: usize,
 }
 
 struct BinaryValues<'a> {
     bytes: &'a [u8],
     pos: usize,
     big_endian: bool,
+    /// Where the body starts in the file, so that errors give file offsets.
+    body_offset: usize,
 }
 
 impl BinaryValues<'_> {
@@ -196,7 +207,7 @@ impl BinaryValues<'_> {
         let Some(chunk) = self.bytes.get(self.pos..self.pos + N) else {
             return Err(MeshError::parse_at(
                 FORMAT,
-                format!("byte {}", self.pos),
+                self.describe(self.mark()),
                 "the file ends before the data the header announces",
             ));
         };
@@ -224,8 +235,12 @@ impl Values for BinaryValues<'_> {
         })
     }
 
-    fn location(&self) -> String {
-        format!("byte {}", self.pos)
+    fn mark(&self) -> Mark {
+        Mark { pos: self.pos, line: 0 }
+    }
+
+    fn describe(&self, mark: Mark) -> String {
+        format!("byte {}", self.body_offset + mark.pos)
     }
 
     fn remaining_bytes(&self) -> usize {
@@ -286,11 +301,15 @@ impl Values for AsciiValues<'_> {
         }
     }
 
-    /// The line of the next token (the whitespace before it may end lines).
-    fn location(&self) -> String {
-        let ahead = &self.bytes[self.pos.min(self.bytes.len())..];
+    fn mark(&self) -> Mark {
+        Mark { pos: self.pos, line: self.line }
+    }
+
+    /// The line of the token after the mark (the whitespace before it may end lines).
+    fn describe(&self, mark: Mark) -> String {
+        let ahead = &self.bytes[mark.pos.min(self.bytes.len())..];
         let newlines = ahead.iter().take_while(|b| b.is_ascii_whitespace()).filter(|&&b| b == b'\n').count();
-        format!("line {}", self.line + newlines)
+        format!("line {}", mark.line + newlines)
     }
 
     fn remaining_bytes(&self) -> usize {
@@ -319,13 +338,13 @@ fn parse(bytes: &[u8], wanted: Wanted) -> Result<Parsed> {
         }
         Encoding::BinaryLittleEndian | Encoding::BinaryBigEndian => {
             let big_endian = header.encoding == Encoding::BinaryBigEndian;
-            let mut values = BinaryValues { bytes: body, pos: 0, big_endian };
+            let mut values = BinaryValues { bytes: body, pos: 0, big_endian, body_offset: header.body_offset };
             parse_body(&header, &mut values, false, wanted)
         }
     }
 }
 
-fn parse_body(header: &Header, values: &mut dyn Values, ascii: bool, wanted: Wanted) -> Result<Parsed> {
+fn parse_body<V: Values>(header: &Header, values: &mut V, ascii: bool, wanted: Wanted) -> Result<Parsed> {
     let vertex_element = header
         .elements
         .iter()
@@ -379,7 +398,7 @@ fn parse_body(header: &Header, values: &mut dyn Values, ascii: bool, wanted: Wan
     Ok(parsed)
 }
 
-fn read_vertices(element: &Element, values: &mut dyn Values, capacity: usize, parsed: &mut Parsed) -> Result<()> {
+fn read_vertices<V: Values>(element: &Element, values: &mut V, capacity: usize, parsed: &mut Parsed) -> Result<()> {
     let axis = |name: &str| {
         element
             .scalar_index(name)
@@ -411,37 +430,41 @@ fn read_vertices(element: &Element, values: &mut dyn Values, capacity: usize, pa
     Ok(())
 }
 
-fn read_list_count(values: &mut dyn Values, count: Scalar) -> Result<usize> {
-    let at = values.location();
+fn read_list_count<V: Values>(values: &mut V, count: Scalar) -> Result<usize> {
+    let at = values.mark();
     let n = values.read(count)?;
     if n < 0.0 {
-        return Err(MeshError::parse_at(FORMAT, at, format!("negative list length {n}")));
+        return Err(MeshError::parse_at(FORMAT, values.describe(at), format!("negative list length {n}")));
     }
     Ok(n as usize)
 }
 
-fn read_polygon(
-    values: &mut dyn Values,
+fn read_polygon<V: Values>(
+    values: &mut V,
     property: &Property,
     vertex_count: usize,
     face: usize,
     polygon: &mut Vec<u32>,
 ) -> Result<()> {
     let PropertyType::List { count, item } = property.kind else { unreachable!("checked to be a list") };
-    let at = values.location();
+    let at = values.mark();
     let n = read_list_count(values, count)?;
     if n < 3 {
-        return Err(MeshError::parse_at(FORMAT, at, format!("face {face} has {n} vertices; a face needs at least 3")));
+        return Err(MeshError::parse_at(
+            FORMAT,
+            values.describe(at),
+            format!("face {face} has {n} vertices; a face needs at least 3"),
+        ));
     }
     polygon.clear();
     polygon.reserve(capped_capacity(n, values.remaining_bytes(), if item.size() > 1 { item.size() } else { 1 }));
     for _ in 0..n {
-        let at = values.location();
+        let at = values.mark();
         let index = values.read(item)?;
         if !(index >= 0.0 && index < vertex_count as f64 && index.fract() == 0.0) {
             return Err(MeshError::parse_at(
                 FORMAT,
-                at,
+                values.describe(at),
                 format!("face {face} index {index} out of range for {vertex_count} vertices"),
             ));
         }
@@ -450,7 +473,7 @@ fn read_polygon(
     Ok(())
 }
 
-fn skip_property(values: &mut dyn Values, property: &Property) -> Result<()> {
+fn skip_property<V: Values>(values: &mut V, property: &Property) -> Result<()> {
     match property.kind {
         PropertyType::Scalar(kind) => {
             values.read(kind)?;
