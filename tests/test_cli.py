@@ -1,0 +1,89 @@
+"""The headless command line `addon/cli.py`, run as its own process (as `blender -b -P
+addon/cli.py -- ...` would run it; here through the pip bpy module) against the profile in
+which conftest.py installed the extension."""
+import json
+import os
+import subprocess
+import tempfile
+
+import numpy as np
+import pytest
+
+from conftest import PYTHON, ROOT, cli_env
+
+CLI = os.path.join(ROOT, "addon", "cli.py")
+TEST_MODEL = os.path.join(ROOT, "native", "nmf", "tests", "fixtures", "nmf_small.pt")
+
+
+def run_cli(*args, env=None):
+    return subprocess.run([PYTHON, CLI, "--", *args], capture_output=True, text=True, timeout=300,
+                          env=env or cli_env(), cwd=ROOT)
+
+
+def test_check_prints_the_report(blender, native, tmp_path):
+    sphere = native.icosphere(3)
+    path = str(tmp_path / "open.obj")
+    native.write_mesh(path, sphere["vertices"], sphere["faces"][1:])
+    run = run_cli("check", path, "--json")
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout.strip().splitlines()[-1])
+    assert report["vertices"] == 642 and report["faces"] == 1279
+    assert report["boundary_edges"] == 3 and not report["soft_body_ready"]
+
+    human = run_cli("check", path)
+    assert human.returncode == 0 and "NOT soft-body ready" in human.stdout
+
+
+def test_check_unreadable_input_exits_2(blender, tmp_path):
+    run = run_cli("check", str(tmp_path / "missing.obj"))
+    assert run.returncode == 2 and "cannot read" in run.stderr
+    run = run_cli("check", str(tmp_path / "mesh.xyz"))
+    assert run.returncode == 2 and "unsupported mesh file type" in run.stderr
+    run = run_cli("frobnicate")
+    assert run.returncode == 2
+
+
+def test_reconstruct_writes_a_manifold_mesh(blender, native, tmp_path):
+    sphere = native.icosphere(3)
+    points = native.sample_surface(sphere["vertices"] * np.float32(2.0), sphere["faces"], 3000, seed=0)
+    points_path = str(tmp_path / "scan.npy")
+    np.save(points_path, points)
+    out = str(tmp_path / "out" / "scan.obj")
+    run = run_cli("reconstruct", points_path, "-o", out, "--model", TEST_MODEL, "--template-level", "3")
+    assert run.returncode == 0, run.stderr
+    assert "certified manifold" in run.stdout
+    mesh = native.read_mesh(out)
+    assert mesh["vertices"].shape == (642, 3) and mesh["faces"].shape == (1280, 3)
+    report = native.check(mesh["vertices"], mesh["faces"])
+    assert report["shells"] == 1 and report["watertight"] and report["self_intersecting_faces"] == 0
+    with open(out, encoding="utf-8") as obj_file:
+        assert any(line.startswith("vt ") for line in obj_file)
+
+
+def test_reconstruct_without_a_model_is_a_clear_error(blender, native, tmp_path):
+    points_path = str(tmp_path / "scan.npy")
+    np.save(points_path, native.icosphere(2)["vertices"])
+    run = run_cli("reconstruct", points_path, "-o", str(tmp_path / "out.obj"),
+                  "--model", str(tmp_path / "none.pt"))
+    assert run.returncode == 1 and "does not exist" in run.stderr
+
+
+def test_droptest_writes_its_report(blender, native, tmp_path):
+    sphere = native.icosphere(2)
+    path = str(tmp_path / "sphere.obj")
+    native.write_mesh(path, sphere["vertices"], sphere["faces"])
+    report_path = str(tmp_path / "drop.json")
+    run = run_cli("droptest", path, "--frames", "12", "--report", report_path)
+    assert run.returncode == 0, run.stderr
+    with open(report_path, encoding="utf-8") as report_file:
+        assert "passed" in json.load(report_file)
+
+
+def test_without_the_extension_installed_it_says_so(blender, tmp_path):
+    profile = tempfile.mkdtemp(prefix="meshflow-empty-profile-")
+    env = {**os.environ}
+    for name in ("BLENDER_USER_RESOURCES", "BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS",
+                 "BLENDER_USER_EXTENSIONS", "BLENDER_USER_DATAFILES"):
+        env[name] = os.path.join(profile, name.lower())
+    run = run_cli("check", str(tmp_path / "x.obj"), env=env)
+    assert run.returncode == 2 and "not installed" in run.stderr
