@@ -13,6 +13,7 @@ Where make_meshes.py planted a defect, its exact count is checked too ("planted"
 """
 import argparse
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -22,7 +23,8 @@ import numpy as np
 import peers
 
 MESHES = pathlib.Path("/work/main/.cache/bench/meshes")
-MESHFLOW = peers.REPO / "target" / "release" / "meshflow"
+# run.sh passes a copy of the binary, so a rebuild by someone else mid-run changes nothing.
+MESHFLOW = pathlib.Path(os.environ.get("MESHFLOW", peers.REPO / "target" / "release" / "meshflow"))
 OPEN3D_SELF_INTERSECTION_MAX_FACES = 21000   # all-pairs: ~4 s at 20k, 65 s at 80k
 
 # Meshes whose only contacts between faces are transversal crossings of faces that share
@@ -112,7 +114,7 @@ def compare(table, name, path, entry, blender, with_open3d_si):
         bl["edges_with_3plus_faces"], "len(e.link_faces) >= 3")
     add("non_manifold_edges", "PyMeshLab", "info", o["non_manifold_edges"],
         pm["non_two_manifold_edges"], "counts each edge once per incident face")
-    add("non_manifold_edges", "Blender", "info", o["non_manifold_edges"],
+    add("non_manifold_edges", "Blender not is_manifold", "info", o["non_manifold_edges"],
         bl["not_is_manifold_edges"], "not is_manifold: boundary edges count too")
 
     add("nm_edges_open3d_strict", "Open3D", "same", ours_open3d_strict(o),
@@ -189,7 +191,11 @@ def compare(table, name, path, entry, blender, with_open3d_si):
         "every edge exactly 2 faces (by index)")
     add("watertight", "Open3D", "info", o["watertight"], o3["is_watertight"],
         "also needs vertex-manifold and no self-intersection")
-    add("volume", "trimesh", "same", float(o["volume"]), tm["volume"], "signed volume")
+    add("volume", "numpy", "same", float(o["volume"]), tetra_volume(v, f),
+        "sum of signed origin tetrahedra, float64")
+    closed_consistent = tm["is_watertight"] and tm["is_winding_consistent"]
+    add("volume", "trimesh", "same" if closed_consistent else "info", float(o["volume"]),
+        tm["volume"], "Eberly's surface integral: equal only on closed, consistent meshes")
 
     paper = o.get("paper", {})
     e3 = 3 * len(f)
@@ -204,6 +210,11 @@ def compare(table, name, path, entry, blender, with_open3d_si):
     for check, value in planted_expectations(name, entry).items():
         add(check, "planted", "planted", derived[check], value)
     return o
+
+
+def tetra_volume(v, f):
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
 def ours_open3d_strict(o):
@@ -237,11 +248,11 @@ def summarise(table):
             checks.append(r[1])
     cell = {}
     for mesh, check, tool, kind, a, b, ok, note in table.rows:
-        c = cell.setdefault((check, tool), {"kind": kind, "n": 0, "ok": 0, "diff": []})
+        c = cell.setdefault((check, tool), {"n": 0, "ok": 0, "bugs": 0, "strict": 0})
         c["n"] += 1
         c["ok"] += ok
-        if not ok:
-            c["diff"].append(f"{mesh}: {a} vs {b}")
+        c["strict"] += kind in ("same", "planted")
+        c["bugs"] += (not ok) and kind in ("same", "planted")
     lines = ["| check | " + " | ".join(tools) + " |",
              "|---|" + "---|" * len(tools)]
     for check in checks:
@@ -251,10 +262,11 @@ def summarise(table):
             if c is None:
                 row.append("")
             elif c["ok"] == c["n"]:
-                row.append(f"agree {c['n']}/{c['n']}" + (" (info)" if c["kind"] == "info" else ""))
+                row.append(f"agree {c['n']}/{c['n']}" + ("" if c["strict"] else " (info)"))
+            elif c["bugs"]:
+                row.append(f"DIFFERS (bug) {c['bugs']}/{c['n']}")
             else:
-                mark = "DIFFERS (bug)" if c["kind"] in ("same", "planted") else "differs"
-                row.append(f"{mark} {c['n'] - c['ok']}/{c['n']}")
+                row.append(f"differs {c['n'] - c['ok']}/{c['n']} (definition)")
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines), cell
 

@@ -27,7 +27,8 @@ import peers
 
 MESHES = pathlib.Path("/work/main/.cache/bench/meshes")
 OUT = pathlib.Path("/work/main/.cache/bench")
-MESHFLOW = peers.REPO / "target" / "release" / "meshflow"
+# run.sh passes a copy of the binary, so a rebuild by someone else mid-run changes nothing.
+MESHFLOW = pathlib.Path(os.environ.get("MESHFLOW", peers.REPO / "target" / "release" / "meshflow"))
 OPEN3D_SELF_INTERSECTION_MAX_FACES = 21000  # all-pairs: 65 s at 80k faces, hours at 1.3M
 # timings_ms keys that are file reading, not checking (the CLI adds one if it times it).
 READ_KEYS = ("read", "read_mesh", "load", "parse", "io")
@@ -161,16 +162,19 @@ def markdown(info, results, repeats):
         f"{v['pymeshlab']}, bpy {v['bpy']}.",
         "",
         "Seconds (median). Ours: suite = `meshflow check --json` process wall time minus its "
-        "file read; SI = self-intersection alone (timings_ms).",
+        "file read (when timings_ms reports one), so it includes process start and JSON "
+        "output; Σ checks = the sum of timings_ms; SI = self-intersection alone "
+        "(BVH build + pair tests, from timings_ms).",
         "",
-        "| mesh | faces | ours suite | ours SI | Blender Solid | Blender BVHTree.overlap | "
+        "| mesh | faces | ours suite | ours Σ checks | ours SI | Blender Solid | Blender BVHTree.overlap | "
         "trimesh watertight+winding | Open3D NM edges+verts | Open3D SI | PyMeshLab SI | "
         "PyMeshLab topology |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
         lines.append("| " + " | ".join([
-            r["mesh"], str(r["faces"]), fmt(r["ours_suite_s"]), fmt(r["ours_self_intersection_s"]),
+            r["mesh"], str(r["faces"]), fmt(r["ours_suite_s"]), fmt(r["ours_checks_sum_s"]),
+            fmt(r["ours_self_intersection_s"]),
             fmt(r["blender_solid"]), fmt(r["blender_bvh_overlap"]),
             fmt(r["trimesh_watertight_winding"]), fmt(r["open3d_nm_edges_vertices"]),
             fmt(r["open3d_self_intersection"]), fmt(r["pymeshlab_self_intersection"]),
@@ -191,7 +195,7 @@ def markdown(info, results, repeats):
         suite = r["ours_suite_s"]
 
         def ratio(x, base):
-            return "—" if not isinstance(x, float) or not base else f"{x / base:.1f}x"
+            return "—" if not isinstance(x, float) or not base else f"{x / base:.3g}x"
         lines.append("| " + " | ".join([
             r["mesh"], ratio(r["blender_bvh_overlap"], si),
             ratio(r["pymeshlab_self_intersection"], si),
