@@ -54,10 +54,11 @@ def run_ours(path):
     return {
         "process_wall_s": wall,
         "read_s": read_ms / 1000.0,
-        # The suite as the user waits for it: the process minus reading the file.
-        "suite_s": wall - read_ms / 1000.0,
-        # The same from inside: the sum of the per-check timings.
-        "checks_sum_s": check_ms / 1000.0,
+        # The check suite: the sum of the per-check timings (file reading excluded).
+        "suite_s": check_ms / 1000.0,
+        # What a pipeline waits for: the process minus its file read when timings_ms
+        # reports one (process start, checks, JSON output).
+        "process_minus_read_s": wall - read_ms / 1000.0,
         "self_intersection_s": None if si_ms is None else si_ms / 1000.0,
         "max_rss_bytes": rss_kb * 1024,
         "timings_ms": timings,
@@ -122,7 +123,7 @@ def main():
                 med = {k: statistics.median(s) for k, s in samples.items()}
                 if len(f) > OPEN3D_SELF_INTERSECTION_MAX_FACES:
                     med["open3d_self_intersection"] = "skipped: all-pairs, >60 s"
-                for key in ("process_wall_s", "read_s", "suite_s", "checks_sum_s",
+                for key in ("process_wall_s", "read_s", "suite_s", "process_minus_read_s",
                             "self_intersection_s"):
                     vals = [r[key] for r in ours_runs if r[key] is not None]
                     med[f"ours_{key}"] = statistics.median(vals) if vals else None
@@ -161,19 +162,19 @@ def markdown(info, results, repeats):
         f"{info['wall_s']:.0f} s. trimesh {v['trimesh']}, Open3D {v['open3d']}, PyMeshLab "
         f"{v['pymeshlab']}, bpy {v['bpy']}.",
         "",
-        "Seconds (median). Ours: suite = `meshflow check --json` process wall time minus its "
-        "file read (when timings_ms reports one), so it includes process start and JSON "
-        "output; Σ checks = the sum of timings_ms; SI = self-intersection alone "
-        "(BVH build + pair tests, from timings_ms).",
+        "Seconds (median). Ours: suite = the sum of `meshflow check --json`'s timings_ms "
+        "(every check, file read excluded); process = the wall time of the whole "
+        "`meshflow check --json` process minus its file read if timings_ms reports one "
+        "(else including it); SI = self-intersection alone (BVH build + pair tests).",
         "",
-        "| mesh | faces | ours suite | ours Σ checks | ours SI | Blender Solid | Blender BVHTree.overlap | "
+        "| mesh | faces | ours suite | ours process | ours SI | Blender Solid | Blender BVHTree.overlap | "
         "trimesh watertight+winding | Open3D NM edges+verts | Open3D SI | PyMeshLab SI | "
         "PyMeshLab topology |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
         lines.append("| " + " | ".join([
-            r["mesh"], str(r["faces"]), fmt(r["ours_suite_s"]), fmt(r["ours_checks_sum_s"]),
+            r["mesh"], str(r["faces"]), fmt(r["ours_suite_s"]), fmt(r["ours_process_minus_read_s"]),
             fmt(r["ours_self_intersection_s"]),
             fmt(r["blender_solid"]), fmt(r["blender_bvh_overlap"]),
             fmt(r["trimesh_watertight_winding"]), fmt(r["open3d_nm_edges_vertices"]),
