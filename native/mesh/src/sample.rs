@@ -33,6 +33,47 @@ impl SplitMix64 {
     }
 }
 
+/// Walker's alias table (Vose's construction): draws an item with probability
+/// proportional to its weight in O(1), with one random memory access, where a binary
+/// search over cumulative weights takes ~20 cache misses on a million faces.
+struct AliasTable {
+    /// Per column: the probability of keeping the column's own item, and the other item.
+    columns: Vec<(f64, u32)>,
+}
+
+impl AliasTable {
+    /// `weights` must be positive and finite, and not empty.
+    fn new(weights: &[f64]) -> AliasTable {
+        let n = weights.len();
+        let total: f64 = weights.iter().sum();
+        let mut scaled: Vec<f64> = weights.iter().map(|w| w * n as f64 / total).collect();
+        let mut columns = vec![(1.0, 0u32); n];
+        let (mut small, mut large): (Vec<u32>, Vec<u32>) = (0..n as u32).partition(|&i| scaled[i as usize] < 1.0);
+        while let (Some(&s), Some(&l)) = (small.last(), large.last()) {
+            small.pop();
+            columns[s as usize] = (scaled[s as usize], l);
+            scaled[l as usize] += scaled[s as usize] - 1.0;
+            if scaled[l as usize] < 1.0 {
+                large.pop();
+                small.push(l);
+            }
+        }
+        // Whatever is left is 1 up to rounding: it keeps its own item.
+        for i in small.into_iter().chain(large) {
+            columns[i as usize] = (1.0, i);
+        }
+        AliasTable { columns }
+    }
+
+    fn draw(&self, rng: &mut SplitMix64) -> usize {
+        let u = rng.next_f64() * self.columns.len() as f64;
+        let column = (u as usize).min(self.columns.len() - 1);
+        let (keep, alias) = self.columns[column];
+        // The fractional part of u is a second uniform number, independent of the column.
+        if u - (column as f64) < keep { column } else { alias as usize }
+    }
+}
+
 /// `n` points on the surface, each face chosen with probability proportional to its
 /// area and a uniform point inside it, with the face's unit normal. Deterministic for
 /// a seed. Faces with zero or non-finite area, or indices out of range, are never
@@ -40,29 +81,27 @@ impl SplitMix64 {
 pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> PointCloud {
     let vertex_count = mesh.vertex_count();
     let valid = |t: &[u32; 3]| t.iter().all(|&v| (v as usize) < vertex_count);
-    // Cumulative areas in f64, so that a million small faces still sum accurately.
-    let mut cumulative = Vec::with_capacity(mesh.face_count());
-    let mut total = 0f64;
+    let mut faces: Vec<u32> = Vec::with_capacity(mesh.face_count());
+    let mut areas: Vec<f64> = Vec::with_capacity(mesh.face_count());
     for (f, t) in mesh.triangles.iter().enumerate() {
         if valid(t) {
             let area = 0.5 * mesh.face_cross(f).length() as f64;
             if area.is_finite() && area > 0.0 {
-                total += area;
+                faces.push(f as u32);
+                areas.push(area);
             }
         }
-        cumulative.push(total);
     }
-    if !(total > 0.0) || !total.is_finite() || n == 0 {
+    let total: f64 = areas.iter().sum();
+    if faces.is_empty() || !total.is_finite() || n == 0 {
         return PointCloud { positions: Vec::new(), normals: Some(Vec::new()) };
     }
+    let table = AliasTable::new(&areas);
     let mut rng = SplitMix64::new(seed);
     let mut positions = Vec::with_capacity(n);
     let mut normals = Vec::with_capacity(n);
     for _ in 0..n {
-        let target = rng.next_f64() * total;
-        // First face whose cumulative area exceeds the target: never a zero-area face,
-        // because such a face does not raise the running sum past any target.
-        let face = cumulative.partition_point(|&c| c <= target).min(cumulative.len() - 1);
+        let face = faces[table.draw(&mut rng)] as usize;
         let [a, b, c] = mesh.corners(face);
         // Uniform barycentric coordinates (Osada et al. 2002).
         let r1 = rng.next_f32().sqrt();
@@ -128,6 +167,23 @@ fn inside_triangle(p: Vec3, [a, b, c]: [Vec3; 3], eps: f32) -> bool {
         let cloud = sample_surface(&mesh, 90_000, 1);
         let near_corner = cloud.positions.iter().filter(|p| p.x + p.y < 1.0).count() as f64 / 90_000.0;
         assert!((near_corner - 1.0 / 9.0).abs() < 0.005, "{near_corner}");
+    }
+
+    #[test]
+    fn alias_table_draws_in_proportion_to_weight() {
+        let weights = [1.0, 2.0, 3.0, 4.0, 0.5, 9.5];
+        let table = AliasTable::new(&weights);
+        let mut rng = SplitMix64::new(9);
+        let mut counts = [0usize; 6];
+        let draws = 200_000;
+        for _ in 0..draws {
+            counts[table.draw(&mut rng)] += 1;
+        }
+        for (w, c) in weights.iter().zip(counts) {
+            let expected = w / 20.0;
+            let got = c as f64 / draws as f64;
+            assert!((got - expected).abs() < 0.004, "weight {w}: {got} vs {expected}");
+        }
     }
 
     #[test]
