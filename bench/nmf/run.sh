@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# NMF speed benchmark (issue 3, "Speed"): our fused Rust engine against the official and an
+# optimized PyTorch formulation, same machine, same seeded weights, same inputs, interleaved
+# rounds; writes bench/nmf/RESULTS.md. Usage: bench/nmf/run.sh [ROUNDS]   (default 3)
+#
+# Needs the torch venv (.cache/venv-torch: torch, torchdiffeq, numpy). The checkpoint
+# (.cache/bench/nmf_paper_random.pt, 32 MB, official torch.save format) is generated, not
+# committed.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+export CARGO_HOME="$PWD/.cache/cargo"
+PY=${PY:-.cache/venv-torch/bin/python}
+ROUNDS=${1:-3}
+B=.cache/bench
+RUNS=$B/runs-$(date -u +%Y%m%dT%H%M%S)
+mkdir -p "$RUNS"
+
+# SKIP_BUILD=1 uses the binaries already in target/release.
+if [ -z "${SKIP_BUILD:-}" ]; then
+  cargo build --release -q -p meshflow-nmf --example bench_dynamics
+  cargo build --release -q -p meshflow-cli
+fi
+[ -f $B/nmf_paper_random.pt ] || $PY bench/nmf/bench_pytorch.py prepare > "$RUNS/prepare.json"
+
+common=(--checkpoint $B/nmf_paper_random.pt --points $B/points.npy --template $B/template_ico4.obj)
+# Appends the JSON line of a command, with its peak RSS, to $RUNS/$1.jsonl.
+record() {
+  local name=$1; shift
+  local json rss
+  json=$(/usr/bin/time -f "%M" -o "$RUNS/$name.rss" "$@" | tail -n 1)
+  rss=$(tail -n 1 "$RUNS/$name.rss")
+  echo "{\"run\": $json, \"peak_rss_kb\": $rss, \"load\": \"$(cut -d' ' -f1-3 /proc/loadavg)\"}" >> "$RUNS/$name.jsonl"
+}
+
+for round in $(seq 1 "$ROUNDS"); do
+  echo "round $round/$ROUNDS (load $(cut -d' ' -f1 /proc/loadavg))" >&2
+  record rust_eval target/release/examples/bench_dynamics --json --evals 30 --solves 5
+  record torch_eval $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30
+  record rust_full target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out.npy" --json
+  record torch_optimized $PY bench/nmf/bench_pytorch.py full "${common[@]}" --formulation optimized --repeats 1 --out "$RUNS/torch_optimized_out.npy"
+  record torch_official $PY bench/nmf/bench_pytorch.py full "${common[@]}" --formulation official --repeats 1 --out "$RUNS/torch_official_out.npy"
+done
+
+lscpu | grep -E "Model name|^CPU\(s\)|L2 cache" > "$RUNS/machine.txt"
+$PY bench/nmf/summarize.py "$RUNS" > bench/nmf/RESULTS.md
+cat bench/nmf/RESULTS.md
