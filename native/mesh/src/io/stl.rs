@@ -37,9 +37,14 @@ fn binary_count(bytes: &[u8]) -> Option<u32> {
 
 pub fn read(bytes: &[u8]) -> Result<Mesh> {
     if is_binary(bytes) {
-        read_binary(bytes)
-    } else {
-        read_ascii(bytes)
+        return read_binary(bytes);
+    }
+    match read_ascii(bytes) {
+        // A binary file whose header starts with "solid" but whose size does not match
+        // its count (truncated, or padded): its NUL bytes give it away, and the binary
+        // reader's error (or its lenient reading of trailing padding) is the useful one.
+        Err(_) if bytes.len() >= HEADER_BYTES + 4 && bytes[..HEADER_BYTES + 4].contains(&0) => read_binary(bytes),
+        result => result,
     }
 }
 
@@ -282,10 +287,12 @@ mod tests {
             }
         }
         assert!(!is_binary(TRIANGLE_ASCII.as_bytes()));
-        // A binary file with trailing padding and a header without "solid" still reads.
-        let mut padded = binary_of(&sphere, b"x");
-        padded.extend_from_slice(&[0; 7]);
-        assert_eq!(read(&padded).unwrap().face_count(), sphere.face_count());
+        // A binary file with trailing padding still reads, with or without "solid" first.
+        for header in [&b"x"[..], b"solid"] {
+            let mut padded = binary_of(&sphere, header);
+            padded.extend_from_slice(&[0; 7]);
+            assert_eq!(read(&padded).unwrap().face_count(), sphere.face_count());
+        }
     }
 
     #[test]
@@ -296,6 +303,9 @@ mod tests {
             let e = read(&bytes[..cut]).unwrap_err().to_string();
             assert!(e.starts_with("STL parse error"), "{e}");
         }
+        let solid = binary_of(&sphere, b"solid x");
+        let e = read(&solid[..solid.len() - 1]).unwrap_err().to_string();
+        assert!(e.contains("announces 20 facets"), "a truncated binary file named solid: {e}");
         let mut lying = bytes.clone();
         lying[80..84].copy_from_slice(&u32::MAX.to_le_bytes());
         let e = read(&lying).unwrap_err().to_string();
