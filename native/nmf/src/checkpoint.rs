@@ -360,9 +360,12 @@ fn read_torch_legacy(path: &Path, bytes: &[u8]) -> Result<Vec<(String, Tensor)>>
             return Err(tensor_error(path, &info.name, "is not contiguous; re-save it after .contiguous()"));
         }
         let begin = info.layout.start_offset();
-        let len = info.layout.shape().elem_count() * info.dtype.size_in_bytes();
-        let data = storage
-            .get(begin..begin + len)
+        let data = info
+            .layout
+            .dims()
+            .iter()
+            .try_fold(info.dtype.size_in_bytes(), |acc, &d| acc.checked_mul(d))
+            .and_then(|len| storage.get(begin..begin.checked_add(len)?))
             .ok_or_else(|| tensor_error(path, &info.name, "lies outside its storage"))?;
         let tensor = Tensor::from_raw_buffer(data, info.dtype, info.layout.dims(), &Device::Cpu)?;
         out.push((info.name, tensor));

@@ -20,6 +20,8 @@ use crate::template::Template;
 
 /// The encoder's input size at the paper's test settings (2562 points).
 pub const DEFAULT_ENCODER_POINTS: usize = 2562;
+/// Encoder input sizes above this are refused (memory grows with it, accuracy does not).
+pub const MAX_ENCODER_POINTS: usize = 1 << 20;
 /// The paper's test template: icosphere level 4 (2562 vertices).
 pub const DEFAULT_TEMPLATE_LEVEL: u32 = 4;
 
@@ -194,8 +196,11 @@ pub fn reconstruct(
     progress.checkpoint()?;
     points.validate()?;
     options.solver.validate()?;
-    if options.encoder_points == 0 {
-        return Err(NmfError::Input("encoder_points must be at least 1".into()));
+    if !(1..=MAX_ENCODER_POINTS).contains(&options.encoder_points) {
+        return Err(NmfError::Input(format!(
+            "encoder_points must be in 1..={MAX_ENCODER_POINTS}, got {}",
+            options.encoder_points
+        )));
     }
     let (centre, scale) = unit_sphere_normalisation(&points.positions)?;
     let unit: Vec<Vec3> = points.positions.iter().map(|&p| (p - centre) / scale).collect();
