@@ -15,6 +15,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import build_dataset  # noqa: E402
+import load  # noqa: E402
 import procedural  # noqa: E402
 import sources  # noqa: E402
 from geometry import (Z_UP_TO_Y_UP, GeometryError, TriangleSoup, convex_parts_keep_outer,  # noqa: E402
@@ -214,3 +215,20 @@ def test_built_data_set_is_consistent():
         assert np.linalg.norm(xyz, axis=1).max() <= 1.0 + 2e-3
         assert np.allclose(np.linalg.norm(normal, axis=1), 1.0, atol=2e-3)
         assert r["licence"] and r["category"] and r["up_axis"] in ("Y", "Z")
+
+
+@pytest.mark.skipif(not os.path.exists(os.path.join(DATA, "manifest.json")), reason="data set not built (make data)")
+def test_loader_reads_splits_and_points():
+    ds = load.DataSet(DATA)
+    test = ds.records("test")
+    assert test and all(r["split"] == "test" for r in test)
+    chairs = ds.records("train", category="chair")
+    assert chairs and all(r["category"] == "chair" for r in chairs)
+    points, normals = ds.points(test[0]["id"])
+    assert points.shape == normals.shape == (ds.manifest["points_per_shape"], 3) and points.dtype == np.float32
+    with open(os.path.join(DATA, "splits", "test.txt")) as handle:
+        assert [line.strip() for line in handle] == [r["id"] for r in test]
+    with pytest.raises(ValueError):
+        ds.records("training")
+    with pytest.raises(FileNotFoundError):
+        load.DataSet(os.path.join(DATA, "no-such-folder"))
