@@ -67,7 +67,9 @@ class MESHFLOW_OT_check(bpy.types.Operator):
         else:
             with lib.EvaluatedMesh(obj, depsgraph) as mesh:
                 vertices, triangles, polygon_of_triangle = lib.triangle_arrays(mesh)
-                checked_fingerprint = lib.mesh_fingerprint(mesh)
+                # Without modifiers or shape keys the evaluated mesh is the base mesh.
+                undeformed = obj.type == "MESH" and not obj.modifiers and obj.data.shape_keys is None
+                checked_fingerprint = base_fingerprint if undeformed else lib.mesh_fingerprint(mesh)
                 # Deform-only modifiers keep every index; anything that adds or removes
                 # elements does not, and then the rows cannot select on the base mesh.
                 indices_match_base = (len(mesh.vertices), len(mesh.edges), len(mesh.polygons)) == (

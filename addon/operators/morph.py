@@ -4,12 +4,8 @@ two shapes (vertex space)."""
 import bpy
 import numpy as np
 
+from .. import lib
 
-
-def _corners(mesh):
-    corners = np.empty(len(mesh.loops), dtype=np.int32)
-    mesh.loops.foreach_get("vertex_index", corners)
-    return corners
 
 
 class MESHFLOW_OT_morph_add(bpy.types.Operator):
@@ -34,15 +30,14 @@ class MESHFLOW_OT_morph_add(bpy.types.Operator):
             self.report({"ERROR"}, "Add Morph Target works in Object Mode")
             return {"CANCELLED"}
         a, b = target.data, source.data
-        if len(a.vertices) != len(b.vertices) or not np.array_equal(_corners(a), _corners(b)):
+        if len(a.vertices) != len(b.vertices) or not np.array_equal(lib.corner_vertices(a), lib.corner_vertices(b)):
             self.report({"ERROR"}, f'"{source.name}" and "{target.name}" have different topology: a morph needs two '
                         "reconstructions from the same template level")
             return {"CANCELLED"}
-        co = np.empty(len(b.vertices) * 3, dtype=np.float32)
-        b.vertices.foreach_get("co", co)
+        co = lib.positions(b)
         # Into the target's object space, so the key shows the source where it stands.
         to_target = np.array(target.matrix_world.inverted() @ source.matrix_world, dtype=np.float64)
-        co = co.reshape(-1, 3).astype(np.float64) @ to_target[:3, :3].T + to_target[:3, 3]
+        co = co.astype(np.float64) @ to_target[:3, :3].T + to_target[:3, 3]
         if a.shape_keys is None:
             target.shape_key_add(name="Basis", from_mix=False)
         key = target.shape_key_add(name=source.name, from_mix=False)

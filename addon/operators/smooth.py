@@ -49,7 +49,7 @@ class MESHFLOW_OT_smooth(bpy.types.Operator):
         if key is not None:
             key.data.foreach_set("co", smoothed.ravel())
         else:
-            mesh.vertices.foreach_set("co", smoothed.ravel())
+            mesh.attributes["position"].data.foreach_set("vector", smoothed.ravel())
         mesh.update()
         moved = float(np.abs(smoothed - vertices).max()) if len(vertices) else 0.0
         target = f'shape key "{key.name}"' if key is not None else "vertices"
