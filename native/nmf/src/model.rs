@@ -3,6 +3,7 @@
 //! the paper's stages M_p0, M_p1, M_p2 (one main flow and two refinement flows).
 use std::collections::HashMap;
 use std::path::Path;
+use std::time::Instant;
 
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::VarBuilder;
@@ -112,6 +113,10 @@ pub struct FlowOutput {
     pub stages: [Vec<f32>; 3],
     /// One entry per NODE solve, in order db1.l1, db1.l2, db2.l1, …, db3.l2.
     pub solves: Vec<SolveStats>,
+    /// Wall time of the encoder, of each NODE solve, and of the four InstanceNorms together.
+    pub encode_ms: f64,
+    pub solve_ms: Vec<f64>,
+    pub norm_ms: f64,
 }
 
 impl FlowOutput {
@@ -193,7 +198,9 @@ impl NeuralMeshFlow {
         solver.validate()?;
         let v = check_points("template vertices", template)?;
         span.at(0.0)?;
+        let clock = Instant::now();
         let code = self.encode(points)?;
+        let encode_ms = elapsed_ms(clock);
         if let Some(i) = code.iter().position(|c| !c.is_finite()) {
             return Err(NmfError::Input(format!("the encoder produced a non-finite code (entry {i}): bad weights?")));
         }
@@ -207,24 +214,35 @@ impl NeuralMeshFlow {
             let t = Tensor::from_slice(x, (v, 3), &Device::Cpu)?;
             Ok(norm.forward(&t, &code_t)?.flatten_all()?.to_vec1::<f32>()?)
         };
+        let clock = Instant::now();
         let mut x = normalise(&self.norm0, template)?;
+        let mut norm_ms = elapsed_ms(clock);
         let mut stages: Vec<Vec<f32>> = Vec::with_capacity(3);
         let mut solves = Vec::with_capacity(6);
+        let mut solve_ms = Vec::with_capacity(6);
         for (i, (db, norm)) in [(&self.db1, &self.norm1), (&self.db2, &self.norm2), (&self.db3, &self.norm3)]
             .into_iter()
             .enumerate()
         {
             for (j, block) in db.blocks().into_iter().enumerate() {
                 span.at((2 * i + j) as f32 / 6.0)?;
+                let clock = Instant::now();
                 solves.push(block.integrate(&mut x, &code, time, &method, dynamics)?);
+                solve_ms.push(elapsed_ms(clock));
             }
+            let clock = Instant::now();
             x = normalise(norm, &x)?;
+            norm_ms += elapsed_ms(clock);
             stages.push(x.clone());
         }
         span.at(1.0)?;
         let [s0, s1, s2]: [Vec<f32>; 3] = stages.try_into().expect("three deform blocks");
-        Ok(FlowOutput { code, stages: [s0, s1, s2], solves })
+        Ok(FlowOutput { code, stages: [s0, s1, s2], solves, encode_ms, solve_ms, norm_ms })
     }
+}
+
+fn elapsed_ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
 }
 
 /// Number of points in a flat N×3 buffer, after checking it is non-empty and finite.

@@ -34,3 +34,23 @@ pub fn run(args: ConvertCheckpointArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::commands::forward::tests::{nmf_fixture, scratch};
+
+    #[test]
+    fn converts_the_legacy_official_format_to_safetensors_and_json() {
+        let output = scratch("converted.safetensors");
+        run(ConvertCheckpointArgs { input: nmf_fixture("nmf_small_legacy.pt"), output: output.clone() }).unwrap();
+        let config = std::fs::read_to_string(checkpoint::config_path(&output)).unwrap();
+        assert!(config.contains("\"hidden\": 32"), "{config}");
+        let reloaded = checkpoint::load(&output).unwrap();
+        assert_eq!(reloaded.format, checkpoint::CheckpointFormat::Safetensors);
+        let err = run(ConvertCheckpointArgs { input: nmf_fixture("nmf_small.pt"), output: scratch("out.bin") })
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(".safetensors"), "{err}");
+    }
+}

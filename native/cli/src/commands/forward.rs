@@ -132,6 +132,9 @@ pub fn run(args: ForwardArgs) -> anyhow::Result<()> {
             "rejected": out.solves.iter().map(|s| s.rejected).collect::<Vec<_>>(),
             "load_ms": load_ms,
             "forward_ms": forward_ms,
+            "encode_ms": out.encode_ms,
+            "solve_ms": out.solve_ms,
+            "norm_ms": out.norm_ms,
         });
         println!("{summary}");
     } else {
@@ -142,4 +145,79 @@ pub fn run(args: ForwardArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use std::path::{Path, PathBuf};
+
+    use super::*;
+
+    pub(crate) fn nmf_fixture(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../nmf/tests/fixtures").join(name)
+    }
+
+    pub(crate) fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("meshflow-cli-nmf-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    pub(crate) fn paper_solver() -> SolverArgs {
+        SolverArgs {
+            solver: SolverName::Dopri5,
+            rtol: PAPER_TOLERANCE,
+            atol: PAPER_TOLERANCE,
+            norm: ErrorNormName::Official,
+            steps: 10,
+            dynamics: DynamicsName::Fused,
+        }
+    }
+
+    fn args(points: PathBuf, out: PathBuf, stages: bool) -> ForwardArgs {
+        ForwardArgs {
+            checkpoint: nmf_fixture("nmf_small.pt"),
+            points,
+            template: nmf_fixture("template.obj"),
+            out,
+            stages,
+            solver: paper_solver(),
+            json: true,
+        }
+    }
+
+    #[test]
+    fn writes_what_the_network_computes() {
+        let out = scratch("stages.npy");
+        run(args(nmf_fixture("points.npy"), out.clone(), true)).unwrap();
+        let (shape, data) = io::npy::read_f32(&out).unwrap();
+        assert_eq!(shape, vec![3, 162, 3]);
+
+        let model = NeuralMeshFlow::load(&nmf_fixture("nmf_small.pt")).unwrap();
+        let (_, points) = io::npy::read_f32(&nmf_fixture("points.npy")).unwrap();
+        let template = io::read_mesh(&nmf_fixture("template.obj")).unwrap();
+        let template: Vec<f32> = template.positions.iter().flat_map(|p| p.to_array()).collect();
+        let direct = model
+            .forward(&points, &template, &Solver::default(), Dynamics::Fused, ProgressSpan::whole(&Progress::new()))
+            .unwrap();
+        assert_eq!(data, direct.stages.concat());
+
+        let last = scratch("final.npy");
+        run(args(nmf_fixture("points.npy"), last.clone(), false)).unwrap();
+        let (shape, data) = io::npy::read_f32(&last).unwrap();
+        assert_eq!(shape, vec![162, 3]);
+        assert_eq!(data, direct.stages[2]);
+    }
+
+    #[test]
+    fn wrong_points_shape_and_bad_checkpoint_are_errors() {
+        let flat = scratch("flat.npy");
+        io::npy::write_f32(&flat, &[900], &vec![0.5; 900]).unwrap();
+        let err = run(args(flat, scratch("x.npy"), false)).unwrap_err().to_string();
+        assert!(err.contains("N×3"), "{err}");
+        let mut bad = args(nmf_fixture("points.npy"), scratch("y.npy"), false);
+        bad.checkpoint = nmf_fixture("points.npy");
+        let err = format!("{:#}", run(bad).unwrap_err());
+        assert!(err.contains("neither a safetensors file nor a torch.save checkpoint"), "{err}");
+    }
 }

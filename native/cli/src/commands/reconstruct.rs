@@ -171,3 +171,52 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::commands::forward::tests::{nmf_fixture, paper_solver, scratch};
+
+    fn args(input: PathBuf, output: PathBuf, model: Option<PathBuf>) -> ReconstructArgs {
+        ReconstructArgs {
+            input,
+            output,
+            model,
+            template_level: 3,
+            template: None,
+            encoder_points: 500,
+            seed: 0,
+            max_rounds: 1,
+            solver: paper_solver(),
+            require_certified: false,
+            json: true,
+        }
+    }
+
+    #[test]
+    fn reconstructs_points_and_meshes_with_the_template_topology() {
+        let out = scratch("points.obj");
+        run(args(nmf_fixture("points.npy"), out.clone(), Some(nmf_fixture("nmf_small.pt")))).unwrap();
+        let mesh = io::read_mesh(&out).unwrap();
+        assert_eq!((mesh.vertex_count(), mesh.face_count()), (642, 1280));
+        assert_eq!(mesh.triangles, Template::icosphere(3).unwrap().mesh().triangles);
+        assert!(std::fs::read_to_string(&out).unwrap().lines().filter(|l| l.starts_with("vt ")).count() == 642);
+
+        // A mesh input is re-meshed from its surface; a custom template sets the topology.
+        let out = scratch("remeshed.stl");
+        let mut a = args(nmf_fixture("template.obj"), out.clone(), Some(nmf_fixture("nmf_small.pt")));
+        a.template = Some(nmf_fixture("template.obj"));
+        run(a).unwrap();
+        assert_eq!(io::read_mesh(&out).unwrap().face_count(), 320);
+    }
+
+    #[test]
+    fn missing_model_and_unreadable_input_are_errors() {
+        let err = run(args(nmf_fixture("points.npy"), scratch("a.obj"), None)).unwrap_err().to_string();
+        assert!(err.contains("no model given") && err.contains("--model"), "{err}");
+        let err = run(args(nmf_fixture("missing.npy"), scratch("b.obj"), Some(nmf_fixture("nmf_small.pt"))))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing.npy"), "{err}");
+    }
+}
