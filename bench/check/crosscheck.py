@@ -145,13 +145,13 @@ def compare(table, name, path, entry, blender, with_open3d_si):
         else "info"
     if with_open3d_si:
         add("self_intersecting_faces", "Open3D", si_kind, o["self_intersecting_faces"],
-            o3["self_intersecting_faces"], "all-pairs; skips pairs sharing a vertex index")
+            o3["self_intersecting_faces"], "skips pairs sharing a vertex index; counts faces that only touch")
         add("self_intersecting_pairs", "Open3D", si_kind, o["self_intersecting_pairs"],
             o3["self_intersecting_pairs"])
     add("self_intersecting_faces", "PyMeshLab", si_kind, o["self_intersecting_faces"],
-        pm["self_intersecting_faces"], "misses coplanar overlaps")
+        pm["self_intersecting_faces"], "misses coplanar overlaps of faces sharing < 3 vertices; counts faces that only touch")
     add("self_intersecting_faces", "Blender", si_kind, o["self_intersecting_faces"],
-        bl["bvh_overlap_faces_toolbox_eps_1e-5"], "BVHTree.overlap, Toolbox epsilon 1e-5")
+        bl["bvh_overlap_faces_toolbox_eps_1e-5"], "BVHTree.overlap, Toolbox epsilon 1e-5; skips pairs sharing 2+ vertices; misses coplanar")
     add("self_intersecting_pairs", "Blender", si_kind, o["self_intersecting_pairs"],
         bl["bvh_overlap_pairs_toolbox_eps_1e-5"])
     add("self_intersecting_faces", "Blender eps=0", "info", o["self_intersecting_faces"],
