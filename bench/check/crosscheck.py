@@ -32,8 +32,8 @@ OPEN3D_SELF_INTERSECTION_MAX_FACES = 21000   # all-pairs: ~4 s at 20k, 65 s at 8
 TRANSVERSAL_ONLY = ("clean", "holes", "fins", "flipped", "piercing")
 
 
-def ours(path):
-    proc = subprocess.run([str(MESHFLOW), "check", str(path), "--json"],
+def ours(path, weld=False):
+    proc = subprocess.run([str(MESHFLOW), "check", str(path), "--json"] + (["--weld"] if weld else []),
                           capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"meshflow check {path} exited {proc.returncode}: {proc.stderr.strip()}")
@@ -212,6 +212,32 @@ def compare(table, name, path, entry, blender, with_open3d_si):
     return o
 
 
+def weld_arrays(v, f):
+    """Merge vertices at identical positions (exact float equality), as --weld should."""
+    unique, inverse = np.unique(v, axis=0, return_inverse=True)
+    return unique, inverse.reshape(-1)[f]
+
+
+def compare_welded(table, name, path):
+    """`meshflow check --weld` against the peers run on arrays welded here in numpy."""
+    o = ours(path, weld=True)
+    v, f = weld_arrays(*peers.read_ply(path))
+    tm = peers.trimesh_counts(v, f)
+    o3 = peers.open3d_counts(v, f, self_intersection=False)
+    pm = peers.pymeshlab_counts(v, f)
+    add = lambda *a, **k: table.add(name + " --weld", *a, **k)  # noqa: E731
+    add("vertices", "numpy weld", "same", o["vertices"], len(v))
+    add("unwelded_vertices", "numpy weld", "same", o["unwelded_vertices"], 0)
+    add("boundary_edges", "PyMeshLab", "same", o["boundary_edges"], pm["boundary_edges"])
+    add("non_manifold_edges", "Open3D", "same", o["non_manifold_edges"],
+        o3["non_manifold_edges_allow_boundary"])
+    add("non_manifold_vertices", "Open3D", "same", o["non_manifold_vertices"],
+        o3["non_manifold_vertices"])
+    add("shells", "Open3D", "same", o["shells"], o3["clusters"])
+    add("nm_faces", "trimesh", "same", o["nm_faces"], tm["nm_faces"])
+    add("watertight", "trimesh", "same", o["watertight"], tm["is_watertight"])
+
+
 def tetra_volume(v, f):
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
@@ -294,6 +320,8 @@ def main():
                             "self_intersecting_faces", "duplicate_faces", "degenerate_faces",
                             "unwelded_vertices", "shells"):
                     table.add(name, key, "ours .obj", "same", o[key], o_obj[key])
+            if any(k in name for k in ("seam", "_all", "soup", "unwelded")):
+                compare_welded(table, name, path)
             print(f"checked {name}", file=sys.stderr)
     finally:
         blender.close()
