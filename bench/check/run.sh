@@ -34,6 +34,9 @@ fi
 # Blender's peers run in the dev venv (bpy 5.0.1).
 make -s venv
 cargo build --release -p meshflow-cli
+# Measure a copy: other builds in this tree may replace target/release/meshflow mid-run.
+cp target/release/meshflow "$OUT/meshflow"
+export MESHFLOW="$OUT/meshflow"
 
 if [ ! -f "$OUT/meshes/manifest.json" ] || [ bench/check/make_meshes.py -nt "$OUT/meshes/manifest.json" ]; then
     "$BENCH_PY" bench/check/make_meshes.py --out "$OUT/meshes"

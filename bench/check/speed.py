@@ -204,6 +204,12 @@ def markdown(info, results, repeats):
             ratio(r["blender_solid"], suite), ratio(r["trimesh_watertight_winding"], suite),
             f"{r['ours_max_rss_bytes'] / 2 ** 20:.0f} MiB",
             f"{r['ours_max_rss_bytes'] / r['faces']:.0f}", fmt(r["ours_read_s"])]) + " |")
+    biggest = max(results, key=lambda r: r["faces"])
+    t = biggest["ours_timings_ms_median"]
+    lines += ["", f"Our timings_ms on {biggest['mesh']} (median ms per check, largest first):", "",
+              "| check | ms |", "|---|---:|"]
+    for key in sorted(t, key=t.get, reverse=True):
+        lines.append(f"| {key} | {t[key]:.1f} |")
     return "\n".join(lines)
 
 
