@@ -356,6 +356,9 @@ mod tests {
             ("v 0 0 0\nf 1 a 1\n", "line 2", "not an integer"),
             ("v 0 0 0\nf 1 1 99999999999999999999999\n", "line 2", "not an integer"),
             ("v 0 0 0\nf 1 1 -9223372036854775808\n", "line 2", "out of range"),
+            // tobj 4.0.5 alone panics on these (index arithmetic overflow in debug builds).
+            ("vt 0 0\nv 0 0 0\nf 1/-5 1/1 1/1\n", "line 3", "texture coordinate index -5 out of range for 1"),
+            ("vn 0 0 1\nv 0 0 0\nf 1//-9 1//1 1//1\n", "line 3", "normal index -9 out of range for 1 normals"),
         ];
         for (text, at, what) in cases {
             let e = read_str(text).unwrap_err().to_string();
