@@ -89,6 +89,15 @@ def test_bad_input_raises_value_error(native, vertices, faces, message):
         native.check(vertices, faces)
 
 
+def test_thread_count_gives_the_same_report(native):
+    sphere = native.icosphere(4)
+    everything = native.check(sphere["vertices"], sphere["faces"])
+    for threads in (1, 2, 3):
+        report = native.check(sphere["vertices"], sphere["faces"], threads=threads)
+        for key in ("volume", "area", "soft_body_ready", "self_intersecting_faces", "nm_faces", "genus"):
+            assert report[key] == everything[key], (threads, key)
+
+
 def test_bad_arguments_raise_value_error(native):
     sphere = native.icosphere(1)
     with pytest.raises(ValueError, match="degenerate_relative_area"):
@@ -199,3 +208,45 @@ def test_report_equals_cli_json(native, tmp_path):
     assert set(from_cli) <= set(from_python)
     for key, value in from_cli.items():
         assert from_python[key] == value, key
+
+
+TEST_MODEL = os.path.join(ROOT, "native", "nmf", "tests", "fixtures", "nmf_small.pt")
+
+
+def test_reconstruct_with_progress_and_cancel(native, tmp_path):
+    """With the parity fixture's seeded random-weight model (no trained weights exist yet)."""
+    model = native.Model(TEST_MODEL)
+    sphere = native.icosphere(3)
+    points = native.sample_surface(sphere["vertices"] * np.float32(3.0), sphere["faces"], 2000, seed=0)
+    progress = native.Progress()
+    result = native.reconstruct(model, points, template_level=3, progress=progress, rtol=1e-4)
+    assert progress.fraction == 1.0
+    assert result["vertices"].shape == (642, 3) and result["faces"].shape == (1280, 3)
+    assert result["uvs"].shape == (642, 2) and (result["uvs"] >= 0).all() and (result["uvs"] <= 1).all()
+    assert np.array_equal(result["faces"], sphere["faces"])  # the template's topology
+    report = result["report"]
+    assert result["certified"] == (not result["defects"])
+    assert report["shells"] == 1 and report["watertight"] and report["self_intersecting_faces"] == 0
+    assert isinstance(report["defects"]["boundary_edges"], np.ndarray)
+
+    cancelled = native.Progress()
+    cancelled.cancel()
+    with pytest.raises(native.Cancelled):
+        native.reconstruct(model, points, progress=cancelled)
+    with pytest.raises(ValueError, match="empty"):
+        native.reconstruct(model, np.zeros((0, 3), np.float32))
+    with pytest.raises(ValueError, match="non-finite"):
+        native.reconstruct(model, np.array([[0, 0, 0], [np.nan, 0, 0]], np.float32))
+    with pytest.raises(ValueError, match="rtol"):
+        native.reconstruct(model, points, rtol=0.0)
+    with pytest.raises(ValueError, match="level"):
+        native.reconstruct(model, points, template_level=9)
+
+
+def test_model_file_errors(native, tmp_path):
+    with pytest.raises(FileNotFoundError):
+        native.Model(str(tmp_path / "missing.pt"))
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x00" * 64)
+    with pytest.raises(OSError):
+        native.Model(str(bad))

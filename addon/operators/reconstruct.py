@@ -208,7 +208,9 @@ class MESHFLOW_OT_reconstruct(bpy.types.Operator):
 
     def modal(self, context, event):
         if event.type == "ESC":
+            # The worker stops at its next checkpoint; the timer below then finishes.
             self._job.progress.cancel()
+            return {"RUNNING_MODAL"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         context.window_manager.progress_update(100.0 * self._job.progress.fraction)
