@@ -8,7 +8,7 @@
 //! so the common case costs one determinant.
 use std::cmp::Ordering;
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 use robust::{Coord, Coord3D};
 
 #[inline]
@@ -22,6 +22,51 @@ fn c3(p: Vec3) -> Coord3D<f32> {
 #[inline]
 pub fn orient3d(a: Vec3, b: Vec3, c: Vec3, d: Vec3) -> Ordering {
     sign(robust::orient3d(c3(a), c3(b), c3(c), c3(d)))
+}
+
+/// A triangle with its plane precomputed, for many exact side tests against it
+/// (the self-intersection narrow phase tests each face against a dozen neighbours).
+///
+/// [`TrianglePlane::side`] evaluates the same determinant as [`orient3d`] with the
+/// triangle's 2×2 minors computed once, and trusts the f64 result only beyond
+/// Shewchuk's forward error bound for that evaluation order (doubled for margin);
+/// anything closer to zero is decided by the exact adaptive predicate.
+#[derive(Clone, Copy, Debug)]
+pub struct TrianglePlane {
+    pub corners: [Vec3; 3],
+    normal: DVec3,
+    /// |minor| sums: the permanent of the determinant is `weights · |q − corner0|`.
+    weights: DVec3,
+}
+
+/// Shewchuk's `o3derrboundA`, (7 + 56ε)ε with ε = 2⁻⁵³, doubled.
+const ORIENT3D_BOUND: f64 = 2.0 * (7.0 + 56.0 * f64::EPSILON / 2.0) * (f64::EPSILON / 2.0);
+
+impl TrianglePlane {
+    pub fn new(corners: [Vec3; 3]) -> Self {
+        let [a, b, c] = corners.map(|p| p.as_dvec3());
+        let (e1, e2) = (b - a, c - a);
+        let normal = e1.cross(e2);
+        let weights = DVec3::new(
+            (e1.y * e2.z).abs() + (e1.z * e2.y).abs(),
+            (e1.z * e2.x).abs() + (e1.x * e2.z).abs(),
+            (e1.x * e2.y).abs() + (e1.y * e2.x).abs(),
+        );
+        TrianglePlane { corners, normal, weights }
+    }
+
+    /// Exactly `orient3d(corners[0], corners[1], corners[2], q)`.
+    #[inline]
+    pub fn side(&self, q: Vec3) -> Ordering {
+        let d = q.as_dvec3() - self.corners[0].as_dvec3();
+        // orient3d(a, b, c, q) = −((b − a) × (c − a)) · (q − a)
+        let det = -self.normal.dot(d);
+        let permanent = self.weights.dot(d.abs());
+        if det.abs() > ORIENT3D_BOUND * permanent {
+            return sign(det);
+        }
+        orient3d(self.corners[0], self.corners[1], self.corners[2], q)
+    }
 }
 
 /// Sign of the 2D orientation of `c` relative to the directed line `a`→`b`:
@@ -104,5 +149,25 @@ mod tests {
         let down = orient3d(a, b, c, a - (b - a).cross(c - a));
         assert_ne!(up, Ordering::Equal);
         assert_eq!(up, down.reverse());
+    }
+
+    #[test]
+    fn triangle_plane_side_equals_orient3d() {
+        let mut seed = 42u64;
+        let mut rnd = |scale: f32| {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * scale
+        };
+        for round in 0..20000 {
+            let scale = [1.0, 1e-3, 1e4][round % 3];
+            let t = [Vec3::new(rnd(scale), rnd(scale), rnd(scale)), Vec3::new(rnd(scale), rnd(scale), rnd(scale)), Vec3::new(rnd(scale), rnd(scale), rnd(scale))];
+            let plane = TrianglePlane::new(t);
+            // Random points, and points exactly or nearly on the plane (corners, edge midpoints).
+            let mid = (t[0] + t[1]) * 0.5;
+            let near = Vec3::new(mid.x, mid.y, f32::from_bits(mid.z.to_bits() ^ 1));
+            for q in [Vec3::new(rnd(scale), rnd(scale), rnd(scale)), t[0], t[2], mid, near] {
+                assert_eq!(plane.side(q), orient3d(t[0], t[1], t[2], q), "{t:?} {q:?}");
+            }
+        }
     }
 }

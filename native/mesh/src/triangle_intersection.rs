@@ -27,7 +27,7 @@ use std::cmp::Ordering;
 
 use glam::Vec3;
 
-use crate::predicates::{collinear, orient2d, orient3d, Projection};
+use crate::predicates::{collinear, orient2d, orient3d, Projection, TrianglePlane};
 
 /// Exact test for two mesh faces, given their corner positions. Returns `false` if
 /// either triangle is degenerate. See the module documentation for the semantics.
@@ -41,6 +41,13 @@ pub fn triangles_intersect(t1: [Vec3; 3], t2: [Vec3; 3]) -> bool {
 /// [`triangles_intersect`] for triangles already known to have non-zero area
 /// (the checker computes that once per face rather than once per candidate pair).
 pub fn nondegenerate_triangles_intersect(t1: [Vec3; 3], t2: [Vec3; 3]) -> bool {
+    prepared_triangles_intersect(&TrianglePlane::new(t1), &TrianglePlane::new(t2))
+}
+
+/// [`nondegenerate_triangles_intersect`] on triangles with their planes
+/// precomputed once per face.
+pub fn prepared_triangles_intersect(p1: &TrianglePlane, p2: &TrianglePlane) -> bool {
+    let (t1, t2) = (p1.corners, p2.corners);
     // Which corner of t2 (if any) coincides with each corner of t1. A non-degenerate
     // triangle has distinct corners, so each match is unique.
     let mut matched = [usize::MAX; 3];
@@ -52,18 +59,30 @@ pub fn nondegenerate_triangles_intersect(t1: [Vec3; 3], t2: [Vec3; 3]) -> bool {
         }
     }
     match shared {
-        0 => disjoint_corners_intersect(t1, t2),
+        0 => disjoint_corners_intersect(p1, p2),
         1 => {
             let i = (0..3).find(|&i| matched[i] != usize::MAX).unwrap_or(0);
             let j = matched[i];
-            segment_meets_triangle(t1[(i + 1) % 3], t1[(i + 2) % 3], t2)
-                || segment_meets_triangle(t2[(j + 1) % 3], t2[(j + 2) % 3], t1)
+            let (a, b) = (t1[(i + 1) % 3], t1[(i + 2) % 3]);
+            let (c, d) = (t2[(j + 1) % 3], t2[(j + 2) % 3]);
+            // If c and d lie strictly on one side of t1's plane, all of t2 but the
+            // shared corner does too: the common case for neighbours on a surface.
+            let (sc, sd) = (p1.side(c), p1.side(d));
+            if sc != Ordering::Equal && sc == sd {
+                return false;
+            }
+            let (sa, sb) = (p2.side(a), p2.side(b));
+            if sa != Ordering::Equal && sa == sb {
+                return false;
+            }
+            segment_meets_triangle_with_sides(a, b, sa, sb, t2) || segment_meets_triangle_with_sides(c, d, sc, sd, t1)
         }
         2 => {
             let i = (0..3).find(|&i| matched[i] == usize::MAX).unwrap_or(0);
             let (u, v, a) = (t1[(i + 1) % 3], t1[(i + 2) % 3], t1[i]);
             let b = t2[3 - matched[(i + 1) % 3] - matched[(i + 2) % 3]];
-            if orient3d(u, v, a, b) != Ordering::Equal {
+            // t1's plane is the plane through u, v, a.
+            if p1.side(b) != Ordering::Equal {
                 return false;
             }
             // Coplanar: project onto a plane where u v a keeps its area.
@@ -76,13 +95,14 @@ pub fn nondegenerate_triangles_intersect(t1: [Vec3; 3], t2: [Vec3; 3]) -> bool {
 }
 
 /// Closed triangles without a common corner: some edge of one meets the other.
-fn disjoint_corners_intersect(t1: [Vec3; 3], t2: [Vec3; 3]) -> bool {
+fn disjoint_corners_intersect(p1: &TrianglePlane, p2: &TrianglePlane) -> bool {
+    let (t1, t2) = (p1.corners, p2.corners);
     // Plane-side rejection first: the common case in a broad-phase candidate list.
-    let s2 = t2.map(|p| orient3d(t1[0], t1[1], t1[2], p));
+    let s2 = t2.map(|p| p1.side(p));
     if strictly_one_side(s2) {
         return false;
     }
-    let s1 = t1.map(|p| orient3d(t2[0], t2[1], t2[2], p));
+    let s1 = t1.map(|p| p2.side(p));
     if strictly_one_side(s1) {
         return false;
     }

@@ -1,7 +1,6 @@
 //! `meshflow check MESH [--json] [--weld]`: the manifold and soft-body-readiness
 //! report. The mesh is checked as it was read (a soup stays a soup) unless `--weld`
 //! asks for an exact weld first, which is then reported too.
-use anyhow::Context;
 use clap::Args;
 use meshflow_mesh::check::{check, CheckOptions};
 use meshflow_mesh::{io, weld};
@@ -29,7 +28,9 @@ pub fn run(args: CheckArgs) -> anyhow::Result<()> {
     if !(args.degenerate_area >= 0.0 && args.degenerate_area.is_finite()) {
         anyhow::bail!("--degenerate-area must be a finite fraction >= 0, got {}", args.degenerate_area);
     }
-    let mesh = io::read_mesh(&args.mesh).with_context(|| format!("cannot check {}", args.mesh.display()))?;
+    // MeshError's message already names the file and the cause; converting it to a
+    // plain message keeps anyhow from printing the cause a second time.
+    let mesh = io::read_mesh(&args.mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (mesh, weld_report) = if args.weld {
         let (welded, report) = weld::weld_exact(&mesh);
         (welded, Some(report))
@@ -41,7 +42,7 @@ pub fn run(args: CheckArgs) -> anyhow::Result<()> {
         self_intersections: !args.no_self_intersections,
         collect_indices: false,
     };
-    let report = check(&mesh, &options).with_context(|| format!("cannot check {}", args.mesh.display()))?;
+    let report = check(&mesh, &options).map_err(|e| anyhow::anyhow!("{}: {e}", args.mesh.display()))?;
     if args.json {
         let mut json = report.to_json();
         if let (Some(w), Some(object)) = (weld_report, json.as_object_mut()) {

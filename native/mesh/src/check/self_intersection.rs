@@ -2,9 +2,12 @@
 //! of [`crate::triangle_intersection`]. Faces meeting beyond their shared corners
 //! count (coplanar overlaps included); adjacent faces of a clean surface never do.
 //! Exactly degenerate faces are left out (the degenerate check reports them).
+use rayon::prelude::*;
+
 use crate::bvh::Bvh;
 use crate::mesh::Mesh;
-use crate::triangle_intersection::nondegenerate_triangles_intersect;
+use crate::predicates::TrianglePlane;
+use crate::triangle_intersection::{nondegenerate_triangles_intersect, prepared_triangles_intersect};
 
 use super::geometry::exactly_degenerate_mask;
 
@@ -18,10 +21,20 @@ pub fn find(mesh: &Mesh, bvh: &Bvh) -> Vec<[u32; 2]> {
 pub fn find_excluding(mesh: &Mesh, bvh: &Bvh, degenerate: &[bool]) -> Vec<[u32; 2]> {
     assert_eq!(bvh.len(), mesh.triangles.len(), "BVH was built over a different mesh");
     assert_eq!(degenerate.len(), mesh.triangles.len(), "degenerate mask has the wrong length");
-    bvh.self_overlaps(|f, g| {
-        !degenerate[f as usize]
-            && !degenerate[g as usize]
-            && nondegenerate_triangles_intersect(mesh.corners(f as usize), mesh.corners(g as usize))
+    // Corners and flags in the BVH's sorted order: candidate pairs are spatially
+    // close, so this keeps the narrow phase in cache.
+    // Degenerate faces get no plane and are skipped.
+    let sorted: Vec<Option<TrianglePlane>> = (0..bvh.len())
+        .into_par_iter()
+        .with_min_len(8192)
+        .map(|p| {
+            let f = bvh.item(p) as usize;
+            (!degenerate[f]).then(|| TrianglePlane::new(mesh.corners(f)))
+        })
+        .collect();
+    bvh.self_overlaps(|p, q| match (&sorted[p], &sorted[q]) {
+        (Some(t1), Some(t2)) => prepared_triangles_intersect(t1, t2),
+        _ => false,
     })
 }
 
