@@ -36,6 +36,9 @@ for round in $(seq 1 "$ROUNDS"); do
   echo "round $round/$ROUNDS (load $(cut -d' ' -f1 /proc/loadavg))" >&2
   record rust_eval target/release/examples/bench_dynamics --json --evals 30 --solves 5
   record torch_eval $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30
+  # One thread each: the kernels compared without thread-scheduling effects of a busy machine.
+  RAYON_NUM_THREADS=1 record rust_eval_1t target/release/examples/bench_dynamics --json --evals 30 --solves 3
+  record torch_eval_1t $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30 --threads 1
   record rust_full target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out.npy" --json
   record torch_optimized $PY bench/nmf/bench_pytorch.py full "${common[@]}" --formulation optimized --repeats 1 --out "$RUNS/torch_optimized_out.npy"
   record torch_official $PY bench/nmf/bench_pytorch.py full "${common[@]}" --formulation official --repeats 1 --out "$RUNS/torch_official_out.npy"

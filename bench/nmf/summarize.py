@@ -20,6 +20,7 @@ def med(values):
 
 
 rust_eval, torch_eval = rows("rust_eval"), rows("torch_eval")
+rust_eval_1t, torch_eval_1t = rows("rust_eval_1t"), rows("torch_eval_1t")
 rust_full, opt, off = rows("rust_full"), rows("torch_optimized"), rows("torch_official")
 rounds = len(rust_full)
 
@@ -32,6 +33,8 @@ eval_cpu = med([r["run"]["cpu_ms_per_eval"] for r in rust_eval])
 gflop = 2 * 2520 * (3 * 512 + 2 * 512 * 512 + 3 * 512) / 1e9
 torch_opt_eval = med([r["run"]["optimized_eval_ms"] for r in torch_eval])
 torch_off_eval = med([r["run"]["official_eval_ms"] for r in torch_eval])
+eval_1t = med([r["run"]["eval_ms"] for r in rust_eval_1t])
+torch_opt_eval_1t = med([r["run"]["optimized_eval_ms"] for r in torch_eval_1t])
 rust_solve = med([r["run"]["solve_ms"] for r in rust_eval])
 torch_solve = med([r["run"]["optimized_solve_ms"] for r in torch_eval])
 loads = [r["load"].split()[0] for r in rust_full + opt + off]
@@ -86,6 +89,8 @@ max |meshflow − optimized| = {np.abs(out_rust - out_opt).max():.2e} (output ma
 | meshflow, CPU time per evaluation (both cores) | {eval_cpu:.2f} | {2 * gflop / eval_cpu * 1e3:.0f} if both cores were free |
 | PyTorch optimized (cond once) | {torch_opt_eval:.2f} | {gflop / torch_opt_eval * 1e3:.0f} |
 | PyTorch official (cond on every point, 1003-dim input) | {torch_off_eval:.2f} | — |
+| meshflow, 1 thread | {eval_1t:.2f} | {gflop / eval_1t * 1e3:.0f} |
+| PyTorch optimized, 1 thread | {torch_opt_eval_1t:.2f} | {gflop / torch_opt_eval_1t * 1e3:.0f} |
 
 One dopri5 solve over [0, 0.2] (14 evaluations): meshflow {rust_solve:.0f} ms, PyTorch optimized
 {torch_solve:.0f} ms.
