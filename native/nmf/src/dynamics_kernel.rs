@@ -305,6 +305,9 @@ impl FusedDynamics {
                 // The residual layers run on whole 14-row tiles of the full scratch buffers.
                 let (ping, pong) = (&mut scratch.ping[..], &mut scratch.pong[..]);
                 avx512::first_layer(self, state, &mut ping[..rows * hp]);
+                // The spare rows of the last tile start from zero every evaluation, so they
+                // cannot grow through the residual layers over many evaluations.
+                ping[rows * hp..rows.div_ceil(TILE_ROWS) * TILE_ROWS * hp].fill(0.0);
                 avx512::residual(ping, pong, &mut scratch.tile, rows, hp, self.hidden, &self.l2);
                 avx512::residual(pong, ping, &mut scratch.tile, rows, hp, self.hidden, &self.l3);
                 avx512::last_layer(self, &ping[..rows * hp], out);
@@ -415,8 +418,8 @@ mod avx512 {
     /// `output = ReLU(input · Wᵀ + b) + input` over `rows` rows of width `hp`.
     ///
     /// Always computes whole 14-row tiles: rows past `rows` are spare capacity of the
-    /// scratch buffers (`BLOCK_ROWS` is a multiple of 14), whatever they hold only flows into
-    /// themselves since rows are independent, and they are never read back.
+    /// scratch buffers (`BLOCK_ROWS` is a multiple of 14), zeroed after the first layer; rows
+    /// are independent, so they only flow into themselves, and they are never read back.
     #[target_feature(enable = "avx512f,fma")]
     pub(super) unsafe fn residual(
         input: &[f32],
@@ -620,6 +623,25 @@ mod tests {
         }
         for (h, n) in [(32, 1), (40, 37), (64, 250), (512, 120), (96, 113)] {
             check(h, 16, n, Kernel::Avx512);
+        }
+    }
+
+    #[test]
+    fn repeated_evaluations_are_identical() {
+        // A partial last tile (15 rows) evaluated many times: nothing carries over.
+        let w = OdeFuncWeights::random(64, 8, 5);
+        let x = points(15, 2);
+        let mut f = FusedDynamics::new(&w, &[0.5; 8], 15);
+        let mut first = vec![0.0; 45];
+        f.eval(&x, &mut first);
+        let mut again = vec![0.0; 45];
+        for _ in 0..300 {
+            f.eval(&x, &mut again);
+        }
+        assert_eq!(first, again);
+        // The spare rows of the partial tile are restarted every evaluation, not iterated.
+        for worker in &f.workers {
+            assert!(worker.ping.iter().chain(&worker.pong).all(|v| v.is_finite() && v.abs() < 1e6));
         }
     }
 
