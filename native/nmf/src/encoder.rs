@@ -64,6 +64,9 @@ impl Encoder {
     /// `train` selects BatchNorm's batch statistics (training) or running statistics (eval).
     /// (An inherent method: candle's blanket `ModuleT for M: Module` covers the trait.)
     pub fn forward_t(&self, points: &Tensor, train: bool) -> Result<Tensor> {
+        if !train {
+            return self.forward_eval(points);
+        }
         let x = self.bn1.forward_t(&self.conv1.forward(points)?, train)?.relu()?;
         let x = self.bn2.forward_t(&self.conv2.forward(&x)?, train)?.relu()?;
         let x = self.bn3.forward_t(&self.conv3.forward(&x)?, train)?.relu()?;
@@ -74,11 +77,88 @@ impl Encoder {
         let x = self.fc_bn2.forward_t(&self.fc2.forward(&x)?, train)?.relu()?;
         self.fc3.forward(&x)
     }
+
+    /// Eval mode with each BatchNorm folded into the layer before it, from the current
+    /// parameters at every call (so nothing goes stale). Same mathematics as
+    /// `bn(linear(x))`, but one matmul and one bias add instead of five passes over the
+    /// [N, C] activations, which dominate the encoder's time on a CPU.
+    fn forward_eval(&self, points: &Tensor) -> Result<Tensor> {
+        let x = folded(&self.conv1, &self.bn1)?.forward(points)?.relu()?;
+        let x = folded(&self.conv2, &self.bn2)?.forward(&x)?.relu()?;
+        let x = folded(&self.conv3, &self.bn3)?.forward(&x)?.relu()?;
+        let x = folded(&self.conv4, &self.bn4)?.forward(&x)?;
+        let pooled = x.max_keepdim(0)?;
+        let x = folded(&self.fc1, &self.fc_bn1)?.forward(&pooled)?.relu()?;
+        let x = folded(&self.fc2, &self.fc_bn2)?.forward(&x)?.relu()?;
+        self.fc3.forward(&x)
+    }
+}
+
+/// `bn ∘ layer` in eval mode as one linear layer: with `k = γ / sqrt(var + ε)`,
+/// `W' = diag(k) W` and `b' = k (b − mean) + β`.
+fn folded(layer: &Linear, bn: &BatchNorm) -> Result<Linear> {
+    let k = (bn.running_var() + bn.eps())?.sqrt()?.recip()?;
+    let (k, shift) = match bn.weight_and_bias() {
+        Some((gamma, beta)) => ((k * gamma)?, beta.clone()),
+        None => (k.clone(), k.zeros_like()?),
+    };
+    let weight = layer.weight().broadcast_mul(&k.unsqueeze(1)?)?;
+    let bias = match layer.bias() {
+        Some(b) => (b - bn.running_mean())?,
+        None => bn.running_mean().neg()?,
+    };
+    let bias = ((bias * &k)? + shift)?;
+    Ok(Linear::new(weight, Some(bias)))
 }
 
 impl Module for Encoder {
     /// Inference: BatchNorm in eval mode with the checkpoint's running statistics.
     fn forward(&self, points: &Tensor) -> Result<Tensor> {
         self.forward_t(points, false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::HashMap;
+
+    use candle_core::{DType, Device};
+
+    use super::*;
+
+    #[test]
+    fn folded_eval_equals_batchnorm_after_each_layer() {
+        let config = NmfConfig { encoder_conv: [8, 8, 16, 12], encoder_fc: [10, 6], latent: 5, ..NmfConfig::small() };
+        let dev = Device::Cpu;
+        let mut tensors = HashMap::new();
+        let mut seed = 1.0f64;
+        for (key, shape) in config.expected_tensors() {
+            if !key.starts_with("encoder.") {
+                continue;
+            }
+            seed += 1.0;
+            let t = Tensor::rand(0.0f32, 1.0, shape.as_slice(), &dev).unwrap();
+            // Variances in (0.3, 1.3); everything else in (-1, 1) and off zero-mean.
+            let t = if key.ends_with("running_var") { (t + 0.3).unwrap() } else { t.affine(2.0, -1.0 + 0.01 * seed).unwrap() };
+            tensors.insert(key, t);
+        }
+        let vb = VarBuilder::from_tensors(tensors, DType::F32, &dev);
+        let enc = Encoder::new(&config, vb.pp("encoder")).unwrap();
+        let points = Tensor::randn(0.0f32, 1.0, (57, 3), &dev).unwrap();
+
+        let x = enc.bn1.forward_t(&enc.conv1.forward(&points).unwrap(), false).unwrap().relu().unwrap();
+        let x = enc.bn2.forward_t(&enc.conv2.forward(&x).unwrap(), false).unwrap().relu().unwrap();
+        let x = enc.bn3.forward_t(&enc.conv3.forward(&x).unwrap(), false).unwrap().relu().unwrap();
+        let x = enc.bn4.forward_t(&enc.conv4.forward(&x).unwrap(), false).unwrap();
+        let x = x.max_keepdim(0).unwrap();
+        let x = enc.fc_bn1.forward_t(&enc.fc1.forward(&x).unwrap(), false).unwrap().relu().unwrap();
+        let x = enc.fc_bn2.forward_t(&enc.fc2.forward(&x).unwrap(), false).unwrap().relu().unwrap();
+        let reference = enc.fc3.forward(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+
+        let folded = enc.forward(&points).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(folded.len(), 5);
+        for (a, b) in folded.iter().zip(&reference) {
+            assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{folded:?} vs {reference:?}");
+        }
     }
 }
