@@ -325,7 +325,13 @@ impl FusedDynamics {
 }
 
 impl Kernel {
+    /// The AVX-512 micro-kernel where the CPU has it, else the portable `gemm` path.
+    /// `MESHFLOW_DYNAMICS_KERNEL=portable` forces the portable path (for benchmarks and for
+    /// ruling the micro-kernel out when debugging).
     fn detect() -> Kernel {
+        if std::env::var("MESHFLOW_DYNAMICS_KERNEL").is_ok_and(|v| v == "portable") {
+            return Kernel::Portable;
+        }
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
             return Kernel::Avx512;
