@@ -62,9 +62,17 @@ test-python: addon build
 test: test-rust test-python
 	@echo "make test: all suites passed"
 
-demo: build
-	@mkdir -p out
+# The demo's Blender runs with its own profile in .cache/, so the artist's profile is untouched.
+DEMO_PROFILE := $(ROOT)/.cache/blender-demo-profile
+DEMO_BLENDER := BLENDER_USER_RESOURCES=$(DEMO_PROFILE)/resources BLENDER_USER_CONFIG=$(DEMO_PROFILE)/config \
+	BLENDER_USER_SCRIPTS=$(DEMO_PROFILE)/scripts BLENDER_USER_EXTENSIONS=$(DEMO_PROFILE)/extensions \
+	BLENDER_USER_DATAFILES=$(DEMO_PROFILE)/datafiles $(PY) addon/cli.py --
+
+demo: build addon
+	@mkdir -p out/droptest
 	$(MESHFLOW) check blend-scenes/samples/icosphere4.obj
+	$(DEMO_BLENDER) --install $(ADDON_ZIP) check blend-scenes/samples/defects.obj
+	$(DEMO_BLENDER) droptest blend-scenes/samples/icosphere4.obj --report out/droptest/icosphere4.json
 
 clean:
 	cargo clean

@@ -10,6 +10,10 @@ after `--` are ours. The extension must be installed in the Blender profile (or 
 `--install dist/meshflow-X.zip`); this script enables it and calls `bpy.ops.meshflow.*`,
 never the add-on's modules directly. Exit codes: 0 when the input was read and the job
 ran, 1 when the job itself failed, 2 for unusable arguments or input.
+
+`check` and `droptest` look at a mesh file as Blender imports it, which is what a scene
+would simulate: Blender's STL importer merges duplicate vertices, so an STL triangle soup
+arrives welded. `target/release/meshflow check` reads the file exactly as stored.
 """
 import argparse
 import json
