@@ -372,3 +372,18 @@ def test_morph_adds_the_second_reconstruction_as_a_shape_key(factory_scene, nati
     second.select_set(False)
     with pytest.raises(RuntimeError, match="different topology"):
         bpy.ops.meshflow.morph_add()
+
+
+def test_reconstruct_a_ply_point_cloud_imported_by_blender(factory_scene, native, tmp_path):
+    bpy = factory_scene
+    set_model(bpy)
+    points = sampled_ellipsoid_points(native, 2000)
+    path = tmp_path / "scan.ply"
+    header = f"ply\nformat ascii 1.0\nelement vertex {len(points)}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    path.write_text(header + "\n".join(" ".join(f"{c:.6f}" for c in p) for p in points) + "\n")
+    bpy.ops.wm.ply_import(filepath=str(path), forward_axis="Y", up_axis="Z")
+    imported = bpy.context.active_object
+    assert imported.type == "MESH" and len(imported.data.vertices) == 2000 and len(imported.data.polygons) == 0
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result.name == "scan_meshflow" and len(result.data.polygons) == 320
