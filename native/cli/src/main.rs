@@ -22,6 +22,8 @@ enum Command {
     Reconstruct(commands::reconstruct::ReconstructArgs),
     /// Convert an NMF checkpoint (official torch.save or safetensors) to safetensors + JSON.
     ConvertCheckpoint(commands::convert_checkpoint::ConvertCheckpointArgs),
+    /// Train NMF on the built data set (resumes an existing run directory).
+    Train(commands::train::TrainArgs),
 }
 
 fn main() {
@@ -31,6 +33,7 @@ fn main() {
         Command::Forward(args) => commands::forward::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::ConvertCheckpoint(args) => commands::convert_checkpoint::run(args),
+        Command::Train(args) => commands::train::run(args),
     };
     if let Err(err) = result {
         // One line, the whole cause chain, so that pipelines can log it.

@@ -20,6 +20,7 @@ pub mod ode;
 pub mod ode_func;
 pub mod reconstruct;
 pub mod template;
+pub mod train;
 
 pub use config::NmfConfig;
 pub use error::{NmfError, Result};

@@ -2,3 +2,4 @@ pub mod check;
 pub mod convert_checkpoint;
 pub mod forward;
 pub mod reconstruct;
+pub mod train;

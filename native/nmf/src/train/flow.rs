@@ -1,0 +1,61 @@
+//! The differentiable forward pass used for training: the same [`NeuralMeshFlow`] structs
+//! (and so the same checkpoint keys) as inference, batched over B shapes, with every NODE
+//! solve integrated by [`crate::train::rk4`] on tensors so that gradients reach every weight.
+//!
+//! BatchNorm stays in eval mode (its running statistics fixed at mean 0, variance 1, i.e. a
+//! learned per-channel affine map). Reason: a batch of B codes is too small for stable batch
+//! statistics in the encoder head (`fc_bn1/2` see one vector per shape), and eval-mode BN makes
+//! training and inference compute exactly the same function.
+use candle_core::{Module, Result, Tensor};
+
+use crate::instance_norm::InstanceNorm;
+use crate::model::NeuralMeshFlow;
+use crate::node_block::NodeBlock;
+use crate::train::rk4;
+
+/// M_p0, M_p1, M_p2 as [B, V, 3] tensors, and the codes [B, latent].
+pub struct Stages {
+    pub code: Tensor,
+    pub stages: [Tensor; 3],
+}
+
+/// Instance norm over the vertices of each shape: `x` [B, V, 3], `code` [B, latent].
+fn normalise(norm: &InstanceNorm, x: &Tensor, code: &Tensor) -> Result<Tensor> {
+    let scale = norm.scale(code)?.unsqueeze(1)?;
+    x.broadcast_sub(&x.mean_keepdim(1)?)?.broadcast_mul(&scale)
+}
+
+/// One NODE block over [0, time]: `x` [B, V, 3], `code` [B, latent].
+fn solve(block: &NodeBlock, x: &Tensor, code: &Tensor, time: f64, steps: usize) -> Result<Tensor> {
+    let (b, v, _) = x.dims3()?;
+    let func = &block.odefunc;
+    // cond(z) once per shape, repeated over that shape's vertices, so every matmul is one
+    // [B·V, H] × [H, H] product.
+    let s = func.shape_condition(code)?;
+    let hidden = s.dim(1)?;
+    let s = s.unsqueeze(1)?.broadcast_as((b, v, hidden))?.contiguous()?.reshape((b * v, hidden))?;
+    let flat = x.reshape((b * v, 3))?;
+    let out = rk4::integrate(|y| func.velocity(y, &s), &flat, time, steps)?;
+    out.reshape((b, v, 3))
+}
+
+/// Encode each cloud of `points` [B, N, 3] and flow `template` [V, 3] through the network.
+pub fn forward(model: &NeuralMeshFlow, points: &Tensor, template: &Tensor, rk4_steps: usize) -> Result<Stages> {
+    let (b, _, _) = points.dims3()?;
+    let (v, _) = template.dims2()?;
+    let codes = (0..b).map(|i| model.encoder.forward(&points.get(i)?)).collect::<Result<Vec<_>>>()?;
+    let code = Tensor::cat(&codes, 0)?;
+    // The same f32 end time as inference (`model.rs`).
+    let time = model.config.time as f32 as f64;
+    let mut x = normalise(&model.norm0, &template.unsqueeze(0)?.broadcast_as((b, v, 3))?.contiguous()?, &code)?;
+    let mut stages = Vec::with_capacity(3);
+    for (db, norm) in [(&model.db1, &model.norm1), (&model.db2, &model.norm2), (&model.db3, &model.norm3)] {
+        for block in db.blocks() {
+            x = solve(block, &x, &code, time, rk4_steps)?;
+        }
+        x = normalise(norm, &x, &code)?;
+        stages.push(x.clone());
+    }
+    let [s0, s1, s2]: [Tensor; 3] = stages.try_into().expect("three deform blocks");
+    Ok(Stages { code, stages: [s0, s1, s2] })
+}

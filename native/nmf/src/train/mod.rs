@@ -1,0 +1,24 @@
+//! Training NMF on the CPU with candle autograd (issue 4, official-nmf-code.md §4).
+//!
+//! - [`dataset`]: the built point set (`.cache/data/points/<id>.npy`, f16 x y z nx ny nz) by split.
+//! - [`flow`]: the differentiable, batched forward pass through the same network structs the
+//!   inference engine uses ([`crate::NeuralMeshFlow`]), integrated by [`rk4`].
+//! - [`rk4`]: fixed-step Kutta 3/8 RK4 on tensors, the same scheme as [`crate::ode`]'s `rk4`
+//!   (torchdiffeq `method='rk4'`), so a model trained with `steps` runs identically at
+//!   inference under `Solver::Rk4 { steps }`; gradients are exact for the discretised flow.
+//! - [`surface_sampling`]: area-weighted points on a deformed mesh, differentiable in the vertices.
+//! - [`chamfer`]: the paper's Chamfer loss (squared L2, mean per direction, summed).
+//! - [`adam`]: Adam whose moments can be checkpointed; [`rng`]: a seedable RNG whose state
+//!   is saved too, so an interrupted run resumes exactly.
+//! - [`trainer`]: the loop: loss 1·L_v + 2·L_p1 + 7·L_p2 over 10, step-decay learning rate,
+//!   validation Chamfer, CSV log, checkpoints and resume.
+pub mod adam;
+pub mod chamfer;
+pub mod dataset;
+pub mod flow;
+pub mod rk4;
+pub mod rng;
+pub mod surface_sampling;
+pub mod trainer;
+
+pub use trainer::{TrainConfig, Trainer};
