@@ -4,6 +4,7 @@
     blender -b -P addon/cli.py -- check MESH [--json] [--report OUT.json]
     blender -b -P addon/cli.py -- reconstruct INPUT -o OUT.obj [--model PATH] [--template-level 4]
     blender -b -P addon/cli.py -- droptest MESH [--reference MESH] [--frames N] [--report OUT.json]
+    blender -b -P addon/cli.py -- render INPUT [INPUT ...] -o OUT.png [--reconstruct --model PATH]
 
 The same works with the pip `bpy` module: `python addon/cli.py -- check MESH`. Arguments
 after `--` are ours. The extension must be installed in the Blender profile (or pass
@@ -17,6 +18,7 @@ arrives welded. `target/release/meshflow check` reads the file exactly as stored
 """
 import argparse
 import json
+import math
 import os
 import sys
 import tempfile
@@ -58,6 +60,15 @@ def parse(argv):
     drop.add_argument("--frames", type=int)
     drop.add_argument("--vertex-budget", type=int, help="drop a remesh at this vertex count instead of the mesh itself")
     drop.add_argument("--report", help="JSON report path (the PNG plot goes beside it)")
+
+    render = sub.add_parser("render", help="render meshes and point clouds side by side (a reconstruction beside its input)")
+    render.add_argument("inputs", nargs="+", help="mesh or point files (.obj, .ply, .stl, .xyz, .npy)")
+    render.add_argument("-o", "--output", required=True, help="PNG to write")
+    render.add_argument("--reconstruct", action="store_true", help="reconstruct the first input and show the result beside it")
+    render.add_argument("--model", help="NMF model file for --reconstruct")
+    render.add_argument("--template-level", type=int, default=4)
+    render.add_argument("--engine", choices=("workbench", "cycles", "eevee"), default="workbench")
+    render.add_argument("--size", default="1200x600", help="WIDTHxHEIGHT in pixels")
     return parser.parse_args(argv)
 
 
@@ -181,6 +192,114 @@ def run_droptest(args):
         print(f"{args.mesh}: drop test {'passed' if report.get('passed') else 'FAILED'}; report {args.report}")
 
 
+def load_for_render(path):
+    """A mesh file through Blender's importer; a point file (.xyz, .npy) as a mesh of vertices
+    (read by the extension's native module)."""
+    extension = os.path.splitext(path)[1].lower()
+    if extension in MESH_IMPORTERS:
+        return import_mesh(path)
+    if not os.path.isfile(path):
+        raise CliError(f"cannot read {path}: no such file")
+    import meshflow_native  # installed by Blender from the extension's wheel
+
+    try:
+        points = meshflow_native.read_points(os.path.abspath(path))
+    except (OSError, ValueError) as error:
+        raise CliError(f"cannot read {path}: {error}") from error
+    mesh = bpy.data.meshes.new(os.path.splitext(os.path.basename(path))[0])
+    mesh.vertices.add(len(points))
+    mesh.vertices.foreach_set("co", points.ravel())
+    obj = bpy.data.objects.new(mesh.name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def world_bounds(obj):
+    from mathutils import Vector
+
+    corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
+    return (Vector([min(c[i] for c in corners) for i in range(3)]),
+            Vector([max(c[i] for c in corners) for i in range(3)]))
+
+
+def as_visible_points(obj):
+    """A mesh without faces renders as nothing: show it as a Point Cloud of small spheres."""
+    if obj.type != "MESH" or len(obj.data.polygons) or not len(obj.data.vertices):
+        return obj
+    low, high = world_bounds(obj)
+    for other in bpy.context.view_layer.objects:
+        other.select_set(other is obj)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.convert(target="POINTCLOUD")
+    cloud = bpy.context.view_layer.objects.active
+    radius = 0.004 * (high - low).length
+    if "radius" not in cloud.data.attributes:
+        cloud.data.attributes.new("radius", "FLOAT", "POINT")
+    cloud.data.attributes["radius"].data.foreach_set("value", [radius] * len(cloud.data.points))
+    return cloud
+
+
+def run_render(args, module):
+    from mathutils import Euler, Vector
+
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError as error:
+        raise CliError(f"--size must be WIDTHxHEIGHT, got {args.size!r}") from error
+    objects = [load_for_render(path) for path in args.inputs]
+    if args.reconstruct:
+        if args.model:
+            bpy.context.preferences.addons[module].preferences.model_path = os.path.abspath(args.model)
+        for other in bpy.context.view_layer.objects:
+            other.select_set(other is objects[0])
+        bpy.context.view_layer.objects.active = objects[0]
+        call(bpy.ops.meshflow.reconstruct, template_level=args.template_level)
+        objects.insert(1, bpy.context.view_layer.objects.active)
+    objects = [as_visible_points(obj) for obj in objects]
+
+    # Side by side along x, bottoms level, a gap of a fifth of the widest object.
+    sizes = [world_bounds(obj) for obj in objects]
+    gap = 0.2 * max((high - low).x for low, high in sizes)
+    cursor = 0.0
+    for obj, (low, high) in zip(objects, sizes):
+        obj.location += Vector((cursor - low.x, -0.5 * (low.y + high.y), -low.z))
+        cursor += (high.x - low.x) + gap
+    bpy.context.view_layer.update()
+    lows, highs = zip(*(world_bounds(obj) for obj in objects))
+    low = Vector([min(v[i] for v in lows) for i in range(3)])
+    high = Vector([max(v[i] for v in highs) for i in range(3)])
+    centre, extent = (low + high) / 2, high - low
+
+    scene = bpy.context.scene
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    camera.data.type = "ORTHO"
+    camera.data.ortho_scale = 1.15 * max(extent.x, extent.z * width / height, 1e-6)
+    camera.rotation_euler = Euler((math.radians(75), 0.0, 0.0))
+    view = camera.rotation_euler.to_matrix() @ Vector((0.0, 0.0, -1.0))
+    camera.location = centre - view * (3.0 * extent.length + 1.0)
+    camera.data.clip_end = 10.0 * extent.length + 10.0
+    scene.camera = camera
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    if args.engine == "workbench":
+        scene.render.engine = "BLENDER_WORKBENCH"
+    else:
+        scene.render.engine = "CYCLES" if args.engine == "cycles" else "BLENDER_EEVEE"
+        if args.engine == "cycles":
+            scene.cycles.samples = 32
+            scene.cycles.device = "CPU"
+        sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+        sun.rotation_euler = Euler((math.radians(40), math.radians(10), math.radians(30)))
+        sun.data.energy = 3.0
+        scene.collection.objects.link(sun)
+    scene.render.filepath = os.path.abspath(args.output)
+    scene.render.image_settings.file_format = "PNG"
+    os.makedirs(os.path.dirname(scene.render.filepath), exist_ok=True)
+    bpy.ops.render.render(write_still=True)
+    print(f"{args.output}: {width}x{height}, {len(objects)} objects, {args.engine}")
+
+
 def main():
     try:
         args = parse(our_argv())
@@ -193,6 +312,8 @@ def main():
             run_check(args)
         elif args.command == "reconstruct":
             run_reconstruct(args, module)
+        elif args.command == "render":
+            run_render(args, module)
         else:
             run_droptest(args)
     except CliError as error:

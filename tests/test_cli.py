@@ -87,3 +87,19 @@ def test_without_the_extension_installed_it_says_so(blender, tmp_path):
         env[name] = os.path.join(profile, name.lower())
     run = run_cli("check", str(tmp_path / "x.obj"), env=env)
     assert run.returncode == 2 and "not installed" in run.stderr
+
+
+def test_render_a_reconstruction_beside_its_input(blender, native, tmp_path):
+    import struct
+
+    sphere = native.icosphere(3)
+    points_path = str(tmp_path / "scan.npy")
+    np.save(points_path, native.sample_surface(sphere["vertices"], sphere["faces"], 1000, seed=0))
+    out = str(tmp_path / "render" / "side_by_side.png")
+    run = run_cli("render", points_path, "-o", out, "--reconstruct", "--model", TEST_MODEL,
+                  "--template-level", "2", "--size", "320x160")
+    assert run.returncode == 0, run.stderr
+    assert "2 objects" in run.stdout
+    with open(out, "rb") as png:
+        head = png.read(24)
+    assert head[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", head[16:24]) == (320, 160)
