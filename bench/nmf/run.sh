@@ -38,6 +38,7 @@ for round in $(seq 1 "$ROUNDS"); do
   record torch_eval $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30
   # One thread each: the kernels compared without thread-scheduling effects of a busy machine.
   RAYON_NUM_THREADS=1 record rust_eval_1t target/release/examples/bench_dynamics --json --evals 30 --solves 3
+  MESHFLOW_DYNAMICS_KERNEL=portable record rust_eval_portable target/release/examples/bench_dynamics --json --evals 30 --solves 3
   record torch_eval_1t $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30 --threads 1
   record rust_full target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out.npy" --json
   record torch_optimized $PY bench/nmf/bench_pytorch.py full "${common[@]}" --formulation optimized --repeats 1 --out "$RUNS/torch_optimized_out.npy"

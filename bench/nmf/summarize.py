@@ -21,6 +21,7 @@ def med(values):
 
 rust_eval, torch_eval = rows("rust_eval"), rows("torch_eval")
 rust_eval_1t, torch_eval_1t = rows("rust_eval_1t"), rows("torch_eval_1t")
+rust_eval_portable = rows("rust_eval_portable")
 rust_full, opt, off = rows("rust_full"), rows("torch_optimized"), rows("torch_official")
 rounds = len(rust_full)
 
@@ -34,6 +35,8 @@ gflop = 2 * 2520 * (3 * 512 + 2 * 512 * 512 + 3 * 512) / 1e9
 torch_opt_eval = med([r["run"]["optimized_eval_ms"] for r in torch_eval])
 torch_off_eval = med([r["run"]["official_eval_ms"] for r in torch_eval])
 eval_1t = med([r["run"]["eval_ms"] for r in rust_eval_1t])
+eval_portable = med([r["run"]["eval_ms"] for r in rust_eval_portable])
+eval_portable_cpu = med([r["run"]["cpu_ms_per_eval"] for r in rust_eval_portable])
 torch_opt_eval_1t = med([r["run"]["optimized_eval_ms"] for r in torch_eval_1t])
 rust_solve = med([r["run"]["solve_ms"] for r in rust_eval])
 torch_solve = med([r["run"]["optimized_solve_ms"] for r in torch_eval])
@@ -75,6 +78,8 @@ optimized PyTorch formulation reproduces it with a custom torchdiffeq norm); 2 t
 
 Per-round times (ms): meshflow {[round(r['run']['forward_ms']) for r in rust_full]}, optimized
 {[round(r['run']['median_ms']) for r in opt]}, official {[round(r['run']['median_ms']) for r in off]}.
+Same-round ratios: ours / optimized {[round(a['run']['forward_ms'] / b['run']['median_ms'], 2) for a, b in zip(rust_full, opt)]},
+ours / official {[round(a['run']['forward_ms'] / b['run']['median_ms'], 3) for a, b in zip(rust_full, off)]}.
 Peak RSS is of the whole process (Python + torch runtime on the PyTorch side).
 
 Same weights, same result: max |meshflow − official| = {np.abs(out_rust - out_off).max():.2e},
@@ -89,11 +94,26 @@ max |meshflow − optimized| = {np.abs(out_rust - out_opt).max():.2e} (output ma
 | meshflow, CPU time per evaluation (both cores) | {eval_cpu:.2f} | {2 * gflop / eval_cpu * 1e3:.0f} if both cores were free |
 | PyTorch optimized (cond once) | {torch_opt_eval:.2f} | {gflop / torch_opt_eval * 1e3:.0f} |
 | PyTorch official (cond on every point, 1003-dim input) | {torch_off_eval:.2f} | — |
+| meshflow, portable path (`gemm` crate per block + epilogue pass) | {eval_portable:.2f} (CPU {eval_portable_cpu:.2f}) | {gflop / eval_portable * 1e3:.0f} |
 | meshflow, 1 thread | {eval_1t:.2f} | {gflop / eval_1t * 1e3:.0f} |
 | PyTorch optimized, 1 thread | {torch_opt_eval_1t:.2f} | {gflop / torch_opt_eval_1t * 1e3:.0f} |
 
 One dopri5 solve over [0, 0.2] (14 evaluations): meshflow {rust_solve:.0f} ms, PyTorch optimized
 {torch_solve:.0f} ms.
+
+How the kernel gets there: `s = tanh(cond(z))` is one vector per shape; rows are split into
+tile-aligned blocks that one thread carries through all four layers in its L2; the two 512×512
+layers run a 14×32 AVX-512 micro-kernel (28 accumulators in registers, full k) against weights
+packed once per shape, with bias, ReLU and the residual add applied to the accumulators before
+the store; l1 (with ⊙s) and l4 (with tanh) are vectorised passes over the block. Nothing is
+allocated per evaluation. "CPU time per evaluation" is the process's CPU time divided by the
+evaluations: on this oversubscribed machine it is the steadier measure of the kernel itself.
+
+Solver parity with torchdiffeq (`native/nmf/tests/solver_parity.rs`, fixture from
+`tools/parity/make_solver_fixture.py`): 17 cases (official [x | z] state and 3-D state, dopri5 at
+1e-3 and 1e-5, a sharp field with rejected steps, backward in time, rk4) reproduce torchdiffeq's
+nfe, accepted and rejected counts exactly, and its outputs to ≤ 5e-5 (≤ 4e-7 on the paper-style
+[0, 0.2] solves; the long, sharp runs amplify last-bit differences of the network).
 
 Memory stays bounded: the solver allocates its stage buffers once per solve and the kernel its
 activation blocks once per shape (`ode::tests::memory_is_bounded_by_a_fixed_set_of_buffers`).
