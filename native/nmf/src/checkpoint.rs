@@ -92,9 +92,9 @@ pub fn read_tensors(path: &Path) -> Result<(HashMap<String, Tensor>, CheckpointF
         CheckpointFormat::Safetensors => read_safetensors(path, &bytes)?,
         CheckpointFormat::TorchZip => {
             drop(bytes);
-            read_torch_zip(path)?
+            guard_pickle(path, || read_torch_zip(path))?
         }
-        CheckpointFormat::TorchLegacy => read_torch_legacy(path, &bytes)?,
+        CheckpointFormat::TorchLegacy => guard_pickle(path, || read_torch_legacy(path, &bytes))?,
     };
     let mut tensors = HashMap::with_capacity(raw.len());
     for (key, tensor) in raw {
@@ -263,6 +263,16 @@ fn read_safetensors(path: &Path, bytes: &[u8]) -> Result<Vec<(String, Tensor)>> 
 }
 
 // ---------------------------------------------------------------- torch zip
+
+/// candle's pickle reader indexes into decoded tuples without checking their length
+/// (`rebuild_args` calls `Vec::remove(3)` on whatever the file says), so a crafted or
+/// damaged pickle can panic inside it. Turn that into an error: a checkpoint is untrusted
+/// input and this crate never panics on input.
+fn guard_pickle<T>(path: &Path, read: impl FnOnce() -> Result<T>) -> Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).unwrap_or_else(|_| {
+        Err(checkpoint_error(path, "the torch pickle is malformed (the pickle reader could not decode it)"))
+    })
+}
 
 fn read_torch_zip(path: &Path) -> Result<Vec<(String, Tensor)>> {
     let pth = PthTensors::new(path, None).map_err(|e| {

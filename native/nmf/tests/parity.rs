@@ -254,6 +254,27 @@ fn truncated_files_give_errors_not_panics() {
 }
 
 #[test]
+fn damaged_torch_pickles_never_panic() {
+    // Byte flips all over the pickles of both torch formats: each load must return, Ok (a
+    // flip inside tensor data) or an error, never panic.
+    for source in ["nmf_small_legacy.pt", "nmf_small.pt"] {
+        let bytes = std::fs::read(fixture(source)).unwrap();
+        let path = scratch(&format!("flipped_{source}"));
+        let (mut errors, mut loads) = (0, 0);
+        for pos in (0..bytes.len().min(14_000)).step_by(97) {
+            let mut damaged = bytes.clone();
+            damaged[pos] ^= 0x5a;
+            std::fs::write(&path, &damaged).unwrap();
+            match checkpoint::load(&path) {
+                Ok(_) => loads += 1,
+                Err(_) => errors += 1,
+            }
+        }
+        assert!(errors > 0, "{source}: {errors} errors, {loads} loads");
+    }
+}
+
+#[test]
 fn bad_inputs_are_errors() {
     let e = Expected::load();
     let model = NeuralMeshFlow::load(&fixture("nmf_small.pt")).unwrap();
