@@ -2,7 +2,8 @@
 //! triangles (levels 5 to 8; levels 7 and 8 are subdivided here because the
 //! template generator stops at 6), clean and with a few planted defects.
 //!
-//! `cargo run --release -p meshflow-mesh --example check_bench [-- REPEATS]`
+//! `cargo run --release -p meshflow-mesh --example check_bench [-- REPEATS [MAX_LEVEL]]`
+//! Prints wall time (the 2-core target) and process CPU time (robust to other load).
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -52,6 +53,15 @@ fn with_defects(mesh: &Mesh) -> Mesh {
     m
 }
 
+/// CPU time of the whole process (all threads), from /proc, in milliseconds.
+fn cpu_ms() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return f64::NAN };
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    // utime and stime, in clock ticks of 10 ms.
+    (ticks(11) + ticks(12)) * 10.0
+}
+
 fn peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
@@ -61,25 +71,29 @@ fn peak_rss_bytes() -> Option<u64> {
 fn main() {
     let repeats: usize = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(3);
     println!("threads: {}", rayon::current_num_threads());
-    for level in 5..=8 {
+    let max_level: u32 = std::env::args().nth(2).and_then(|a| a.parse().ok()).unwrap_or(8);
+    for level in 5..=max_level {
         let clean = sphere(level);
         for (label, mesh) in [("clean", clean.clone()), ("defects", with_defects(&clean))] {
             let rss_before = peak_rss_bytes().unwrap_or(0);
             let mut best = f64::INFINITY;
+            let mut cpu_best = f64::INFINITY;
             let mut report = None;
             for _ in 0..repeats {
-                let t = Instant::now();
+                let (t, cpu) = (Instant::now(), cpu_ms());
                 let r = check(&mesh, &CheckOptions::default()).unwrap();
                 best = best.min(t.elapsed().as_secs_f64() * 1e3);
+                cpu_best = cpu_best.min(cpu_ms() - cpu);
                 report = Some(r);
             }
             let r = report.unwrap();
             let rss_after = peak_rss_bytes().unwrap_or(0);
             println!(
-                "{:>8} triangles {:>7}: best of {repeats} {:8.1} ms | self-intersection {:7.1} ms (bvh {:6.1}) | pairs {} boundary {} inconsistent {} duplicates {} ready {}",
+                "{:>8} triangles {:>7}: best of {repeats} {:8.1} ms wall, {:6.0} ms CPU | self-intersection {:7.1} ms (bvh {:6.1}) | pairs {} boundary {} inconsistent {} duplicates {} ready {}",
                 mesh.triangles.len(),
                 label,
                 best,
+                cpu_best,
                 r.timings_ms["self_intersection"],
                 r.timings_ms["bvh"],
                 r.self_intersecting_pairs,

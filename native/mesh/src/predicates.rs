@@ -28,19 +28,22 @@ pub fn orient3d(a: Vec3, b: Vec3, c: Vec3, d: Vec3) -> Ordering {
 /// (the self-intersection narrow phase tests each face against a dozen neighbours).
 ///
 /// [`TrianglePlane::side`] evaluates the same determinant as [`orient3d`] with the
-/// triangle's 2×2 minors computed once, and trusts the f64 result only beyond
-/// Shewchuk's forward error bound for that evaluation order (doubled for margin);
-/// anything closer to zero is decided by the exact adaptive predicate.
+/// triangle's normal computed once (in f64, then stored as f32 to keep the
+/// per-face footprint at 60 bytes), and trusts the result only beyond a forward
+/// error bound that covers both the f64 evaluation (Shewchuk's bound, ~8ε of the
+/// permanent) and the f32 rounding of the normal (2⁻²⁴ of it), doubled for margin.
+/// Anything closer to zero, and any triangle whose normal is outside the f32
+/// normal range, is decided by the exact adaptive predicate.
 #[derive(Clone, Copy, Debug)]
 pub struct TrianglePlane {
     pub corners: [Vec3; 3],
-    normal: DVec3,
-    /// |minor| sums: the permanent of the determinant is `weights · |q − corner0|`.
-    weights: DVec3,
+    normal: Vec3,
+    /// Upper bounds of the |minor| sums: the permanent is `weights · |q − corner0|`.
+    weights: Vec3,
 }
 
-/// Shewchuk's `o3derrboundA`, (7 + 56ε)ε with ε = 2⁻⁵³, doubled.
-const ORIENT3D_BOUND: f64 = 2.0 * (7.0 + 56.0 * f64::EPSILON / 2.0) * (f64::EPSILON / 2.0);
+/// 2 × (2⁻²⁴ + 8·2⁻⁵³): the relative error of `side`'s estimate, doubled.
+const SIDE_BOUND: f64 = 1.0 / (1u64 << 23) as f64;
 
 impl TrianglePlane {
     pub fn new(corners: [Vec3; 3]) -> Self {
@@ -52,7 +55,21 @@ impl TrianglePlane {
             (e1.z * e2.x).abs() + (e1.x * e2.z).abs(),
             (e1.x * e2.y).abs() + (e1.y * e2.x).abs(),
         );
-        TrianglePlane { corners, normal, weights }
+        // The relative f32 rounding bound needs normal components that are zero or
+        // comfortably normal, and weights that stay finite.
+        let in_range = |x: f64| x == 0.0 || (1e-30..=1e30).contains(&x.abs());
+        let filterable = normal.to_array().iter().all(|&x| in_range(x)) && weights.max_element() <= 1e30;
+        let round_up = |x: f64| {
+            let y = x as f32;
+            if (y as f64) < x { f32::from_bits(y.to_bits() + 1) } else { y }
+        };
+        let weights = if filterable {
+            Vec3::new(round_up(weights.x), round_up(weights.y), round_up(weights.z))
+        } else {
+            // An infinite permanent sends every query to the exact predicate.
+            Vec3::splat(f32::INFINITY)
+        };
+        TrianglePlane { corners, normal: normal.as_vec3(), weights }
     }
 
     /// Exactly `orient3d(corners[0], corners[1], corners[2], q)`.
@@ -60,9 +77,10 @@ impl TrianglePlane {
     pub fn side(&self, q: Vec3) -> Ordering {
         let d = q.as_dvec3() - self.corners[0].as_dvec3();
         // orient3d(a, b, c, q) = −((b − a) × (c − a)) · (q − a)
-        let det = -self.normal.dot(d);
-        let permanent = self.weights.dot(d.abs());
-        if det.abs() > ORIENT3D_BOUND * permanent {
+        let det = -self.normal.as_dvec3().dot(d);
+        let permanent = self.weights.as_dvec3().dot(d.abs());
+        // NaN (infinite weights times a zero offset) fails the test, as it should.
+        if det.abs() > SIDE_BOUND * permanent {
             return sign(det);
         }
         orient3d(self.corners[0], self.corners[1], self.corners[2], q)
@@ -159,7 +177,7 @@ mod tests {
             ((seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * scale
         };
         for round in 0..20000 {
-            let scale = [1.0, 1e-3, 1e4][round % 3];
+            let scale = [1.0, 1e-3, 1e4, 1e-18, 1e18][round % 5];
             let t = [Vec3::new(rnd(scale), rnd(scale), rnd(scale)), Vec3::new(rnd(scale), rnd(scale), rnd(scale)), Vec3::new(rnd(scale), rnd(scale), rnd(scale))];
             let plane = TrianglePlane::new(t);
             // Random points, and points exactly or nearly on the plane (corners, edge midpoints).

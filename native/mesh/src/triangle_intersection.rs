@@ -184,6 +184,7 @@ fn within_box(x: [f32; 2], a: [f32; 2], b: [f32; 2]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     fn v(x: f32, y: f32, z: f32) -> Vec3 {
         Vec3::new(x, y, z)
@@ -263,5 +264,108 @@ mod tests {
         let t1 = [v(0.0, 0.0, 0.0), v(4.0, 0.0, 0.0), v(0.0, 4.0, 0.0)];
         let sliver = [v(1.0, 1.0, -1.0), v(1.0, 1.0, 0.0), v(1.0, 1.0, 1.0)];
         assert!(!triangles_intersect(t1, sliver));
+    }
+
+    /// Independent exact oracle on integer coordinates: the separating axis theorem
+    /// for closed convex sets (triangles, segments), with the in-plane axes that the
+    /// coplanar and parallel cases need, in i64 arithmetic.
+    mod oracle {
+        pub type P = [i64; 3];
+        fn sub(a: P, b: P) -> P {
+            [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+        }
+        pub fn cross(a: P, b: P) -> P {
+            [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        }
+        pub fn dot(a: P, b: P) -> i64 {
+            a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+        }
+        fn edges(points: &[P]) -> Vec<P> {
+            let mut e = Vec::new();
+            for i in 0..points.len() {
+                for j in i + 1..points.len() {
+                    e.push(sub(points[j], points[i]));
+                }
+            }
+            e
+        }
+        fn normal(points: &[P]) -> Option<P> {
+            (points.len() == 3).then(|| cross(sub(points[1], points[0]), sub(points[2], points[0])))
+        }
+        fn separated(axis: P, a: &[P], b: &[P]) -> bool {
+            if axis == [0, 0, 0] {
+                return false;
+            }
+            let range = |s: &[P]| {
+                let d: Vec<i64> = s.iter().map(|&p| dot(p, axis)).collect();
+                (*d.iter().min().unwrap(), *d.iter().max().unwrap())
+            };
+            let ((a0, a1), (b0, b1)) = (range(a), range(b));
+            a1 < b0 || b1 < a0
+        }
+        /// Closed convex hulls of `a` and `b` (2 or 3 points each) share a point.
+        pub fn meet(a: &[P], b: &[P]) -> bool {
+            let (ea, eb) = (edges(a), edges(b));
+            let mut axes: Vec<P> = Vec::new();
+            let normals: Vec<P> = [normal(a), normal(b)].into_iter().flatten().collect();
+            axes.extend(&normals);
+            for &x in &ea {
+                for &y in &eb {
+                    axes.push(cross(x, y));
+                }
+            }
+            for &n in &normals {
+                for &e in ea.iter().chain(&eb) {
+                    axes.push(cross(n, e));
+                }
+            }
+            !axes.iter().any(|&axis| separated(axis, a, b))
+        }
+    }
+
+    fn int_triangle() -> impl Strategy<Value = [[i64; 3]; 3]> {
+        proptest::array::uniform3(proptest::array::uniform3(-2i64..=2))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 20000, max_global_rejects: 200_000, ..ProptestConfig::default() })]
+
+        #[test]
+        fn exact_test_agrees_with_separating_axis_oracle(
+            t1 in int_triangle(),
+            mut t2 in int_triangle(),
+            share in 0usize..4,
+            perm in 0usize..3,
+        ) {
+            use oracle::*;
+            // Force shared corners often: copy `share` corners of t1 into t2 (rotated).
+            for k in 0..share.min(3) {
+                t2[(k + perm) % 3] = t1[k];
+            }
+            let n1 = cross([t1[1][0] - t1[0][0], t1[1][1] - t1[0][1], t1[1][2] - t1[0][2]], [t1[2][0] - t1[0][0], t1[2][1] - t1[0][1], t1[2][2] - t1[0][2]]);
+            let n2 = cross([t2[1][0] - t2[0][0], t2[1][1] - t2[0][1], t2[1][2] - t2[0][2]], [t2[2][0] - t2[0][0], t2[2][1] - t2[0][1], t2[2][2] - t2[0][2]]);
+            prop_assume!(n1 != [0, 0, 0] && n2 != [0, 0, 0]);
+            let f = |t: [[i64; 3]; 3]| t.map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32));
+            let got = triangles_intersect(f(t1), f(t2));
+            let shared: Vec<(usize, usize)> = (0..3).flat_map(|i| (0..3).filter(move |&j| t1[i] == t2[j]).map(move |j| (i, j))).collect();
+            let expected = match shared.len() {
+                0 => meet(&t1, &t2),
+                1 => {
+                    let (i, j) = shared[0];
+                    meet(&[t1[(i + 1) % 3], t1[(i + 2) % 3]], &t2) || meet(&[t2[(j + 1) % 3], t2[(j + 2) % 3]], &t1)
+                }
+                2 => {
+                    let i = (0..3).find(|&i| shared.iter().all(|s| s.0 != i)).unwrap();
+                    let j = (0..3).find(|&j| shared.iter().all(|s| s.1 != j)).unwrap();
+                    let (u, v, a, b) = (t1[(i + 1) % 3], t1[(i + 2) % 3], t1[i], t2[j]);
+                    let d = |p: [i64; 3], q: [i64; 3]| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                    let (ca, cb) = (cross(d(v, u), d(a, u)), cross(d(v, u), d(b, u)));
+                    // Coplanar and on the same side of the shared edge.
+                    dot(cross(d(v, u), d(a, u)), d(b, u)) == 0 && dot(ca, cb) > 0
+                }
+                _ => true,
+            };
+            prop_assert_eq!(got, expected, "t1 {:?} t2 {:?}", t1, t2);
+        }
     }
 }
