@@ -234,6 +234,14 @@ def timed(fn, repeats):
     return statistics.median(times), times, result
 
 
+def cpu_ms_per_call(fn, repeats):
+    """Process CPU time per call (all threads; includes OpenMP spin-waiting)."""
+    t = time.process_time()
+    for _ in range(repeats):
+        fn()
+    return (time.process_time() - t) * 1e3 / repeats
+
+
 def cmd_prepare(args):
     model = build(args.seed)
     os.makedirs(os.path.dirname(os.path.abspath(args.checkpoint)), exist_ok=True)
@@ -279,10 +287,12 @@ def cmd_eval(args):
         for _ in range(3):
             f(0, xz)
         result["official_eval_ms"], _, _ = timed(lambda: f(0, xz), args.repeats)
+        result["official_eval_cpu_ms"] = cpu_ms_per_call(lambda: f(0, xz), max(3, args.repeats // 3))
         cf = ConditionedFunc(f, code)
         for _ in range(3):
             cf(0, x)
         result["optimized_eval_ms"], _, _ = timed(lambda: cf(0, x), args.repeats)
+        result["optimized_eval_cpu_ms"] = cpu_ms_per_call(lambda: cf(0, x), args.repeats)
         t = torch.tensor([0, TIME])
         solve = lambda: odeint(cf, x, t, rtol=TOL, atol=TOL, options={"norm": diluted_norm(LATENT)})
         solve()

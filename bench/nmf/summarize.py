@@ -38,6 +38,10 @@ eval_1t = med([r["run"]["eval_ms"] for r in rust_eval_1t])
 eval_portable = med([r["run"]["eval_ms"] for r in rust_eval_portable])
 eval_portable_cpu = med([r["run"]["cpu_ms_per_eval"] for r in rust_eval_portable])
 torch_opt_eval_1t = med([r["run"]["optimized_eval_ms"] for r in torch_eval_1t])
+torch_opt_cpu = med([r["run"]["optimized_eval_cpu_ms"] for r in torch_eval])
+torch_opt_cpu_1t = med([r["run"]["optimized_eval_cpu_ms"] for r in torch_eval_1t])
+torch_off_cpu = med([r["run"]["official_eval_cpu_ms"] for r in torch_eval])
+eval_1t_cpu = med([r["run"]["cpu_ms_per_eval"] for r in rust_eval_1t])
 rust_solve = med([r["run"]["solve_ms"] for r in rust_eval])
 torch_solve = med([r["run"]["optimized_solve_ms"] for r in torch_eval])
 loads = [r["load"].split()[0] for r in rust_full + opt + off]
@@ -88,15 +92,14 @@ max |meshflow − optimized| = {np.abs(out_rust - out_opt).max():.2e} (output ma
 
 ## One dynamics evaluation (N = 2520, hidden 512, {gflop:.2f} GFLOP)
 
-| | time (ms) | GFLOP/s |
-|---|---:|---:|
-| **meshflow** fused kernel (AVX-512 micro-kernel, fused epilogues) | **{eval_ms:.2f}** | **{gflop / eval_ms * 1e3:.0f}** (goal ≥ 180) |
-| meshflow, CPU time per evaluation (both cores) | {eval_cpu:.2f} | {2 * gflop / eval_cpu * 1e3:.0f} if both cores were free |
-| PyTorch optimized (cond once) | {torch_opt_eval:.2f} | {gflop / torch_opt_eval * 1e3:.0f} |
-| PyTorch official (cond on every point, 1003-dim input) | {torch_off_eval:.2f} | — |
-| meshflow, portable path (`gemm` crate per block + epilogue pass) | {eval_portable:.2f} (CPU {eval_portable_cpu:.2f}) | {gflop / eval_portable * 1e3:.0f} |
-| meshflow, 1 thread | {eval_1t:.2f} | {gflop / eval_1t * 1e3:.0f} |
-| PyTorch optimized, 1 thread | {torch_opt_eval_1t:.2f} | {gflop / torch_opt_eval_1t * 1e3:.0f} |
+| | wall (ms) | GFLOP/s (wall) | CPU time (ms, all threads) |
+|---|---:|---:|---:|
+| **meshflow** fused kernel, 2 threads | **{eval_ms:.2f}** | **{gflop / eval_ms * 1e3:.0f}** (goal ≥ 180) | {eval_cpu:.2f} → {2 * gflop / eval_cpu * 1e3:.0f} GFLOP/s if both cores were free |
+| meshflow portable path (`gemm` crate per block + epilogue pass), 2 threads | {eval_portable:.2f} | {gflop / eval_portable * 1e3:.0f} | {eval_portable_cpu:.2f} |
+| PyTorch optimized (cond once), 2 threads | {torch_opt_eval:.2f} | {gflop / torch_opt_eval * 1e3:.0f} | {torch_opt_cpu:.2f} |
+| PyTorch official (cond on every point, 1003-dim input), 2 threads | {torch_off_eval:.2f} | — | {torch_off_cpu:.2f} |
+| meshflow, 1 thread | {eval_1t:.2f} | {gflop / eval_1t * 1e3:.0f} | {eval_1t_cpu:.2f} |
+| PyTorch optimized, 1 thread | {torch_opt_eval_1t:.2f} | {gflop / torch_opt_eval_1t * 1e3:.0f} | {torch_opt_cpu_1t:.2f} |
 
 One dopri5 solve over [0, 0.2] (14 evaluations): meshflow {rust_solve:.0f} ms, PyTorch optimized
 {torch_solve:.0f} ms.
