@@ -345,6 +345,11 @@ fn parse(bytes: &[u8], wanted: Wanted) -> Result<Parsed> {
 }
 
 fn parse_body<V: Values>(header: &Header, values: &mut V, ascii: bool, wanted: Wanted) -> Result<Parsed> {
+    for name in ["vertex", "face"] {
+        if header.elements.iter().filter(|e| e.name == name).count() > 1 {
+            return Err(MeshError::parse(FORMAT, format!("the header declares the {name} element twice")));
+        }
+    }
     let vertex_element = header
         .elements
         .iter()
@@ -360,10 +365,6 @@ fn parse_body<V: Values>(header: &Header, values: &mut V, ascii: bool, wanted: W
     let mut parsed = Parsed { positions: Vec::new(), normals: None, triangles: Vec::new() };
     let mut polygon: Vec<u32> = Vec::new();
     for (index, element) in header.elements.iter().enumerate().take(last_needed + 1) {
-        // An element without properties takes no bytes: nothing to read, however large its count.
-        if element.properties.is_empty() {
-            continue;
-        }
         let capacity = capped_capacity(element.count, values.remaining_bytes(), element.min_record_bytes(ascii));
         if index == vertex_element {
             read_vertices(element, values, capacity, &mut parsed)?;
@@ -387,7 +388,9 @@ fn parse_body<V: Values>(header: &Header, values: &mut V, ascii: bool, wanted: W
                     }
                 }
             }
-        } else {
+        } else if !element.properties.is_empty() {
+            // (An element without properties takes no bytes: nothing to read, however
+            // large its count.)
             for _ in 0..element.count {
                 for property in &element.properties {
                     skip_property(values, property)?;
@@ -667,6 +670,11 @@ property uchar flags\nend_header\n"
             (SQUARE_ASCII.replace("end_header", "end_headr"), "unknown header keyword"),
             (SQUARE_ASCII.replace("end_header\n", ""), "unknown header keyword"),
             (SQUARE_ASCII.replace("ply\n", "plx\n"), "not a PLY file"),
+            // Found by fuzzing: a property-less first vertex element used to be skipped,
+            // leaving faces that named vertices never read.
+            (SQUARE_ASCII.replace("comment a square and a pentagon", "element vertex 4"), "vertex element twice"),
+            (SQUARE_ASCII.replace("element face 2", "element face 2\nelement face 0"), "face element twice"),
+            (SQUARE_ASCII.replace("property float x\nproperty float y\nproperty float z\n", ""), "no x property"),
             (SQUARE_ASCII.replace("property list uchar int", "property list float int"), "integer type"),
             ("ply\nformat ascii 1.0\n".to_owned(), "no end_header"),
             ("ply\nelement vertex 0\nend_header\n".to_owned(), "no format line"),
