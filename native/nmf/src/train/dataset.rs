@@ -60,6 +60,16 @@ impl ShapeSet {
         Ok(ShapeSet { ids, points })
     }
 
+    /// `count` shapes spread evenly over the split's list (the lists are grouped by source,
+    /// so the first few would all be aircraft): a fixed subset representative of the split.
+    pub fn load_spread(data_dir: &Path, split: &str, count: usize) -> Result<Self> {
+        let all = split_ids(data_dir, split)?;
+        let count = count.min(all.len()).max(1);
+        let ids: Vec<String> = (0..count).map(|i| all[i * all.len() / count].clone()).collect();
+        let points = ids.iter().map(|id| load_points(&point_file(data_dir, id))).collect::<Result<Vec<_>>>()?;
+        Ok(ShapeSet { ids, points })
+    }
+
     pub fn len(&self) -> usize {
         self.ids.len()
     }

@@ -57,7 +57,7 @@ pub struct TrainConfig {
     pub max_steps: u64,
     pub log_every: u64,
     pub val_every: u64,
-    /// The first `val_shapes` shapes of the val split (a fixed subset).
+    /// `val_shapes` shapes spread evenly over the val split (a fixed subset).
     pub val_shapes: usize,
     pub checkpoint_seconds: f64,
     pub seed: u64,
@@ -268,7 +268,7 @@ impl Trainer {
             .collect();
         let adam = Adam::new(params)?;
         let train = ShapeSet::load(data_dir, "train", train_limit)?;
-        let val = ShapeSet::load(data_dir, "val", Some(config.val_shapes))?;
+        let val = ShapeSet::load_spread(data_dir, "val", config.val_shapes)?;
         let template_mesh = Template::icosphere(config.template_level)?;
         let template = Tensor::from_vec(template_mesh.flat_vertices(), (template_mesh.vertex_count(), 3), &Device::Cpu)?;
         let faces = template_mesh.mesh().triangles.clone();
