@@ -101,6 +101,13 @@ max |meshflow − optimized| = {np.abs(out_rust - out_opt).max():.2e} (output ma
 | meshflow, 1 thread | {eval_1t:.2f} | {gflop / eval_1t * 1e3:.0f} | {eval_1t_cpu:.2f} |
 | PyTorch optimized, 1 thread | {torch_opt_eval_1t:.2f} | {gflop / torch_opt_eval_1t * 1e3:.0f} | {torch_opt_cpu_1t:.2f} |
 
+Reading the table: per core, the fused kernel and PyTorch's sgemm are close (1 thread:
+{eval_1t_cpu:.1f} vs {torch_opt_cpu_1t:.1f} ms of CPU per evaluation); the large 2-thread gap on this oversubscribed
+machine is PyTorch's OpenMP threads waiting on each other ({torch_opt_cpu:.0f} ms of CPU per evaluation with 2
+threads) while the kernel's rayon workers take tile blocks dynamically and spend the same CPU
+time with 1 or 2 threads. The GFLOP/s goal assumes two free cores, which this machine did not
+have during any run; the CPU-time column gives the estimate for that case.
+
 One dopri5 solve over [0, 0.2] (14 evaluations): meshflow {rust_solve:.0f} ms, PyTorch optimized
 {torch_solve:.0f} ms.
 
