@@ -86,12 +86,39 @@ impl Encoder {
         let x = folded(&self.conv1, &self.bn1)?.forward(points)?.relu()?;
         let x = folded(&self.conv2, &self.bn2)?.forward(&x)?.relu()?;
         let x = folded(&self.conv3, &self.bn3)?.forward(&x)?.relu()?;
-        let x = folded(&self.conv4, &self.bn4)?.forward(&x)?;
-        let pooled = x.max_keepdim(0)?;
+        // No ReLU after bn4, so the bias commutes with the max-pool: pool the bare matmul and
+        // add the bias to the pooled row only.
+        let conv4 = folded(&self.conv4, &self.bn4)?;
+        let pooled = column_max(&x.matmul(&conv4.weight().t()?)?)?;
+        let pooled = match conv4.bias() {
+            Some(b) => pooled.broadcast_add(b)?,
+            None => pooled,
+        };
         let x = folded(&self.fc1, &self.fc_bn1)?.forward(&pooled)?.relu()?;
         let x = folded(&self.fc2, &self.fc_bn2)?.forward(&x)?.relu()?;
         self.fc3.forward(&x)
     }
+}
+
+/// Max over the rows of an [N, C] tensor, as [1, C]. candle's `max_keepdim(0)` walks the
+/// strided axis and takes ~27 ms on [2562, 1000]; one pass over the rows takes ~2 ms. Not
+/// differentiable: the training path keeps candle's op.
+fn column_max(x: &Tensor) -> Result<Tensor> {
+    let (rows, cols) = x.dims2()?;
+    if rows == 0 {
+        candle_core::bail!("max-pool over zero points");
+    }
+    let values = x.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+    let mut max = values[..cols].to_vec();
+    for row in values.chunks_exact(cols).skip(1) {
+        for (m, &v) in max.iter_mut().zip(row) {
+            // NaN propagates, as in torch.max.
+            if v > *m || v.is_nan() {
+                *m = v;
+            }
+        }
+    }
+    Tensor::from_vec(max, (1, cols), x.device())
 }
 
 /// `bn ∘ layer` in eval mode as one linear layer: with `k = γ / sqrt(var + ε)`,
