@@ -84,7 +84,9 @@ pub struct EdgeTable {
 impl EdgeTable {
     pub fn build(mesh: &Mesh, incidence: &Incidence) -> EdgeTable {
         let tri = &mesh.triangles;
-        let chunks: Vec<(Vec<[u32; 2]>, Vec<u32>, Vec<u32>)> = (0..incidence.vertex_count().div_ceil(VERTEX_CHUNK))
+        // Per chunk of vertices: its edges, the end of each edge's face run, the faces.
+        type Chunk = (Vec<[u32; 2]>, Vec<u32>, Vec<u32>);
+        let chunks: Vec<Chunk> = (0..incidence.vertex_count().div_ceil(VERTEX_CHUNK))
             .into_par_iter()
             .map(|chunk| {
                 let range = chunk * VERTEX_CHUNK..((chunk + 1) * VERTEX_CHUNK).min(incidence.vertex_count());
@@ -104,10 +106,11 @@ impl EdgeTable {
                         // when v is the lower end, unless it is a self-loop v -> v,
                         // which the outgoing side has already listed.
                         if next as usize >= v {
-                            local.push((next as u64) << 32 | (f as u64 | FORWARD as u64 * (next as usize > v) as u64));
+                            let direction = if next as usize > v { FORWARD } else { 0 };
+                            local.push(((next as u64) << 32) | (f as u32 | direction) as u64);
                         }
                         if prev as usize > v {
-                            local.push((prev as u64) << 32 | f as u64);
+                            local.push(((prev as u64) << 32) | f as u64);
                         }
                     }
                     local.sort_unstable();

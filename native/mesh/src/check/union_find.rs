@@ -110,7 +110,7 @@ mod tests {
         assert!(uf.relate(2, 3, false));
         assert!(uf.relate(0, 3, false));
         assert!(!uf.relate(0, 2, true));
-        assert_eq!(uf.find(3).1 ^ uf.find(0).1, false);
+        assert!(!(uf.find(3).1 ^ uf.find(0).1), "0 and 3 have the same orientation");
     }
 
     #[test]
