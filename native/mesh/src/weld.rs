@@ -98,9 +98,9 @@ fn exact_groups(positions: &[Vec3]) -> Groups {
 /// Merges each vertex into the first earlier vertex within `tolerance` (Euclidean),
 /// found through a hash grid. Greedy in vertex order: a chain of points each within
 /// tolerance of the next may weld into several groups. A tolerance of zero (or
-/// negative, or NaN) is an exact weld; non-finite positions weld only exactly.
+/// negative, infinite or NaN) is an exact weld; non-finite positions weld only exactly.
 pub fn weld(mesh: &Mesh, tolerance: f32) -> (Mesh, WeldReport) {
-    if !(tolerance > 0.0) || !tolerance.is_finite() {
+    if tolerance.is_nan() || tolerance <= 0.0 || tolerance.is_infinite() {
         return weld_exact(mesh);
     }
     // Exact duplicates first (one hash lookup each; a soup has six copies of most

@@ -195,6 +195,8 @@ fn prepare(bytes: &[u8]) -> Result<Prepared> {
 /// Reads an OBJ mesh (see the module comment for what is kept exactly).
 pub fn read(bytes: &[u8]) -> Result<Mesh> {
     let prepared = prepare(bytes)?;
+    // `..Default::default()` stays for the fields tobj's optional features add.
+    #[allow(clippy::needless_update)]
     let options = tobj::LoadOptions {
         single_index: false,
         triangulate: true,
