@@ -36,8 +36,25 @@ fn main() {
         Command::Train(args) => commands::train::run(args),
     };
     if let Err(err) = result {
-        // One line, the whole cause chain, so that pipelines can log it.
-        eprintln!("meshflow: error: {err:#}");
+        eprintln!("meshflow: error: {}", one_line(&err));
         std::process::exit(2);
     }
+}
+
+/// The whole cause chain on one line, so that pipelines can log it. A cause whose text
+/// the previous message already quotes (our error types spell out their I/O cause) is
+/// not repeated.
+fn one_line(err: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
 }
