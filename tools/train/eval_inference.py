@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Chamfer of a trained model through the real inference path, on a split's first shapes.
+"""Chamfer of a trained model through the real inference path, on shapes spread over a split.
 
     .venv/bin/python tools/train/eval_inference.py models/nmf-small.safetensors --split val -n 24
 
@@ -54,10 +54,17 @@ def main():
     ap.add_argument("--split", default="val")
     ap.add_argument("-n", type=int, default=24)
     ap.add_argument("--meshflow", default="target/release/meshflow")
+    ap.add_argument("--ellipsoid-baseline", action="store_true",
+                    help="also score the box-fitted ellipsoid (centre and semi-axes from the points' bounding box), "
+                         "a reference for what a shape-agnostic blob achieves")
     args = ap.parse_args()
-    ids = [l.strip() for l in open(f"{args.data}/splits/{args.split}.txt") if l.strip()][: args.n]
+    every = [l.strip() for l in open(f"{args.data}/splits/{args.split}.txt") if l.strip()]
+    # Spread over the list (it is grouped by source), as the trainer's val subset.
+    n = max(1, min(args.n, len(every)))
+    ids = [every[i * len(every) // n] for i in range(n)]
     rng = np.random.default_rng(0)
     rows = []
+    baseline = []
     with tempfile.TemporaryDirectory() as tmp:
         for shape_id in ids:
             pts = np.load(f"{args.data}/points/{shape_id}.npy").astype(np.float64)[:, :3]
@@ -70,6 +77,11 @@ def main():
                 rows.append((shape_id, float("nan"), False, 0, 0.0))
                 continue
             rep = json.loads(out.stdout)
+            if args.ellipsoid_baseline:
+                lo, hi = pts.min(0), pts.max(0)
+                d = rng.normal(size=(10000, 3))
+                ell = (hi + lo) / 2 + (hi - lo) / 2 * d / np.linalg.norm(d, axis=1, keepdims=True)
+                baseline.append(one_way(ell, pts) + one_way(pts, ell))
             v, f = read_obj(obj)
             samples = sample_mesh(v, f, 10000, rng)
             cd = one_way(samples, pts) + one_way(pts, samples)
@@ -81,6 +93,7 @@ def main():
         "split": args.split, "shapes": len(rows), "chamfer_l2_x1e3_mean": float(np.nanmean(cds) * 1e3),
         "chamfer_l2_x1e3_median": float(np.nanmedian(cds) * 1e3), "certified_single_shell": ok,
         "mean_total_ms": float(np.mean([r[4] for r in rows])),
+        **({"ellipsoid_baseline_x1e3_mean": float(np.mean(baseline) * 1e3)} if baseline else {}),
     }))
 
 

@@ -192,3 +192,38 @@ fn candle_core_threads() -> usize {
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        args: TrainArgs,
+    }
+
+    fn parse(extra: &[&str]) -> TrainArgs {
+        let mut argv = vec!["meshflow-train"];
+        argv.extend_from_slice(extra);
+        Wrapper::try_parse_from(argv).unwrap().args
+    }
+
+    #[test]
+    fn flags_reach_the_config_and_bad_input_is_named() {
+        let args = parse(&["--size", "tiny", "--batch", "3", "--rk4-steps", "4", "--lr", "0.001", "--steps", "7"]);
+        let c = config_from(&args);
+        assert_eq!((c.model.hidden, c.batch, c.rk4_steps, c.max_steps), (64, 3, 4, 7));
+        assert_eq!(c.learning_rate, 0.001);
+
+        let err = run(parse(&["--data", "/nonexistent-meshflow-data"])).unwrap_err().to_string();
+        assert!(err.contains("make data"), "{err}");
+        let err = run(parse(&["--export", "/tmp/model.bin"])).unwrap_err().to_string();
+        assert!(err.contains(".safetensors"), "{err}");
+        let dir = std::env::temp_dir().join(format!("meshflow-train-cli-{}", std::process::id()));
+        let err = format!("{:#}", run(parse(&["--run-dir", dir.to_str().unwrap(), "--export", "/tmp/m.safetensors"])).unwrap_err());
+        assert!(err.contains("latest"), "{err}");
+        assert!(Wrapper::try_parse_from(["x", "--size", "huge"]).is_err());
+    }
+}
