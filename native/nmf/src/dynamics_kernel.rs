@@ -360,15 +360,15 @@ fn last_layer(net: &FusedDynamics, h: &[f32], out: &mut [f32]) {
     const LANES: usize = 16;
     let hp = net.padded;
     for (row, v) in h.chunks_exact(hp).zip(out.chunks_exact_mut(3)) {
-        for c in 0..3 {
+        for ((vc, weights), &bias) in v.iter_mut().zip(&net.l4_rows).zip(&net.l4_b) {
             // Independent lanes so the compiler can vectorise without reassociating.
             let mut acc = [0.0f32; LANES];
-            for (hc, wc) in row.chunks_exact(LANES).zip(net.l4_rows[c].chunks_exact(LANES)) {
-                for l in 0..LANES {
-                    acc[l] += hc[l] * wc[l];
+            for (hc, wc) in row.chunks_exact(LANES).zip(weights.chunks_exact(LANES)) {
+                for ((a, &x), &w) in acc.iter_mut().zip(hc).zip(wc) {
+                    *a += x * w;
                 }
             }
-            v[c] = (acc.iter().sum::<f32>() + net.l4_b[c]).tanh();
+            *vc = (acc.iter().sum::<f32>() + bias).tanh();
         }
     }
 }

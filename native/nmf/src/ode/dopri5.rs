@@ -61,7 +61,7 @@ impl DilutionTerms {
         match norm {
             ErrorNorm::State => Ok(DilutionTerms { extra_elements: 0.0, d0_extra_sum_sq: 0.0 }),
             ErrorNorm::OfficialDiluted { latent } => {
-                if dim % 3 != 0 {
+                if !dim.is_multiple_of(3) {
                     return Err(OdeError::InvalidParameter(format!(
                         "the official diluted norm needs an N×3 state, got length {dim}"
                     )));
@@ -142,7 +142,7 @@ pub(super) fn solve(
         }
         dt = dt.max(0.0);
         let t_end = t + dt;
-        if !(t_end > t) {
+        if t_end <= t {
             return Err(OdeError::StepSizeUnderflow { time: t, dt });
         }
         if state.iter().any(|v| !v.is_finite()) {
