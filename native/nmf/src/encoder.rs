@@ -62,6 +62,8 @@ impl Encoder {
 impl Encoder {
     /// `points`: [N, 3] for one shape; returns the code z as [1, latent].
     /// `train` selects BatchNorm's batch statistics (training) or running statistics (eval).
+    /// Both paths are differentiable; note that train mode over a single shape makes
+    /// fc_bn1/fc_bn2 (which normalise over shapes) output their constant β.
     /// (An inherent method: candle's blanket `ModuleT for M: Module` covers the trait.)
     pub fn forward_t(&self, points: &Tensor, train: bool) -> Result<Tensor> {
         if !train {
@@ -72,7 +74,7 @@ impl Encoder {
         let x = self.bn3.forward_t(&self.conv3.forward(&x)?, train)?.relu()?;
         // No ReLU after bn4 (official).
         let x = self.bn4.forward_t(&self.conv4.forward(&x)?, train)?;
-        let pooled = x.max_keepdim(0)?;
+        let pooled = column_max(&x)?;
         let x = self.fc_bn1.forward_t(&self.fc1.forward(&pooled)?, train)?.relu()?;
         let x = self.fc_bn2.forward_t(&self.fc2.forward(&x)?, train)?.relu()?;
         self.fc3.forward(&x)
@@ -101,24 +103,28 @@ impl Encoder {
 }
 
 /// Max over the rows of an [N, C] tensor, as [1, C]. candle's `max_keepdim(0)` walks the
-/// strided axis and takes ~27 ms on [2562, 1000]; one pass over the rows takes ~2 ms. Not
-/// differentiable: the training path keeps candle's op.
+/// strided axis and takes ~27 ms on [2562, 1000]; here one pass over the rows finds each
+/// column's arg-max and a `gather` picks those entries, which keeps the op differentiable
+/// (the gradient goes to the selected entries, as max's does).
 fn column_max(x: &Tensor) -> Result<Tensor> {
     let (rows, cols) = x.dims2()?;
     if rows == 0 {
         candle_core::bail!("max-pool over zero points");
     }
-    let values = x.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+    let values = x.detach().contiguous()?.flatten_all()?.to_vec1::<f32>()?;
     let mut max = values[..cols].to_vec();
-    for row in values.chunks_exact(cols).skip(1) {
-        for (m, &v) in max.iter_mut().zip(row) {
+    let mut arg = vec![0u32; cols];
+    for (r, row) in values.chunks_exact(cols).enumerate().skip(1) {
+        for ((m, a), &v) in max.iter_mut().zip(arg.iter_mut()).zip(row) {
             // NaN propagates, as in torch.max.
-            if v > *m || v.is_nan() {
+            if v > *m || (v.is_nan() && !m.is_nan()) {
                 *m = v;
+                *a = r as u32;
             }
         }
     }
-    Tensor::from_vec(max, (1, cols), x.device())
+    let index = Tensor::from_vec(arg, (1, cols), x.device())?;
+    x.contiguous()?.gather(&index, 0)
 }
 
 /// `bn ∘ layer` in eval mode as one linear layer: with `k = γ / sqrt(var + ε)`,
@@ -183,9 +189,55 @@ mod tests {
         let reference = enc.fc3.forward(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
 
         let folded = enc.forward(&points).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let candle_max = enc.bn4.forward_t(&enc.conv4.forward(&x0(&enc, &points)).unwrap(), false).unwrap();
+        assert_eq!(
+            column_max(&candle_max).unwrap().to_vec2::<f32>().unwrap(),
+            candle_max.max_keepdim(0).unwrap().to_vec2::<f32>().unwrap()
+        );
         assert_eq!(folded.len(), 5);
         for (a, b) in folded.iter().zip(&reference) {
             assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{folded:?} vs {reference:?}");
+        }
+    }
+
+    fn x0(enc: &Encoder, points: &Tensor) -> Tensor {
+        let x = enc.bn1.forward_t(&enc.conv1.forward(points).unwrap(), false).unwrap().relu().unwrap();
+        let x = enc.bn2.forward_t(&enc.conv2.forward(&x).unwrap(), false).unwrap().relu().unwrap();
+        enc.bn3.forward_t(&enc.conv3.forward(&x).unwrap(), false).unwrap().relu().unwrap()
+    }
+
+    #[test]
+    fn eval_path_is_differentiable_down_to_the_first_layer() {
+        let config = NmfConfig { encoder_conv: [8, 8, 16, 12], encoder_fc: [10, 6], latent: 5, ..NmfConfig::small() };
+        let dev = Device::Cpu;
+        let varmap = candle_nn::VarMap::new();
+        {
+            let mut data = varmap.data().lock().unwrap();
+            for (key, shape) in config.expected_tensors() {
+                if key.starts_with("encoder.") {
+                    let t = Tensor::rand(0.3f32, 1.0, shape.as_slice(), &dev).unwrap();
+                    let t = if key.ends_with("running_var") { t } else { t.affine(2.0, -1.0).unwrap() };
+                    data.insert(key, candle_core::Var::from_tensor(&t).unwrap());
+                }
+            }
+        }
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+        let enc = Encoder::new(&config, vb.pp("encoder")).unwrap();
+        let points = Tensor::randn(0.0f32, 1.0, (40, 3), &dev).unwrap();
+        // Eval mode only: in train mode fc_bn1/fc_bn2 normalise over the batch of shapes,
+        // and one shape (a batch of 1) makes their output the constant β.
+        for train in [false] {
+            let loss = enc.forward_t(&points, train).unwrap().sqr().unwrap().sum_all().unwrap();
+            let grads = loss.backward().unwrap();
+            let vars = varmap.data().lock().unwrap();
+            let norms: Vec<f32> = ["encoder.conv1.weight", "encoder.conv4.weight", "encoder.fc1.weight"]
+                .iter()
+                .map(|key| {
+                    let g = grads.get(vars[*key].as_tensor()).unwrap_or_else(|| panic!("no gradient for {key}"));
+                    g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap()
+                })
+                .collect();
+            assert!(norms.iter().all(|&n| n > 0.0), "train={train}: gradient norms {norms:?}");
         }
     }
 }
