@@ -134,12 +134,16 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         if output.extension().and_then(|e| e.to_str()) != Some("safetensors") {
             bail!("--export {} must end in .safetensors", output.display());
         }
-        let source = export(&args.run_dir, output).with_context(|| format!("exporting {}", args.run_dir.display()))?;
+        let source = export(&args.run_dir, output)
+            .with_context(|| format!("exporting {}", args.run_dir.display()))?;
         println!("exported {} -> {}", source.display(), output.display());
         return Ok(());
     }
     if !args.data.join("splits").join("train.txt").is_file() {
-        bail!("{}: no built data set (splits/train.txt missing); run `make data`", args.data.display());
+        bail!(
+            "{}: no built data set (splits/train.txt missing); run `make data`",
+            args.data.display()
+        );
     }
     let config = config_from(&args);
     if let Some(steps) = args.bench {
@@ -178,7 +182,10 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     if args.resume && !args.run_dir.join("latest").is_file() {
-        bail!("--resume: {} has no checkpoint (no `latest` file)", args.run_dir.display());
+        bail!(
+            "--resume: {} has no checkpoint (no `latest` file)",
+            args.run_dir.display()
+        );
     }
     let mut trainer = Trainer::open(&args.run_dir, &args.data, config)?;
     trainer.run()?;
@@ -212,17 +219,44 @@ mod tests {
 
     #[test]
     fn flags_reach_the_config_and_bad_input_is_named() {
-        let args = parse(&["--size", "tiny", "--batch", "3", "--rk4-steps", "4", "--lr", "0.001", "--steps", "7"]);
+        let args = parse(&[
+            "--size",
+            "tiny",
+            "--batch",
+            "3",
+            "--rk4-steps",
+            "4",
+            "--lr",
+            "0.001",
+            "--steps",
+            "7",
+        ]);
         let c = config_from(&args);
-        assert_eq!((c.model.hidden, c.batch, c.rk4_steps, c.max_steps), (64, 3, 4, 7));
+        assert_eq!(
+            (c.model.hidden, c.batch, c.rk4_steps, c.max_steps),
+            (64, 3, 4, 7)
+        );
         assert_eq!(c.learning_rate, 0.001);
 
-        let err = run(parse(&["--data", "/nonexistent-meshflow-data"])).unwrap_err().to_string();
+        let err = run(parse(&["--data", "/nonexistent-meshflow-data"]))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("make data"), "{err}");
-        let err = run(parse(&["--export", "/tmp/model.bin"])).unwrap_err().to_string();
+        let err = run(parse(&["--export", "/tmp/model.bin"]))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains(".safetensors"), "{err}");
         let dir = std::env::temp_dir().join(format!("meshflow-train-cli-{}", std::process::id()));
-        let err = format!("{:#}", run(parse(&["--run-dir", dir.to_str().unwrap(), "--export", "/tmp/m.safetensors"])).unwrap_err());
+        let err = format!(
+            "{:#}",
+            run(parse(&[
+                "--run-dir",
+                dir.to_str().unwrap(),
+                "--export",
+                "/tmp/m.safetensors"
+            ]))
+            .unwrap_err()
+        );
         assert!(err.contains("latest"), "{err}");
         assert!(Wrapper::try_parse_from(["x", "--size", "huge"]).is_err());
     }

@@ -23,9 +23,20 @@ pub struct Adam {
 impl Adam {
     pub fn new(mut params: Vec<(String, Var)>) -> Result<Self> {
         params.sort_by(|a, b| a.0.cmp(&b.0));
-        let first = params.iter().map(|(_, v)| v.as_tensor().zeros_like()).collect::<candle_core::Result<Vec<_>>>()?;
+        let first = params
+            .iter()
+            .map(|(_, v)| v.as_tensor().zeros_like())
+            .collect::<candle_core::Result<Vec<_>>>()?;
         let second = first.clone();
-        Ok(Adam { params, first, second, steps: 0, beta1: 0.9, beta2: 0.999, eps: 1e-8 })
+        Ok(Adam {
+            params,
+            first,
+            second,
+            steps: 0,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        })
     }
 
     pub fn params(&self) -> &[(String, Var)] {
@@ -39,7 +50,9 @@ impl Adam {
         let correction1 = 1.0 - self.beta1.powi(t);
         let correction2 = 1.0 - self.beta2.powi(t);
         for (i, (_, var)) in self.params.iter().enumerate() {
-            let Some(g) = grads.get(var.as_tensor()) else { continue };
+            let Some(g) = grads.get(var.as_tensor()) else {
+                continue;
+            };
             let m = ((&self.first[i] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
             let v = ((&self.second[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
             let denom = ((&v / correction2)?.sqrt()? + self.eps)?;
@@ -58,13 +71,19 @@ impl Adam {
             map.insert(format!("m.{key}"), self.first[i].clone());
             map.insert(format!("v.{key}"), self.second[i].clone());
         }
-        candle_core::safetensors::save(&map, path)
-            .map_err(|e| NmfError::Checkpoint { path: path.to_path_buf(), message: format!("cannot write: {e}") })
+        candle_core::safetensors::save(&map, path).map_err(|e| NmfError::Checkpoint {
+            path: path.to_path_buf(),
+            message: format!("cannot write: {e}"),
+        })
     }
 
     pub fn load(&mut self, path: &Path, steps: u64) -> Result<()> {
-        let map = candle_core::safetensors::load(path, &Device::Cpu)
-            .map_err(|e| NmfError::Checkpoint { path: path.to_path_buf(), message: format!("cannot read: {e}") })?;
+        let map = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| {
+            NmfError::Checkpoint {
+                path: path.to_path_buf(),
+                message: format!("cannot read: {e}"),
+            }
+        })?;
         for (i, (key, var)) in self.params.iter().enumerate() {
             for (prefix, slot) in [("m", &mut self.first[i]), ("v", &mut self.second[i])] {
                 let name = format!("{prefix}.{key}");
@@ -77,7 +96,11 @@ impl Adam {
                     return Err(NmfError::Tensor {
                         path: path.to_path_buf(),
                         key: name,
-                        message: format!("has shape {:?}, the parameter {:?}", t.dims(), var.as_tensor().dims()),
+                        message: format!(
+                            "has shape {:?}, the parameter {:?}",
+                            t.dims(),
+                            var.as_tensor().dims()
+                        ),
                     });
                 }
                 *slot = t.clone();
@@ -97,7 +120,8 @@ mod tests {
         let run = |interrupt: bool| -> f32 {
             let x = Var::new(&[3.0f32, -2.0], &Device::Cpu).unwrap();
             let mut adam = Adam::new(vec![("x".into(), x.clone())]).unwrap();
-            let dir = std::env::temp_dir().join(format!("meshflow-adam-{}-{interrupt}", std::process::id()));
+            let dir = std::env::temp_dir()
+                .join(format!("meshflow-adam-{}-{interrupt}", std::process::id()));
             std::fs::create_dir_all(&dir).unwrap();
             for i in 0..300 {
                 if interrupt && i == 150 {
@@ -110,7 +134,13 @@ mod tests {
                 adam.step(&loss.backward().unwrap(), 0.05).unwrap();
             }
             std::fs::remove_dir_all(&dir).ok();
-            x.as_tensor().sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap()
+            x.as_tensor()
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
         };
         let straight = run(false);
         assert!(straight < 1e-3, "{straight}");

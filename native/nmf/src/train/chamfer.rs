@@ -53,8 +53,11 @@ fn squared_distance(a: &[f32], b: &[f32]) -> f64 {
 pub fn chamfer_distance(a: &[f32], b: &[f32]) -> f64 {
     let one_way = |from: &[f32], to: &[f32]| -> f64 {
         let nn = nearest_indices(from, to);
-        let total: f64 =
-            from.chunks_exact(3).zip(&nn).map(|(p, &j)| squared_distance(p, &to[3 * j as usize..3 * j as usize + 3])).sum();
+        let total: f64 = from
+            .chunks_exact(3)
+            .zip(&nn)
+            .map(|(p, &j)| squared_distance(p, &to[3 * j as usize..3 * j as usize + 3]))
+            .sum();
         total / (from.len() / 3) as f64
     };
     one_way(a, b) + one_way(b, a)
@@ -80,13 +83,20 @@ pub fn chamfer_loss(predicted: &Tensor, target: &Tensor) -> Result<Tensor> {
         for j in nearest_indices(pred, targ) {
             matched_targets.extend_from_slice(&targ[3 * j as usize..3 * j as usize + 3]);
         }
-        matched_predictions.extend(nearest_indices(targ, pred).into_iter().map(|i| i + (s * p) as u32));
+        matched_predictions.extend(
+            nearest_indices(targ, pred)
+                .into_iter()
+                .map(|i| i + (s * p) as u32),
+        );
     }
     let device = predicted.device();
     let matched_targets = Tensor::from_vec(matched_targets, (b, p, 3), device)?;
     let forward = (predicted - matched_targets)?.sqr()?.mean_all()?;
     let index = Tensor::from_vec(matched_predictions, b * t, device)?;
-    let gathered = predicted.reshape((b * p, 3))?.index_select(&index, 0)?.reshape((b, t, 3))?;
+    let gathered = predicted
+        .reshape((b * p, 3))?
+        .index_select(&index, 0)?
+        .reshape((b, t, 3))?;
     let backward = (target - gathered)?.sqr()?.mean_all()?;
     // mean_all averages over the 3 coordinates as well; the loss sums them.
     (forward + backward)? * 3.0
@@ -106,7 +116,11 @@ mod tests {
     fn brute_chamfer(a: &[f32], b: &[f32]) -> f64 {
         let one = |x: &[f32], y: &[f32]| {
             x.chunks_exact(3)
-                .map(|p| y.chunks_exact(3).map(|q| squared_distance(p, q)).fold(f64::INFINITY, f64::min))
+                .map(|p| {
+                    y.chunks_exact(3)
+                        .map(|q| squared_distance(p, q))
+                        .fold(f64::INFINITY, f64::min)
+                })
                 .sum::<f64>()
                 / (x.len() / 3) as f64
         };
@@ -126,7 +140,15 @@ mod tests {
         let loss = chamfer_loss(var.as_tensor(), &target).unwrap();
         let value = loss.to_scalar::<f32>().unwrap() as f64;
         assert!((value - expected).abs() < 1e-5, "{value} vs {expected}");
-        let grad = loss.backward().unwrap().get(var.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let grad = loss
+            .backward()
+            .unwrap()
+            .get(var.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         for k in [0usize, 7, 50, 119] {
             let h = 1e-3f32;
             let mut plus = a.clone();
@@ -134,7 +156,11 @@ mod tests {
             let mut minus = a.clone();
             minus[k] -= h;
             let fd = (brute_chamfer(&plus, &b) - brute_chamfer(&minus, &b)) / (2.0 * h as f64);
-            assert!((fd - grad[k] as f64).abs() < 2e-3, "coordinate {k}: fd {fd}, autograd {}", grad[k]);
+            assert!(
+                (fd - grad[k] as f64).abs() < 2e-3,
+                "coordinate {k}: fd {fd}, autograd {}",
+                grad[k]
+            );
         }
     }
 }

@@ -16,8 +16,16 @@ pub struct ShapeSet {
 
 pub fn split_ids(data_dir: &Path, split: &str) -> Result<Vec<String>> {
     let path = data_dir.join("splits").join(format!("{split}.txt"));
-    let text = std::fs::read_to_string(&path).map_err(|source| NmfError::Io { path: path.clone(), source })?;
-    let ids: Vec<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_string).collect();
+    let text = std::fs::read_to_string(&path).map_err(|source| NmfError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let ids: Vec<String> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(str::to_string)
+        .collect();
     if ids.is_empty() {
         return Err(NmfError::Input(format!("{}: no shape ids", path.display())));
     }
@@ -38,11 +46,17 @@ pub fn load_points(path: &Path) -> Result<Vec<f32>> {
         });
     }
     let t = Tensor::read_npy(path).map_err(|e| bad(format!("not a readable .npy: {e}")))?;
-    let (n, c) = t.dims2().map_err(|_| bad(format!("shape {:?}, expected (N, 6) or (N, 3)", t.dims())))?;
+    let (n, c) = t
+        .dims2()
+        .map_err(|_| bad(format!("shape {:?}, expected (N, 6) or (N, 3)", t.dims())))?;
     if n == 0 || c < 3 {
         return Err(bad(format!("shape ({n}, {c}), expected (N, 6) or (N, 3)")));
     }
-    let xyz = t.narrow(1, 0, 3)?.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+    let xyz = t
+        .narrow(1, 0, 3)?
+        .to_dtype(DType::F32)?
+        .flatten_all()?
+        .to_vec1::<f32>()?;
     if let Some(i) = xyz.iter().position(|v| !v.is_finite()) {
         return Err(bad(format!("point {} is not finite", i / 3)));
     }
@@ -56,7 +70,10 @@ impl ShapeSet {
         if let Some(limit) = limit {
             ids.truncate(limit);
         }
-        let points = ids.iter().map(|id| load_points(&point_file(data_dir, id))).collect::<Result<Vec<_>>>()?;
+        let points = ids
+            .iter()
+            .map(|id| load_points(&point_file(data_dir, id)))
+            .collect::<Result<Vec<_>>>()?;
         Ok(ShapeSet { ids, points })
     }
 
@@ -65,8 +82,13 @@ impl ShapeSet {
     pub fn load_spread(data_dir: &Path, split: &str, count: usize) -> Result<Self> {
         let all = split_ids(data_dir, split)?;
         let count = count.min(all.len()).max(1);
-        let ids: Vec<String> = (0..count).map(|i| all[i * all.len() / count].clone()).collect();
-        let points = ids.iter().map(|id| load_points(&point_file(data_dir, id))).collect::<Result<Vec<_>>>()?;
+        let ids: Vec<String> = (0..count)
+            .map(|i| all[i * all.len() / count].clone())
+            .collect();
+        let points = ids
+            .iter()
+            .map(|id| load_points(&point_file(data_dir, id)))
+            .collect::<Result<Vec<_>>>()?;
         Ok(ShapeSet { ids, points })
     }
 

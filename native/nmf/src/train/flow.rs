@@ -33,23 +33,45 @@ fn solve(block: &NodeBlock, x: &Tensor, code: &Tensor, time: f64, steps: usize) 
     // [B·V, H] × [H, H] product.
     let s = func.shape_condition(code)?;
     let hidden = s.dim(1)?;
-    let s = s.unsqueeze(1)?.broadcast_as((b, v, hidden))?.contiguous()?.reshape((b * v, hidden))?;
+    let s = s
+        .unsqueeze(1)?
+        .broadcast_as((b, v, hidden))?
+        .contiguous()?
+        .reshape((b * v, hidden))?;
     let flat = x.reshape((b * v, 3))?;
     let out = rk4::integrate(|y| func.velocity(y, &s), &flat, time, steps)?;
     out.reshape((b, v, 3))
 }
 
 /// Encode each cloud of `points` [B, N, 3] and flow `template` [V, 3] through the network.
-pub fn forward(model: &NeuralMeshFlow, points: &Tensor, template: &Tensor, rk4_steps: usize) -> Result<Stages> {
+pub fn forward(
+    model: &NeuralMeshFlow,
+    points: &Tensor,
+    template: &Tensor,
+    rk4_steps: usize,
+) -> Result<Stages> {
     let (b, _, _) = points.dims3()?;
     let (v, _) = template.dims2()?;
-    let codes = (0..b).map(|i| model.encoder.forward(&points.get(i)?)).collect::<Result<Vec<_>>>()?;
+    let codes = (0..b)
+        .map(|i| model.encoder.forward(&points.get(i)?))
+        .collect::<Result<Vec<_>>>()?;
     let code = Tensor::cat(&codes, 0)?;
     // The same f32 end time as inference (`model.rs`).
     let time = model.config.time as f32 as f64;
-    let mut x = normalise(&model.norm0, &template.unsqueeze(0)?.broadcast_as((b, v, 3))?.contiguous()?, &code)?;
+    let mut x = normalise(
+        &model.norm0,
+        &template
+            .unsqueeze(0)?
+            .broadcast_as((b, v, 3))?
+            .contiguous()?,
+        &code,
+    )?;
     let mut stages = Vec::with_capacity(3);
-    for (db, norm) in [(&model.db1, &model.norm1), (&model.db2, &model.norm2), (&model.db3, &model.norm3)] {
+    for (db, norm) in [
+        (&model.db1, &model.norm1),
+        (&model.db2, &model.norm2),
+        (&model.db3, &model.norm3),
+    ] {
         for block in db.blocks() {
             x = solve(block, &x, &code, time, rk4_steps)?;
         }
@@ -57,5 +79,54 @@ pub fn forward(model: &NeuralMeshFlow, points: &Tensor, template: &Tensor, rk4_s
         stages.push(x.clone());
     }
     let [s0, s1, s2]: [Tensor; 3] = stages.try_into().expect("three deform blocks");
-    Ok(Stages { code, stages: [s0, s1, s2] })
+    Ok(Stages {
+        code,
+        stages: [s0, s1, s2],
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::NmfConfig;
+    use crate::train::chamfer::chamfer_loss;
+    use crate::train::rng::SplitMix64;
+    use crate::train::trainer::initial_varmap;
+    use candle_core::{DType, Device};
+    use candle_nn::VarBuilder;
+
+    /// Every trained parameter must get a gradient through the training forward pass: a
+    /// non-differentiable shortcut anywhere in the network (e.g. a max-pool computed on
+    /// plain values) would silently freeze the layers before it.
+    #[test]
+    fn every_parameter_receives_a_gradient() {
+        let config = NmfConfig {
+            // Wide enough that no layer's ReLUs are all inactive for both shapes.
+            hidden: 16,
+            latent: 16,
+            encoder_conv: [16, 16, 16, 16],
+            encoder_fc: [16, 16],
+            norm_hidden: 16,
+            time: crate::config::PAPER_TIME,
+        };
+        let mut rng = SplitMix64::new(2);
+        let varmap = initial_varmap(&config, &mut rng).unwrap();
+        let model = NeuralMeshFlow::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu)).unwrap();
+        let points: Vec<f32> = (0..2 * 64 * 3).map(|_| rng.symmetric(0.8)).collect();
+        let points = Tensor::from_vec(points, (2, 64, 3), &Device::Cpu).unwrap();
+        let template = crate::template::Template::icosphere(1).unwrap();
+        let template = Tensor::from_vec(template.flat_vertices(), (template.vertex_count(), 3), &Device::Cpu).unwrap();
+        let out = forward(&model, &points, &template, 1).unwrap();
+        let loss = (chamfer_loss(&out.stages[0], &points).unwrap() + chamfer_loss(&out.stages[2], &points).unwrap())
+            .unwrap();
+        let grads = loss.backward().unwrap();
+        for (key, var) in varmap.data().lock().unwrap().iter() {
+            if key.contains("running_") {
+                continue;
+            }
+            let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{key} gets no gradient"));
+            let size = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(size > 0.0 && size.is_finite(), "{key}: gradient norm² {size}");
+        }
+    }
 }

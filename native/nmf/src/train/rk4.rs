@@ -6,7 +6,12 @@
 use candle_core::{Result, Tensor};
 
 /// Integrate `dx/dt = field(x)` from t = 0 to `time` in `steps` equal steps.
-pub fn integrate(field: impl Fn(&Tensor) -> Result<Tensor>, x: &Tensor, time: f64, steps: usize) -> Result<Tensor> {
+pub fn integrate(
+    field: impl Fn(&Tensor) -> Result<Tensor>,
+    x: &Tensor,
+    time: f64,
+    steps: usize,
+) -> Result<Tensor> {
     if steps == 0 {
         candle_core::bail!("rk4 needs at least one step");
     }
@@ -35,7 +40,12 @@ mod tests {
     fn matches_the_inference_solver_and_the_exact_solution() {
         // dx/dt = -x: exact x(t) = x0 e^{-t}; RK4's error at h = 0.1 is ~1e-7.
         let x0 = Tensor::new(&[[1.0f32, -2.0, 0.5]], &Device::Cpu).unwrap();
-        let x = integrate(|x| x.neg(), &x0, 0.2, 2).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let x = integrate(|x| x.neg(), &x0, 0.2, 2)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         let e = (-0.2f32).exp();
         for (got, want) in x.iter().zip([e, -2.0 * e, 0.5 * e]) {
             assert!((got - want).abs() < 1e-5, "{got} vs {want}");
@@ -52,7 +62,14 @@ mod tests {
                 }
             }
         }
-        crate::ode::solve(&mut Decay, &mut state, 0.0, 0.2, &crate::ode::Method::Rk4 { steps: 2 }).unwrap();
+        crate::ode::solve(
+            &mut Decay,
+            &mut state,
+            0.0,
+            0.2,
+            &crate::ode::Method::Rk4 { steps: 2 },
+        )
+        .unwrap();
         for (got, want) in x.iter().zip(&state) {
             assert!((got - want).abs() < 1e-6, "{got} vs inference {want}");
         }

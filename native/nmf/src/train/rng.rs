@@ -62,7 +62,10 @@ mod tests {
         for _ in 0..40_000 {
             counts[a.below(4)] += 1;
         }
-        assert!(counts.iter().all(|&c| (9_000..11_000).contains(&c)), "{counts:?}");
+        assert!(
+            counts.iter().all(|&c| (9_000..11_000).contains(&c)),
+            "{counts:?}"
+        );
         let f = a.next_f32();
         assert!((0.0..1.0).contains(&f));
     }

@@ -10,17 +10,33 @@ use candle_core::{Result, Tensor};
 use crate::train::rng::SplitMix64;
 
 /// `count` points on each of the B meshes `vertices` [B, V, 3] sharing `faces`; [B, count, 3].
-pub fn sample_surface(vertices: &Tensor, faces: &[[u32; 3]], count: usize, rng: &mut SplitMix64) -> Result<Tensor> {
+pub fn sample_surface(
+    vertices: &Tensor,
+    faces: &[[u32; 3]],
+    count: usize,
+    rng: &mut SplitMix64,
+) -> Result<Tensor> {
     let (b, v, _) = vertices.dims3()?;
     if faces.is_empty() || count == 0 {
-        candle_core::bail!("sample_surface: {} faces, {count} samples requested", faces.len());
+        candle_core::bail!(
+            "sample_surface: {} faces, {count} samples requested",
+            faces.len()
+        );
     }
     if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i as usize >= v)) {
         candle_core::bail!("sample_surface: face {f:?} indexes past the {v} vertices");
     }
     let values = vertices.detach().flatten_all()?.to_vec1::<f32>()?;
-    let mut corner = [Vec::with_capacity(b * count), Vec::with_capacity(b * count), Vec::with_capacity(b * count)];
-    let mut weight = [Vec::with_capacity(b * count), Vec::with_capacity(b * count), Vec::with_capacity(b * count)];
+    let mut corner = [
+        Vec::with_capacity(b * count),
+        Vec::with_capacity(b * count),
+        Vec::with_capacity(b * count),
+    ];
+    let mut weight = [
+        Vec::with_capacity(b * count),
+        Vec::with_capacity(b * count),
+        Vec::with_capacity(b * count),
+    ];
     let mut cumulative = vec![0.0f64; faces.len()];
     for s in 0..b {
         let mesh = &values[s * v * 3..(s + 1) * v * 3];
@@ -33,7 +49,11 @@ pub fn sample_surface(vertices: &Tensor, faces: &[[u32; 3]], count: usize, rng: 
             let (a, bb, cc) = (p(f[0]), p(f[1]), p(f[2]));
             let e1 = [bb[0] - a[0], bb[1] - a[1], bb[2] - a[2]];
             let e2 = [cc[0] - a[0], cc[1] - a[1], cc[2] - a[2]];
-            let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            let n = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
             total += (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
             *c = total;
         }
@@ -43,7 +63,9 @@ pub fn sample_surface(vertices: &Tensor, faces: &[[u32; 3]], count: usize, rng: 
         let offset = (s * v) as u32;
         for _ in 0..count {
             let target = rng.next_f64() * total;
-            let face = cumulative.partition_point(|&c| c <= target).min(faces.len() - 1);
+            let face = cumulative
+                .partition_point(|&c| c <= target)
+                .min(faces.len() - 1);
             let r = rng.next_f32().sqrt();
             let t = rng.next_f32();
             let w = [1.0 - r, r * (1.0 - t), r * t];
@@ -76,7 +98,10 @@ mod tests {
     #[test]
     fn samples_lie_on_the_faces_in_proportion_to_area_and_carry_vertex_gradients() {
         // Two triangles in z = 0: the first has area 0.5, the second 4.5 (9× as likely).
-        let verts = vec![0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 10.0, 0.0, 0.0, 13.0, 0.0, 0.0, 10.0, 3.0, 0.0];
+        let verts = vec![
+            0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 10.0, 0.0, 0.0, 13.0, 0.0, 0.0, 10.0,
+            3.0, 0.0,
+        ];
         let var = Var::from_vec(verts, (1, 6, 3), &Device::Cpu).unwrap();
         let faces = [[0u32, 1, 2], [3, 4, 5]];
         let mut rng = SplitMix64::new(11);
@@ -91,13 +116,24 @@ mod tests {
             } else {
                 (p[0], p[1])
             };
-            assert!(x >= -1e-6 && y >= -1e-6 && x + y <= 1.0 + 1e-5, "{p:?} off its triangle");
+            assert!(
+                x >= -1e-6 && y >= -1e-6 && x + y <= 1.0 + 1e-5,
+                "{p:?} off its triangle"
+            );
         }
         let fraction = on_big as f64 / 20_000.0;
         assert!((fraction - 0.9).abs() < 0.01, "{fraction}");
         // Moving every vertex by d moves every sample by d: d(mean x)/d(vertex x) sums to 1.
         let loss = pts.narrow(2, 0, 1).unwrap().mean_all().unwrap();
-        let grad = loss.backward().unwrap().get(var.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let grad = loss
+            .backward()
+            .unwrap()
+            .get(var.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         let sum_x: f32 = grad.chunks_exact(3).map(|g| g[0]).sum();
         assert!((sum_x - 1.0).abs() < 1e-4, "{sum_x}");
         assert!(sample_surface(var.as_tensor(), &[[0, 1, 9]], 4, &mut rng).is_err());

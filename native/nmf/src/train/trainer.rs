@@ -102,7 +102,10 @@ impl TrainConfig {
             }
         }
         if self.template_level > 6 {
-            return Err(NmfError::Config(format!("template_level {} is above 6", self.template_level)));
+            return Err(NmfError::Config(format!(
+                "template_level {} is above 6",
+                self.template_level
+            )));
         }
         let rates = [self.learning_rate, self.lr_gamma, self.lr_min];
         if rates.iter().any(|r| !(r.is_finite() && *r > 0.0)) || self.lr_gamma > 1.0 {
@@ -111,11 +114,21 @@ impl TrainConfig {
                 self.learning_rate, self.lr_gamma, self.lr_min
             )));
         }
-        if self.loss_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || self.loss_weights.iter().sum::<f64>() <= 0.0 {
-            return Err(NmfError::Config(format!("loss weights {:?} must be non-negative, not all 0", self.loss_weights)));
+        if self
+            .loss_weights
+            .iter()
+            .any(|w| !(w.is_finite() && *w >= 0.0))
+            || self.loss_weights.iter().sum::<f64>() <= 0.0
+        {
+            return Err(NmfError::Config(format!(
+                "loss weights {:?} must be non-negative, not all 0",
+                self.loss_weights
+            )));
         }
         if self.lr_step == 0 || self.log_every == 0 || self.val_every == 0 {
-            return Err(NmfError::Config("lr_step, log_every and val_every must be at least 1".into()));
+            return Err(NmfError::Config(
+                "lr_step, log_every and val_every must be at least 1".into(),
+            ));
         }
         Ok(())
     }
@@ -155,11 +168,17 @@ pub struct Validation {
 }
 
 fn io_error(path: &Path, source: std::io::Error) -> NmfError {
-    NmfError::Write { path: path.to_path_buf(), source }
+    NmfError::Write {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| NmfError::Io { path: path.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| NmfError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     serde_json::from_str(&text).map_err(|e| NmfError::Input(format!("{}: {e}", path.display())))
 }
 
@@ -185,7 +204,10 @@ pub fn initial_varmap(config: &NmfConfig, rng: &mut SplitMix64) -> Result<VarMap
             } else if is_bn {
                 vec![0.0; count]
             } else {
-                let weight_key = key.strip_suffix(".bias").map(|k| format!("{k}.weight")).unwrap_or(key.clone());
+                let weight_key = key
+                    .strip_suffix(".bias")
+                    .map(|k| format!("{k}.weight"))
+                    .unwrap_or(key.clone());
                 let fan_in: usize = expected[&weight_key][1..].iter().product();
                 let bound = 1.0 / (fan_in as f32).sqrt();
                 (0..count).map(|_| rng.symmetric(bound)).collect()
@@ -221,8 +243,16 @@ impl Trainer {
         let resuming = run_dir.join("latest").is_file();
         let config = if config_file.is_file() {
             let mut saved: TrainConfig = read_json(&config_file)?;
-            if saved != (TrainConfig { max_steps: saved.max_steps, ..config.clone() }) {
-                eprintln!("meshflow train: {} has its own settings; using them", config_file.display());
+            if saved
+                != (TrainConfig {
+                    max_steps: saved.max_steps,
+                    ..config.clone()
+                })
+            {
+                eprintln!(
+                    "meshflow train: {} has its own settings; using them",
+                    config_file.display()
+                );
             }
             saved.max_steps = config.max_steps;
             saved
@@ -239,7 +269,11 @@ impl Trainer {
     }
 
     /// A fresh run that writes nothing (the training speed benchmark).
-    pub fn in_memory(data_dir: &Path, config: TrainConfig, train_limit: Option<usize>) -> Result<Self> {
+    pub fn in_memory(
+        data_dir: &Path,
+        config: TrainConfig,
+        train_limit: Option<usize>,
+    ) -> Result<Self> {
         config.validate()?;
         Self::build_with_limit(config, data_dir, None, train_limit)
     }
@@ -256,7 +290,10 @@ impl Trainer {
     ) -> Result<Self> {
         let mut rng = SplitMix64::new(config.seed);
         let varmap = initial_varmap(&config.model, &mut rng)?;
-        let model = NeuralMeshFlow::new(&config.model, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
+        let model = NeuralMeshFlow::new(
+            &config.model,
+            VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+        )?;
         // BatchNorm running statistics are fixed (see `flow`), so they are not optimised.
         let params: Vec<(String, Var)> = varmap
             .data()
@@ -270,7 +307,11 @@ impl Trainer {
         let train = ShapeSet::load(data_dir, "train", train_limit)?;
         let val = ShapeSet::load_spread(data_dir, "val", config.val_shapes)?;
         let template_mesh = Template::icosphere(config.template_level)?;
-        let template = Tensor::from_vec(template_mesh.flat_vertices(), (template_mesh.vertex_count(), 3), &Device::Cpu)?;
+        let template = Tensor::from_vec(
+            template_mesh.flat_vertices(),
+            (template_mesh.vertex_count(), 3),
+            &Device::Cpu,
+        )?;
         let faces = template_mesh.mesh().triangles.clone();
         Ok(Trainer {
             config,
@@ -294,15 +335,25 @@ impl Trainer {
     fn resume(&mut self) -> Result<()> {
         let run_dir = self.run_dir.clone().expect("resume needs a run dir");
         let latest = run_dir.join("latest");
-        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io { path: latest.clone(), source })?;
+        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io {
+            path: latest.clone(),
+            source,
+        })?;
         let ckpt = run_dir.join(name.trim());
         let state: TrainState = read_json(&ckpt.join("state.json"))?;
         let weights = ckpt.join("weights.safetensors");
         self.varmap
             .load(&weights)
-            .map_err(|e| NmfError::Checkpoint { path: weights.clone(), message: format!("cannot resume from it: {e}") })?;
+            .map_err(|e| NmfError::Checkpoint {
+                path: weights.clone(),
+                message: format!("cannot resume from it: {e}"),
+            })?;
         self.adam.load(&ckpt.join("adam.safetensors"), state.step)?;
-        eprintln!("meshflow train: resumed from {} at step {}", ckpt.display(), state.step);
+        eprintln!(
+            "meshflow train: resumed from {} at step {}",
+            ckpt.display(),
+            state.step
+        );
         self.state = state;
         Ok(())
     }
@@ -322,7 +373,9 @@ impl Trainer {
 
     /// A complete checkpoint in a new folder, then `latest` is pointed at it.
     pub fn checkpoint(&self) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else { return Ok(()) };
+        let Some(run_dir) = &self.run_dir else {
+            return Ok(());
+        };
         let name = format!("ckpt-{:08}", self.state.step);
         let dir = run_dir.join(&name);
         std::fs::create_dir_all(&dir).map_err(|e| io_error(&dir, e))?;
@@ -334,14 +387,19 @@ impl Trainer {
         let tmp = run_dir.join("latest.tmp");
         std::fs::write(&tmp, format!("{name}\n")).map_err(|e| io_error(&tmp, e))?;
         std::fs::rename(&tmp, &latest).map_err(|e| io_error(&latest, e))?;
-        if let Some(prev) = previous.map(|p| p.trim().to_string()).filter(|p| *p != name && p.starts_with("ckpt-")) {
+        if let Some(prev) = previous
+            .map(|p| p.trim().to_string())
+            .filter(|p| *p != name && p.starts_with("ckpt-"))
+        {
             std::fs::remove_dir_all(run_dir.join(prev)).ok();
         }
         Ok(())
     }
 
     fn save_best(&self) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else { return Ok(()) };
+        let Some(run_dir) = &self.run_dir else {
+            return Ok(());
+        };
         let tmp = run_dir.join("best.tmp");
         std::fs::create_dir_all(&tmp).map_err(|e| io_error(&tmp, e))?;
         self.save_weights(&tmp.join("weights.safetensors"))?;
@@ -361,8 +419,10 @@ impl Trainer {
                 let epoch = position / n;
                 if self.epoch_order.as_ref().map(|(e, _)| *e) != Some(epoch) {
                     let mut order: Vec<usize> = (0..n as usize).collect();
-                    SplitMix64::new(self.config.seed ^ 0xE90C_0000 ^ epoch.wrapping_mul(0x2545_F491_4F6C_DD1D))
-                        .shuffle(&mut order);
+                    SplitMix64::new(
+                        self.config.seed ^ 0xE90C_0000 ^ epoch.wrapping_mul(0x2545_F491_4F6C_DD1D),
+                    )
+                    .shuffle(&mut order);
                     self.epoch_order = Some((epoch, order));
                 }
                 self.epoch_order.as_ref().expect("set above").1[(position % n) as usize]
@@ -378,21 +438,39 @@ impl Trainer {
     pub fn step(&mut self) -> Result<StepLosses> {
         let step = self.state.step;
         let indices = self.batch_indices(step);
-        let mut rng = SplitMix64::new(self.config.seed ^ 0x5EED_0000_0000 ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let clouds: Vec<Vec<f32>> =
-            indices.iter().map(|&i| self.train.draw(i, self.config.input_points, &mut rng)).collect();
+        let mut rng = SplitMix64::new(
+            self.config.seed ^ 0x5EED_0000_0000 ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let clouds: Vec<Vec<f32>> = indices
+            .iter()
+            .map(|&i| self.train.draw(i, self.config.input_points, &mut rng))
+            .collect();
         let points = batch_tensor(&clouds, &Device::Cpu)?;
         let out = flow::forward(&self.model, &points, &self.template, self.config.rk4_steps)?;
         let l_v = chamfer_loss(&out.stages[0], &points)?;
-        let p1 = sample_surface(&out.stages[1], &self.faces, self.config.surface_samples, &mut rng)?;
+        let p1 = sample_surface(
+            &out.stages[1],
+            &self.faces,
+            self.config.surface_samples,
+            &mut rng,
+        )?;
         let l_p1 = chamfer_loss(&p1, &points)?;
-        let p2 = sample_surface(&out.stages[2], &self.faces, self.config.surface_samples, &mut rng)?;
+        let p2 = sample_surface(
+            &out.stages[2],
+            &self.faces,
+            self.config.surface_samples,
+            &mut rng,
+        )?;
         let l_p2 = chamfer_loss(&p2, &points)?;
         let [w0, w1, w2] = self.config.loss_weights;
         let total = ((((&l_v * w0)? + (&l_p1 * w1)?)? + (&l_p2 * w2)?)? / (w0 + w1 + w2))?;
         let value = |t: &Tensor| -> Result<f64> { Ok(t.to_scalar::<f32>()? as f64) };
-        let losses =
-            StepLosses { total: value(&total)?, vertices: value(&l_v)?, surface1: value(&l_p1)?, surface2: value(&l_p2)? };
+        let losses = StepLosses {
+            total: value(&total)?,
+            vertices: value(&l_v)?,
+            surface1: value(&l_p1)?,
+            surface2: value(&l_p2)?,
+        };
         if losses.total.is_finite() {
             let grads = total.backward()?;
             self.adam.step(&grads, self.config.learning_rate_at(step))?;
@@ -410,10 +488,17 @@ impl Trainer {
         let b = self.config.batch;
         for start in (0..self.val.len()).step_by(b) {
             let end = (start + b).min(self.val.len());
-            let clouds: Vec<Vec<f32>> = (start..end).map(|i| self.val.first(i, self.config.input_points)).collect();
+            let clouds: Vec<Vec<f32>> = (start..end)
+                .map(|i| self.val.first(i, self.config.input_points))
+                .collect();
             let points = batch_tensor(&clouds, &Device::Cpu)?;
             let out = flow::forward(&self.model, &points, &self.template, self.config.rk4_steps)?;
-            let p2 = sample_surface(&out.stages[2], &self.faces, self.config.surface_samples, &mut rng)?;
+            let p2 = sample_surface(
+                &out.stages[2],
+                &self.faces,
+                self.config.surface_samples,
+                &mut rng,
+            )?;
             for (k, cloud) in clouds.iter().enumerate() {
                 let v0 = out.stages[0].get(k)?.flatten_all()?.to_vec1::<f32>()?;
                 let s2 = p2.get(k)?.flatten_all()?.to_vec1::<f32>()?;
@@ -422,14 +507,23 @@ impl Trainer {
             }
         }
         let n = self.val.len() as f64;
-        Ok(Validation { chamfer_p0: sum0 / n, chamfer_p2: sum2 / n })
+        Ok(Validation {
+            chamfer_p0: sum0 / n,
+            chamfer_p2: sum2 / n,
+        })
     }
 
     fn append(&self, file: &str, header: &str, row: String) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else { return Ok(()) };
+        let Some(run_dir) = &self.run_dir else {
+            return Ok(());
+        };
         let path = run_dir.join(file);
         let new = !path.is_file();
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| io_error(&path, e))?;
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| io_error(&path, e))?;
         if new {
             writeln!(f, "{header}").map_err(|e| io_error(&path, e))?;
         }
@@ -441,7 +535,14 @@ impl Trainer {
         self.append(
             "val_log.csv",
             "step,epoch,train_seconds,val_chamfer_p0,val_chamfer_p2",
-            format!("{},{:.4},{:.1},{:.6e},{:.6e}", self.state.step, self.epoch(), self.state.train_seconds, v.chamfer_p0, v.chamfer_p2),
+            format!(
+                "{},{:.4},{:.1},{:.6e},{:.6e}",
+                self.state.step,
+                self.epoch(),
+                self.state.train_seconds,
+                v.chamfer_p0,
+                v.chamfer_p2
+            ),
         )?;
         if self.state.best_val.is_none_or(|b| v.chamfer_p2 < b) {
             self.state.best_val = Some(v.chamfer_p2);
@@ -483,7 +584,10 @@ impl Trainer {
             self.state.train_seconds += t.elapsed().as_secs_f64();
             window_samples += self.config.batch;
             window_steps += 1;
-            for (s, v) in sums.iter_mut().zip([l.total, l.vertices, l.surface1, l.surface2]) {
+            for (s, v) in sums
+                .iter_mut()
+                .zip([l.total, l.vertices, l.surface1, l.surface2])
+            {
                 *s += v;
             }
             if self.state.step % self.config.log_every == 0 {
@@ -495,7 +599,15 @@ impl Trainer {
                     "step,epoch,lr,loss,l_v,l_p1,l_p2,samples_per_s,train_seconds",
                     format!(
                         "{},{:.4},{:.3e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3},{:.1}",
-                        self.state.step, self.epoch(), lr, m[0], m[1], m[2], m[3], rate, self.state.train_seconds
+                        self.state.step,
+                        self.epoch(),
+                        lr,
+                        m[0],
+                        m[1],
+                        m[2],
+                        m[3],
+                        rate,
+                        self.state.train_seconds
                     ),
                 )?;
                 eprintln!(
@@ -527,7 +639,10 @@ pub fn export(run_dir: &Path, output: &Path) -> Result<PathBuf> {
         best
     } else {
         let latest = run_dir.join("latest");
-        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io { path: latest.clone(), source })?;
+        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io {
+            path: latest.clone(),
+            source,
+        })?;
         run_dir.join(name.trim()).join("weights.safetensors")
     };
     // Load through the inference loader first, so only a checkpoint it accepts is exported.
@@ -558,11 +673,22 @@ mod tests {
                         break [d[0] / n, d[1] / n, d[2] / n];
                     }
                 };
-                rows.extend([d[0] * axes[0], d[1] * axes[1], d[2] * axes[2], d[0], d[1], d[2]]);
+                rows.extend([
+                    d[0] * axes[0],
+                    d[1] * axes[1],
+                    d[2] * axes[2],
+                    d[0],
+                    d[1],
+                    d[2],
+                ]);
             }
-            let t = Tensor::from_vec(rows, (500, 6), &Device::Cpu).unwrap().to_dtype(DType::F16).unwrap();
+            let t = Tensor::from_vec(rows, (500, 6), &Device::Cpu)
+                .unwrap()
+                .to_dtype(DType::F16)
+                .unwrap();
             let id = format!("ellipsoid-{k}");
-            t.write_npy(dir.join("points").join(format!("{id}.npy"))).unwrap();
+            t.write_npy(dir.join("points").join(format!("{id}.npy")))
+                .unwrap();
             ids.push(id);
         }
         std::fs::write(dir.join("splits/train.txt"), ids[..4].join("\n")).unwrap();
@@ -615,13 +741,19 @@ mod tests {
 
         // Interrupted at step 20 (the process "dies" after its checkpoint), then resumed.
         let run = root.join("resumed");
-        Trainer::open(&run, &data, tiny_config(20)).unwrap().run().unwrap();
+        Trainer::open(&run, &data, tiny_config(20))
+            .unwrap()
+            .run()
+            .unwrap();
         let mut resumed = Trainer::open(&run, &data, tiny_config(40)).unwrap();
         assert_eq!(resumed.state.step, 20);
         resumed.run().unwrap();
         let a = straight.validate().unwrap().chamfer_p2;
         let b = resumed.validate().unwrap().chamfer_p2;
-        assert!((a - b).abs() <= 1e-6 * a.max(1e-12), "straight {a} vs resumed {b}");
+        assert!(
+            (a - b).abs() <= 1e-6 * a.max(1e-12),
+            "straight {a} vs resumed {b}"
+        );
 
         let log = std::fs::read_to_string(run.join("train_log.csv")).unwrap();
         assert!(log.starts_with("step,epoch,lr,loss"), "{log}");
@@ -639,7 +771,10 @@ mod tests {
         let mut c = tiny_config(1);
         c.batch = 0;
         assert!(c.validate().unwrap_err().to_string().contains("batch"));
-        let err = Trainer::in_memory(Path::new("/nonexistent-data"), tiny_config(1), None).err().unwrap().to_string();
+        let err = Trainer::in_memory(Path::new("/nonexistent-data"), tiny_config(1), None)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("train.txt"), "{err}");
     }
 }
