@@ -166,17 +166,29 @@ pub fn signed_volume(mesh: &Mesh) -> f64 {
         .sum()
 }
 
-/// What keeps a reconstruction from being certified, in words.
+/// What keeps a reconstruction from being certified, in words: anything that stops it
+/// being one closed, consistently oriented, intersection-free shell with positive volume.
+///
+/// The paper's NM-Faces count (adjacent faces whose normals have a negative dot product)
+/// is reported but does not block: it flags every dihedral sharper than 90° (a clean
+/// tetrahedron has 3), so on real shapes with creases it measures sharpness, not a
+/// defect. A fold that matters, where the discrete solve turns part of the surface over
+/// onto itself, overlaps its neighbours, and the exact self-intersection test sees that.
 pub fn certification_defects(report: &Report, volume: f64) -> Vec<String> {
     let mut defects = Vec::new();
-    if report.self_intersecting_faces > 0 {
-        defects.push(format!("{} self-intersecting faces", report.self_intersecting_faces));
-    }
-    if report.nm_faces > 0 {
-        defects.push(format!("{} flipped (folded-over) adjacent face pairs", report.nm_faces));
-    }
-    if report.inconsistent_edges > 0 {
-        defects.push(format!("{} edges with inconsistent face orientation", report.inconsistent_edges));
+    let mut count = |n: usize, what: &str| {
+        if n > 0 {
+            defects.push(format!("{n} {what}"));
+        }
+    };
+    count(report.self_intersecting_faces, "self-intersecting faces");
+    count(report.inconsistent_edges, "edges with inconsistent face orientation");
+    count(report.boundary_edges, "boundary edges");
+    count(report.non_manifold_edges, "non-manifold edges");
+    count(report.non_manifold_vertices, "non-manifold vertices");
+    count(report.degenerate_faces, "zero-area faces");
+    if report.shells != 1 {
+        defects.push(format!("{} shells instead of one", report.shells));
     }
     if !(volume > 0.0) {
         defects.push(format!("the mesh is inside out (signed volume {volume:.3e})"));

@@ -131,11 +131,12 @@ fn certification_re_solves_and_reports_failure_loudly() {
     assert_eq!(r.attempts.len(), r.certification_rounds + 1);
     if r.certified {
         assert!(r.defects().is_empty());
-        assert_eq!(r.report.self_intersecting_faces + r.report.nm_faces, 0);
+        assert_eq!(r.report.self_intersecting_faces + r.report.inconsistent_edges, 0);
+        assert_eq!(r.report.shells, 1);
     } else {
         assert_eq!(r.certification_rounds, 2, "gave up only at the limit");
         assert!(!r.defects().is_empty(), "an uncertified result says why");
-        let reported = r.report.self_intersecting_faces + r.report.nm_faces + r.report.inconsistent_edges;
+        let reported = r.report.self_intersecting_faces + r.report.inconsistent_edges;
         assert!(reported > 0 || r.defects().iter().any(|d| d.contains("inside out")));
     }
     // With no rounds allowed the first, defective attempt is returned, flagged.
