@@ -24,7 +24,8 @@ pub struct ReconstructArgs {
     /// Output mesh (.obj with UVs, .ply or .stl)
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Weights: .safetensors (+ .json config) or an official torch checkpoint
+    /// Weights: .safetensors (+ .json config) or an official torch checkpoint.
+    /// Default: $MESHFLOW_MODEL, else the shipped models/nmf-small.safetensors
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Icosphere template level (4: 2562 vertices, the paper's test template)
@@ -66,13 +67,41 @@ fn read_input(path: &Path, seed: u64) -> anyhow::Result<(PointCloud, &'static st
     Ok((io::read_points(path)?, "points"))
 }
 
+/// File name of the model this project trains and ships (`models/`, see MODEL_CARD.md).
+pub const SHIPPED_MODEL: &str = "nmf-small.safetensors";
+
+/// The places the shipped model is looked for, in order: `$MESHFLOW_MODEL`, a `models/`
+/// folder beside the executable (an installed copy), and the repository's `models/`
+/// (`target/release/meshflow` in a checkout, two levels below it).
+fn default_model_candidates() -> Vec<PathBuf> {
+    let mut candidates = Vec::new();
+    if let Some(path) = std::env::var_os("MESHFLOW_MODEL") {
+        candidates.push(PathBuf::from(path));
+    }
+    if let Some(dir) = std::env::current_exe().ok().and_then(|exe| exe.parent().map(Path::to_path_buf)) {
+        candidates.push(dir.join("models").join(SHIPPED_MODEL));
+        candidates.push(dir.join("../../models").join(SHIPPED_MODEL));
+    }
+    candidates
+}
+
+fn resolve_model(given: Option<&Path>, candidates: &[PathBuf]) -> anyhow::Result<PathBuf> {
+    if let Some(path) = given {
+        return Ok(path.to_path_buf());
+    }
+    if let Some(found) = candidates.iter().find(|p| p.is_file()) {
+        return Ok(found.clone());
+    }
+    let tried: Vec<String> = candidates.iter().map(|p| p.display().to_string()).collect();
+    bail!(
+        "no model given and the shipped model was not found (looked in: {}): pass --model PATH \
+         (a .safetensors file with its .json config, or an official NMF torch checkpoint) or set MESHFLOW_MODEL",
+        tried.join(", ")
+    )
+}
+
 pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
-    let Some(model_path) = &args.model else {
-        bail!(
-            "no model given: pass --model PATH (a .safetensors file with its .json config, or an official \
-             NMF torch checkpoint); meshflow does not ship trained weights yet"
-        );
-    };
+    let model_path = &resolve_model(args.model.as_deref(), &default_model_candidates())?;
     let (points, kind) = read_input(&args.input, args.seed)?;
     if points.is_empty() {
         bail!("{} holds no points", args.input.display());
@@ -212,8 +241,13 @@ mod tests {
 
     #[test]
     fn missing_model_and_unreadable_input_are_errors() {
-        let err = run(args(nmf_fixture("points.npy"), scratch("a.obj"), None)).unwrap_err().to_string();
-        assert!(err.contains("no model given") && err.contains("--model"), "{err}");
+        let nowhere = [scratch("no-such-model.safetensors")];
+        let err = resolve_model(None, &nowhere).unwrap_err().to_string();
+        assert!(err.contains("no model given") && err.contains("--model") && err.contains("no-such-model"), "{err}");
+        let given = nmf_fixture("nmf_small.pt");
+        assert_eq!(resolve_model(Some(&given), &nowhere).unwrap(), given);
+        let shipped = [nowhere[0].clone(), given.clone()];
+        assert_eq!(resolve_model(None, &shipped).unwrap(), given, "the first existing candidate is used");
         let err = run(args(nmf_fixture("missing.npy"), scratch("b.obj"), Some(nmf_fixture("nmf_small.pt"))))
             .unwrap_err()
             .to_string();
