@@ -23,8 +23,46 @@ pub fn read_f32(path: &Path) -> Result<(Vec<usize>, Vec<f32>)> {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Dtype {
+    F16,
     F32,
     F64,
+}
+
+impl Dtype {
+    fn size(&self) -> usize {
+        match self {
+            Dtype::F16 => 2,
+            Dtype::F32 => 4,
+            Dtype::F64 => 8,
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        match self {
+            Dtype::F16 => "float16",
+            Dtype::F32 => "float32",
+            Dtype::F64 => "float64",
+        }
+    }
+}
+
+/// IEEE 754 binary16 to f32, exactly (every half is representable as a single). The data
+/// set stores its points as float16 (data/README.md), so its files can be fed as they are.
+fn f16_to_f32(bits: u16) -> f32 {
+    let sign = ((bits as u32) & 0x8000) << 16;
+    let exponent = (bits >> 10) & 0x1f;
+    let mantissa = (bits & 0x3ff) as u32;
+    let magnitude = match exponent {
+        // Zero and subnormals: mantissa × 2^-24.
+        0 => {
+            let value = mantissa as f32 * (1.0 / 16_777_216.0);
+            return if sign != 0 { -value } else { value };
+        }
+        // Infinity and NaN keep their payload.
+        0x1f => 0x7f80_0000 | (mantissa << 13),
+        _ => (((exponent as u32) + 127 - 15) << 23) | (mantissa << 13),
+    };
+    f32::from_bits(sign | magnitude)
 }
 
 struct Header {
@@ -62,21 +100,25 @@ pub fn parse_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>)> {
         .iter()
         .try_fold(1usize, |acc, &d| acc.checked_mul(d))
         .ok_or_else(|| error(format!("shape {:?} has too many elements", header.shape)))?;
-    let item = match header.dtype {
-        Dtype::F32 => 4,
-        Dtype::F64 => 8,
-    };
+    let item = header.dtype.size();
     let data = &bytes[header_end..];
     if count.checked_mul(item) != Some(data.len()) {
         return Err(error(format!(
             "shape {:?} of {} needs {} data bytes, the file has {}",
             header.shape,
-            if item == 4 { "float32" } else { "float64" },
+            header.dtype.name(),
             count.saturating_mul(item),
             data.len()
         )));
     }
     let values: Vec<f32> = match header.dtype {
+        Dtype::F16 => data
+            .chunks_exact(2)
+            .map(|c| {
+                let b: [u8; 2] = c.try_into().expect("2 bytes");
+                f16_to_f32(if header.big_endian { u16::from_be_bytes(b) } else { u16::from_le_bytes(b) })
+            })
+            .collect(),
         Dtype::F32 => data
             .chunks_exact(4)
             .map(|c| {
@@ -176,11 +218,13 @@ fn parse_header(text: &str) -> Result<Header> {
     }
     let descr = descr.ok_or_else(|| error("the header has no descr"))?;
     let (big_endian, dtype) = match descr.as_str() {
+        "<f2" | "=f2" => (false, Dtype::F16),
+        ">f2" => (true, Dtype::F16),
         "<f4" | "=f4" => (false, Dtype::F32),
         ">f4" => (true, Dtype::F32),
         "<f8" | "=f8" => (false, Dtype::F64),
         ">f8" => (true, Dtype::F64),
-        other => return Err(error(format!("dtype {other:?} is not supported (expected float32 or float64)"))),
+        other => return Err(error(format!("dtype {other:?} is not supported (expected float16, float32 or float64)"))),
     };
     Ok(Header {
         dtype,
@@ -286,6 +330,22 @@ mod tests {
             assert_eq!(shape, vec![2, 3], "{descr}");
             assert_eq!(got, expected, "{descr}");
         }
+    }
+
+    #[test]
+    fn float16_is_read_exactly() {
+        // 1.0, -2.5, 65504 (max), 2^-24 (smallest subnormal), -0.0, inf
+        let halves: [u16; 6] = [0x3c00, 0xc100, 0x7bff, 0x0001, 0x8000, 0x7c00];
+        let le: Vec<u8> = halves.iter().flat_map(|h| h.to_le_bytes()).collect();
+        let be: Vec<u8> = halves.iter().flat_map(|h| h.to_be_bytes()).collect();
+        for (descr, data) in [("<f2", &le), (">f2", &be)] {
+            let (shape, got) = parse_f32(&npy(descr, false, "(2, 3)", data)).unwrap();
+            assert_eq!(shape, vec![2, 3]);
+            assert_eq!(&got[..4], &[1.0, -2.5, 65504.0, 2f32.powi(-24)]);
+            assert!(got[4] == 0.0 && got[4].is_sign_negative());
+            assert_eq!(got[5], f32::INFINITY);
+        }
+        assert!(f16_to_f32(0x7e00).is_nan());
     }
 
     #[test]
