@@ -70,11 +70,23 @@ DEMO_BLENDER := BLENDER_USER_RESOURCES=$(DEMO_PROFILE)/resources BLENDER_USER_CO
 	BLENDER_USER_SCRIPTS=$(DEMO_PROFILE)/scripts BLENDER_USER_EXTENSIONS=$(DEMO_PROFILE)/extensions \
 	BLENDER_USER_DATAFILES=$(DEMO_PROFILE)/datafiles $(PY) addon/cli.py --
 
+# The demo's sample is a test-split shape (never trained on) with its ground truth, written by
+# blend-scenes/samples/make_demo_sample.py. The drop test runs a remesh of the reconstruction at
+# DEMO_DROP_VERTICES over DEMO_DROP_FRAMES frames (the full 2562-vertex, 60-frame drop takes
+# ~5 minutes of Blender's soft-body solver on a busy 2-core machine).
+DEMO_INPUT := blend-scenes/samples/vase.ply
+DEMO_GT := blend-scenes/samples/vase_gt.obj
+DEMO_DROP_FRAMES := 48
+DEMO_DROP_VERTICES := 800
+
 demo: build addon
 	@mkdir -p out/droptest
-	$(MESHFLOW) check blend-scenes/samples/icosphere4.obj
-	$(DEMO_BLENDER) --install $(ADDON_ZIP) check blend-scenes/samples/defects.obj
-	$(DEMO_BLENDER) droptest blend-scenes/samples/icosphere4.obj --report out/droptest/icosphere4.json
+	$(MESHFLOW) reconstruct $(DEMO_INPUT) -o out/vase_meshflow.obj --json > out/vase_meshflow.json
+	$(MESHFLOW) check out/vase_meshflow.obj --json > out/vase_meshflow.check.json
+	$(DEMO_BLENDER) --install $(ADDON_ZIP) render $(DEMO_INPUT) out/vase_meshflow.obj -o out/vase_side_by_side.png
+	$(DEMO_BLENDER) droptest out/vase_meshflow.obj --reference $(DEMO_GT) --frames $(DEMO_DROP_FRAMES) \
+		--vertex-budget $(DEMO_DROP_VERTICES) --report out/droptest/vase.json
+	@echo "make demo: wrote out/vase_meshflow.obj (+ .json, .check.json), out/vase_side_by_side.png, out/droptest/vase.{json,png}"
 
 # The training data set (issue 4): fetched from the package registries by a committed,
 # cached script into .cache/data/ (about 6 minutes from nothing, a second when cached).
