@@ -11,6 +11,7 @@ pub mod io;
 pub mod mesh;
 pub mod predicates;
 pub mod progress;
+pub mod rng;
 pub mod sample;
 pub mod smooth;
 pub mod triangle_intersection;

@@ -1,37 +1,7 @@
 //! Uniform surface sampling: the point clouds NMF trains and evaluates on (the paper
 //! samples meshes uniformly by area, with face normals) and the metric samples.
 use crate::mesh::{Mesh, PointCloud};
-
-/// splitmix64 (Steele, Lea, Flood 2014): tiny, fast, and good enough for sampling;
-/// seeded runs reproduce exactly on every platform.
-#[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    pub fn new(seed: u64) -> Self {
-        SplitMix64 { state: seed }
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1) with 53 random bits.
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in [0, 1) with 24 random bits.
-    pub fn next_f32(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 * (1.0 / (1u32 << 24) as f32)
-    }
-}
+pub use crate::rng::SplitMix64;
 
 /// Walker's alias table (Vose's construction): draws an item with probability
 /// proportional to its weight in O(1), with one random memory access, where a binary
