@@ -45,10 +45,11 @@ wheel: venv
 
 # The extension zip in dist/, built and validated by Blender's own `extension` CLI. The
 # manifest's wheels line is rewritten to the wheel just built (its platform tag depends on
-# the build machine).
+# the build machine). The shipped model travels inside the zip with its card and the CC-BY
+# attributions its training data's licences ask for.
 addon: wheel
 	rm -rf addon/models && mkdir -p addon/models
-	cp models/*.safetensors models/*.json addon/models/ 2>/dev/null || true
+	cp models/*.safetensors models/*.json models/MODEL_CARD.md models/ATTRIBUTION.md addon/models/
 	@wheel=$$(cd addon && ls wheels/meshflow_native-*.whl); \
 	sed -i "s|^wheels = .*|wheels = [\"./$$wheel\"]|" addon/blender_manifest.toml
 	@mkdir -p dist
