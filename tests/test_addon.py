@@ -387,3 +387,30 @@ def test_reconstruct_a_ply_point_cloud_imported_by_blender(factory_scene, native
     assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
     result = bpy.context.active_object
     assert result.name == "scan_meshflow" and len(result.data.polygons) == 320
+
+
+# --- the shipped model ----------------------------------------------------------------
+
+def test_reconstruct_with_the_shipped_model_and_no_preference(factory_scene, native):
+    """The zip carries models/nmf-small: with the preference left empty, Reconstruct uses
+    it and turns a sampled closed shape into one certified closed manifold shell."""
+    bpy = factory_scene
+    set_model(bpy, "")
+    points = sampled_ellipsoid_points(native)
+    source = make_object(bpy, "scan", points)
+    before = vertex_buffer(source.data).copy()
+    assert bpy.ops.meshflow.reconstruct() == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result.name == "scan_meshflow" and result is not source
+    assert len(result.data.vertices) == 2562 and len(result.data.polygons) == 5120
+    np.testing.assert_array_equal(vertex_buffer(source.data), before)
+    vertices = vertex_buffer(result.data)
+    faces = np.empty(len(result.data.polygons) * 3, dtype=np.int32)
+    result.data.polygons.foreach_get("vertices", faces)
+    report = native.check(vertices, faces.reshape(-1, 3))
+    assert report["shells"] == 1 and report["watertight"] and report["genus"] == 0
+    assert report["non_manifold_edges"] == 0 and report["non_manifold_vertices"] == 0
+    assert report["self_intersecting_faces"] == 0 and report["volume"] > 0
+    # A trained model follows the shape: the output's extent tracks the 1 : 0.7 : 0.5 input.
+    extent = vertices.max(axis=0) - vertices.min(axis=0)
+    assert extent[0] > extent[1] > extent[2], extent
