@@ -72,13 +72,12 @@ DEMO_BLENDER := BLENDER_USER_RESOURCES=$(DEMO_PROFILE)/resources BLENDER_USER_CO
 	BLENDER_USER_DATAFILES=$(DEMO_PROFILE)/datafiles $(PY) addon/cli.py --
 
 # The demo's sample is a test-split shape (never trained on) with its ground truth, written by
-# blend-scenes/samples/make_demo_sample.py. The drop test runs a remesh of the reconstruction at
-# DEMO_DROP_VERTICES over DEMO_DROP_FRAMES frames (the full 2562-vertex, 60-frame drop takes
-# ~5 minutes of Blender's soft-body solver on a busy 2-core machine).
+# blend-scenes/samples/make_demo_sample.py. The drop test runs DEMO_DROP_FRAMES frames instead of
+# the default 60 (the 2562-vertex reconstruction's 60 frames took ~5 minutes of Blender's
+# soft-body solver on a busy 2-core machine; the bounce is over by frame ~30).
 DEMO_INPUT := blend-scenes/samples/vase.ply
 DEMO_GT := blend-scenes/samples/vase_gt.obj
-DEMO_DROP_FRAMES := 48
-DEMO_DROP_VERTICES := 800
+DEMO_DROP_FRAMES := 36
 
 demo: build addon
 	@mkdir -p out/droptest
@@ -86,7 +85,7 @@ demo: build addon
 	$(MESHFLOW) check out/vase_meshflow.obj --json > out/vase_meshflow.check.json
 	$(DEMO_BLENDER) --install $(ADDON_ZIP) render $(DEMO_INPUT) out/vase_meshflow.obj -o out/vase_side_by_side.png
 	$(DEMO_BLENDER) droptest out/vase_meshflow.obj --reference $(DEMO_GT) --frames $(DEMO_DROP_FRAMES) \
-		--vertex-budget $(DEMO_DROP_VERTICES) --report out/droptest/vase.json
+		--report out/droptest/vase.json
 	@echo "make demo: wrote out/vase_meshflow.obj (+ .json, .check.json), out/vase_side_by_side.png, out/droptest/vase.{json,png}"
 
 # The training data set (issue 4): fetched from the package registries by a committed,
