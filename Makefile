@@ -74,7 +74,7 @@ DEMO_BLENDER := BLENDER_USER_RESOURCES=$(DEMO_PROFILE)/resources BLENDER_USER_CO
 # The demo's sample is a test-split shape (never trained on) with its ground truth, written by
 # blend-scenes/samples/make_demo_sample.py. The drop test runs DEMO_DROP_FRAMES frames instead of
 # the default 60 (the 2562-vertex reconstruction's 60 frames took ~5 minutes of Blender's
-# soft-body solver on a busy 2-core machine; the bounce is over by frame ~30).
+# soft-body solver on a busy 2-core machine; the vase lands at frame ~21, 36 frames took ~3).
 DEMO_INPUT := blend-scenes/samples/vase.ply
 DEMO_GT := blend-scenes/samples/vase_gt.obj
 DEMO_DROP_FRAMES := 36
