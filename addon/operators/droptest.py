@@ -167,7 +167,7 @@ class MESHFLOW_OT_drop_test_show_scene(bpy.types.Operator):
 
     bl_idname = "meshflow.drop_test_show_scene"
     bl_label = "Show Drop Scene"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     scene_name: StringProperty(name="Scene", default="")
 
