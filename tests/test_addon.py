@@ -283,10 +283,8 @@ def test_reconstruct_from_a_point_file(factory_scene, native, tmp_path):
 
 def test_reconstruct_bad_input(factory_scene, tmp_path):
     bpy = factory_scene
-    set_model(bpy, "")
+    # (An empty preference means the shipped model: test_reconstruct_with_the_shipped_model...)
     make_object(bpy, "Scan", [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)])
-    with pytest.raises(RuntimeError, match="No NMF model file"):
-        bpy.ops.meshflow.reconstruct()
     set_model(bpy, str(tmp_path / "missing.pt"))
     with pytest.raises(RuntimeError, match="does not exist"):
         bpy.ops.meshflow.reconstruct()

@@ -87,7 +87,7 @@ class MESHFLOW_OT_reconstruct(bpy.types.Operator):
         model_path = preferences.model_path(context)
         if not model_path:
             raise lib.InputError("No NMF model file: set one in Preferences > Add-ons > Mesh Flow "
-                                 "(this build ships no trained model)")
+                                 "(this build of the extension has no models/ folder)")
         if not os.path.isfile(model_path):
             raise lib.InputError(f"The model file {model_path} does not exist")
         native = lib.native()
