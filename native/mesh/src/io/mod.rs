@@ -25,6 +25,7 @@ pub mod npy;
 pub mod obj;
 pub mod ply;
 pub mod stl;
+mod tokens;
 pub mod xyz;
 
 /// Mesh file formats, chosen by extension.

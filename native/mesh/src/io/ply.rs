@@ -248,30 +248,8 @@ impl Values for BinaryValues<'_> {
     }
 }
 
-struct AsciiValues<'a> {
-    bytes: &'a [u8],
-    pos: usize,
-    line: usize,
-}
-
-impl<'a> AsciiValues<'a> {
-    fn next_token(&mut self) -> Option<&'a [u8]> {
-        while let Some(&b) = self.bytes.get(self.pos) {
-            if !b.is_ascii_whitespace() {
-                break;
-            }
-            if b == b'\n' {
-                self.line += 1;
-            }
-            self.pos += 1;
-        }
-        let start = self.pos;
-        while self.bytes.get(self.pos).is_some_and(|b| !b.is_ascii_whitespace()) {
-            self.pos += 1;
-        }
-        (self.pos > start).then(|| &self.bytes[start..self.pos])
-    }
-}
+/// The ASCII body's values: the shared token scanner.
+use super::tokens::Tokens as AsciiValues;
 
 impl Values for AsciiValues<'_> {
     fn read(&mut self, kind: Scalar) -> Result<f64> {

@@ -84,28 +84,12 @@ fn read_binary(bytes: &[u8]) -> Result<Mesh> {
     soup(positions)
 }
 
-struct Tokens<'a> {
-    bytes: &'a [u8],
-    pos: usize,
-    line: usize,
-}
+use super::tokens::Tokens;
 
 impl<'a> Tokens<'a> {
+    /// The next token and the line it is on.
     fn next(&mut self) -> Option<(&'a [u8], usize)> {
-        while let Some(&b) = self.bytes.get(self.pos) {
-            if !b.is_ascii_whitespace() {
-                break;
-            }
-            if b == b'\n' {
-                self.line += 1;
-            }
-            self.pos += 1;
-        }
-        let start = self.pos;
-        while self.bytes.get(self.pos).is_some_and(|b| !b.is_ascii_whitespace()) {
-            self.pos += 1;
-        }
-        (self.pos > start).then(|| (&self.bytes[start..self.pos], self.line))
+        self.next_token().map(|token| (token, self.line))
     }
 
     /// Skips the rest of the line (the free-form name after `solid` / `endsolid`).
