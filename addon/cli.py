@@ -10,7 +10,8 @@ The same works with the pip `bpy` module: `python addon/cli.py -- check MESH`. A
 after `--` are ours. The extension must be installed in the Blender profile (or pass
 `--install dist/meshflow-X.zip`); this script enables it and calls `bpy.ops.meshflow.*`,
 never the add-on's modules directly. Exit codes: 0 when the input was read and the job
-ran, 1 when the job itself failed, 2 for unusable arguments or input.
+ran, 1 when the job itself failed (including a drop test whose verdict is FAIL), 2 for unusable
+arguments or input.
 
 `check` and `droptest` look at a mesh file as Blender imports it, which is what a scene
 would simulate: Blender's STL importer merges duplicate vertices, so an STL triangle soup
@@ -179,17 +180,25 @@ def run_droptest(args):
     else:
         reference_name = ""
     import_mesh(args.mesh)
-    props = {"report_path": os.path.abspath(args.report) if args.report else "",
-             "reference_object": reference_name}
-    if args.frames:
-        props["frame_count"] = args.frames
-    if args.vertex_budget:
-        props.update(resolution="VERTEX_BUDGET", vertex_budget=args.vertex_budget)
-    call(bpy.ops.meshflow.drop_test, **props)
-    if args.report:
-        with open(args.report, encoding="utf-8") as report_file:
+    # The verdict is read back from the report, so one is always written (a temporary one
+    # when the caller asked for none).
+    with tempfile.TemporaryDirectory(prefix="meshflow-droptest-") as scratch:
+        report_path = os.path.abspath(args.report) if args.report else os.path.join(scratch, "droptest.json")
+        props = {"report_path": report_path, "reference_object": reference_name}
+        if args.frames:
+            props["frame_count"] = args.frames
+        if args.vertex_budget:
+            props.update(resolution="VERTEX_BUDGET", vertex_budget=args.vertex_budget)
+        call(bpy.ops.meshflow.drop_test, **props)
+        with open(report_path, encoding="utf-8") as report_file:
             report = json.load(report_file)
-        print(f"{args.mesh}: drop test {'passed' if report.get('passed') else 'FAILED'}; report {args.report}")
+    where = f"; report {args.report}" if args.report else ""
+    if not report.get("passed"):
+        failed = ", ".join(report.get("tested", {}).get("verdict", {}).get("failed", [])) or "see the report"
+        print(f"{args.mesh}: drop test FAILED ({failed}){where}")
+        # A pipeline must be able to tell a failed verdict from a passed one.
+        raise CliError(f"{args.mesh} failed the drop test", code=1)
+    print(f"{args.mesh}: drop test passed{where}")
 
 
 def load_for_render(path):

@@ -74,9 +74,24 @@ def test_droptest_writes_its_report(blender, native, tmp_path):
     native.write_mesh(path, sphere["vertices"], sphere["faces"])
     report_path = str(tmp_path / "drop.json")
     run = run_cli("droptest", path, "--frames", "12", "--report", report_path)
-    assert run.returncode == 0, run.stderr
     with open(report_path, encoding="utf-8") as report_file:
-        assert "passed" in json.load(report_file)
+        report = json.load(report_file)
+    # The exit status carries the verdict: 0 passed, 1 failed.
+    assert run.returncode == (0 if report["passed"] else 1), run.stderr
+    assert ("passed" if report["passed"] else "FAILED") in run.stdout
+
+
+def test_droptest_failed_verdict_exits_1(blender, native, tmp_path):
+    # A triangle soup (no shared vertices): Blender's OBJ importer keeps it unwelded, and
+    # the soft body collapses or explodes, so the verdict is FAIL and a pipeline must see it.
+    sphere = native.icosphere(2)
+    corners = sphere["vertices"][sphere["faces"].ravel()]
+    soup_faces = np.arange(len(corners), dtype=np.uint32).reshape(-1, 3)
+    path = str(tmp_path / "soup.obj")
+    native.write_mesh(path, corners, soup_faces)
+    run = run_cli("droptest", path, "--frames", "12")
+    assert run.returncode == 1, (run.returncode, run.stdout, run.stderr)
+    assert "FAILED" in run.stdout and "failed the drop test" in run.stderr
 
 
 def test_without_the_extension_installed_it_says_so(blender, tmp_path):
