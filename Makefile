@@ -36,25 +36,31 @@ build:
 test-rust: build
 	cargo test --release --locked
 
-# The pyo3 module, an abi3 (CPython 3.11+) wheel, built by maturin into addon/wheels/ with
+# The pyo3 module, an abi3 (CPython 3.11+) wheel, built by maturin into target/wheels/ with
 # the same target/ and CARGO_HOME as `build` (the crate is left out of the workspace's
 # default members, so plain cargo builds and tests never need libpython).
+WHEEL_DIR := $(ROOT)/target/wheels
 wheel: venv
-	rm -f addon/wheels/meshflow_native-*.whl
-	$(PY) -m maturin build --release --locked --strip --quiet -m native/python/Cargo.toml -i $(PY) -o addon/wheels
+	rm -f $(WHEEL_DIR)/meshflow_native-*.whl
+	$(PY) -m maturin build --release --locked --strip --quiet -m native/python/Cargo.toml -i $(PY) -o $(WHEEL_DIR)
 
-# The extension zip in dist/, built and validated by Blender's own `extension` CLI. The
-# manifest's wheels line is rewritten to the wheel just built (its platform tag depends on
-# the build machine). The shipped model travels inside the zip with its card and the CC-BY
-# attributions its training data's licences ask for.
+# The extension zip in dist/, built and validated by Blender's own `extension` CLI from a
+# staged copy of addon/ (target/addon-stage), so the build never edits a tracked file: the
+# stage gets the wheel just built, its manifest's wheels line is rewritten to that wheel (the
+# platform tag depends on the build machine), and the shipped models travel with their card
+# and the CC-BY attributions their training data's licences ask for.
+ADDON_STAGE := $(ROOT)/target/addon-stage
 addon: wheel
-	rm -rf addon/models && mkdir -p addon/models
-	cp models/*.safetensors models/*.json models/MODEL_CARD.md models/ATTRIBUTION.md addon/models/
-	@wheel=$$(cd addon && ls wheels/meshflow_native-*.whl); \
-	sed -i "s|^wheels = .*|wheels = [\"./$$wheel\"]|" addon/blender_manifest.toml
+	rm -rf $(ADDON_STAGE) && mkdir -p $(ADDON_STAGE)
+	tar -C addon --exclude=__pycache__ --exclude='*.pyc' --exclude=wheels --exclude=models -cf - . | tar -C $(ADDON_STAGE) -xf -
+	mkdir -p $(ADDON_STAGE)/wheels $(ADDON_STAGE)/models
+	cp $(WHEEL_DIR)/meshflow_native-*.whl $(ADDON_STAGE)/wheels/
+	cp models/*.safetensors models/*.json models/MODEL_CARD.md models/ATTRIBUTION.md $(ADDON_STAGE)/models/
+	@wheel=$$(cd $(ADDON_STAGE) && ls wheels/meshflow_native-*.whl); \
+	sed -i "s|^wheels = .*|wheels = [\"./$$wheel\"]|" $(ADDON_STAGE)/blender_manifest.toml
 	@mkdir -p dist
 	rm -f $(ADDON_ZIP)
-	$(PY) $(BLENDER_EXT) build --source-dir addon --output-filepath $(ADDON_ZIP)
+	$(PY) $(BLENDER_EXT) build --source-dir $(ADDON_STAGE) --output-filepath $(ADDON_ZIP)
 	$(PY) $(BLENDER_EXT) validate $(ADDON_ZIP)
 
 # The Python module and the add-on, in the real bpy module, installed from the zip into a
@@ -95,4 +101,4 @@ data:
 
 clean:
 	cargo clean
-	rm -rf out dist addon/wheels/*.whl
+	rm -rf out dist addon/wheels addon/models
