@@ -19,6 +19,7 @@ pub mod node_block;
 pub mod ode;
 pub mod ode_func;
 pub mod reconstruct;
+pub mod svr;
 pub mod template;
 pub mod train;
 
