@@ -13,4 +13,12 @@ if [[ ! -f "$VENV/.installed" || "$ROOT/data/requirements.txt" -nt "$VENV/.insta
 fi
 # One worker process, one BLAS thread, niced: the machine is shared with compilers.
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
-exec nice -n 10 "$VENV/bin/python" "$ROOT/data/build_dataset.py" --out "$ROOT/.cache/data" "$@"
+nice -n 10 "$VENV/bin/python" "$ROOT/data/build_dataset.py" --out "$ROOT/.cache/data" "$@"
+# Single-view renders (issue 6): 137x137 Workbench views of every shape under .cache/data/renders/,
+# through the dev venv's bpy; shapes already rendered are skipped (~0.06 s per view).
+BPY_PYTHON="$ROOT/.venv/bin/python"
+if [[ ! -x "$BPY_PYTHON" ]]; then
+    echo "data/build.sh: $BPY_PYTHON is missing (make the dev venv first: make venv); renders not built" >&2
+    exit 1
+fi
+exec nice -n 10 "$BPY_PYTHON" "$ROOT/data/render_views.py" --data "$ROOT/.cache/data"
