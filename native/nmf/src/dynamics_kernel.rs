@@ -16,12 +16,19 @@
 //! accumulators before they are stored (no extra passes over memory). Without AVX-512 the same
 //! blocking runs on the `gemm` crate with a separate epilogue pass. Hidden activations are
 //! padded with zero columns to a multiple of 32; zero weights and biases keep the padding zero.
+//!
+//! On CPUs with AMX (and an OS that grants its tile state) the residual layers can instead run
+//! on AMX tiles in split-bf16 ("bf16x3", see [`amx`]); `MESHFLOW_DYNAMICS_KERNEL=amx|avx512|
+//! portable` picks a kernel explicitly.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
 use crate::ode::VectorField;
+
+#[cfg(target_arch = "x86_64")]
+mod amx;
 
 /// Weights of one official `ODEFunc`, in torch `Linear` layout (`weight[out][in]`, row-major).
 #[derive(Clone, Debug, PartialEq)]
@@ -132,16 +139,22 @@ const TILE_ROWS: usize = 14;
 /// 112×512 floats (458 KB) plus one 1 MB weight matrix fit a 2 MB L2.
 const BLOCK_ROWS: usize = TILE_ROWS * 8;
 
-/// Splits `n_points` rows into blocks of whole 14-row tiles (at most `BLOCK_ROWS` rows), with a
-/// block count that is a multiple of `workers` and tile counts differing by at most one, so
-/// the workers finish together. Returns the first row of each block and a final `n_points`.
-fn block_starts(n_points: usize, workers: usize) -> Vec<usize> {
-    let tiles = n_points.div_ceil(TILE_ROWS);
-    let per_block = BLOCK_ROWS / TILE_ROWS;
+/// Most rows per block on the AMX path (whole 32-row register blocks): the block's f32 and
+/// split activations (4 × 128 KB at hidden 512) stay in L2 next to the 1 MB split weights.
+#[cfg(target_arch = "x86_64")]
+const AMX_BLOCK_ROWS: usize = amx::ROW_PAIR * 4;
+
+/// Splits `n_points` rows into blocks of whole `tile_rows`-row tiles (at most `block_rows`
+/// rows), with a block count that is a multiple of `workers` and tile counts differing by at
+/// most one, so the workers finish together. Returns the first row of each block and a final
+/// `n_points`.
+fn block_starts(n_points: usize, workers: usize, tile_rows: usize, block_rows: usize) -> Vec<usize> {
+    let tiles = n_points.div_ceil(tile_rows);
+    let per_block = block_rows / tile_rows;
     let workers = workers.max(1);
     let blocks = tiles.div_ceil(per_block).div_ceil(workers) * workers;
     let blocks = blocks.clamp(1, tiles.max(1));
-    let mut starts: Vec<usize> = (0..blocks).map(|b| (b * tiles / blocks * TILE_ROWS).min(n_points)).collect();
+    let mut starts: Vec<usize> = (0..blocks).map(|b| (b * tiles / blocks * tile_rows).min(n_points)).collect();
     starts.push(n_points);
     starts
 }
@@ -150,19 +163,43 @@ fn block_starts(n_points: usize, workers: usize) -> Vec<usize> {
 enum Kernel {
     #[cfg(target_arch = "x86_64")]
     Avx512,
+    /// AMX tiles in split-bf16 for the residual layers, AVX-512 for the rest.
+    #[cfg(target_arch = "x86_64")]
+    Amx,
     Portable,
+}
+
+impl Kernel {
+    /// Rows per tile and most rows per block.
+    fn blocking(self) -> (usize, usize) {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Amx => (amx::ROW_PAIR, AMX_BLOCK_ROWS),
+            _ => (TILE_ROWS, BLOCK_ROWS),
+        }
+    }
 }
 
 /// A residual layer `h ↦ ReLU(W h + b) + h` with weights prepared for the active kernel.
 struct ResidualLinear {
-    /// AVX-512: panels of 32 output columns, each `[k][32]`; portable: `Wᵀ` as `[H][Hp]`.
+    /// AVX-512: panels of 32 output columns, each `[k][32]`; portable: `Wᵀ` as `[H][Hp]`;
+    /// AMX: empty.
     packed: Vec<f32>,
+    /// AMX: split-bf16 weight tiles (see [`amx::pack_weights`]); other kernels: empty.
+    #[cfg(target_arch = "x86_64")]
+    tiles: Vec<amx::Line>,
     /// Bias padded to Hp with zeros.
     bias: Vec<f32>,
 }
 
 impl ResidualLinear {
     fn new(w: &[f32], b: &[f32], hidden: usize, padded: usize, kernel: Kernel) -> Self {
+        let mut bias = vec![0.0f32; padded];
+        bias[..hidden].copy_from_slice(b);
+        #[cfg(target_arch = "x86_64")]
+        if kernel == Kernel::Amx {
+            return ResidualLinear { packed: Vec::new(), tiles: amx::pack_weights(w, hidden, padded), bias };
+        }
         let mut packed = vec![0.0f32; hidden * padded];
         match kernel {
             #[cfg(target_arch = "x86_64")]
@@ -185,10 +222,15 @@ impl ResidualLinear {
                     }
                 }
             }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Amx => unreachable!("packed above"),
         }
-        let mut bias = vec![0.0f32; padded];
-        bias[..hidden].copy_from_slice(b);
-        ResidualLinear { packed, bias }
+        ResidualLinear {
+            packed,
+            #[cfg(target_arch = "x86_64")]
+            tiles: Vec::new(),
+            bias,
+        }
     }
 }
 
@@ -198,6 +240,11 @@ struct Scratch {
     pong: Vec<f32>,
     /// One k-major 14-row tile for the AVX-512 micro-kernel.
     tile: Vec<f32>,
+    /// AMX: the block's activations split into bf16 tiles, the input of each residual layer.
+    #[cfg(target_arch = "x86_64")]
+    split_in: Vec<amx::Line>,
+    #[cfg(target_arch = "x86_64")]
+    split_mid: Vec<amx::Line>,
 }
 
 /// The official dynamics for one shape code, evaluated on `n_points` points (state N×3).
@@ -232,7 +279,7 @@ impl FusedDynamics {
 
     /// Like [`FusedDynamics::new`], but returns an error naming the problem.
     pub fn try_new(weights: &OdeFuncWeights, z: &[f32], n_points: usize) -> Result<Self, String> {
-        Self::with_kernel(weights, z, n_points, Kernel::detect())
+        Self::with_kernel(weights, z, n_points, Kernel::detect()?)
     }
 
     fn with_kernel(weights: &OdeFuncWeights, z: &[f32], n_points: usize, kernel: Kernel) -> Result<Self, String> {
@@ -256,12 +303,19 @@ impl FusedDynamics {
         });
         let l4_rows = std::array::from_fn(|c| pad(&weights.l4_w[c * hidden..(c + 1) * hidden]));
         let threads = rayon::current_num_threads().max(1);
-        let block_starts = block_starts(n_points, threads);
+        let (tile_rows, block_rows) = kernel.blocking();
+        let block_starts = block_starts(n_points, threads, tile_rows, block_rows);
+        #[cfg(target_arch = "x86_64")]
+        let split_len = if kernel == Kernel::Amx { amx::split_len(block_rows, padded) } else { 0 };
         let workers = (0..threads.min(block_starts.len() - 1).max(1))
             .map(|_| Scratch {
-                ping: vec![0.0; BLOCK_ROWS * padded],
-                pong: vec![0.0; BLOCK_ROWS * padded],
-                tile: vec![0.0; TILE_ROWS * hidden],
+                ping: vec![0.0; block_rows * padded],
+                pong: vec![0.0; block_rows * padded],
+                tile: if kernel == Kernel::Portable { Vec::new() } else { vec![0.0; TILE_ROWS * hidden] },
+                #[cfg(target_arch = "x86_64")]
+                split_in: vec![amx::ZERO_LINE; split_len],
+                #[cfg(target_arch = "x86_64")]
+                split_mid: vec![amx::ZERO_LINE; split_len],
             })
             .collect();
         Ok(FusedDynamics {
@@ -285,11 +339,14 @@ impl FusedDynamics {
         self.n_points
     }
 
-    /// Which matmul kernel runs: "avx512" or "portable" (the `gemm` crate).
+    /// Which matmul kernel runs: "avx512", "amx" (split-bf16 tiles) or "portable" (the
+    /// `gemm` crate).
     pub fn kernel_name(&self) -> &'static str {
         match self.kernel {
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 => "avx512",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Amx => "amx",
             Kernel::Portable => "portable",
         }
     }
@@ -312,6 +369,18 @@ impl FusedDynamics {
                 avx512::residual(pong, ping, &mut scratch.tile, rows, hp, self.hidden, &self.l3);
                 avx512::last_layer(self, &ping[..rows * hp], out);
             },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Amx => unsafe {
+                // SAFETY: Kernel::Amx is only chosen when `amx::available()` (AMX-BF16,
+                // AVX-512F/BW, tile state granted). The residual layers read the split tiles
+                // (zero past `rows`) and write only the `rows` real rows.
+                let (ping, pong) = (&mut scratch.ping[..rows * hp], &mut scratch.pong[..rows * hp]);
+                avx512::first_layer(self, state, ping);
+                amx::split_rows(ping, rows, hp, &mut scratch.split_in);
+                amx::residual(&scratch.split_in, ping, pong, Some(&mut scratch.split_mid), rows, hp, &self.l2.tiles, &self.l2.bias);
+                amx::residual(&scratch.split_mid, pong, ping, None, rows, hp, &self.l3.tiles, &self.l3.bias);
+                avx512::last_layer(self, ping, out);
+            },
             Kernel::Portable => {
                 let ping = &mut scratch.ping[..rows * hp];
                 let pong = &mut scratch.pong[..rows * hp];
@@ -325,18 +394,43 @@ impl FusedDynamics {
 }
 
 impl Kernel {
-    /// The AVX-512 micro-kernel where the CPU has it, else the portable `gemm` path.
-    /// `MESHFLOW_DYNAMICS_KERNEL=portable` forces the portable path (for benchmarks and for
-    /// ruling the micro-kernel out when debugging).
-    fn detect() -> Kernel {
-        if std::env::var("MESHFLOW_DYNAMICS_KERNEL").is_ok_and(|v| v == "portable") {
-            return Kernel::Portable;
+    /// The default kernel for this CPU, or the one `MESHFLOW_DYNAMICS_KERNEL` names
+    /// (`amx`, `avx512` or `portable`; for benchmarks and for ruling a kernel out when
+    /// debugging). Naming a kernel this CPU/OS cannot run is an error, not a silent fallback.
+    fn detect() -> Result<Kernel, String> {
+        match std::env::var("MESHFLOW_DYNAMICS_KERNEL") {
+            Err(_) => Ok(Kernel::default_for_cpu()),
+            Ok(name) => Kernel::named(&name),
         }
+    }
+
+    fn named(name: &str) -> Result<Kernel, String> {
+        match name {
+            "portable" => Ok(Kernel::Portable),
+            #[cfg(target_arch = "x86_64")]
+            "avx512" if Kernel::avx512_available() => Ok(Kernel::Avx512),
+            #[cfg(target_arch = "x86_64")]
+            "amx" => amx::available()
+                .map(|()| Kernel::Amx)
+                .map_err(|why| format!("MESHFLOW_DYNAMICS_KERNEL=amx, but {why}")),
+            "avx512" => Err("MESHFLOW_DYNAMICS_KERNEL=avx512, but this CPU lacks AVX-512F/FMA".into()),
+            #[cfg(not(target_arch = "x86_64"))]
+            "amx" => Err("MESHFLOW_DYNAMICS_KERNEL=amx, but AMX exists on x86_64 only".into()),
+            other => Err(format!("MESHFLOW_DYNAMICS_KERNEL={other:?} is not one of amx, avx512, portable")),
+        }
+    }
+
+    fn default_for_cpu() -> Kernel {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
+        if Kernel::avx512_available() {
             return Kernel::Avx512;
         }
         Kernel::Portable
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn avx512_available() -> bool {
+        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
     }
 }
 
@@ -594,12 +688,17 @@ pub(crate) fn reference_eval(w: &OdeFuncWeights, z: &[f32], state: &[f32]) -> Ve
 mod tests {
     use super::*;
 
+    /// Bound on the AMX (bf16x3) kernel's max abs error against the f64 reference.
+    #[cfg(target_arch = "x86_64")]
+    const AMX_MAX_ERROR: f32 = 2e-4;
+
     fn points(n: usize, seed: u64) -> Vec<f32> {
         let mut rng = SplitMix64(seed);
         (0..n * 3).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect()
     }
 
-    fn check(hidden: usize, latent: usize, n: usize, kernel: Kernel) {
+    /// Max abs error of `kernel` against the f64 reference, after two evaluations.
+    fn max_error(hidden: usize, latent: usize, n: usize, kernel: Kernel) -> f32 {
         let w = OdeFuncWeights::random(hidden, latent, 7);
         let z: Vec<f32> = points(latent, 3).into_iter().take(latent).collect();
         let x = points(n, 11);
@@ -609,7 +708,11 @@ mod tests {
         // Evaluate twice: reused buffers must not leak state between evaluations.
         f.eval(&x, &mut out);
         let reference = reference_eval(&w, &z, &x);
-        let max_err = out.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        out.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max)
+    }
+
+    fn check(hidden: usize, latent: usize, n: usize, kernel: Kernel) {
+        let max_err = max_error(hidden, latent, n, kernel);
         assert!(max_err < 2e-5, "hidden {hidden} n {n} {kernel:?}: max error {max_err}");
     }
 
@@ -623,7 +726,7 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn fused_matches_reference_avx512() {
-        if Kernel::detect() != Kernel::Avx512 {
+        if !Kernel::avx512_available() {
             eprintln!("no AVX-512 on this CPU; skipping");
             return;
         }
@@ -632,38 +735,74 @@ mod tests {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fused_matches_reference_amx() {
+        if let Err(why) = amx::available() {
+            eprintln!("skipping the AMX kernel test: {why}");
+            return;
+        }
+        // Partial row pairs and tiles, padded hidden widths, several blocks, paper size.
+        for (h, n) in [(32, 1), (40, 37), (64, 250), (96, 113), (512, 120), (512, 300)] {
+            let max_err = max_error(h, 16, n, Kernel::Amx);
+            eprintln!("amx hidden {h} n {n}: max abs error {max_err:.2e}");
+            assert!(max_err < AMX_MAX_ERROR, "hidden {h} n {n}: max error {max_err}");
+        }
+    }
+
+    #[test]
+    fn kernel_names_are_checked() {
+        assert_eq!(Kernel::named("portable"), Ok(Kernel::Portable));
+        let err = Kernel::named("fast").unwrap_err();
+        assert!(err.contains("\"fast\"") && err.contains("amx, avx512, portable"), "{err}");
+        #[cfg(target_arch = "x86_64")]
+        match amx::available() {
+            Ok(()) => assert_eq!(Kernel::named("amx"), Ok(Kernel::Amx)),
+            Err(why) => assert!(Kernel::named("amx").unwrap_err().contains(&why)),
+        }
+    }
+
     #[test]
     fn repeated_evaluations_are_identical() {
         // A partial last tile (15 rows) evaluated many times: nothing carries over.
         let w = OdeFuncWeights::random(64, 8, 5);
         let x = points(15, 2);
-        let mut f = FusedDynamics::new(&w, &[0.5; 8], 15);
-        let mut first = vec![0.0; 45];
-        f.eval(&x, &mut first);
-        let mut again = vec![0.0; 45];
-        for _ in 0..300 {
-            f.eval(&x, &mut again);
+        let mut kernels = vec![Kernel::default_for_cpu()];
+        #[cfg(target_arch = "x86_64")]
+        if amx::available().is_ok() {
+            kernels.push(Kernel::Amx);
         }
-        assert_eq!(first, again);
-        // The spare rows of the partial tile are restarted every evaluation, not iterated.
-        for worker in &f.workers {
-            assert!(worker.ping.iter().chain(&worker.pong).all(|v| v.is_finite() && v.abs() < 1e6));
+        for kernel in kernels {
+            let mut f = FusedDynamics::with_kernel(&w, &[0.5; 8], 15, kernel).unwrap();
+            let mut first = vec![0.0; 45];
+            f.eval(&x, &mut first);
+            let mut again = vec![0.0; 45];
+            for _ in 0..300 {
+                f.eval(&x, &mut again);
+            }
+            assert_eq!(first, again, "{kernel:?}");
+            // The spare rows of the partial tile are restarted every evaluation, not iterated.
+            for worker in &f.workers {
+                assert!(worker.ping.iter().chain(&worker.pong).all(|v| v.is_finite() && v.abs() < 1e6));
+            }
         }
     }
 
     #[test]
     fn blocks_cover_the_rows_in_whole_tiles() {
-        for n in [0, 1, 13, 14, 15, 111, 112, 113, 2520, 2562, 10_000] {
-            for workers in [1, 2, 3, 16] {
-                let s = block_starts(n, workers);
-                assert_eq!((s[0], *s.last().unwrap()), (0, n));
-                for w in s.windows(2) {
-                    assert!(w[0] <= w[1] && w[1] - w[0] <= BLOCK_ROWS, "{n} {workers}: {s:?}");
-                    assert!(w[0] % TILE_ROWS == 0, "{n} {workers}: {s:?}");
+        for (tile_rows, block_rows) in [(TILE_ROWS, BLOCK_ROWS), (32, 128)] {
+            for n in [0, 1, 13, 14, 15, 31, 32, 33, 111, 112, 113, 2520, 2562, 10_000] {
+                for workers in [1, 2, 3, 16] {
+                    let s = block_starts(n, workers, tile_rows, block_rows);
+                    assert_eq!((s[0], *s.last().unwrap()), (0, n));
+                    for w in s.windows(2) {
+                        assert!(w[0] <= w[1] && w[1] - w[0] <= block_rows, "{n} {workers}: {s:?}");
+                        assert!(w[0] % tile_rows == 0, "{n} {workers}: {s:?}");
+                    }
                 }
             }
         }
-        assert_eq!(block_starts(2520, 2).len() - 1, 24);
+        assert_eq!(block_starts(2520, 2, TILE_ROWS, BLOCK_ROWS).len() - 1, 24);
     }
 
     #[test]
