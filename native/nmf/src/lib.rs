@@ -13,6 +13,7 @@ pub mod deform_block;
 pub mod dynamics_kernel;
 pub mod encoder;
 pub mod error;
+pub mod fit;
 pub mod instance_norm;
 pub mod model;
 pub mod node_block;
@@ -25,6 +26,7 @@ pub mod train;
 
 pub use config::NmfConfig;
 pub use error::{NmfError, Result};
+pub use fit::{fit, Fit, FitOptions, FitStats};
 pub use model::{FlowOutput, NeuralMeshFlow, Solver};
 pub use node_block::Dynamics;
 pub use reconstruct::{reconstruct, Reconstruction, ReconstructOptions};

@@ -196,6 +196,36 @@ pub fn certification_defects(report: &Report, volume: f64) -> Vec<String> {
     defects
 }
 
+/// A point cloud made ready for the network: normalised into the unit sphere and resampled
+/// to the encoder's point count. Fitting ([`crate::fit`]) prepares its input with this too,
+/// so its optimisation sees the same code z that the final certified solve encodes.
+#[derive(Debug, Clone)]
+pub struct PreparedInput {
+    /// Every input point in the unit sphere: `(p - centre) / scale`.
+    pub unit_points: Vec<Vec3>,
+    /// The encoder's input, flat N×3 (`encoder_points` of `unit_points`, drawn with `seed`).
+    pub encoder_input: Vec<f32>,
+    pub centre: Vec3,
+    pub scale: f32,
+}
+
+/// Validate `points` and the options, normalise and resample (the first step of [`reconstruct`]).
+pub fn prepare_input(points: &PointCloud, options: &ReconstructOptions) -> Result<PreparedInput> {
+    points.validate()?;
+    options.solver.validate()?;
+    if !(1..=MAX_ENCODER_POINTS).contains(&options.encoder_points) {
+        return Err(NmfError::Input(format!(
+            "encoder_points must be in 1..={MAX_ENCODER_POINTS}, got {}",
+            options.encoder_points
+        )));
+    }
+    let (centre, scale) = unit_sphere_normalisation(&points.positions)?;
+    let unit_points: Vec<Vec3> = points.positions.iter().map(|&p| (p - centre) / scale).collect();
+    let encoder_input: Vec<f32> =
+        resample(&unit_points, options.encoder_points, options.seed).iter().flat_map(|p| p.to_array()).collect();
+    Ok(PreparedInput { unit_points, encoder_input, centre, scale })
+}
+
 /// Reconstruct a mesh from `points` with `model`. Honours `progress` (fractions and
 /// cancellation between solves).
 pub fn reconstruct(
@@ -206,34 +236,47 @@ pub fn reconstruct(
 ) -> Result<Reconstruction> {
     let start = Instant::now();
     progress.checkpoint()?;
-    points.validate()?;
+    let input = prepare_input(points, options)?;
+    let prepare_ms = ms(start);
+    progress.set(0.02);
+    let mut result = certified_reconstruction(model, &input, options, ProgressSpan { progress, start: 0.02, end: 1.0 })?;
+    result.timings.prepare_ms = prepare_ms;
+    result.timings.total_ms = ms(start);
+    Ok(result)
+}
+
+/// The certified solve of a prepared input: run the network, map back, check, and re-solve
+/// with a stricter solver until clean or out of rounds. Progress goes into `span`.
+/// `timings.prepare_ms` is 0 here; `total_ms` covers this call only.
+pub fn certified_reconstruction(
+    model: &NeuralMeshFlow,
+    input: &PreparedInput,
+    options: &ReconstructOptions,
+    span: ProgressSpan<'_>,
+) -> Result<Reconstruction> {
+    let start = Instant::now();
+    let progress = span.progress;
+    progress.checkpoint()?;
     options.solver.validate()?;
-    if !(1..=MAX_ENCODER_POINTS).contains(&options.encoder_points) {
-        return Err(NmfError::Input(format!(
-            "encoder_points must be in 1..={MAX_ENCODER_POINTS}, got {}",
-            options.encoder_points
-        )));
-    }
-    let (centre, scale) = unit_sphere_normalisation(&points.positions)?;
-    let unit: Vec<Vec3> = points.positions.iter().map(|&p| (p - centre) / scale).collect();
-    let fed: Vec<f32> = resample(&unit, options.encoder_points, options.seed).iter().flat_map(|p| p.to_array()).collect();
+    let (centre, scale) = (input.centre, input.scale);
     let template_vertices = options.template.flat_vertices();
     let faces = options.template.mesh().triangles.clone();
-    let mut timings = Timings { prepare_ms: ms(start), ..Timings::default() };
-    progress.set(0.02);
+    let mut timings = Timings::default();
+    let at = |fraction: f32| span.start + (span.end - span.start) * fraction;
+    progress.set(span.start);
 
     let mut solver = options.solver.clone();
     let mut attempts: Vec<Attempt> = Vec::new();
-    let mut span_start = 0.02f32;
+    let mut span_start = 0.0f32;
     loop {
         let span_end = span_start + (0.97 - span_start) * 0.8;
         let t = Instant::now();
         let out = model.forward(
-            &fed,
+            &input.encoder_input,
             &template_vertices,
             &solver,
             options.dynamics,
-            ProgressSpan { progress, start: span_start, end: span_end },
+            ProgressSpan { progress, start: at(span_start), end: at(span_end) },
         )?;
         let forward_ms = ms(t);
         let positions: Vec<Vec3> =
@@ -249,7 +292,7 @@ pub fn reconstruct(
         attempts.push(Attempt { solver: solver.clone(), nfe: out.nfe(), defects, forward_ms, check_ms });
         let rounds = attempts.len() - 1;
         if certified || rounds >= options.max_certification_rounds {
-            progress.set(1.0);
+            progress.set(span.end);
             timings.total_ms = ms(start);
             return Ok(Reconstruction {
                 mesh,
