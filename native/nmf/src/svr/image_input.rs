@@ -281,20 +281,38 @@ fn frame(image: &InputImage, options: &ImageInputOptions) -> Result<Framing> {
     Ok(Framing { masked: true, crop_left: cx - side / 2.0, crop_top: cy - side / 2.0, crop_side: side })
 }
 
-/// One output sample's source pixels: indices `first..first + weights.len()` (out-of-range
-/// indices are background) and their normalised weights.
+/// One output sample's source pixels: indices `first..first + weights.len()` and their
+/// normalised weights. An out-of-range index is the nearest edge pixel when the sample's
+/// centre lies on the image (so a crop of the whole image keeps its borders), and the
+/// background when it lies off the image (padding).
 struct Taps {
     first: isize,
     weights: Vec<f32>,
+    on_image: bool,
 }
 
-/// Tent filter taps for `out_len` samples spanning `[start, start + extent)` in source pixels.
-fn taps(out_len: usize, start: f64, extent: f64) -> Vec<Taps> {
+impl Taps {
+    /// The source index of tap `k`, or `None` for background.
+    fn source(&self, k: usize, len: usize) -> Option<usize> {
+        let j = self.first + k as isize;
+        if j >= 0 && (j as usize) < len {
+            Some(j as usize)
+        } else if self.on_image {
+            Some(j.clamp(0, len as isize - 1) as usize)
+        } else {
+            None
+        }
+    }
+}
+
+/// Tent filter taps for `out_len` samples spanning `[start, start + extent)` of `len` source pixels.
+fn taps(out_len: usize, start: f64, extent: f64, len: usize) -> Vec<Taps> {
     let step = extent / out_len as f64;
     let support = step.max(1.0);
     (0..out_len)
         .map(|i| {
             let centre = start + (i as f64 + 0.5) * step;
+            let on_image = centre >= 0.0 && centre < len as f64;
             let first = (centre - support - 0.5).floor() as isize + 1;
             let last = (centre + support - 0.5).ceil() as isize - 1;
             let mut weights: Vec<f32> = (first..=last)
@@ -306,9 +324,9 @@ fn taps(out_len: usize, start: f64, extent: f64) -> Vec<Taps> {
             } else {
                 // A sample exactly between pixels at the filter's edge: nearest pixel.
                 weights = vec![1.0];
-                return Taps { first: centre.floor() as isize, weights };
+                return Taps { first: centre.floor() as isize, weights, on_image };
             }
-            Taps { first, weights }
+            Taps { first, weights, on_image }
         })
         .collect()
 }
@@ -331,13 +349,11 @@ fn resample(
             None => c,
         }
     };
-    let columns = taps(out_w, left, extent_x);
-    let rows = taps(out_h, top, extent_y);
-    let in_range = |j: isize, len: usize| j >= 0 && (j as usize) < len;
+    let columns = taps(out_w, left, extent_x, image.width);
+    let rows = taps(out_h, top, extent_y, image.height);
     // Horizontal pass over every source row any output row needs.
-    let needed_first = rows.iter().map(|t| t.first).min().unwrap_or(0).max(0) as usize;
-    let needed_end =
-        (rows.iter().map(|t| t.first + t.weights.len() as isize).max().unwrap_or(0).max(0) as usize).min(image.height);
+    let needed = rows.iter().flat_map(|t| (0..t.weights.len()).filter_map(|k| t.source(k, image.height)));
+    let (needed_first, needed_end) = needed.fold((usize::MAX, 0), |(lo, hi), y| (lo.min(y), hi.max(y + 1)));
     let mut horizontal: Vec<Vec<[f32; 3]>> = Vec::with_capacity(needed_end.saturating_sub(needed_first));
     for y in needed_first..needed_end {
         let row: Vec<[f32; 3]> = columns
@@ -345,8 +361,7 @@ fn resample(
             .map(|t| {
                 let mut acc = [0.0f32; 3];
                 for (k, &w) in t.weights.iter().enumerate() {
-                    let x = t.first + k as isize;
-                    let c = if in_range(x, image.width) { composite(y * image.width + x as usize) } else { background };
+                    let c = t.source(k, image.width).map_or(background, |x| composite(y * image.width + x));
                     (0..3).for_each(|ch| acc[ch] += w * c[ch]);
                 }
                 acc
@@ -359,8 +374,7 @@ fn resample(
         for x in 0..out_w {
             let mut acc = [0.0f32; 3];
             for (k, &w) in t.weights.iter().enumerate() {
-                let y = t.first + k as isize;
-                let c = if in_range(y, image.height) { horizontal[y as usize - needed_first][x] } else { background };
+                let c = t.source(k, image.height).map_or(background, |y| horizontal[y - needed_first][x]);
                 (0..3).for_each(|ch| acc[ch] += w * c[ch]);
             }
             out.push(acc.map(|v| v.clamp(0.0, 1.0)));
@@ -510,20 +524,20 @@ mod tests {
         .save(&path)
         .unwrap();
         let image = InputImage::read(&path).unwrap();
-        let mut opts = options(25);
-        opts.object_fill = 0.4;
+        let mut opts = options(20);
+        opts.object_fill = 0.5;
         let prepared = prepare(&image, &opts).unwrap();
         let f = prepared.framing;
         assert!(f.masked);
-        assert!((f.crop_side - 25.0).abs() < 1e-9 && (f.crop_left - 22.5).abs() < 1e-9 && (f.crop_top - 42.5).abs() < 1e-9);
+        assert_eq!((f.crop_side, f.crop_left, f.crop_top), (20.0, 25.0, 45.0));
         let p = planes(&prepared.tensor);
         // Centre: the red square. Corners: the white background, never the hidden green.
-        assert_eq!([p[0][12][12], p[1][12][12], p[2][12][12]], [1.0, 0.0, 0.0]);
-        for (y, x) in [(0, 0), (0, 24), (24, 0), (24, 24)] {
+        assert_eq!([p[0][10][10], p[1][10][10], p[2][10][10]], [1.0, 0.0, 0.0]);
+        for (y, x) in [(0, 0), (0, 19), (19, 0), (19, 19)] {
             assert_eq!([p[0][y][x], p[1][y][x], p[2][y][x]], [1.0, 1.0, 1.0], "({x},{y})");
         }
-        // The square spans 10 of the crop's 25 pixels: 40 % of the side, as asked.
-        let red_columns = (0..25).filter(|&x| p[1][12][x] < 0.5).count();
+        // The square spans 10 of the crop's 20 pixels: half the side, as asked.
+        let red_columns = (0..20).filter(|&x| p[1][10][x] < 0.5).count();
         assert_eq!(red_columns, 10);
 
         // A mask touching the border pads with the background instead of shifting the object.
