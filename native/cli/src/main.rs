@@ -24,6 +24,8 @@ enum Command {
     ConvertCheckpoint(commands::convert_checkpoint::ConvertCheckpointArgs),
     /// Train NMF on the built data set (resumes an existing run directory).
     Train(commands::train::TrainArgs),
+    /// Train the single-view (image → points) network on the built renders (resumes).
+    TrainSvr(commands::train_svr::TrainSvrArgs),
 }
 
 fn main() {
@@ -34,6 +36,7 @@ fn main() {
         Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::ConvertCheckpoint(args) => commands::convert_checkpoint::run(args),
         Command::Train(args) => commands::train::run(args),
+        Command::TrainSvr(args) => commands::train_svr::run(args),
     };
     if let Err(err) = result {
         eprintln!("meshflow: error: {}", one_line(&err));

@@ -3,3 +3,4 @@ pub mod convert_checkpoint;
 pub mod forward;
 pub mod reconstruct;
 pub mod train;
+pub mod train_svr;

@@ -64,7 +64,7 @@ impl SvrConfig {
     /// This project's CPU-trained network (sizes measured in tools/svr/RESULTS.md).
     pub fn small() -> Self {
         SvrConfig {
-            encoder: EncoderConfig::Small { channels: vec![16, 32, 64, 128], feature: 256 },
+            encoder: EncoderConfig::Small { channels: vec![32, 64, 128, 256], feature: 256 },
             decoder_hidden: [512, 512],
             points: 1024,
             preprocessing: Preprocessing::Plain,

@@ -22,6 +22,7 @@ pub mod image_input;
 pub mod image_encoder;
 pub mod model;
 pub mod point_decoder;
+pub mod train;
 pub mod reconstruct_image;
 
 

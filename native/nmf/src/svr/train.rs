@@ -1,0 +1,582 @@
+//! Training the small SVR network (issue 6): Chamfer between the predicted points and the
+//! shape's points, one random rendered view per sample, Adam with step decay, validation
+//! Chamfer on the val renders, CSV logs, checkpoints that a restarted process resumes exactly.
+//!
+//! Data (`data/render_views.py`): `<data>/renders/<split>.npy` (uint8 (V, 137, 137, 4) RGBA)
+//! with `<split>.json` naming the shape and view of each row, and the shapes' points
+//! `<data>/points/<id>.npy` (the frame the renders were made in). Only the train split is
+//! trained on and the val split validated on; the test renders are never read here.
+//!
+//! Run directory (as the NMF trainer's): `train_config.json`, `latest` → `ckpt-<step>/`
+//! (`weights.safetensors` + `weights.json`, `adam.safetensors`, `state.json`), `best/`,
+//! `train_log.csv`, `val_log.csv`. Randomness: the shape order of epoch e is a permutation
+//! seeded by (seed, e) and each step's views and point draws by (seed, step), so the step
+//! number is the whole RNG state and a resumed run makes the draws an uninterrupted one would.
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+
+use super::config::{EncoderConfig, SvrConfig};
+use super::image_encoder::SMALL_FIRST_KERNEL;
+use super::model::SvrModel;
+use super::INPUT_SIZE;
+use crate::error::{NmfError, Result};
+use crate::train::adam::Adam;
+use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
+use crate::train::dataset::load_points;
+use crate::train::rng::SplitMix64;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SvrTrainConfig {
+    pub model: SvrConfig,
+    /// Images per Adam step.
+    pub batch: usize,
+    /// Points drawn (with replacement) from the shape's points as the Chamfer target.
+    pub target_points: usize,
+    pub learning_rate: f64,
+    /// StepLR: multiply the rate by `lr_gamma` every `lr_step` steps, down to `lr_min`.
+    pub lr_gamma: f64,
+    pub lr_step: u64,
+    pub lr_min: f64,
+    pub max_steps: u64,
+    pub log_every: u64,
+    pub val_every: u64,
+    /// Val renders (spread evenly over the split) the validation Chamfer averages.
+    pub val_images: usize,
+    pub checkpoint_seconds: f64,
+    pub seed: u64,
+}
+
+impl SvrTrainConfig {
+    /// The settings the shipped `svr-small` is trained with (models/MODEL_CARD.md).
+    pub fn cpu_default() -> Self {
+        SvrTrainConfig {
+            model: SvrConfig::small(),
+            batch: 16,
+            target_points: 2048,
+            learning_rate: 1e-3,
+            lr_gamma: 0.7,
+            lr_step: 1500,
+            lr_min: 1e-5,
+            max_steps: 200_000,
+            log_every: 20,
+            val_every: 250,
+            val_images: 96,
+            checkpoint_seconds: 180.0,
+            seed: 1,
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.model.validate()?;
+        if !matches!(self.model.encoder, EncoderConfig::Small { .. }) {
+            return Err(NmfError::Config("only the small SVR encoder is trained here (the ResNet-18 layout is load-only)".into()));
+        }
+        for (name, v) in [("batch", self.batch), ("target_points", self.target_points), ("val_images", self.val_images)] {
+            if v == 0 {
+                return Err(NmfError::Config(format!("{name} must be at least 1")));
+            }
+        }
+        let rates = [self.learning_rate, self.lr_gamma, self.lr_min];
+        if rates.iter().any(|r| !(r.is_finite() && *r > 0.0)) || self.lr_gamma > 1.0 {
+            return Err(NmfError::Config(format!(
+                "learning rate {} / gamma {} / minimum {} must be positive (gamma ≤ 1)",
+                self.learning_rate, self.lr_gamma, self.lr_min
+            )));
+        }
+        if self.lr_step == 0 || self.log_every == 0 || self.val_every == 0 {
+            return Err(NmfError::Config("lr_step, log_every and val_every must be at least 1".into()));
+        }
+        Ok(())
+    }
+
+    pub fn learning_rate_at(&self, step: u64) -> f64 {
+        (self.learning_rate * self.lr_gamma.powf((step / self.lr_step) as f64)).max(self.lr_min)
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct SvrTrainState {
+    pub step: u64,
+    pub train_seconds: f64,
+    pub best_val: Option<f64>,
+    pub best_step: Option<u64>,
+    pub skipped_steps: u64,
+}
+
+/// Rendered views of one split and the points of their shapes.
+pub struct RenderSet {
+    /// Shape ids, in first-appearance order of the index.
+    pub ids: Vec<String>,
+    /// Flat N×3 positions per shape.
+    pub points: Vec<Vec<f32>>,
+    /// Rows of `pixels` per shape.
+    pub views: Vec<Vec<usize>>,
+    /// RGBA u8, row-major (V, H, W, 4).
+    pixels: Vec<u8>,
+}
+
+#[derive(Deserialize)]
+struct IndexRow {
+    id: String,
+    view: usize,
+}
+
+fn input_error(path: &Path, message: impl std::fmt::Display) -> NmfError {
+    NmfError::Input(format!("{}: {message}", path.display()))
+}
+
+impl RenderSet {
+    /// `<data>/renders/<split>.{npy,json}` and `<data>/points/<id>.npy` of its shapes.
+    pub fn load(data_dir: &Path, split: &str) -> Result<Self> {
+        let renders = data_dir.join("renders");
+        let index_path = renders.join(format!("{split}.json"));
+        let pixels_path = renders.join(format!("{split}.npy"));
+        let text = std::fs::read_to_string(&index_path).map_err(|source| NmfError::Io { path: index_path.clone(), source })?;
+        let index: Vec<IndexRow> = serde_json::from_str(&text).map_err(|e| input_error(&index_path, e))?;
+        if !pixels_path.is_file() {
+            return Err(NmfError::Io {
+                path: pixels_path,
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file (run `make data`)"),
+            });
+        }
+        let tensor = Tensor::read_npy(&pixels_path).map_err(|e| input_error(&pixels_path, format!("not a readable .npy: {e}")))?;
+        let (h, w) = INPUT_SIZE;
+        if tensor.dtype() != DType::U8 || tensor.dims() != [index.len(), h, w, 4] {
+            return Err(input_error(
+                &pixels_path,
+                format!("is {:?} {:?}, expected uint8 [{}, {h}, {w}, 4] (one row per {} entry)", tensor.dtype(), tensor.dims(), index.len(), index_path.display()),
+            ));
+        }
+        let pixels = tensor.flatten_all()?.to_vec1::<u8>()?;
+        let mut ids: Vec<String> = Vec::new();
+        let mut views: Vec<Vec<usize>> = Vec::new();
+        let mut position: HashMap<String, usize> = HashMap::new();
+        for (row, entry) in index.iter().enumerate() {
+            let _ = entry.view;
+            let k = *position.entry(entry.id.clone()).or_insert_with(|| {
+                ids.push(entry.id.clone());
+                views.push(Vec::new());
+                ids.len() - 1
+            });
+            views[k].push(row);
+        }
+        if ids.is_empty() {
+            return Err(input_error(&index_path, "lists no renders"));
+        }
+        let points = ids
+            .iter()
+            .map(|id| load_points(&data_dir.join("points").join(format!("{id}.npy"))))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(RenderSet { ids, points, views, pixels })
+    }
+
+    /// A set held in memory (tests): `images[k]` RGBA u8 of `INPUT_SIZE`, one view per shape.
+    pub fn from_parts(ids: Vec<String>, points: Vec<Vec<f32>>, images: Vec<Vec<u8>>) -> Result<Self> {
+        let (h, w) = INPUT_SIZE;
+        if ids.len() != points.len() || ids.len() != images.len() || images.iter().any(|i| i.len() != h * w * 4) {
+            return Err(NmfError::Input("render set: ids, points and RGBA images must match one to one".into()));
+        }
+        let views = (0..ids.len()).map(|k| vec![k]).collect();
+        Ok(RenderSet { ids, points, views, pixels: images.concat() })
+    }
+
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    /// Rows `rows` as the network input `[B, 3, H, W]`: RGB over `background` by alpha, in [0, 1]
+    /// (what `image_input` makes of the same PNG).
+    pub fn images(&self, rows: &[usize], background: [f32; 3]) -> Result<Tensor> {
+        let (h, w) = INPUT_SIZE;
+        let plane = h * w;
+        let mut out = vec![0f32; rows.len() * 3 * plane];
+        for (b, &row) in rows.iter().enumerate() {
+            let src = &self.pixels[row * plane * 4..(row + 1) * plane * 4];
+            for p in 0..plane {
+                let a = src[4 * p + 3] as f32 / 255.0;
+                for c in 0..3 {
+                    out[(b * 3 + c) * plane + p] = src[4 * p + c] as f32 / 255.0 * a + background[c] * (1.0 - a);
+                }
+            }
+        }
+        Ok(Tensor::from_vec(out, (rows.len(), 3, h, w), &Device::Cpu)?)
+    }
+
+    fn draw(&self, shape: usize, count: usize, rng: &mut SplitMix64) -> Vec<f32> {
+        let src = &self.points[shape];
+        let n = src.len() / 3;
+        let mut out = Vec::with_capacity(count * 3);
+        for _ in 0..count {
+            let j = rng.below(n) * 3;
+            out.extend_from_slice(&src[j..j + 3]);
+        }
+        out
+    }
+
+    fn first(&self, shape: usize, count: usize) -> Vec<f32> {
+        let src = &self.points[shape];
+        src[..3 * (src.len() / 3).min(count)].to_vec()
+    }
+}
+
+fn io_error(path: &Path, source: std::io::Error) -> NmfError {
+    NmfError::Write { path: path.to_path_buf(), source }
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|source| NmfError::Io { path: path.to_path_buf(), source })?;
+    serde_json::from_str(&text).map_err(|e| input_error(path, e))
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).expect("serialisable") + "\n";
+    std::fs::write(path, text).map_err(|e| io_error(path, e))
+}
+
+/// Every tensor of the small network with its shape, keyed like the checkpoint.
+pub fn expected_tensors(config: &SvrConfig) -> Result<Vec<(String, Vec<usize>)>> {
+    let EncoderConfig::Small { channels, feature } = &config.encoder else {
+        return Err(NmfError::Config("expected_tensors: the small encoder only".into()));
+    };
+    let mut out = Vec::new();
+    let mut inputs = 3;
+    for (i, &c) in channels.iter().enumerate() {
+        let k = if i == 0 { SMALL_FIRST_KERNEL } else { 3 };
+        out.push((format!("encoder.conv{}.weight", i + 1), vec![c, inputs, k, k]));
+        out.push((format!("encoder.conv{}.bias", i + 1), vec![c]));
+        inputs = c;
+    }
+    out.push(("encoder.fc.weight".into(), vec![*feature, inputs]));
+    out.push(("encoder.fc.bias".into(), vec![*feature]));
+    let widths = [*feature, config.decoder_hidden[0], config.decoder_hidden[1], config.points * 3];
+    for (layer, pair) in [0, 2, 4].iter().zip(widths.windows(2)) {
+        out.push((format!("decoder.{layer}.weight"), vec![pair[1], pair[0]]));
+        out.push((format!("decoder.{layer}.bias"), vec![pair[1]]));
+    }
+    Ok(out)
+}
+
+/// He-uniform weights (±√(6/fan_in)) for the ReLU layers, torch's default (±1/√fan_in) for
+/// the last decoder layer (no ReLU after it); biases 0.
+pub fn initial_varmap(config: &SvrConfig, rng: &mut SplitMix64) -> Result<VarMap> {
+    let varmap = VarMap::new();
+    {
+        let mut data = varmap.data().lock().expect("varmap lock");
+        for (key, shape) in expected_tensors(config)? {
+            let count: usize = shape.iter().product();
+            let values: Vec<f32> = if key.ends_with(".bias") {
+                vec![0.0; count]
+            } else {
+                let fan_in: usize = shape[1..].iter().product();
+                let bound = if key == "decoder.4.weight" { 1.0 / (fan_in as f32).sqrt() } else { (6.0 / fan_in as f32).sqrt() };
+                (0..count).map(|_| rng.symmetric(bound)).collect()
+            };
+            data.insert(key, Var::from_tensor(&Tensor::from_vec(values, shape.as_slice(), &Device::Cpu)?)?);
+        }
+    }
+    Ok(varmap)
+}
+
+/// Save named tensors as this project's SVR weights: safetensors + the JSON config beside it.
+pub fn save_weights(path: &Path, config: &SvrConfig, tensors: &HashMap<String, Tensor>, dtype: DType) -> Result<()> {
+    let converted = tensors
+        .iter()
+        .map(|(k, t)| Ok((k.clone(), t.to_dtype(dtype)?)))
+        .collect::<Result<HashMap<_, _>>>()?;
+    candle_core::safetensors::save(&converted, path)
+        .map_err(|e| NmfError::Checkpoint { path: path.to_path_buf(), message: format!("cannot write: {e}") })?;
+    let json = crate::checkpoint::config_path(path);
+    std::fs::write(&json, config.to_json() + "\n").map_err(|e| io_error(&json, e))
+}
+
+pub struct SvrTrainer {
+    pub config: SvrTrainConfig,
+    pub state: SvrTrainState,
+    run_dir: Option<PathBuf>,
+    varmap: VarMap,
+    model: SvrModel,
+    adam: Adam,
+    train: RenderSet,
+    /// (shape, render row) pairs of the fixed validation subset.
+    val: RenderSet,
+    val_rows: Vec<(usize, usize)>,
+    epoch_order: Option<(u64, Vec<usize>)>,
+}
+
+impl SvrTrainer {
+    /// Open `run_dir`: resume from its latest checkpoint when there is one (its saved settings
+    /// win, except `max_steps`), else start fresh with `config`.
+    pub fn open(run_dir: &Path, data_dir: &Path, config: SvrTrainConfig) -> Result<Self> {
+        std::fs::create_dir_all(run_dir).map_err(|e| io_error(run_dir, e))?;
+        let config_file = run_dir.join("train_config.json");
+        let config = if config_file.is_file() {
+            let mut saved: SvrTrainConfig = read_json(&config_file)?;
+            if saved != (SvrTrainConfig { max_steps: saved.max_steps, ..config.clone() }) {
+                eprintln!("meshflow train-svr: {} has its own settings; using them", config_file.display());
+            }
+            saved.max_steps = config.max_steps;
+            saved
+        } else {
+            config
+        };
+        config.validate()?;
+        write_json(&config_file, &config)?;
+        let train = RenderSet::load(data_dir, "train")?;
+        let val = RenderSet::load(data_dir, "val")?;
+        let mut trainer = SvrTrainer::new(config, train, val, Some(run_dir.to_path_buf()))?;
+        if run_dir.join("latest").is_file() {
+            trainer.resume()?;
+        }
+        Ok(trainer)
+    }
+
+    /// A trainer over given sets; `run_dir` None writes nothing.
+    pub fn new(config: SvrTrainConfig, train: RenderSet, val: RenderSet, run_dir: Option<PathBuf>) -> Result<Self> {
+        config.validate()?;
+        if train.is_empty() || val.is_empty() {
+            return Err(NmfError::Input("SVR training needs train and val renders".into()));
+        }
+        let mut rng = SplitMix64::new(config.seed);
+        let varmap = initial_varmap(&config.model, &mut rng)?;
+        let model = SvrModel::new(&config.model, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
+        let params: Vec<(String, Var)> =
+            varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        let adam = Adam::new(params)?;
+        let count = config.val_images.min(val.len());
+        let val_rows = (0..count).map(|i| i * val.len() / count).map(|s| (s, val.views[s][0])).collect();
+        Ok(SvrTrainer { config, state: SvrTrainState::default(), run_dir, varmap, model, adam, train, val, val_rows, epoch_order: None })
+    }
+
+    pub fn train_shapes(&self) -> usize {
+        self.train.len()
+    }
+
+    pub fn model(&self) -> &SvrModel {
+        &self.model
+    }
+
+    fn resume(&mut self) -> Result<()> {
+        let run_dir = self.run_dir.clone().expect("resume needs a run dir");
+        let latest = run_dir.join("latest");
+        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io { path: latest.clone(), source })?;
+        let ckpt = run_dir.join(name.trim());
+        let state: SvrTrainState = read_json(&ckpt.join("state.json"))?;
+        let weights = ckpt.join("weights.safetensors");
+        self.varmap.load(&weights).map_err(|e| NmfError::Checkpoint {
+            path: weights.clone(),
+            message: format!("cannot resume from it: {e}"),
+        })?;
+        self.adam.load(&ckpt.join("adam.safetensors"), state.step)?;
+        eprintln!("meshflow train-svr: resumed from {} at step {}", ckpt.display(), state.step);
+        self.state = state;
+        Ok(())
+    }
+
+    fn tensors(&self) -> HashMap<String, Tensor> {
+        self.varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect()
+    }
+
+    /// Write the weights (f32 safetensors + JSON config) to `path`.
+    pub fn save_weights(&self, path: &Path) -> Result<()> {
+        save_weights(path, &self.config.model, &self.tensors(), DType::F32)
+    }
+
+    /// A complete checkpoint in a new folder, then `latest` is renamed onto it.
+    pub fn checkpoint(&self) -> Result<()> {
+        let Some(run_dir) = &self.run_dir else { return Ok(()) };
+        let name = format!("ckpt-{:08}", self.state.step);
+        let dir = run_dir.join(&name);
+        std::fs::create_dir_all(&dir).map_err(|e| io_error(&dir, e))?;
+        self.save_weights(&dir.join("weights.safetensors"))?;
+        self.adam.save(&dir.join("adam.safetensors"))?;
+        write_json(&dir.join("state.json"), &self.state)?;
+        let latest = run_dir.join("latest");
+        let previous = std::fs::read_to_string(&latest).ok();
+        let tmp = run_dir.join("latest.tmp");
+        std::fs::write(&tmp, format!("{name}\n")).map_err(|e| io_error(&tmp, e))?;
+        std::fs::rename(&tmp, &latest).map_err(|e| io_error(&latest, e))?;
+        if let Some(prev) = previous.map(|p| p.trim().to_string()).filter(|p| *p != name && p.starts_with("ckpt-")) {
+            std::fs::remove_dir_all(run_dir.join(prev)).ok();
+        }
+        Ok(())
+    }
+
+    fn save_best(&self) -> Result<()> {
+        let Some(run_dir) = &self.run_dir else { return Ok(()) };
+        let tmp = run_dir.join("best.tmp");
+        std::fs::create_dir_all(&tmp).map_err(|e| io_error(&tmp, e))?;
+        self.save_weights(&tmp.join("weights.safetensors"))?;
+        write_json(&tmp.join("state.json"), &self.state)?;
+        let best = run_dir.join("best");
+        std::fs::remove_dir_all(&best).ok();
+        std::fs::rename(&tmp, &best).map_err(|e| io_error(&best, e))
+    }
+
+    fn batch_shapes(&mut self, step: u64) -> Vec<usize> {
+        let n = self.train.len() as u64;
+        let b = self.config.batch as u64;
+        (0..b)
+            .map(|k| {
+                let position = step * b + k;
+                let epoch = position / n;
+                if self.epoch_order.as_ref().map(|(e, _)| *e) != Some(epoch) {
+                    let mut order: Vec<usize> = (0..n as usize).collect();
+                    SplitMix64::new(self.config.seed ^ 0x5F20_0000 ^ epoch.wrapping_mul(0x2545_F491_4F6C_DD1D)).shuffle(&mut order);
+                    self.epoch_order = Some((epoch, order));
+                }
+                self.epoch_order.as_ref().expect("set above").1[(position % n) as usize]
+            })
+            .collect()
+    }
+
+    pub fn epoch(&self) -> f64 {
+        (self.state.step * self.config.batch as u64) as f64 / self.train.len() as f64
+    }
+
+    /// One Adam step on the next batch; returns its Chamfer loss.
+    pub fn step(&mut self) -> Result<f64> {
+        let step = self.state.step;
+        let shapes = self.batch_shapes(step);
+        let mut rng = SplitMix64::new(self.config.seed ^ 0x5B12_0000_0000 ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let rows: Vec<usize> = shapes.iter().map(|&s| self.train.views[s][rng.below(self.train.views[s].len())]).collect();
+        let clouds: Vec<Vec<f32>> = shapes.iter().map(|&s| self.train.draw(s, self.config.target_points, &mut rng)).collect();
+        let images = self.train.images(&rows, self.config.model.background)?;
+        let target = batch_tensor(&clouds, &Device::Cpu)?;
+        let predicted = self.model.forward(&images)?;
+        let loss = chamfer_loss(&predicted, &target)?;
+        let value = loss.to_scalar::<f32>()? as f64;
+        if value.is_finite() {
+            let grads = loss.backward()?;
+            self.adam.step(&grads, self.config.learning_rate_at(step))?;
+        } else {
+            self.state.skipped_steps += 1;
+        }
+        self.state.step += 1;
+        Ok(value)
+    }
+
+    /// Mean Chamfer (×1, squared L2, both directions) over the fixed val renders, against
+    /// each shape's first `target_points` points.
+    pub fn validate(&self) -> Result<f64> {
+        let mut sum = 0.0;
+        for chunk in self.val_rows.chunks(32) {
+            let rows: Vec<usize> = chunk.iter().map(|&(_, r)| r).collect();
+            let predicted = self.model.forward(&self.val.images(&rows, self.config.model.background)?)?;
+            for (k, &(shape, _)) in chunk.iter().enumerate() {
+                let p = predicted.get(k)?.flatten_all()?.to_vec1::<f32>()?;
+                sum += chamfer_distance(&p, &self.val.first(shape, self.config.target_points));
+            }
+        }
+        Ok(sum / self.val_rows.len() as f64)
+    }
+
+    fn append(&self, file: &str, header: &str, row: String) -> Result<()> {
+        let Some(run_dir) = &self.run_dir else { return Ok(()) };
+        let path = run_dir.join(file);
+        let new = !path.is_file();
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| io_error(&path, e))?;
+        if new {
+            writeln!(f, "{header}").map_err(|e| io_error(&path, e))?;
+        }
+        writeln!(f, "{row}").map_err(|e| io_error(&path, e))
+    }
+
+    fn run_validation(&mut self) -> Result<f64> {
+        let chamfer = self.validate()?;
+        let improved = self.state.best_val.is_none_or(|b| chamfer < b);
+        if improved {
+            self.state.best_val = Some(chamfer);
+            self.state.best_step = Some(self.state.step);
+            self.save_best()?;
+        }
+        self.append("val_log.csv", "step,epoch,val_chamfer,train_seconds", format!("{},{:.4},{:.6e},{:.1}", self.state.step, self.epoch(), chamfer, self.state.train_seconds))?;
+        eprintln!(
+            "meshflow train-svr: step {} val Chamfer {:.3}e-3{}",
+            self.state.step,
+            chamfer * 1e3,
+            if improved { " (best)" } else { "" }
+        );
+        Ok(chamfer)
+    }
+
+    /// Train until `max_steps`, logging, validating and checkpointing on the way.
+    pub fn run(&mut self) -> Result<()> {
+        eprintln!(
+            "meshflow train-svr: {} train shapes ({} views), {} val images, batch {}, from step {}",
+            self.train.len(),
+            self.train.views.iter().map(Vec::len).sum::<usize>(),
+            self.val_rows.len(),
+            self.config.batch,
+            self.state.step
+        );
+        if self.state.step == 0 {
+            self.run_validation()?;
+        }
+        let mut last_checkpoint = Instant::now();
+        let (mut window_start, mut window_steps, mut window_loss) = (Instant::now(), 0u64, 0.0);
+        while self.state.step < self.config.max_steps {
+            let started = Instant::now();
+            let loss = self.step()?;
+            self.state.train_seconds += started.elapsed().as_secs_f64();
+            window_steps += 1;
+            window_loss += loss;
+            if self.state.step % self.config.log_every == 0 {
+                let rate = (window_steps * self.config.batch as u64) as f64 / window_start.elapsed().as_secs_f64();
+                let lr = self.config.learning_rate_at(self.state.step - 1);
+                let mean = window_loss / window_steps as f64;
+                self.append(
+                    "train_log.csv",
+                    "step,epoch,lr,loss,samples_per_s,train_seconds",
+                    format!("{},{:.4},{:.3e},{:.6e},{:.3},{:.1}", self.state.step, self.epoch(), lr, mean, rate, self.state.train_seconds),
+                )?;
+                eprintln!(
+                    "meshflow train-svr: step {} epoch {:.2} lr {:.2e} loss {:.3}e-3 {:.1} samples/s",
+                    self.state.step,
+                    self.epoch(),
+                    lr,
+                    mean * 1e3,
+                    rate
+                );
+                (window_start, window_steps, window_loss) = (Instant::now(), 0, 0.0);
+            }
+            if self.state.step % self.config.val_every == 0 {
+                self.run_validation()?;
+            }
+            if last_checkpoint.elapsed().as_secs_f64() >= self.config.checkpoint_seconds {
+                self.checkpoint()?;
+                last_checkpoint = Instant::now();
+            }
+        }
+        self.checkpoint()
+    }
+}
+
+/// Copy a run's best weights (else its latest checkpoint) to `output` (+ `.json`), as float16
+/// when `half` (halves the file); loaded through [`SvrModel::load`] first so only a usable
+/// file ships.
+pub fn export(run_dir: &Path, output: &Path, half: bool) -> Result<PathBuf> {
+    let dtype = if half { DType::F16 } else { DType::F32 };
+    let best = run_dir.join("best").join("weights.safetensors");
+    let source = if best.is_file() {
+        best
+    } else {
+        let latest = run_dir.join("latest");
+        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io { path: latest.clone(), source })?;
+        run_dir.join(name.trim()).join("weights.safetensors")
+    };
+    let model = SvrModel::load(&source)?;
+    let (tensors, _) = crate::checkpoint::read_tensors(&source)?;
+    save_weights(output, model.config(), &tensors, dtype)?;
+    SvrModel::load(output)?;
+    Ok(source)
+}
