@@ -3,19 +3,38 @@
 //! (its surface is sampled). The result keeps the template's faces; an .obj output also
 //! carries the template's sphere UVs. The checker's report and the certification verdict
 //! are printed; an uncertified result is always announced on stderr.
+//!
+//! `--mode fit` first fits the flow to this one cloud (`meshflow_nmf::fit`) within
+//! `--time-budget` seconds and `--iterations` steps, printing progress on stderr, then
+//! certifies the fitted network's output the same way. Ctrl-C cancels either mode cleanly:
+//! exit status 130 and no output file.
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, Once};
+use std::time::Instant;
 
 use anyhow::{bail, Context};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{io, sample, PointCloud};
+use meshflow_nmf::checkpoint;
+use meshflow_nmf::fit::{fit_with_observer, FitIteration, FitOptions, FitStats, DEFAULT_TIME_BUDGET};
 use meshflow_nmf::reconstruct::{DEFAULT_ENCODER_POINTS, DEFAULT_TEMPLATE_LEVEL};
-use meshflow_nmf::{reconstruct, NeuralMeshFlow, ReconstructOptions, Solver, Template};
+use meshflow_nmf::{reconstruct, NeuralMeshFlow, NmfError, ReconstructOptions, Reconstruction, Solver, Template};
 
 use super::forward::SolverArgs;
 
 /// Surface samples taken from a mesh input before the encoder's resampling.
 const MESH_INPUT_SAMPLES: usize = 10_000;
+/// Exit status of a run cancelled with Ctrl-C (128 + SIGINT, as a shell reports it).
+pub const EXIT_CANCELLED: i32 = 130;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Mode {
+    /// The pretrained network as it is
+    Infer,
+    /// Fit the flow to this cloud first (per-shape optimisation), then reconstruct
+    Fit,
+}
 
 #[derive(Args, Debug)]
 pub struct ReconstructArgs {
@@ -51,7 +70,45 @@ pub struct ReconstructArgs {
     /// Print one JSON object instead of the human-readable report
     #[arg(long)]
     pub json: bool,
+    /// infer: the pretrained network; fit: optimise the flow on this cloud first
+    #[arg(long, value_enum, default_value = "infer")]
+    pub mode: Mode,
+    /// Fit mode: seconds of optimisation allowed
+    #[arg(long, default_value_t = DEFAULT_TIME_BUDGET, value_name = "SECONDS")]
+    pub time_budget: f64,
+    /// Fit mode: optimisation steps allowed (default: no limit; whichever budget ends first stops the fit)
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<usize>,
+    /// Fit mode: Adam learning rate
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
 }
+
+/// The progress of the run in flight, cancelled by Ctrl-C. The handler is installed once
+/// per process; a second Ctrl-C exits at once.
+fn cancel_on_ctrl_c(progress: &Arc<Progress>) {
+    static CURRENT: Mutex<Option<Arc<Progress>>> = Mutex::new(None);
+    static INSTALL: Once = Once::new();
+    *CURRENT.lock().unwrap_or_else(|p| p.into_inner()) = Some(progress.clone());
+    INSTALL.call_once(|| {
+        let installed = ctrlc::set_handler(|| {
+            let current = CURRENT.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            match current {
+                Some(p) if !p.is_cancelled() => {
+                    eprintln!("meshflow: cancelling (Ctrl-C again to quit at once)");
+                    p.cancel();
+                }
+                _ => std::process::exit(EXIT_CANCELLED),
+            }
+        });
+        if let Err(e) = installed {
+            eprintln!("meshflow: warning: Ctrl-C will not cancel cleanly: {e}");
+        }
+    });
+}
+
+/// One progress line every this many seconds of fitting (and at the first step).
+const PROGRESS_LINE_SECONDS: f64 = 2.0;
 
 /// A mesh file with faces is re-meshed from surface samples; anything else is read as points.
 fn read_input(path: &Path, seed: u64) -> anyhow::Result<(PointCloud, &'static str)> {
@@ -73,7 +130,7 @@ pub const SHIPPED_MODEL: &str = "nmf-small.safetensors";
 /// The places the shipped model is looked for, in order: `$MESHFLOW_MODEL`, a `models/`
 /// folder beside the executable (an installed copy), and the repository's `models/`
 /// (`target/release/meshflow` in a checkout, two levels below it).
-fn default_model_candidates() -> Vec<PathBuf> {
+pub fn default_model_candidates() -> Vec<PathBuf> {
     let mut candidates = Vec::new();
     if let Some(path) = std::env::var_os("MESHFLOW_MODEL") {
         candidates.push(PathBuf::from(path));
@@ -85,7 +142,7 @@ fn default_model_candidates() -> Vec<PathBuf> {
     candidates
 }
 
-fn resolve_model(given: Option<&Path>, candidates: &[PathBuf]) -> anyhow::Result<PathBuf> {
+pub fn resolve_model(given: Option<&Path>, candidates: &[PathBuf]) -> anyhow::Result<PathBuf> {
     if let Some(path) = given {
         return Ok(path.to_path_buf());
     }
@@ -106,7 +163,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     if points.is_empty() {
         bail!("{} holds no points", args.input.display());
     }
-    let model = NeuralMeshFlow::load(model_path)?;
+    let loaded = checkpoint::load(model_path)?;
     let template = match &args.template {
         Some(path) => Template::from_file(path)?,
         None => Template::icosphere(args.template_level)?,
@@ -121,9 +178,57 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
         max_certification_rounds: args.max_rounds,
         ..ReconstructOptions::default()
     };
-    let progress = Progress::new();
-    let result = reconstruct(&model, &points, &options, &progress)
-        .with_context(|| format!("reconstructing {}", args.input.display()))?;
+    let progress = Arc::new(Progress::new());
+    cancel_on_ctrl_c(&progress);
+    let outcome = match args.mode {
+        Mode::Infer => {
+            let model = NeuralMeshFlow::from_tensors(&loaded.config, loaded.tensors)?;
+            reconstruct(&model, &points, &options, &progress).map(|r| (r, None))
+        }
+        Mode::Fit => {
+            let mut fit_options = FitOptions {
+                reconstruct: options,
+                time_budget: args.time_budget,
+                max_iterations: args.iterations.unwrap_or(usize::MAX),
+                seed: args.seed,
+                ..FitOptions::default()
+            };
+            if let Some(rate) = args.learning_rate {
+                fit_options.learning_rate = rate;
+            }
+            let quiet = args.json;
+            let mut last_line: Option<Instant> = None;
+            let mut report_iteration = |it: &FitIteration| {
+                if quiet || last_line.is_some_and(|t| t.elapsed().as_secs_f64() < PROGRESS_LINE_SECONDS) {
+                    return;
+                }
+                last_line = Some(Instant::now());
+                let of = match args.iterations {
+                    Some(n) => format!("/{n}"),
+                    None => String::new(),
+                };
+                eprintln!(
+                    "meshflow fit: iteration {}{of}, loss {:.4}e-3, {:.1} s of {:.0} s",
+                    it.iteration,
+                    it.loss * 1e3,
+                    it.seconds,
+                    args.time_budget
+                );
+            };
+            if !quiet {
+                eprintln!("meshflow fit: pretrained reconstruction, then fitting the flow (Ctrl-C cancels)");
+            }
+            fit_with_observer(&loaded, &points, &fit_options, &progress, &mut report_iteration)
+                .map(|f| (f.reconstruction, Some(f.stats)))
+        }
+    };
+    let (result, fit_stats): (Reconstruction, Option<FitStats>) = match outcome {
+        Err(NmfError::Cancelled) => {
+            eprintln!("meshflow: cancelled; {} was not written", args.output.display());
+            std::process::exit(EXIT_CANCELLED);
+        }
+        other => other.with_context(|| format!("reconstructing {}", args.input.display()))?,
+    };
 
     let is_obj = args.output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("obj"));
     if is_obj {
@@ -166,6 +271,8 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
                 "total": result.timings.total_ms,
             },
             "report": result.report.to_json(),
+            "mode": match args.mode { Mode::Infer => "infer", Mode::Fit => "fit" },
+            "fit": fit_stats.as_ref().map(fit_json),
         });
         println!("{summary}");
     } else {
@@ -181,6 +288,9 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
         for (i, a) in result.attempts.iter().enumerate() {
             let verdict = if a.defects.is_empty() { "clean".to_string() } else { a.defects.join("; ") };
             println!("  solve {}: {:?}, nfe {:?}, {:.0} ms: {verdict}", i + 1, a.solver, a.nfe, a.forward_ms);
+        }
+        if let Some(stats) = &fit_stats {
+            println!("{}", fit_summary(stats));
         }
         println!("{}", result.report.summary());
     }
@@ -201,6 +311,35 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The fit statistics in the JSON report (Chamfer-L2 in the input's unit sphere).
+fn fit_json(stats: &FitStats) -> serde_json::Value {
+    serde_json::json!({
+        "iterations": stats.iterations,
+        "seconds": stats.seconds,
+        "chamfer_before": stats.chamfer_before,
+        "chamfer_after": stats.chamfer_after,
+        "improvement_per_second": stats.improvement_per_second,
+        "loss_first": stats.loss_first,
+        "loss_last": stats.loss_last,
+        "skipped_steps": stats.skipped_steps,
+        "stopped_by": stats.stopped_by.as_str(),
+        "total_seconds": stats.total_seconds,
+    })
+}
+
+fn fit_summary(stats: &FitStats) -> String {
+    format!(
+        "  fit: {} iterations in {:.1} s (stopped by the {}), Chamfer-L2 x1e3 {:.3} -> {:.3} ({:+.1}%), {:.3e} per second",
+        stats.iterations,
+        stats.seconds,
+        stats.stopped_by.as_str(),
+        stats.chamfer_before * 1e3,
+        stats.chamfer_after * 1e3,
+        100.0 * (stats.chamfer_after - stats.chamfer_before) / stats.chamfer_before,
+        stats.improvement_per_second
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -219,6 +358,10 @@ mod tests {
             solver: paper_solver(),
             require_certified: false,
             json: true,
+            mode: Mode::Infer,
+            time_budget: DEFAULT_TIME_BUDGET,
+            iterations: None,
+            learning_rate: None,
         }
     }
 
