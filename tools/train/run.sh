@@ -3,6 +3,8 @@
 #   nohup tools/train/run.sh [RUN_DIR] [extra `meshflow train` args] > /dev/null 2>&1 &
 # Resumes from RUN_DIR's latest checkpoint (the `meshflow train` default), restarts after a
 # crash (up to 20 times), and appends everything it prints to RUN_DIR/train.out.
+# MESHFLOW_BIN picks the binary to copy (default target/release/meshflow); MESHFLOW_NICE the
+# niceness (default 5). The MLP baseline: MESHFLOW_NICE=10 tools/train/run.sh .cache/train/mlp-small --arch mlp --steps 1500
 # One candle thread by default: the machine's 2 cores are shared (override MESHFLOW_TRAIN_THREADS).
 set -u
 cd "$(dirname "$0")/../.."
@@ -10,8 +12,9 @@ RUN_DIR="${1:-.cache/train/nmf-small}"
 shift || true
 mkdir -p "$RUN_DIR"
 # A private copy of the binary, so rebuilds of target/ do not change a running job.
-if [ ! -x "$RUN_DIR/meshflow" ] || [ target/release/meshflow -nt "$RUN_DIR/meshflow" ]; then
-    cp target/release/meshflow "$RUN_DIR/meshflow.tmp" && mv "$RUN_DIR/meshflow.tmp" "$RUN_DIR/meshflow"
+BIN="${MESHFLOW_BIN:-target/release/meshflow}"
+if [ ! -x "$RUN_DIR/meshflow" ] || [ "$BIN" -nt "$RUN_DIR/meshflow" ]; then
+    cp "$BIN" "$RUN_DIR/meshflow.tmp" && mv "$RUN_DIR/meshflow.tmp" "$RUN_DIR/meshflow"
 fi
 export RAYON_NUM_THREADS="${MESHFLOW_TRAIN_THREADS:-1}"
 # Keep freed tensor memory in the heap instead of unmapping it: candle allocates a fresh
@@ -21,7 +24,7 @@ echo $$ > "$RUN_DIR/run.pid"
 for attempt in $(seq 1 20); do
     echo "=== $(date -u +%FT%TZ) attempt $attempt: $RUN_DIR/meshflow train --run-dir $RUN_DIR $*" >> "$RUN_DIR/train.out"
     started=$(date +%s)
-    nice -n 5 "$RUN_DIR/meshflow" train --run-dir "$RUN_DIR" "$@" >> "$RUN_DIR/train.out" 2>&1
+    nice -n "${MESHFLOW_NICE:-5}" "$RUN_DIR/meshflow" train --run-dir "$RUN_DIR" "$@" >> "$RUN_DIR/train.out" 2>&1
     status=$?
     echo "=== $(date -u +%FT%TZ) exit $status" >> "$RUN_DIR/train.out"
     [ "$status" -eq 0 ] && break

@@ -22,6 +22,8 @@ enum Command {
     Reconstruct(commands::reconstruct::ReconstructArgs),
     /// Convert an NMF checkpoint (official torch.save or safetensors) to safetensors + JSON.
     ConvertCheckpoint(commands::convert_checkpoint::ConvertCheckpointArgs),
+    /// Evaluate a method on a data set split: the paper's metrics per shape and a summary.
+    Eval(commands::eval::EvalArgs),
     /// Train NMF on the built data set (resumes an existing run directory).
     Train(commands::train::TrainArgs),
     /// Train the single-view (image → points) network on the built renders (resumes).
@@ -35,6 +37,7 @@ fn main() {
         Command::Forward(args) => commands::forward::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::ConvertCheckpoint(args) => commands::convert_checkpoint::run(args),
+        Command::Eval(args) => commands::eval::run(args),
         Command::Train(args) => commands::train::run(args),
         Command::TrainSvr(args) => commands::train_svr::run(args),
     };

@@ -9,6 +9,7 @@ pub mod error;
 pub mod icosphere;
 pub mod io;
 pub mod mesh;
+pub mod metrics;
 pub mod predicates;
 pub mod progress;
 pub mod rng;

@@ -1,5 +1,6 @@
 pub mod check;
 pub mod convert_checkpoint;
+pub mod eval;
 pub mod forward;
 pub mod reconstruct;
 pub mod train;

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
+use meshflow_nmf::train::flow::Arch;
 use meshflow_nmf::train::trainer::export;
 use meshflow_nmf::train::{TrainConfig, Trainer};
 use meshflow_nmf::NmfConfig;
@@ -46,6 +47,21 @@ impl ModelSize {
     }
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ArchArg {
+    Nmf,
+    Mlp,
+}
+
+impl From<ArchArg> for Arch {
+    fn from(a: ArchArg) -> Arch {
+        match a {
+            ArchArg::Nmf => Arch::Nmf,
+            ArchArg::Mlp => Arch::Mlp,
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// The built data set (`make data`)
@@ -56,6 +72,10 @@ pub struct TrainArgs {
     pub run_dir: PathBuf,
     #[arg(long, value_enum, default_value_t = ModelSize::Small)]
     pub size: ModelSize,
+    /// nmf: the flow (shipped model); mlp: the MLP-deformation baseline with the same
+    /// networks and parameter count, each block one residual step x + f(x, z), no ODE
+    #[arg(long, value_enum, default_value_t = ArchArg::Nmf)]
+    pub arch: ArchArg,
     /// Shapes per Adam step
     #[arg(long)]
     pub batch: Option<usize>,
@@ -96,6 +116,7 @@ pub struct TrainArgs {
 fn config_from(args: &TrainArgs) -> TrainConfig {
     let mut c = TrainConfig::cpu_default();
     c.model = args.size.config();
+    c.arch = args.arch.into();
     if let Some(v) = args.batch {
         c.batch = v;
     }
@@ -163,6 +184,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         let samples = (steps * config.batch) as f64;
         let result = serde_json::json!({
             "size": format!("{:?}", args.size).to_lowercase(),
+            "arch": format!("{:?}", args.arch).to_lowercase(),
             "parameters": config.model.parameter_count(),
             "hidden": config.model.hidden,
             "latent": config.model.latent,

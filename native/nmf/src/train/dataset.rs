@@ -63,6 +63,22 @@ pub fn load_points(path: &Path) -> Result<Vec<f32>> {
     Ok(xyz)
 }
 
+/// Positions and normals of one (N, 6) shape file (the evaluation's ground truth), flat N×3 each.
+pub fn load_points_with_normals(path: &Path) -> Result<(Vec<f32>, Vec<f32>)> {
+    let bad = |m: String| NmfError::Input(format!("{}: {m}", path.display()));
+    let xyz = load_points(path)?;
+    let t = Tensor::read_npy(path).map_err(|e| bad(format!("not a readable .npy: {e}")))?;
+    let (_, c) = t.dims2()?;
+    if c < 6 {
+        return Err(bad(format!("has {c} columns, expected 6 (x y z nx ny nz)")));
+    }
+    let normals = t.narrow(1, 3, 3)?.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+    if let Some(i) = normals.iter().position(|v| !v.is_finite()) {
+        return Err(bad(format!("normal {} is not finite", i / 3)));
+    }
+    Ok((xyz, normals))
+}
+
 impl ShapeSet {
     /// Every shape of `split`, or the first `limit` of them.
     pub fn load(data_dir: &Path, split: &str, limit: Option<usize>) -> Result<Self> {

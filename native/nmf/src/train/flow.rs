@@ -13,6 +13,21 @@ use crate::model::NeuralMeshFlow;
 use crate::node_block::NodeBlock;
 use crate::train::rk4;
 
+/// How each of the six deformation blocks moves the vertices.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Arch {
+    /// Neural Mesh Flow: each block integrates its velocity field over [0, time] (RK4), a
+    /// diffeomorphism of R³, so the template cannot fold onto itself.
+    #[default]
+    Nmf,
+    /// The MLP-deformation baseline (AtlasNet-sphere style, the paper's "regularizer's
+    /// dilemma"): the same networks with the same keys and parameter count, but each block is
+    /// one residual MLP step x ← x + f(x, z) with no ODE. Nothing keeps that map injective,
+    /// so its meshes may fold and self-intersect.
+    Mlp,
+}
+
 /// M_p0, M_p1, M_p2 as [B, V, 3] tensors, and the codes [B, latent].
 pub struct Stages {
     pub code: Tensor,
@@ -26,7 +41,14 @@ fn normalise(norm: &InstanceNorm, x: &Tensor, code: &Tensor) -> Result<Tensor> {
 }
 
 /// One NODE block over [0, time]: `x` [B, V, 3], `code` [B, latent].
-fn solve(block: &NodeBlock, x: &Tensor, code: &Tensor, time: f64, steps: usize) -> Result<Tensor> {
+fn solve(
+    block: &NodeBlock,
+    x: &Tensor,
+    code: &Tensor,
+    time: f64,
+    steps: usize,
+    arch: Arch,
+) -> Result<Tensor> {
     let (b, v, _) = x.dims3()?;
     let func = &block.odefunc;
     // cond(z) once per shape, repeated over that shape's vertices, so every matmul is one
@@ -39,7 +61,10 @@ fn solve(block: &NodeBlock, x: &Tensor, code: &Tensor, time: f64, steps: usize) 
         .contiguous()?
         .reshape((b * v, hidden))?;
     let flat = x.reshape((b * v, 3))?;
-    let out = rk4::integrate(|y| func.velocity(y, &s), &flat, time, steps)?;
+    let out = match arch {
+        Arch::Nmf => rk4::integrate(|y| func.velocity(y, &s), &flat, time, steps)?,
+        Arch::Mlp => (&flat + func.velocity(&flat, &s)?)?,
+    };
     out.reshape((b, v, 3))
 }
 
@@ -49,6 +74,17 @@ pub fn forward(
     points: &Tensor,
     template: &Tensor,
     rk4_steps: usize,
+) -> Result<Stages> {
+    forward_arch(model, points, template, rk4_steps, Arch::Nmf)
+}
+
+/// [`forward`] for either architecture (`rk4_steps` is unused by [`Arch::Mlp`]).
+pub fn forward_arch(
+    model: &NeuralMeshFlow,
+    points: &Tensor,
+    template: &Tensor,
+    rk4_steps: usize,
+    arch: Arch,
 ) -> Result<Stages> {
     let (b, _, _) = points.dims3()?;
     let (v, _) = template.dims2()?;
@@ -73,7 +109,7 @@ pub fn forward(
         (&model.db3, &model.norm3),
     ] {
         for block in db.blocks() {
-            x = solve(block, &x, &code, time, rk4_steps)?;
+            x = solve(block, &x, &code, time, rk4_steps, arch)?;
         }
         x = normalise(norm, &x, &code)?;
         stages.push(x.clone());
@@ -83,6 +119,23 @@ pub fn forward(
         code,
         stages: [s0, s1, s2],
     })
+}
+
+/// Inference through the training forward pass for one cloud: `points` flat N×3 (unit
+/// sphere), `template` flat V×3; returns M_p2's vertices, flat V×3. This is how the MLP
+/// baseline ([`Arch::Mlp`]) runs at test time, since it has no ODE for the inference engine.
+pub fn deform(
+    model: &NeuralMeshFlow,
+    points: &[f32],
+    template: &[f32],
+    rk4_steps: usize,
+    arch: Arch,
+) -> Result<Vec<f32>> {
+    let device = candle_core::Device::Cpu;
+    let points = Tensor::from_slice(points, (1, points.len() / 3, 3), &device)?;
+    let template = Tensor::from_slice(template, (template.len() / 3, 3), &device)?;
+    let out = forward_arch(model, &points, &template, rk4_steps, arch)?;
+    out.stages[2].flatten_all()?.to_vec1::<f32>()
 }
 
 #[cfg(test)]

@@ -31,11 +31,16 @@ use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::ShapeSet;
 use crate::train::flow;
+use crate::train::flow::Arch;
 use crate::train::rng::SplitMix64;
 use crate::train::surface_sampling::sample_surface;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
+    /// NMF (the shipped model) or the MLP-deformation baseline; runs before this field
+    /// existed are NMF.
+    #[serde(default)]
+    pub arch: Arch,
     pub model: NmfConfig,
     /// Shapes per Adam step (one batched forward pass).
     pub batch: usize,
@@ -67,6 +72,7 @@ impl TrainConfig {
     /// The settings this project trains its shipped model with (see models/MODEL_CARD.md).
     pub fn cpu_default() -> Self {
         TrainConfig {
+            arch: Arch::Nmf,
             model: NmfConfig::small(),
             batch: 8,
             input_points: 2048,
@@ -446,7 +452,13 @@ impl Trainer {
             .map(|&i| self.train.draw(i, self.config.input_points, &mut rng))
             .collect();
         let points = batch_tensor(&clouds, &Device::Cpu)?;
-        let out = flow::forward(&self.model, &points, &self.template, self.config.rk4_steps)?;
+        let out = flow::forward_arch(
+            &self.model,
+            &points,
+            &self.template,
+            self.config.rk4_steps,
+            self.config.arch,
+        )?;
         let l_v = chamfer_loss(&out.stages[0], &points)?;
         let p1 = sample_surface(
             &out.stages[1],
@@ -492,7 +504,13 @@ impl Trainer {
                 .map(|i| self.val.first(i, self.config.input_points))
                 .collect();
             let points = batch_tensor(&clouds, &Device::Cpu)?;
-            let out = flow::forward(&self.model, &points, &self.template, self.config.rk4_steps)?;
+            let out = flow::forward_arch(
+            &self.model,
+            &points,
+            &self.template,
+            self.config.rk4_steps,
+            self.config.arch,
+        )?;
             let p2 = sample_surface(
                 &out.stages[2],
                 &self.faces,

@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# The issue-4 evaluation: every method on the test split, clean and noisy sparse inputs,
+# then the tables (tools/eval/TABLES.md, pasted into RESULTS.md and models/MODEL_CARD.md).
+#
+#   tools/eval/run.sh                 # everything that is not done yet (resumes per shape)
+#   STAGES="nmf poisson" tools/eval/run.sh
+#
+# Stages: inputs nmf laplace mlp poisson fit tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
+# (one line per shape; shapes already there are skipped, so an interrupted run resumes).
+# Needs: target/release/meshflow (make build), the data set (make data), .cache/venv-bench
+# (Open3D 0.20) and, for the MLP rows, .cache/models/mlp-small.safetensors
+# (rebuild: see models/MODEL_CARD.md "MLP-deformation baseline").
+set -eu
+cd "$(dirname "$0")/../.."
+MESHFLOW="${MESHFLOW:-target/release/meshflow}"
+PY="${PY:-.cache/venv-bench/bin/python}"
+ROOT="${EVAL_ROOT:-.cache/eval}"
+STAGES="${STAGES:-inputs nmf laplace mlp poisson fit tables}"
+MLP_MODEL="${MLP_MODEL:-.cache/models/mlp-small.safetensors}"
+# Poisson depth 6 gives ~4,500 faces on these shapes (depth 5: ~1,200, depth 7: ~18,000;
+# `eval.py calibrate`), the closest to NMF's 5,120.
+POISSON_DEPTH="${POISSON_DEPTH:-6}"
+# Fitting budget per shape, and the stratified subset it runs on (2 per category, ≤ 40).
+FIT_ARGS="${FIT_ARGS:---fit-seconds 20}"
+# One thread per job: the machine's cores are shared.
+export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
+NICE="nice -n ${EVAL_NICE:-10}"
+has() { case " $STAGES " in *" $1 "*) return 0 ;; *) return 1 ;; esac; }
+
+mkdir -p "$ROOT/clean" "$ROOT/noisy"
+if has inputs; then
+    $NICE "$PY" tools/eval/eval.py noisy --out "$ROOT/inputs/noisy"
+    $NICE "$PY" tools/eval/eval.py subset --out "$ROOT/fit_subset.txt"
+fi
+for cond in clean noisy; do
+    inputs=()
+    [ "$cond" = noisy ] && inputs=(--inputs "$ROOT/inputs/noisy")
+    out="$ROOT/$cond"
+    if has nmf; then
+        $NICE "$MESHFLOW" eval --method nmf --label nmf "${inputs[@]}" --out "$out/nmf.jsonl" > /dev/null
+    fi
+    if has laplace; then
+        $NICE "$MESHFLOW" eval --method nmf --smooth 3 --label nmf-laplace3 "${inputs[@]}" --out "$out/nmf-laplace3.jsonl" > /dev/null
+    fi
+    if has mlp; then
+        if [ -f "$MLP_MODEL" ]; then
+            $NICE "$MESHFLOW" eval --method mlp --model "$MLP_MODEL" --label mlp "${inputs[@]}" --out "$out/mlp.jsonl" > /dev/null
+        else
+            echo "run.sh: $MLP_MODEL missing; MLP rows skipped" >&2
+        fi
+    fi
+    if has poisson; then
+        $NICE "$PY" tools/eval/eval.py poisson --depth "$POISSON_DEPTH" "${inputs[@]}" --out "$out/poisson-meshes"
+        $NICE "$MESHFLOW" eval --method meshes --meshes "$out/poisson-meshes" --times "$out/poisson-meshes/times.json" \
+            --label poisson --out "$out/poisson.jsonl" > /dev/null
+    fi
+    if has fit; then
+        if "$MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then
+            # shellcheck disable=SC2086
+            $NICE "$PY" tools/eval/eval.py fit --ids "$ROOT/fit_subset.txt" "${inputs[@]}" --meshflow "$MESHFLOW" \
+                --out "$out/fit-meshes" -- $FIT_ARGS
+            [ -f "$out/fit-meshes/times.json" ] && $NICE "$MESHFLOW" eval --method meshes --meshes "$out/fit-meshes" \
+                --times "$out/fit-meshes/times.json" --ids "$ROOT/fit_subset.txt" --label nmf-fit --out "$out/nmf-fit.jsonl" > /dev/null
+        else
+            echo "run.sh: this meshflow has no \`reconstruct --mode fit\`; fitting rows skipped" >&2
+        fi
+    fi
+done
+if has tables; then
+    "$PY" tools/eval/eval.py tables --root "$ROOT" --out tools/eval/TABLES.md > /dev/null
+    echo "run.sh: wrote tools/eval/TABLES.md" >&2
+fi
