@@ -2,12 +2,14 @@
 //! self-intersection check.
 //!
 //! Built as a linear BVH: items are sorted by the Morton code of their box centre
-//! (parallel sort), and each node splits its range where the highest differing
-//! Morton bit changes, so siblings are spatially separated. Nodes live in one flat
-//! array in depth-first order (left child directly after its parent) and every node
-//! covers a contiguous range of the sorted items. That range lets a query skip whole
-//! subtrees of items it has already been paired with, which is how the self-overlap
-//! traversal reports each pair once without a hash set.
+//! (parallel key pass, radix sort), and each node splits its range where the
+//! highest differing Morton bit changes, so siblings are spatially separated, down
+//! to leaves of at most [`LEAF_SIZE`] items. A leaf stores its boxes side by side
+//! per axis ([`Leaf`]), so one box is tested against a whole leaf with a few vector
+//! compares. Nodes live in one flat array in depth-first order (left child directly
+//! after its parent) and every node covers a contiguous range of the sorted items. That range lets a query skip whole subtrees of items it has already been
+//! paired with, which is how the self-overlap traversal reports each pair once
+//! without a hash set.
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -44,24 +46,105 @@ impl Aabb {
     }
 }
 
+/// Items per leaf: two 4-lane vector compares per axis and bound test a box
+/// against a whole leaf.
+pub const LEAF_SIZE: usize = 8;
+
+/// The boxes of one leaf, one array per bound and axis. Lanes past the last item
+/// hold [`Aabb::EMPTY`], which overlaps nothing.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+struct Leaf {
+    min: [[f32; LEAF_SIZE]; 3],
+    max: [[f32; LEAF_SIZE]; 3],
+}
+
+impl Leaf {
+    fn new(boxes: impl Iterator<Item = Aabb>) -> (Leaf, Aabb) {
+        let mut leaf = Leaf { min: [[f32::INFINITY; LEAF_SIZE]; 3], max: [[f32::NEG_INFINITY; LEAF_SIZE]; 3] };
+        let mut bounds = Aabb::EMPTY;
+        for (lane, b) in boxes.take(LEAF_SIZE).enumerate() {
+            for axis in 0..3 {
+                leaf.min[axis][lane] = b.min[axis];
+                leaf.max[axis][lane] = b.max[axis];
+            }
+            bounds = bounds.union(b);
+        }
+        (leaf, bounds)
+    }
+
+    fn lane(&self, lane: usize) -> Aabb {
+        Aabb {
+            min: Vec3::new(self.min[0][lane], self.min[1][lane], self.min[2][lane]),
+            max: Vec3::new(self.max[0][lane], self.max[1][lane], self.max[2][lane]),
+        }
+    }
+
+    /// Bit `lane` set when that lane's box overlaps `query` (closed boxes).
+    #[inline(always)]
+    fn overlapping_lanes(&self, query: &Aabb) -> u32 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SSE is part of the x86-64 baseline: no feature detection needed.
+            use std::arch::x86_64::*;
+            // SAFETY: every load reads 4 floats at offset 0 or 4 of an 8-float array.
+            unsafe {
+                let mut mask = 0u32;
+                for half in 0..LEAF_SIZE / 4 {
+                    let offset = 4 * half;
+                    let mut all = _mm_castsi128_ps(_mm_set1_epi32(-1));
+                    for axis in 0..3 {
+                        let lo = _mm_loadu_ps(self.min[axis].as_ptr().add(offset));
+                        let hi = _mm_loadu_ps(self.max[axis].as_ptr().add(offset));
+                        all = _mm_and_ps(all, _mm_cmple_ps(lo, _mm_set1_ps(query.max[axis])));
+                        all = _mm_and_ps(all, _mm_cmple_ps(_mm_set1_ps(query.min[axis]), hi));
+                    }
+                    mask |= (_mm_movemask_ps(all) as u32) << offset;
+                }
+                mask
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let mut mask = 0u32;
+            for lane in 0..LEAF_SIZE {
+                let hit = (0..3).all(|axis| self.min[axis][lane] <= query.max[axis] && query.min[axis] <= self.max[axis][lane]);
+                mask |= (hit as u32) << lane;
+            }
+            mask
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Node {
     bounds: Aabb,
     /// Range `start..end` of sorted items under this node.
     start: u32,
     end: u32,
-    /// Index of the right child for an inner node; 0 for a leaf (index 0 is the root,
-    /// never anyone's child).
+    /// Index of the right child for an inner node; [`LEAF_NODE`] | the index of
+    /// its [`Leaf`] for a leaf.
     right: u32,
 }
 
-/// Leaves hold at most this many items: small enough that a leaf test rarely
-/// touches a box it did not need, large enough to keep the node array short.
-const LEAF_SIZE: usize = 8;
+/// Tag of a leaf node's `right` field.
+const LEAF_NODE: u32 = 1 << 31;
+
+impl Node {
+    #[inline]
+    fn is_leaf(&self) -> bool {
+        self.right & LEAF_NODE != 0
+    }
+
+    #[inline]
+    fn leaf(&self) -> usize {
+        (self.right & !LEAF_NODE) as usize
+    }
+}
 
 /// Morton bits per axis: 10 × 3 = 30 bits, a 1024³ grid over the box centres, fine
-/// enough that cells rarely hold more than a leaf's worth of faces; items with equal
-/// codes are split at the median.
+/// enough that cells rarely hold more than a leaf's worth of faces; items with
+/// equal codes are split at the median.
 const MORTON_BITS: u32 = 10;
 
 #[derive(Clone, Debug)]
@@ -69,22 +152,34 @@ pub struct Bvh {
     nodes: Vec<Node>,
     /// Item index (e.g. face index) at each sorted position.
     order: Vec<u32>,
-    /// Item boxes in sorted order, so that leaf tests read memory linearly.
-    boxes: Vec<Aabb>,
+    /// Boxes of each leaf node's items, lane `k` = sorted position `start + k`.
+    leaves: Vec<Leaf>,
 }
 
 impl Bvh {
     /// Builds the hierarchy over `boxes`; item `i` is `boxes[i]`.
     pub fn build(boxes: &[Aabb]) -> Bvh {
-        assert!(boxes.len() < u32::MAX as usize, "too many items for a u32-indexed BVH");
-        if boxes.is_empty() {
-            return Bvh { nodes: Vec::new(), order: Vec::new(), boxes: Vec::new() };
+        Bvh::build_with(boxes.len(), |i| boxes[i])
+    }
+
+    /// One box per triangle of `mesh`, item `f` = face `f`. The boxes are computed
+    /// where they are needed rather than stored twice.
+    pub fn over_faces(mesh: &Mesh) -> Bvh {
+        Bvh::build_with(mesh.triangles.len(), |f| face_box(mesh, f))
+    }
+
+    /// Builds the hierarchy over `count` items whose boxes `box_of` computes.
+    fn build_with(count: usize, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
+        // Node and leaf indices must stay below the leaf tag bit.
+        assert!(count < 1 << 30, "too many items for a u32-indexed BVH");
+        if count == 0 {
+            return Bvh { nodes: Vec::new(), order: Vec::new(), leaves: Vec::new() };
         }
-        let centres_bounds = boxes
-            .par_iter()
+        let centres_bounds = (0..count)
+            .into_par_iter()
             .with_min_len(CHUNK)
-            .map(|b| {
-                let c = b.centre();
+            .map(|i| {
+                let c = box_of(i).centre();
                 Aabb { min: c, max: c }
             })
             .reduce(|| Aabb::EMPTY, Aabb::union);
@@ -92,12 +187,11 @@ impl Bvh {
         let scale = Vec3::splat(top) / (centres_bounds.max - centres_bounds.min).max(Vec3::splat(f32::MIN_POSITIVE));
         // Morton code in the high 32 bits, item index in the low 32: sorting by the
         // high half alone keeps equal codes in index order (LSD radix is stable).
-        let mut keyed: Vec<u64> = boxes
-            .par_iter()
+        let mut keyed: Vec<u64> = (0..count)
+            .into_par_iter()
             .with_min_len(CHUNK)
-            .enumerate()
-            .map(|(i, b)| {
-                let q = ((b.centre() - centres_bounds.min) * scale).clamp(Vec3::ZERO, Vec3::splat(top));
+            .map(|i| {
+                let q = ((box_of(i).centre() - centres_bounds.min) * scale).clamp(Vec3::ZERO, Vec3::splat(top));
                 (morton3(q.x as u32, q.y as u32, q.z as u32) as u64) << 32 | i as u64
             })
             .collect();
@@ -105,14 +199,9 @@ impl Bvh {
         let codes: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|k| (k >> 32) as u32).collect();
         let order: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|&k| k as u32).collect();
         drop(keyed);
-        let sorted_boxes: Vec<Aabb> = order.par_iter().with_min_len(CHUNK).map(|&i| boxes[i as usize]).collect();
-        let nodes = build_parallel(&codes, &sorted_boxes, 0, boxes.len(), PARALLEL_BUILD_DEPTH);
-        Bvh { nodes, order, boxes: sorted_boxes }
-    }
-
-    /// One box per triangle of `mesh`, item `f` = face `f`.
-    pub fn over_faces(mesh: &Mesh) -> Bvh {
-        Bvh::build(&face_boxes(mesh))
+        let sorted_boxes: Vec<Aabb> = order.par_iter().with_min_len(CHUNK).map(|&i| box_of(i as usize)).collect();
+        let (nodes, leaves) = build_parallel(&codes, &sorted_boxes, 0, count, PARALLEL_BUILD_DEPTH);
+        Bvh { nodes, order, leaves }
     }
 
     pub fn len(&self) -> usize {
@@ -130,9 +219,18 @@ impl Bvh {
     }
 
     /// Box of the item at sorted position `position`.
-    #[inline]
-    pub fn item_box(&self, position: usize) -> &Aabb {
-        &self.boxes[position]
+    pub fn item_box(&self, position: usize) -> Aabb {
+        assert!(position < self.len(), "sorted position {position} out of range");
+        let mut index = 0;
+        loop {
+            let node = &self.nodes[index];
+            if node.is_leaf() {
+                return self.leaves[node.leaf()].lane(position - node.start as usize);
+            }
+            // The left child directly follows its parent.
+            let right = node.right as usize;
+            index = if position < self.nodes[right].start as usize { index + 1 } else { right };
+        }
     }
 
     /// Calls `visit(position)` for every sorted position `>= first_position` whose
@@ -141,18 +239,21 @@ impl Bvh {
         if self.nodes.is_empty() {
             return;
         }
-        let first = first_position as u32;
         stack.clear();
         stack.push(0);
         while let Some(index) = stack.pop() {
             let node = &self.nodes[index as usize];
-            if node.end <= first || !node.bounds.overlaps(query) {
+            if node.end as usize <= first_position || !node.bounds.overlaps(query) {
                 continue;
             }
-            if node.right == 0 {
-                for position in node.start.max(first)..node.end {
-                    if self.boxes[position as usize].overlaps(query) {
-                        visit(position as usize);
+            if node.is_leaf() {
+                let base = node.start as usize;
+                let mut lanes = self.leaves[node.leaf()].overlapping_lanes(query);
+                while lanes != 0 {
+                    let position = base + lanes.trailing_zeros() as usize;
+                    lanes &= lanes - 1;
+                    if position >= first_position {
+                        visit(position);
                     }
                 }
             } else {
@@ -185,10 +286,12 @@ impl Bvh {
             .fold(
                 || (Vec::with_capacity(128), Vec::new()),
                 |(mut stack, mut found), &task| {
-                    match task {
-                        Task::Within(node) => self.within(node, &mut stack, &accept, &mut found),
-                        Task::Between(a, b) => self.between(a, b, &mut stack, &accept, &mut found),
-                    }
+                    stack.clear();
+                    stack.push(match task {
+                        Task::Within(node) => (node, node),
+                        Task::Between(a, b) => (a, b),
+                    });
+                    self.drain(&mut stack, &accept, &mut found);
                     (stack, found)
                 },
             )
@@ -206,7 +309,7 @@ impl Bvh {
 
     fn split_self_task(&self, index: u32, depth: u32, tasks: &mut Vec<Task>) {
         let node = &self.nodes[index as usize];
-        if depth == 0 || node.right == 0 {
+        if depth == 0 || node.is_leaf() {
             tasks.push(Task::Within(index));
             return;
         }
@@ -220,12 +323,12 @@ impl Bvh {
         if !na.bounds.overlaps(&nb.bounds) {
             return;
         }
-        if depth == 0 || (na.right == 0 && nb.right == 0) {
+        if depth == 0 || (na.is_leaf() && nb.is_leaf()) {
             tasks.push(Task::Between(a, b));
             return;
         }
         // Descend into the larger inner node.
-        if nb.right == 0 || (na.right != 0 && na.end - na.start >= nb.end - nb.start) {
+        if nb.is_leaf() || (!na.is_leaf() && na.end - na.start >= nb.end - nb.start) {
             self.split_pair_task(a + 1, b, depth - 1, tasks);
             self.split_pair_task(na.right, b, depth - 1, tasks);
         } else {
@@ -234,34 +337,15 @@ impl Bvh {
         }
     }
 
-    /// Every overlapping pair inside subtree `root`.
-    fn within<F: Fn(usize, usize) -> bool>(&self, root: u32, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
-        // (a, a) on the stack means "pairs within a".
-        stack.clear();
-        stack.push((root, root));
-        self.drain(stack, accept, found);
-    }
-
-    /// Every overlapping pair with one item under `a` and one under `b` (disjoint subtrees).
-    fn between<F: Fn(usize, usize) -> bool>(&self, a: u32, b: u32, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
-        stack.clear();
-        stack.push((a, b));
-        self.drain(stack, accept, found);
-    }
-
+    /// Every overlapping pair under the node pairs on `stack`: `(a, a)` means pairs
+    /// within subtree `a`, `(a, b)` pairs with one item under each of two disjoint
+    /// subtrees.
     fn drain<F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
         while let Some((a, b)) = stack.pop() {
             let na = &self.nodes[a as usize];
             if a == b {
-                if na.right == 0 {
-                    for i in na.start..na.end {
-                        let bi = &self.boxes[i as usize];
-                        for j in i + 1..na.end {
-                            if bi.overlaps(&self.boxes[j as usize]) {
-                                self.offer(i, j, accept, found);
-                            }
-                        }
-                    }
+                if na.is_leaf() {
+                    self.leaf_pairs(na, na, accept, found);
                 } else {
                     stack.push((a + 1, a + 1));
                     stack.push((na.right, na.right));
@@ -273,20 +357,8 @@ impl Bvh {
             if !na.bounds.overlaps(&nb.bounds) {
                 continue;
             }
-            match (na.right == 0, nb.right == 0) {
-                (true, true) => {
-                    for i in na.start..na.end {
-                        let bi = &self.boxes[i as usize];
-                        if !bi.overlaps(&nb.bounds) {
-                            continue;
-                        }
-                        for j in nb.start..nb.end {
-                            if bi.overlaps(&self.boxes[j as usize]) {
-                                self.offer(i, j, accept, found);
-                            }
-                        }
-                    }
-                }
+            match (na.is_leaf(), nb.is_leaf()) {
+                (true, true) => self.leaf_pairs(na, nb, accept, found),
                 (false, true) => {
                     stack.push((a + 1, b));
                     stack.push((na.right, b));
@@ -308,10 +380,35 @@ impl Bvh {
         }
     }
 
+    /// Overlapping pairs between leaf nodes `a` and `b`; within the leaf when they
+    /// are the same node.
     #[inline]
-    fn offer<F: Fn(usize, usize) -> bool>(&self, i: u32, j: u32, accept: &F, found: &mut Vec<[u32; 2]>) {
-        if accept(i as usize, j as usize) {
-            let (f, g) = (self.order[i as usize], self.order[j as usize]);
+    fn leaf_pairs<F: Fn(usize, usize) -> bool>(&self, a: &Node, b: &Node, accept: &F, found: &mut Vec<[u32; 2]>) {
+        let same = std::ptr::eq(a, b);
+        let (la, lb) = (&self.leaves[a.leaf()], &self.leaves[b.leaf()]);
+        let (base_a, base_b) = (a.start as usize, b.start as usize);
+        // Lanes of `a` that reach `b` at all; padding lanes never do.
+        let mut lanes = la.overlapping_lanes(&b.bounds);
+        while lanes != 0 {
+            let i = lanes.trailing_zeros() as usize;
+            lanes &= lanes - 1;
+            let query = la.lane(i);
+            let mut hits = lb.overlapping_lanes(&query);
+            if same {
+                hits &= !((2u32 << i) - 1);
+            }
+            while hits != 0 {
+                let j = hits.trailing_zeros() as usize;
+                hits &= hits - 1;
+                self.offer(base_a + i, base_b + j, accept, found);
+            }
+        }
+    }
+
+    #[inline]
+    fn offer<F: Fn(usize, usize) -> bool>(&self, p: usize, q: usize, accept: &F, found: &mut Vec<[u32; 2]>) {
+        if accept(p, q) {
+            let (f, g) = (self.order[p], self.order[q]);
             found.push([f.min(g), f.max(g)]);
         }
     }
@@ -359,46 +456,55 @@ fn radix_sort_high_half(keys: &mut Vec<u64>) {
 }
 
 /// [`build_range`] with the top `depth` levels forked across threads; each half is
-/// built into its own array and the two are appended behind their parent.
-fn build_parallel(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, depth: u32) -> Vec<Node> {
+/// built into its own arrays and the two are appended behind their parent.
+fn build_parallel(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, depth: u32) -> (Vec<Node>, Vec<Leaf>) {
     if depth == 0 || end - start <= 4 * CHUNK {
         let mut nodes = Vec::with_capacity(2 * (end - start) / LEAF_SIZE + 1);
-        build_range(codes, boxes, start, end, &mut nodes);
-        return nodes;
+        let mut leaves = Vec::with_capacity((end - start) / (LEAF_SIZE / 2) + 1);
+        build_range(codes, boxes, start, end, &mut nodes, &mut leaves);
+        return (nodes, leaves);
     }
     let split = split_position(codes, start, end);
-    let (left, right) =
+    let ((left, left_leaves), (right, right_leaves)) =
         rayon::join(|| build_parallel(codes, boxes, start, split, depth - 1), || build_parallel(codes, boxes, split, end, depth - 1));
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
     let right_index = 1 + left.len() as u32;
     nodes.push(Node { bounds: left[0].bounds.union(right[0].bounds), start: start as u32, end: end as u32, right: right_index });
-    let shifted = |n: &Node, by: u32| Node { right: if n.right == 0 { 0 } else { n.right + by }, ..*n };
-    nodes.extend(left.iter().map(|n| shifted(n, 1)));
-    nodes.extend(right.iter().map(|n| shifted(n, right_index)));
-    nodes
+    let shifted = |n: &Node, by: u32, leaves_by: u32| Node { right: if n.is_leaf() { n.right + leaves_by } else { n.right + by }, ..*n };
+    nodes.extend(left.iter().map(|n| shifted(n, 1, 0)));
+    let leaves_before = left_leaves.len() as u32;
+    nodes.extend(right.iter().map(|n| shifted(n, right_index, leaves_before)));
+    let mut leaves = left_leaves;
+    leaves.extend_from_slice(&right_leaves);
+    (nodes, leaves)
+}
+
+/// Closed bounds of face `f`.
+#[inline]
+pub fn face_box(mesh: &Mesh, f: usize) -> Aabb {
+    let [a, b, c] = mesh.triangles[f].map(|v| mesh.positions[v as usize]);
+    Aabb { min: a.min(b).min(c), max: a.max(b).max(c) }
 }
 
 /// Closed bounds of every triangle, in face order.
 pub fn face_boxes(mesh: &Mesh) -> Vec<Aabb> {
-    mesh.triangles
-        .par_iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
-            Aabb { min: a.min(b).min(c), max: a.max(b).max(c) }
-        })
-        .collect()
+    (0..mesh.triangles.len()).into_par_iter().with_min_len(CHUNK).map(|f| face_box(mesh, f)).collect()
 }
 
-fn build_range(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, nodes: &mut Vec<Node>) -> Aabb {
+/// Nodes over sorted items `start..end`, depth first; returns their bounds.
+fn build_range(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, nodes: &mut Vec<Node>, leaves: &mut Vec<Leaf>) -> Aabb {
     let index = nodes.len();
     nodes.push(Node { bounds: Aabb::EMPTY, start: start as u32, end: end as u32, right: 0 });
     let bounds = if end - start <= LEAF_SIZE {
-        boxes[start..end].iter().fold(Aabb::EMPTY, |b, x| b.union(*x))
+        let (leaf, bounds) = Leaf::new(boxes[start..end].iter().copied());
+        nodes[index].right = LEAF_NODE | leaves.len() as u32;
+        leaves.push(leaf);
+        bounds
     } else {
         let split = split_position(codes, start, end);
-        let left = build_range(codes, boxes, start, split, nodes);
+        let left = build_range(codes, boxes, start, split, nodes, leaves);
         nodes[index].right = nodes.len() as u32;
-        let right = build_range(codes, boxes, split, end, nodes);
+        let right = build_range(codes, boxes, split, end, nodes, leaves);
         left.union(right)
     };
     nodes[index].bounds = bounds;

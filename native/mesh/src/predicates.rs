@@ -24,19 +24,26 @@ pub fn orient3d(a: Vec3, b: Vec3, c: Vec3, d: Vec3) -> Ordering {
     sign(robust::orient3d(c3(a), c3(b), c3(c), c3(d)))
 }
 
-/// A triangle with its plane precomputed, for many exact side tests against it
-/// (the self-intersection narrow phase tests each face against a dozen neighbours).
+/// [`orient3d`] kept out of line: the rare fallback of [`PlaneFilter`].
+#[cold]
+#[inline(never)]
+pub fn orient3d_exact(a: Vec3, b: Vec3, c: Vec3, d: Vec3) -> Ordering {
+    orient3d(a, b, c, d)
+}
+
+/// A triangle's plane, precomputed once for many exact side tests against it (the
+/// self-intersection narrow phase tests each face against a dozen neighbours),
+/// without the corners themselves, which the caller keeps (24 bytes per face).
 ///
-/// [`TrianglePlane::side`] evaluates the same determinant as [`orient3d`] with the
-/// triangle's normal computed once (in f64, then stored as f32 to keep the
-/// per-face footprint at 60 bytes), and trusts the result only beyond a forward
-/// error bound that covers both the f64 evaluation (Shewchuk's bound, ~8ε of the
-/// permanent) and the f32 rounding of the normal (2⁻²⁴ of it), doubled for margin.
-/// Anything closer to zero, and any triangle whose normal is outside the f32
-/// normal range, is decided by the exact adaptive predicate.
+/// [`PlaneFilter::side`] evaluates the same determinant as [`orient3d`] with the
+/// triangle's normal computed once (in f64, then stored as f32), and trusts the
+/// result only beyond a forward error bound that covers both the f64 evaluation
+/// (Shewchuk's bound, ~8ε of the permanent) and the f32 rounding of the normal
+/// (2⁻²⁴ of it), doubled for margin. Anything closer to zero, and any triangle
+/// whose normal is outside the f32 normal range, is decided by the exact adaptive
+/// predicate.
 #[derive(Clone, Copy, Debug)]
-pub struct TrianglePlane {
-    pub corners: [Vec3; 3],
+pub struct PlaneFilter {
     normal: Vec3,
     /// Upper bounds of the |minor| sums: the permanent is `weights · |q − corner0|`.
     weights: Vec3,
@@ -45,7 +52,7 @@ pub struct TrianglePlane {
 /// 2 × (2⁻²⁴ + 8·2⁻⁵³): the relative error of `side`'s estimate, doubled.
 const SIDE_BOUND: f64 = 1.0 / (1u64 << 23) as f64;
 
-impl TrianglePlane {
+impl PlaneFilter {
     pub fn new(corners: [Vec3; 3]) -> Self {
         let [a, b, c] = corners.map(|p| p.as_dvec3());
         let (e1, e2) = (b - a, c - a);
@@ -69,21 +76,55 @@ impl TrianglePlane {
             // An infinite permanent sends every query to the exact predicate.
             Vec3::splat(f32::INFINITY)
         };
-        TrianglePlane { corners, normal: normal.as_vec3(), weights }
+        PlaneFilter { normal: normal.as_vec3(), weights }
+    }
+
+    /// Exactly `orient3d(corners[0], corners[1], corners[2], q)`, where `corners`
+    /// are the ones this filter was made from.
+    #[inline]
+    pub fn side(&self, corners: &[Vec3; 3], q: Vec3) -> Ordering {
+        match self.filtered_side(corners[0], q) {
+            Some(side) => side,
+            None => orient3d_exact(corners[0], corners[1], corners[2], q),
+        }
+    }
+
+    /// The sign of `orient3d(corner0, corner1, corner2, q)` when the filter can
+    /// certify it from `corner0` (the first corner this filter was made from)
+    /// alone; `None` when only the exact predicate can decide.
+    #[inline(always)]
+    pub fn filtered_side(&self, corner0: Vec3, q: Vec3) -> Option<Ordering> {
+        let d = q.as_dvec3() - corner0.as_dvec3();
+        // orient3d(a, b, c, q) = −((b − a) × (c − a)) · (q − a)
+        let det = -self.normal.as_dvec3().dot(d);
+        let permanent = self.weights.as_dvec3().dot(d.abs());
+        // NaN (infinite weights times a zero offset) fails the test, as it should.
+        (det.abs() > SIDE_BOUND * permanent).then(|| sign(det))
+    }
+}
+
+/// A triangle with its [`PlaneFilter`].
+#[derive(Clone, Copy, Debug)]
+pub struct TrianglePlane {
+    pub corners: [Vec3; 3],
+    filter: PlaneFilter,
+}
+
+impl TrianglePlane {
+    pub fn new(corners: [Vec3; 3]) -> Self {
+        TrianglePlane { corners, filter: PlaneFilter::new(corners) }
+    }
+
+    /// The triangle `corners` with the filter made from those same corners.
+    #[inline]
+    pub fn from_parts(corners: [Vec3; 3], filter: PlaneFilter) -> Self {
+        TrianglePlane { corners, filter }
     }
 
     /// Exactly `orient3d(corners[0], corners[1], corners[2], q)`.
     #[inline]
     pub fn side(&self, q: Vec3) -> Ordering {
-        let d = q.as_dvec3() - self.corners[0].as_dvec3();
-        // orient3d(a, b, c, q) = −((b − a) × (c − a)) · (q − a)
-        let det = -self.normal.as_dvec3().dot(d);
-        let permanent = self.weights.as_dvec3().dot(d.abs());
-        // NaN (infinite weights times a zero offset) fails the test, as it should.
-        if det.abs() > SIDE_BOUND * permanent {
-            return sign(det);
-        }
-        orient3d(self.corners[0], self.corners[1], self.corners[2], q)
+        self.filter.side(&self.corners, q)
     }
 }
 

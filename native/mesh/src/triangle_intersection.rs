@@ -45,24 +45,35 @@ pub fn nondegenerate_triangles_intersect(t1: [Vec3; 3], t2: [Vec3; 3]) -> bool {
 }
 
 /// [`nondegenerate_triangles_intersect`] on triangles with their planes
-/// precomputed once per face.
+/// precomputed once per face. Shared corners are found by position.
 pub fn prepared_triangles_intersect(p1: &TrianglePlane, p2: &TrianglePlane) -> bool {
     let (t1, t2) = (p1.corners, p2.corners);
     // Which corner of t2 (if any) coincides with each corner of t1. A non-degenerate
     // triangle has distinct corners, so each match is unique.
-    let mut matched = [usize::MAX; 3];
-    let mut shared = 0;
+    let mut matched = [NO_MATCH; 3];
     for i in 0..3 {
         if let Some(j) = (0..3).find(|&j| t1[i] == t2[j]) {
-            matched[i] = j;
-            shared += 1;
+            matched[i] = j as u8;
         }
     }
+    triangles_with_matches_intersect(p1, p2, matched)
+}
+
+/// `matched[i]` for a corner of t1 that coincides with no corner of t2.
+pub const NO_MATCH: u8 = u8::MAX;
+
+/// [`prepared_triangles_intersect`] with the shared corners already known:
+/// `matched[i]` is the corner of `p2` at the same position as corner `i` of `p1`,
+/// or [`NO_MATCH`]. The caller must get these exactly right (e.g. from vertex ids
+/// made equal exactly where positions are equal); the result is then the same.
+pub fn triangles_with_matches_intersect(p1: &TrianglePlane, p2: &TrianglePlane, matched: [u8; 3]) -> bool {
+    let (t1, t2) = (p1.corners, p2.corners);
+    let shared = matched.iter().filter(|&&m| m != NO_MATCH).count();
     match shared {
         0 => disjoint_corners_intersect(p1, p2),
         1 => {
-            let i = (0..3).find(|&i| matched[i] != usize::MAX).unwrap_or(0);
-            let j = matched[i];
+            let i = (0..3).find(|&i| matched[i] != NO_MATCH).unwrap_or(0);
+            let j = matched[i] as usize;
             let (a, b) = (t1[(i + 1) % 3], t1[(i + 2) % 3]);
             let (c, d) = (t2[(j + 1) % 3], t2[(j + 2) % 3]);
             // If c and d lie strictly on one side of t1's plane, all of t2 but the
@@ -78,9 +89,9 @@ pub fn prepared_triangles_intersect(p1: &TrianglePlane, p2: &TrianglePlane) -> b
             segment_meets_triangle_with_sides(a, b, sa, sb, t2) || segment_meets_triangle_with_sides(c, d, sc, sd, t1)
         }
         2 => {
-            let i = (0..3).find(|&i| matched[i] == usize::MAX).unwrap_or(0);
+            let i = (0..3).find(|&i| matched[i] == NO_MATCH).unwrap_or(0);
             let (u, v, a) = (t1[(i + 1) % 3], t1[(i + 2) % 3], t1[i]);
-            let b = t2[3 - matched[(i + 1) % 3] - matched[(i + 2) % 3]];
+            let b = t2[3 - matched[(i + 1) % 3] as usize - matched[(i + 2) % 3] as usize];
             // t1's plane is the plane through u, v, a.
             if p1.side(b) != Ordering::Equal {
                 return false;

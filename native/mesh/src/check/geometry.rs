@@ -149,11 +149,19 @@ pub struct Unwelded {
 /// Distinct vertex indices at identical positions (+0.0 and −0.0 are the same
 /// position), found by sorting the vertices by their coordinate bits.
 pub fn unwelded_vertices(mesh: &Mesh) -> Unwelded {
+    unwelded_and_canonical_vertices(mesh).0
+}
+
+/// [`unwelded_vertices`], and from the same sort the canonical vertex of every
+/// vertex: the lowest index at its exact position (what an exact weld would merge
+/// it into). `None` when every position is distinct, i.e. every vertex is its own.
+pub fn unwelded_and_canonical_vertices(mesh: &Mesh) -> (Unwelded, Option<Vec<u32>>) {
     let key = |p: glam::Vec3| [(p.x + 0.0).to_bits(), (p.y + 0.0).to_bits(), (p.z + 0.0).to_bits()];
     let mut keyed: Vec<([u32; 3], u32)> =
         mesh.positions.par_iter().enumerate().map(|(i, &p)| (key(p), i as u32)).collect();
     keyed.par_sort_unstable();
     let mut result = Unwelded::default();
+    let mut canonical: Option<Vec<u32>> = None;
     let mut i = 0;
     while i < keyed.len() {
         let mut j = i + 1;
@@ -163,9 +171,14 @@ pub fn unwelded_vertices(mesh: &Mesh) -> Unwelded {
         if j - i > 1 {
             result.positions += 1;
             result.vertices.extend(keyed[i..j].iter().map(|k| k.1));
+            // Equal keys are sorted by index, so the group's first is its lowest.
+            let map = canonical.get_or_insert_with(|| (0..mesh.positions.len() as u32).collect());
+            for k in &keyed[i + 1..j] {
+                map[k.1 as usize] = keyed[i].1;
+            }
         }
         i = j;
     }
     result.vertices.sort_unstable();
-    result
+    (result, canonical)
 }

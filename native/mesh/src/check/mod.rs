@@ -175,7 +175,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
     let degenerate = geometry::degenerate_faces(mesh, &exactly_degenerate, options.degenerate_relative_area);
     timed("degenerate_faces", t);
     let t = Instant::now();
-    let unwelded = geometry::unwelded_vertices(mesh);
+    let (unwelded, canonical_vertices) = geometry::unwelded_and_canonical_vertices(mesh);
     timed("unwelded_vertices", t);
 
     let intersecting_pairs = if options.self_intersections {
@@ -183,7 +183,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
         let bvh = Bvh::over_faces(mesh);
         timed("bvh", t);
         let t = Instant::now();
-        let pairs = self_intersection::find_excluding(mesh, &bvh, &exactly_degenerate);
+        let pairs = self_intersection::find_with(mesh, &bvh, &exactly_degenerate, canonical_vertices.as_deref());
         timed("self_intersection", t);
         pairs
     } else {
