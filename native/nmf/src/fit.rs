@@ -55,6 +55,8 @@ pub struct FitOptions {
     /// Adam steps allowed; `usize::MAX` for no limit. The fit stops at whichever budget
     /// runs out first.
     pub max_iterations: usize,
+    /// Adam's rate: training's initial 3e-4. On the vase, 12 steps at 1e-4 / 3e-4 / 1e-3 / 3e-3
+    /// changed the Chamfer by −16% / −31% / −29% / +16%.
     pub learning_rate: f64,
     /// Input points drawn each iteration as the Chamfer target (training's `input_points`).
     pub target_points: usize,
@@ -78,7 +80,7 @@ impl Default for FitOptions {
             reconstruct: ReconstructOptions::default(),
             time_budget: DEFAULT_TIME_BUDGET,
             max_iterations: usize::MAX,
-            learning_rate: 1e-4,
+            learning_rate: 3e-4,
             target_points: 2048,
             surface_samples: 2048,
             rk4_steps: 2,
