@@ -580,3 +580,199 @@ pub fn export(run_dir: &Path, output: &Path, half: bool) -> Result<PathBuf> {
     SvrModel::load(output)?;
     Ok(source)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::svr::config::Preprocessing;
+
+    fn tiny_config() -> SvrTrainConfig {
+        SvrTrainConfig {
+            model: SvrConfig {
+                encoder: EncoderConfig::Small { channels: vec![4, 8], feature: 16 },
+                decoder_hidden: [32, 32],
+                points: 64,
+                preprocessing: Preprocessing::Plain,
+                background: [1.0, 1.0, 1.0],
+            },
+            batch: 2,
+            target_points: 128,
+            learning_rate: 3e-3,
+            lr_gamma: 0.5,
+            lr_step: 3,
+            lr_min: 1e-5,
+            max_steps: 4,
+            log_every: 2,
+            val_every: 2,
+            val_images: 2,
+            checkpoint_seconds: 1e9,
+            seed: 3,
+        }
+    }
+
+    /// Two shapes that look different: a dark disc on the left with a flat ring of points,
+    /// a light square on the right with a tall line of points.
+    fn two_shapes() -> (Vec<String>, Vec<Vec<f32>>, Vec<Vec<u8>>) {
+        let (h, w) = INPUT_SIZE;
+        let mut rng = SplitMix64::new(11);
+        let mut images = Vec::new();
+        for k in 0..2 {
+            let mut rgba = vec![0u8; h * w * 4];
+            for y in 0..h {
+                for x in 0..w {
+                    let inside = if k == 0 {
+                        (x as f32 - 40.0).powi(2) + (y as f32 - 68.0).powi(2) < 900.0
+                    } else {
+                        (80..120).contains(&x) && (50..90).contains(&y)
+                    };
+                    if inside {
+                        let v = if k == 0 { 60 } else { 200 };
+                        rgba[(y * w + x) * 4..(y * w + x) * 4 + 4].copy_from_slice(&[v, v, v, 255]);
+                    }
+                }
+            }
+            images.push(rgba);
+        }
+        let ring: Vec<f32> = (0..500)
+            .flat_map(|_| {
+                let a = rng.next_f32() * std::f32::consts::TAU;
+                [0.8 * a.cos(), 0.0, 0.8 * a.sin()]
+            })
+            .collect();
+        let line: Vec<f32> = (0..500).flat_map(|_| [0.0, rng.symmetric(0.9), 0.05]).collect();
+        (vec!["ring".into(), "line".into()], vec![ring, line], images)
+    }
+
+    fn sets() -> (RenderSet, RenderSet) {
+        let (ids, points, images) = two_shapes();
+        let train = RenderSet::from_parts(ids.clone(), points.clone(), images.clone()).unwrap();
+        let val = RenderSet::from_parts(ids, points, images).unwrap();
+        (train, val)
+    }
+
+    #[test]
+    fn small_network_predicts_centred_points_of_the_configured_count() {
+        let config = tiny_config();
+        let varmap = initial_varmap(&config.model, &mut SplitMix64::new(1)).unwrap();
+        let model = SvrModel::new(&config.model, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu)).unwrap();
+        let (train, _) = sets();
+        let images = train.images(&[0, 1], [1.0, 1.0, 1.0]).unwrap();
+        assert_eq!(images.dims(), &[2, 3, 137, 137]);
+        let out = model.forward(&images).unwrap();
+        assert_eq!(out.dims(), &[2, 64, 3]);
+        let mean = out.mean(1).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(mean < 1e-5, "cloud mean {mean}");
+        assert_eq!(model.predict_points(&images.narrow(0, 0, 1).unwrap()).unwrap().len(), 64);
+        // A wrong image size is named, not a panic.
+        let wrong = Tensor::zeros((1, 3, 64, 64), DType::F32, &Device::Cpu).unwrap();
+        let err = model.predict_points(&wrong).unwrap_err().to_string();
+        assert!(err.contains("[1, 3, 137, 137]"), "{err}");
+    }
+
+    #[test]
+    fn training_lowers_the_loss_on_two_samples() {
+        let (train, val) = sets();
+        let mut trainer = SvrTrainer::new(SvrTrainConfig { lr_step: 1000, ..tiny_config() }, train, val, None).unwrap();
+        let before = trainer.validate().unwrap();
+        for _ in 0..40 {
+            trainer.step().unwrap();
+        }
+        let after = trainer.validate().unwrap();
+        assert!(after < 0.5 * before, "val Chamfer {before} -> {after}");
+    }
+
+    fn write_data(dir: &Path) {
+        let (ids, points, images) = two_shapes();
+        let renders = dir.join("renders");
+        std::fs::create_dir_all(&renders).unwrap();
+        std::fs::create_dir_all(dir.join("points")).unwrap();
+        for split in ["train", "val"] {
+            let t = Tensor::from_vec(images.concat(), (2, 137, 137, 4), &Device::Cpu).unwrap();
+            t.write_npy(renders.join(format!("{split}.npy"))).unwrap();
+            let index: Vec<serde_json::Value> = ids.iter().map(|id| serde_json::json!({"id": id, "view": 0})).collect();
+            std::fs::write(renders.join(format!("{split}.json")), serde_json::to_string(&index).unwrap()).unwrap();
+        }
+        for (id, p) in ids.iter().zip(&points) {
+            let t = Tensor::from_vec(p.clone(), (p.len() / 3, 3), &Device::Cpu).unwrap();
+            t.write_npy(dir.join("points").join(format!("{id}.npy"))).unwrap();
+        }
+    }
+
+    fn weights(trainer: &SvrTrainer) -> Vec<f32> {
+        let mut keys: Vec<(String, Tensor)> = trainer.tensors().into_iter().collect();
+        keys.sort_by(|a, b| a.0.cmp(&b.0));
+        keys.iter().flat_map(|(_, t)| t.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect()
+    }
+
+    #[test]
+    fn resuming_equals_an_uninterrupted_run_and_export_round_trips() {
+        let root = std::env::temp_dir().join(format!("meshflow-svr-train-{}", std::process::id()));
+        let data = root.join("data");
+        write_data(&data);
+        let straight = {
+            let mut t = SvrTrainer::open(&root.join("straight"), &data, tiny_config()).unwrap();
+            t.run().unwrap();
+            weights(&t)
+        };
+        let run = root.join("resumed");
+        {
+            let mut t = SvrTrainer::open(&run, &data, SvrTrainConfig { max_steps: 2, ..tiny_config() }).unwrap();
+            t.run().unwrap();
+        }
+        let mut t = SvrTrainer::open(&run, &data, tiny_config()).unwrap();
+        assert_eq!(t.state.step, 2);
+        t.run().unwrap();
+        assert_eq!(weights(&t), straight, "resumed weights differ from the uninterrupted run");
+
+        // Export (f32 and f16) loads back through SvrModel::load and predicts the same points.
+        let (train, _) = sets();
+        let image = train.images(&[0], [1.0, 1.0, 1.0]).unwrap();
+        let best = SvrModel::load(&run.join("best/weights.safetensors")).unwrap().predict_points(&image).unwrap();
+        for half in [false, true] {
+            let out = root.join(format!("svr-{half}.safetensors"));
+            export(&run, &out, half).unwrap();
+            let loaded = SvrModel::load(&out).unwrap();
+            assert_eq!(loaded.config(), &tiny_config().model);
+            let points = loaded.predict_points(&image).unwrap();
+            let err = points.iter().zip(&best).map(|(a, b)| (*a - *b).abs().max_element()).fold(0.0, f32::max);
+            assert!(err < if half { 1e-2 } else { 1e-6 }, "half {half}: {err}");
+        }
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    #[test]
+    fn bad_checkpoints_are_named() {
+        let root = std::env::temp_dir().join(format!("meshflow-svr-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&root).unwrap();
+        let config = tiny_config().model;
+        let varmap = initial_varmap(&config, &mut SplitMix64::new(1)).unwrap();
+        let mut tensors: HashMap<String, Tensor> =
+            varmap.data().lock().unwrap().iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
+        // A missing tensor names its key.
+        tensors.remove("decoder.2.weight");
+        let path = root.join("missing.safetensors");
+        save_weights(&path, &config, &tensors, DType::F32).unwrap();
+        let err = SvrModel::load(&path).unwrap_err().to_string();
+        assert!(err.contains("decoder.2.weight") && err.contains("missing.safetensors"), "{err}");
+        // A wrong shape names its key.
+        tensors.insert("decoder.2.weight".into(), Tensor::zeros((5, 5), DType::F32, &Device::Cpu).unwrap());
+        let path = root.join("shape.safetensors");
+        save_weights(&path, &config, &tensors, DType::F32).unwrap();
+        let err = SvrModel::load(&path).unwrap_err().to_string();
+        assert!(err.contains("decoder.2.weight"), "{err}");
+        // Weights without their JSON and not in the authors' layout.
+        std::fs::remove_file(root.join("shape.json")).unwrap();
+        let err = SvrModel::load(&path).unwrap_err().to_string();
+        assert!(err.contains("not an SVR checkpoint"), "{err}");
+        // A broken JSON config and a file that is no checkpoint at all.
+        std::fs::write(root.join("missing.json"), "{\"encoder\": 3}").unwrap();
+        let err = SvrModel::load(&root.join("missing.safetensors")).unwrap_err().to_string();
+        assert!(err.contains("missing.json"), "{err}");
+        std::fs::write(root.join("junk.safetensors"), b"hello, not weights").unwrap();
+        let err = SvrModel::load(&root.join("junk.safetensors")).unwrap_err().to_string();
+        assert!(err.contains("junk.safetensors"), "{err}");
+        let err = SvrModel::load(&root.join("absent.safetensors")).unwrap_err().to_string();
+        assert!(err.contains("absent.safetensors"), "{err}");
+        std::fs::remove_dir_all(&root).ok();
+    }
+}
