@@ -1,4 +1,5 @@
-"""Add-on preferences: the NMF model file, the solver tolerance and the native thread count."""
+"""Add-on preferences: the NMF model file, the solver tolerance, the native thread count and
+Fit to Points' default budgets."""
 import os
 
 import bpy
@@ -45,7 +46,22 @@ class MeshflowPreferences(bpy.types.AddonPreferences):
         default=0,
         min=0,
         max=256,
-        description="Threads for native work (check, reconstruct); 0 uses every core",
+        description="Threads for native work (check, reconstruct, fit); 0 uses every core",
+    )
+    fit_time_budget: FloatProperty(
+        name="Fit Time Budget",
+        default=30.0,
+        min=0.1,
+        max=3600.0,
+        unit="TIME_ABSOLUTE",
+        description="Default seconds of fitting for Fit to Points",
+    )
+    fit_iterations: IntProperty(
+        name="Fit Iterations",
+        default=0,
+        min=0,
+        max=1_000_000,
+        description="Default most optimisation steps for Fit to Points; 0: no limit (the time budget stops it)",
     )
 
     def draw(self, context):
@@ -57,6 +73,9 @@ class MeshflowPreferences(bpy.types.AddonPreferences):
                          else "No model is shipped yet: choose a model file", icon="INFO")
         layout.prop(self, "solver_tolerance")
         layout.prop(self, "threads")
+        row = layout.row()
+        row.prop(self, "fit_time_budget")
+        row.prop(self, "fit_iterations")
 
 
 def get(context=None):

@@ -16,6 +16,8 @@ def _draw_reconstruct(layout, context):
     else:
         box.label(text="No model file: set it in Preferences", icon="ERROR")
     box.operator("meshflow.reconstruct", icon="OUTLINER_OB_POINTCLOUD")
+    # Fit to Points: the fitting mode; its budgets default to the preferences.
+    box.operator("meshflow.fit", icon="MOD_SHRINKWRAP")
 
 
 def _draw_check(layout, context):

@@ -412,3 +412,72 @@ def test_reconstruct_with_the_shipped_model_and_no_preference(factory_scene, nat
     # A trained model follows the shape: the output's extent tracks the 1 : 0.7 : 0.5 input.
     extent = vertices.max(axis=0) - vertices.min(axis=0)
     assert extent[0] > extent[1] > extent[2], extent
+
+
+# --- fit to points --------------------------------------------------------------------
+
+def test_fit_to_points_headless(factory_scene, native, tmp_path):
+    """Fit to Points with the shipped model on a sampled shape: a new object named after the
+    source, one certified closed shell, the fit's numbers on it, the source unchanged."""
+    bpy = factory_scene
+    set_model(bpy, "")
+    points = sampled_ellipsoid_points(native)
+    source = make_object(bpy, "Scan", points)
+    source.location = (1.0, 2.0, 0.0)
+    bpy.context.view_layer.update()
+    before = vertex_buffer(source.data).copy()
+    prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
+    assert prefs.fit_time_budget == pytest.approx(30.0) and prefs.fit_iterations == 0
+    prefs.fit_iterations = 2  # the preference is the operator's default
+    assert bpy.ops.meshflow.fit(template_level=3) == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result is not source and result.name == "Scan_meshflow_fit"
+    assert len(result.data.vertices) == 642 and len(result.data.polygons) == 1280
+    assert "SphereUV" in result.data.uv_layers
+    assert np.allclose(np.array(result.matrix_world), np.array(source.matrix_world), atol=1e-6)
+    assert result.get("meshflow_certified") is True and result["meshflow_fit_iterations"] == 2
+    assert result["meshflow_fit_chamfer_before"] > 0 and result["meshflow_fit_chamfer_after"] > 0
+    np.testing.assert_array_equal(vertex_buffer(source.data), before)
+    assert len(source.data.polygons) == 0
+    report = check_report(bpy, tmp_path)
+    assert report["shells"] == 1 and report["watertight"] and report["self_intersecting_faces"] == 0
+    assert report["non_manifold_edges"] == 0 and report["non_manifold_vertices"] == 0
+
+
+def test_fit_undo_and_bad_input(factory_scene, native):
+    bpy = factory_scene
+    set_model(bpy, "")
+    make_object(bpy, "Scan", sampled_ellipsoid_points(native, 1500))
+    with undo_context(bpy):
+        bpy.ops.ed.undo_push(message="before fit")
+        assert bpy.ops.meshflow.fit("EXEC_DEFAULT", True, template_level=2, iterations=1) == {"FINISHED"}
+        assert "Scan_meshflow_fit" in bpy.data.objects
+        bpy.ops.ed.undo()
+    assert "Scan_meshflow_fit" not in bpy.data.objects and "Scan" in bpy.data.objects
+
+    for obj in list(bpy.data.objects):
+        bpy.data.objects.remove(obj)
+    with pytest.raises(RuntimeError, match="No active object"):
+        bpy.ops.meshflow.fit(iterations=1)
+    make_object(bpy, "Same", [(1.0, 1.0, 1.0)] * 20)
+    with pytest.raises(RuntimeError, match="coincide"):
+        bpy.ops.meshflow.fit(iterations=1)
+
+
+def test_native_fit_keeps_the_model_and_cancels(native):
+    """The Python binding: a cancelled Progress raises Cancelled; bad budgets are ValueErrors."""
+    model = native.Model(os.path.join(ROOT, "models", "nmf-small.safetensors"))
+    points = sampled_ellipsoid_points(native, 1500)
+    progress = native.Progress()
+    progress.cancel()
+    with pytest.raises(native.Cancelled):
+        native.fit(model, points, max_iterations=5, template_level=2, progress=progress)
+    with pytest.raises(ValueError, match="time budget"):
+        native.fit(model, points, time_budget=-1.0, template_level=2)
+    with pytest.raises(ValueError, match="max_iterations"):
+        native.fit(model, points, max_iterations=0, template_level=2)
+    first = native.reconstruct(model, points, template_level=2)
+    result = native.fit(model, points, max_iterations=1, template_level=2)
+    assert result["fit"]["iterations"] == 1 and result["certified"]
+    # Fitting works on a copy: the model reconstructs exactly as before.
+    np.testing.assert_array_equal(native.reconstruct(model, points, template_level=2)["vertices"], first["vertices"])

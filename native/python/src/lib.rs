@@ -35,6 +35,7 @@ fn meshflow_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_api::sample_surface, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::icosphere, m)?)?;
     m.add_function(wrap_pyfunction!(nmf_api::reconstruct, m)?)?;
+    m.add_function(wrap_pyfunction!(nmf_api::fit, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

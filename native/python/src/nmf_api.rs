@@ -1,8 +1,12 @@
-//! Neural Mesh Flow: `Model(path)` and `reconstruct(model, points, ...)`.
+//! Neural Mesh Flow: `Model(path)`, `reconstruct(model, points, ...)` and
+//! `fit(model, points, ...)` (per-shape fitting, then the same certified reconstruction).
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use meshflow_nmf::reconstruct::{reconstruct as reconstruct_points, ReconstructOptions};
+use meshflow_mesh::PointCloud;
+use meshflow_nmf::checkpoint::{self, LoadedCheckpoint};
+use meshflow_nmf::fit::{fit as fit_points, FitOptions, DEFAULT_TIME_BUDGET};
+use meshflow_nmf::reconstruct::{reconstruct as reconstruct_points, ReconstructOptions, Reconstruction};
 use meshflow_nmf::{NeuralMeshFlow, NmfError, Solver, Template};
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
 use pyo3::prelude::*;
@@ -26,7 +30,7 @@ fn nmf_error(err: NmfError) -> PyErr {
         }
         NmfError::Input(_) | NmfError::Template(_) => PyValueError::new_err(err.to_string()),
         NmfError::Mesh(mesh) => mesh_error(mesh),
-        NmfError::Cancelled => Cancelled::new_err("reconstruction cancelled"),
+        NmfError::Cancelled => Cancelled::new_err("cancelled"),
         NmfError::Ode(_) | NmfError::Candle(_) => MeshflowError::new_err(err.to_string()),
     }
 }
@@ -36,6 +40,8 @@ fn nmf_error(err: NmfError) -> PyErr {
 #[pyclass(module = "meshflow_native", name = "Model", frozen)]
 pub struct PyModel {
     inner: Arc<NeuralMeshFlow>,
+    /// The loaded tensors (sharing storage with `inner`), which `fit` copies and optimises.
+    weights: Arc<LoadedCheckpoint>,
     #[pyo3(get)]
     path: PathBuf,
 }
@@ -44,13 +50,79 @@ pub struct PyModel {
 impl PyModel {
     #[new]
     fn new(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
-        let model = run_detached(py, || NeuralMeshFlow::load(&path).map_err(nmf_error))?;
-        Ok(PyModel { inner: Arc::new(model), path })
+        let (model, weights) = run_detached(py, || {
+            let weights = checkpoint::load(&path).map_err(nmf_error)?;
+            let model = NeuralMeshFlow::from_tensors(&weights.config, weights.tensors.clone()).map_err(nmf_error)?;
+            Ok((model, weights))
+        })?;
+        Ok(PyModel { inner: Arc::new(model), weights: Arc::new(weights), path })
     }
 
     fn __repr__(&self) -> String {
         format!("Model({:?})", self.path.display().to_string())
     }
+}
+
+/// The arguments `reconstruct` and `fit` share, checked.
+struct Common {
+    cloud: PointCloud,
+    options: ReconstructOptions,
+    progress: Arc<meshflow_mesh::progress::Progress>,
+    threads: usize,
+}
+
+fn common_arguments(
+    points: &Bound<'_, PyAny>,
+    template_level: i64,
+    rtol: Option<f64>,
+    progress: Option<&Bound<'_, PyProgress>>,
+    threads: i64,
+    max_certification_rounds: i64,
+    seed: u64,
+) -> PyResult<Common> {
+    let level = u32::try_from(template_level)
+        .map_err(|_| value_error(format!("template_level must be 0 or more, got {template_level}")))?;
+    let rounds = usize::try_from(max_certification_rounds)
+        .ok()
+        .filter(|&r| r <= 20)
+        .ok_or_else(|| value_error(format!("max_certification_rounds must be between 0 and 20, got {max_certification_rounds}")))?;
+    let threads = threads::validate(threads)?;
+    let cloud = convert::point_cloud(points)?;
+    if cloud.is_empty() {
+        return Err(value_error("points is empty: reconstruction needs at least one point"));
+    }
+    let template = Template::icosphere(level).map_err(nmf_error)?;
+    let mut options = ReconstructOptions { template, seed, max_certification_rounds: rounds, ..ReconstructOptions::default() };
+    if let Some(rtol) = rtol {
+        if !(rtol.is_finite() && rtol > 0.0 && rtol < 1.0) {
+            return Err(value_error(format!("rtol must be in (0, 1), got {rtol}")));
+        }
+        options.solver = Solver::Dopri5 { rtol, atol: rtol, official_norm: true };
+    }
+    let progress = match progress {
+        Some(p) => p.get().inner.clone(),
+        None => Arc::new(meshflow_mesh::progress::Progress::new()),
+    };
+    Ok(Common { cloud, options, progress, threads })
+}
+
+fn reconstruction_dict<'py>(py: Python<'py>, result: &Reconstruction) -> PyResult<Bound<'py, PyDict>> {
+    let dict = convert::mesh_dict(py, &result.mesh)?;
+    dict.set_item("uvs", convert::pairs_array(py, &result.uvs)?)?;
+    dict.set_item("certified", result.certified)?;
+    dict.set_item("certification_rounds", result.certification_rounds)?;
+    dict.set_item("defects", result.defects().to_vec())?;
+    dict.set_item("report", report_dict(py, &result.report)?)?;
+    dict.set_item("nfe", result.nfe())?;
+    let timings = PyDict::new(py);
+    timings.set_item("prepare", result.timings.prepare_ms)?;
+    timings.set_item("forward", result.timings.forward_ms)?;
+    timings.set_item("check", result.timings.check_ms)?;
+    timings.set_item("total", result.timings.total_ms)?;
+    dict.set_item("timings_ms", timings)?;
+    dict.set_item("centre", result.centre.to_array().to_vec())?;
+    dict.set_item("scale", result.scale)?;
+    Ok(dict)
 }
 
 /// reconstruct(model, points, template_level=4, rtol=None, progress=None, threads=0,
@@ -79,48 +151,74 @@ pub fn reconstruct<'py>(
     max_certification_rounds: i64,
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let level = u32::try_from(template_level)
-        .map_err(|_| value_error(format!("template_level must be 0 or more, got {template_level}")))?;
-    let rounds = usize::try_from(max_certification_rounds)
-        .ok()
-        .filter(|&r| r <= 20)
-        .ok_or_else(|| value_error(format!("max_certification_rounds must be between 0 and 20, got {max_certification_rounds}")))?;
-    let threads = threads::validate(threads)?;
-    let cloud = convert::point_cloud(points)?;
-    if cloud.is_empty() {
-        return Err(value_error("points is empty: reconstruction needs at least one point"));
-    }
-    let template = Template::icosphere(level).map_err(nmf_error)?;
-    let mut options = ReconstructOptions { template, seed, max_certification_rounds: rounds, ..ReconstructOptions::default() };
-    if let Some(rtol) = rtol {
-        if !(rtol.is_finite() && rtol > 0.0 && rtol < 1.0) {
-            return Err(value_error(format!("rtol must be in (0, 1), got {rtol}")));
-        }
-        options.solver = Solver::Dopri5 { rtol, atol: rtol, official_norm: true };
-    }
+    let c = common_arguments(points, template_level, rtol, progress, threads, max_certification_rounds, seed)?;
     let model = model.get().inner.clone();
-    let progress = match progress {
-        Some(p) => p.get().inner.clone(),
-        None => Arc::new(meshflow_mesh::progress::Progress::new()),
-    };
     let result = run_detached(py, || {
-        threads::run(threads, || reconstruct_points(&model, &cloud, &options, &progress))?.map_err(nmf_error)
+        threads::run(c.threads, || reconstruct_points(&model, &c.cloud, &c.options, &c.progress))?.map_err(nmf_error)
     })?;
+    reconstruction_dict(py, &result)
+}
 
-    let dict = convert::mesh_dict(py, &result.mesh)?;
-    dict.set_item("uvs", convert::pairs_array(py, &result.uvs)?)?;
-    dict.set_item("certified", result.certified)?;
-    dict.set_item("certification_rounds", result.certification_rounds)?;
-    dict.set_item("defects", result.defects().to_vec())?;
-    dict.set_item("report", report_dict(py, &result.report)?)?;
-    dict.set_item("nfe", result.nfe())?;
-    let timings = PyDict::new(py);
-    timings.set_item("prepare", result.timings.prepare_ms)?;
-    timings.set_item("forward", result.timings.forward_ms)?;
-    timings.set_item("check", result.timings.check_ms)?;
-    timings.set_item("total", result.timings.total_ms)?;
-    dict.set_item("timings_ms", timings)?;
-    dict.set_item("centre", result.centre.to_array().to_vec())?;
-    dict.set_item("scale", result.scale)?;
+/// fit(model, points, time_budget=30.0, max_iterations=None, learning_rate=None,
+///     template_level=4, rtol=None, progress=None, threads=0, max_certification_rounds=3,
+///     seed=0) -> dict
+///
+/// Per-shape fitting: optimise the model's flow (a copy; `model` is unchanged) on this one
+/// cloud for at most `time_budget` seconds and `max_iterations` steps (whichever ends first),
+/// then reconstruct and certify with the fitted flow exactly as `reconstruct` does. The
+/// `Progress` fraction advances every step and `cancel()` raises `Cancelled`.
+/// Returns `reconstruct`'s dict plus "fit": {"iterations", "seconds", "chamfer_before",
+/// "chamfer_after" (Chamfer-L2 of 10,000 output-surface samples and input points in the
+/// input's unit sphere, pretrained vs fitted), "improvement_per_second", "loss_first",
+/// "loss_last", "stopped_by" ("time budget" | "iteration budget"), "total_seconds"}.
+#[pyfunction]
+#[pyo3(signature = (model, points, time_budget = DEFAULT_TIME_BUDGET, max_iterations = None,
+                    learning_rate = None, template_level = 4, rtol = None, progress = None,
+                    threads = 0, max_certification_rounds = 3, seed = 0))]
+#[allow(clippy::too_many_arguments)]
+pub fn fit<'py>(
+    py: Python<'py>,
+    model: &Bound<'py, PyModel>,
+    points: &Bound<'py, PyAny>,
+    time_budget: f64,
+    max_iterations: Option<i64>,
+    learning_rate: Option<f64>,
+    template_level: i64,
+    rtol: Option<f64>,
+    progress: Option<&Bound<'py, PyProgress>>,
+    threads: i64,
+    max_certification_rounds: i64,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let c = common_arguments(points, template_level, rtol, progress, threads, max_certification_rounds, seed)?;
+    let max_iterations = match max_iterations {
+        None => usize::MAX,
+        Some(n) => usize::try_from(n)
+            .ok()
+            .filter(|&n| n >= 1)
+            .ok_or_else(|| value_error(format!("max_iterations must be at least 1, got {n}")))?,
+    };
+    let mut options = FitOptions { reconstruct: c.options, time_budget, max_iterations, seed, ..FitOptions::default() };
+    if let Some(rate) = learning_rate {
+        options.learning_rate = rate;
+    }
+    let weights = model.get().weights.clone();
+    let fitted = run_detached(py, || {
+        threads::run(c.threads, || fit_points(&weights, &c.cloud, &options, &c.progress))?.map_err(nmf_error)
+    })?;
+    let dict = reconstruction_dict(py, &fitted.reconstruction)?;
+    let stats = &fitted.stats;
+    let summary = PyDict::new(py);
+    summary.set_item("iterations", stats.iterations)?;
+    summary.set_item("seconds", stats.seconds)?;
+    summary.set_item("chamfer_before", stats.chamfer_before)?;
+    summary.set_item("chamfer_after", stats.chamfer_after)?;
+    summary.set_item("improvement_per_second", stats.improvement_per_second)?;
+    summary.set_item("loss_first", stats.loss_first)?;
+    summary.set_item("loss_last", stats.loss_last)?;
+    summary.set_item("skipped_steps", stats.skipped_steps)?;
+    summary.set_item("stopped_by", stats.stopped_by.as_str())?;
+    summary.set_item("total_seconds", stats.total_seconds)?;
+    dict.set_item("fit", summary)?;
     Ok(dict)
 }

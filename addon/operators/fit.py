@@ -1,0 +1,98 @@
+"""Fit to Points: per-shape fitting. Starts from the model and the input's pretrained
+encoding, optimises the flow on this one point cloud within a time budget and an iteration
+budget (whichever ends first), then reconstructs and certifies with the fitted flow exactly
+as Reconstruct does. For clouds unlike the training set (a scan, a sculpt).
+
+Every convention is Reconstruct's (it is a subclass): the same inputs, a new object named
+after the source in its world transform, the source never changed, the sphere UV map, the
+certified report, undo, `execute()` doing all the work headless, and in the UI a worker
+thread with a progress bar that Esc cancels. The model itself is never changed."""
+import time
+
+import bpy
+from bpy.props import FloatProperty, IntProperty
+
+from .. import lib, preferences, report
+from . import reconstruct
+
+
+class FitJob(reconstruct.Job):
+    """A reconstruction job that fits first; built from the Job that Reconstruct gathered."""
+
+    def __init__(self, job, time_budget, max_iterations):
+        self.__dict__.update(vars(job))
+        self.time_budget = time_budget
+        self.max_iterations = max_iterations
+
+    def run(self):
+        """The native part; safe to call off the main thread (touches no Blender data)."""
+        start = time.perf_counter()
+        try:
+            model = reconstruct.load_model(self.model_path)
+            self.result = lib.native().fit(
+                model, self.points, time_budget=self.time_budget, max_iterations=self.max_iterations,
+                template_level=self.template_level, rtol=self.rtol, progress=self.progress,
+                threads=self.threads)
+        except Exception as error:  # reported on the main thread, by type
+            self.error = error
+        self.seconds = time.perf_counter() - start
+
+
+class MESHFLOW_OT_fit(reconstruct.MESHFLOW_OT_reconstruct):
+    """Fit the flow to the active point cloud (or mesh, or point file) for a time budget, then
+    reconstruct a certified closed manifold mesh with it; the result is a new object"""
+
+    bl_idname = "meshflow.fit"
+    bl_label = "Fit to Points"
+    bl_options = {"REGISTER", "UNDO"}
+
+    time_budget: FloatProperty(
+        name="Time Budget", default=30.0, min=0.1, max=3600.0, unit="TIME_ABSOLUTE",
+        description="Seconds of fitting before the certified reconstruction "
+                    "(default: the add-on preference)")
+    iterations: IntProperty(
+        name="Iterations", default=0, min=0, max=1_000_000,
+        description="Most optimisation steps; 0: no limit, the time budget alone stops the fit "
+                    "(default: the add-on preference)")
+
+    def _gather(self, context):
+        prefs = preferences.get(context)
+        if not self.properties.is_property_set("time_budget"):
+            self.time_budget = prefs.fit_time_budget
+        if not self.properties.is_property_set("iterations"):
+            self.iterations = prefs.fit_iterations
+        job = super()._gather(context)
+        return FitJob(job, self.time_budget, self.iterations or None)
+
+    def _finish(self, context, job):
+        native = lib.native()
+        if isinstance(job.error, native.Cancelled):
+            self.report({"WARNING"}, "Fit cancelled; nothing was created")
+            return {"CANCELLED"}
+        if job.error is not None:
+            self.report({"ERROR"}, f"Fit failed ({type(job.error).__name__}): {job.error}")
+            return {"CANCELLED"}
+        status = super()._finish(context, job)
+        obj = context.view_layer.objects.active
+        # Named as a fit; the certified report Reconstruct stored follows the new name.
+        report.forget(obj.name)
+        obj.name = lib.unique_name(job.name + "_meshflow_fit")
+        obj.data.name = obj.name
+        self._store_report(obj, obj.data, job.result)
+        stats = job.result["fit"]
+        for key in ("iterations", "seconds", "chamfer_before", "chamfer_after", "improvement_per_second"):
+            obj["meshflow_fit_" + key] = stats[key]
+        change = 100.0 * (stats["chamfer_after"] - stats["chamfer_before"]) / stats["chamfer_before"]
+        self.report({"INFO"}, f'Fitted "{obj.name}": {stats["iterations"]} iterations in {stats["seconds"]:.1f} s '
+                    f'({stats["stopped_by"]}), Chamfer x1e3 {1e3 * stats["chamfer_before"]:.3f} -> '
+                    f'{1e3 * stats["chamfer_after"]:.3f} ({change:+.1f}%)')
+        return status
+
+    def invoke(self, context, event):
+        status = super().invoke(context, event)
+        if status == {"RUNNING_MODAL"}:
+            self.report({"INFO"}, f"Fitting for up to {self.time_budget:.0f} s... (Esc cancels)")
+        return status
+
+
+classes = (MESHFLOW_OT_fit,)
