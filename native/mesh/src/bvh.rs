@@ -157,19 +157,15 @@ pub struct Bvh {
 }
 
 impl Bvh {
+    /// One box per triangle of `mesh`, item `f` = face `f`.
+    pub fn over_faces(mesh: &Mesh) -> Bvh {
+        Bvh::build(&face_boxes(mesh))
+    }
+
     /// Builds the hierarchy over `boxes`; item `i` is `boxes[i]`.
     pub fn build(boxes: &[Aabb]) -> Bvh {
-        Bvh::build_with(boxes.len(), |i| boxes[i])
-    }
-
-    /// One box per triangle of `mesh`, item `f` = face `f`. The boxes are computed
-    /// where they are needed rather than stored twice.
-    pub fn over_faces(mesh: &Mesh) -> Bvh {
-        Bvh::build_with(mesh.triangles.len(), |f| face_box(mesh, f))
-    }
-
-    /// Builds the hierarchy over `count` items whose boxes `box_of` computes.
-    fn build_with(count: usize, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
+        let count = boxes.len();
+        let box_of = |i: usize| boxes[i];
         // Node and leaf indices must stay below the leaf tag bit.
         assert!(count < 1 << 30, "too many items for a u32-indexed BVH");
         if count == 0 {
@@ -200,7 +196,15 @@ impl Bvh {
         let order: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|&k| k as u32).collect();
         drop(keyed);
         let sorted_boxes: Vec<Aabb> = order.par_iter().with_min_len(CHUNK).map(|&i| box_of(i as usize)).collect();
-        let (nodes, leaves) = build_parallel(&codes, &sorted_boxes, 0, count, PARALLEL_BUILD_DEPTH);
+        let (nodes, leaf_count) = build_parallel(&codes, &sorted_boxes, 0, count, PARALLEL_BUILD_DEPTH);
+        // Leaf nodes appear in the node array in leaf-index order.
+        let mut ranges = Vec::with_capacity(leaf_count as usize);
+        ranges.extend(nodes.iter().filter(|n| n.is_leaf()).map(|n| (n.start as usize, n.end as usize)));
+        let leaves: Vec<Leaf> = ranges
+            .par_iter()
+            .with_min_len(CHUNK / LEAF_SIZE)
+            .map(|&(start, end)| Leaf::new(sorted_boxes[start..end].iter().copied()).0)
+            .collect();
         Bvh { nodes, order, leaves }
     }
 
@@ -428,39 +432,79 @@ const PARALLEL_BUILD_DEPTH: u32 = 4;
 /// Items per parallel work unit in the flat passes.
 const CHUNK: usize = 8192;
 
-/// Stable LSD radix sort of `keys` by their high 32 bits, 8 bits per pass.
+/// Stable LSD radix sort of `keys` by their high 32 bits, which hold a
+/// `3 × MORTON_BITS`-bit code: 10 bits per pass. Each pass runs in parallel over
+/// contiguous parts of the keys: every part counts its digits, and the offsets
+/// (digit-major, part-minor) give each part its own disjoint slots per digit, so
+/// the scatter needs no synchronisation and stays stable.
 fn radix_sort_high_half(keys: &mut Vec<u64>) {
-    let mut buffer = vec![0u64; keys.len()];
-    for pass in 0..4 {
-        let shift = 32 + 8 * pass;
-        let mut counts = [0usize; 256];
-        for &k in keys.iter() {
-            counts[((k >> shift) & 0xff) as usize] += 1;
-        }
-        if counts.contains(&keys.len()) {
+    const DIGIT: u32 = 10;
+    const BUCKETS: usize = 1 << DIGIT;
+    let n = keys.len();
+    let part_len = n.div_ceil(4 * rayon::current_num_threads()).max(CHUNK);
+    let mut buffer = vec![0u64; n];
+    for pass in 0..(3 * MORTON_BITS).div_ceil(DIGIT) {
+        let shift = 32 + DIGIT * pass;
+        let digit_of = move |k: u64| ((k >> shift) as usize) & (BUCKETS - 1);
+        let counts: Vec<Vec<usize>> = keys
+            .par_chunks(part_len)
+            .map(|part| {
+                let mut counts = vec![0usize; BUCKETS];
+                for &k in part {
+                    counts[digit_of(k)] += 1;
+                }
+                counts
+            })
+            .collect();
+        if (0..BUCKETS).any(|d| counts.iter().map(|c| c[d]).sum::<usize>() == n) {
             continue; // every key has the same digit: this pass would not move anything
         }
-        let mut offset = 0;
-        for c in counts.iter_mut() {
-            let n = *c;
-            *c = offset;
-            offset += n;
+        let mut offsets = vec![vec![0usize; BUCKETS]; counts.len()];
+        let mut running = 0;
+        for d in 0..BUCKETS {
+            for (part, part_counts) in counts.iter().enumerate() {
+                offsets[part][d] = running;
+                running += part_counts[d];
+            }
         }
-        for &k in keys.iter() {
-            let digit = ((k >> shift) & 0xff) as usize;
-            buffer[counts[digit]] = k;
-            counts[digit] += 1;
-        }
+        let out = ScatterTarget(buffer.as_mut_ptr());
+        let out = &out;
+        keys.par_chunks(part_len).zip(offsets.into_par_iter()).for_each(|(part, mut slots)| {
+            for &k in part {
+                let d = digit_of(k);
+                // SAFETY: the slots of (part, digit) are `counts[part][d]` distinct
+                // indices below `n`, disjoint from every other part's and digit's,
+                // and each is written once.
+                unsafe { out.write(slots[d], k) };
+                slots[d] += 1;
+            }
+        });
         std::mem::swap(keys, &mut buffer);
     }
 }
 
+/// The radix sort's output buffer, written at disjoint indices from several threads.
+struct ScatterTarget(*mut u64);
+
+// SAFETY: threads only write distinct elements (see `radix_sort_high_half`).
+unsafe impl Sync for ScatterTarget {}
+
+impl ScatterTarget {
+    /// # Safety
+    /// `index` is in bounds and no other thread touches it during the scatter.
+    #[inline]
+    unsafe fn write(&self, index: usize, value: u64) {
+        unsafe { *self.0.add(index) = value };
+    }
+}
+
 /// [`build_range`] with the top `depth` levels forked across threads; each half is
-/// built into its own arrays and the two are appended behind their parent.
-fn build_parallel(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, depth: u32) -> (Vec<Node>, Vec<Leaf>) {
+/// built into its own array and the two are appended behind their parent. Returns
+/// the nodes and the number of leaves among them.
+fn build_parallel(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, depth: u32) -> (Vec<Node>, u32) {
     if depth == 0 || end - start <= 4 * CHUNK {
         let mut nodes = Vec::with_capacity(2 * (end - start) / LEAF_SIZE + 1);
-        let mut leaves = Vec::with_capacity((end - start) / (LEAF_SIZE / 2) + 1);
+        let mut leaves = 0;
         build_range(codes, boxes, start, end, &mut nodes, &mut leaves);
         return (nodes, leaves);
     }
@@ -470,13 +514,10 @@ fn build_parallel(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, depth
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
     let right_index = 1 + left.len() as u32;
     nodes.push(Node { bounds: left[0].bounds.union(right[0].bounds), start: start as u32, end: end as u32, right: right_index });
-    let shifted = |n: &Node, by: u32, leaves_by: u32| Node { right: if n.is_leaf() { n.right + leaves_by } else { n.right + by }, ..*n };
+    let shifted = |n: &Node, by: u32, leaves_by: u32| Node { right: n.right + if n.is_leaf() { leaves_by } else { by }, ..*n };
     nodes.extend(left.iter().map(|n| shifted(n, 1, 0)));
-    let leaves_before = left_leaves.len() as u32;
-    nodes.extend(right.iter().map(|n| shifted(n, right_index, leaves_before)));
-    let mut leaves = left_leaves;
-    leaves.extend_from_slice(&right_leaves);
-    (nodes, leaves)
+    nodes.extend(right.iter().map(|n| shifted(n, right_index, left_leaves)));
+    (nodes, left_leaves + right_leaves)
 }
 
 /// Closed bounds of face `f`.
@@ -492,14 +533,13 @@ pub fn face_boxes(mesh: &Mesh) -> Vec<Aabb> {
 }
 
 /// Nodes over sorted items `start..end`, depth first; returns their bounds.
-fn build_range(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, nodes: &mut Vec<Node>, leaves: &mut Vec<Leaf>) -> Aabb {
+fn build_range(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, nodes: &mut Vec<Node>, leaves: &mut u32) -> Aabb {
     let index = nodes.len();
     nodes.push(Node { bounds: Aabb::EMPTY, start: start as u32, end: end as u32, right: 0 });
     let bounds = if end - start <= LEAF_SIZE {
-        let (leaf, bounds) = Leaf::new(boxes[start..end].iter().copied());
-        nodes[index].right = LEAF_NODE | leaves.len() as u32;
-        leaves.push(leaf);
-        bounds
+        nodes[index].right = LEAF_NODE | *leaves;
+        *leaves += 1;
+        boxes[start..end].iter().fold(Aabb::EMPTY, |b, x| b.union(*x))
     } else {
         let split = split_position(codes, start, end);
         let left = build_range(codes, boxes, start, split, nodes, leaves);
@@ -601,7 +641,8 @@ mod tests {
 
     #[test]
     fn radix_sort_is_stable_on_the_high_half() {
-        let mut keys: Vec<u64> = (0..1000u64).map(|i| ((i * 7919) % 97) << 32 | i).collect();
+        // Codes over the full 30 bits, with repeats.
+        let mut keys: Vec<u64> = (0..100_000u64).map(|i| ((i % 12_000) * 2_654_435_761 % (1 << 30)) << 32 | i).collect();
         let mut expected = keys.clone();
         expected.sort_by_key(|k| k >> 32);
         radix_sort_high_half(&mut keys);

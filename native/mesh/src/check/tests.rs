@@ -390,3 +390,67 @@ proptest! {
         }
     }
 }
+
+/// Each face with its own three vertices: the same surface, unwelded everywhere.
+fn soup_of(mesh: &Mesh) -> Mesh {
+    let mut soup = Mesh::default();
+    for f in 0..mesh.triangles.len() {
+        let base = soup.positions.len() as u32;
+        soup.positions.extend(mesh.corners(f));
+        soup.triangles.push([base, base + 1, base + 2]);
+    }
+    soup
+}
+
+/// The neighbour fast paths of the narrow phase (shared corners matched by
+/// canonical vertex id, one or two plane-side tests) against the brute-force search,
+/// which matches corners by position, welded and as a soup, on the configurations
+/// where a shortcut could go wrong.
+#[test]
+fn neighbour_fast_paths_equal_brute_force() {
+    let o = v(1.0e4, 2.0e4, 3.0e4);
+    let mut nearly = o + v(0.5, 0.5, 0.0);
+    nearly.z = f32::from_bits(nearly.z.to_bits() + 1); // one ulp above the plane z = o.z
+    let cases: Vec<(&str, Mesh, Vec<[u32; 2]>)> = vec![
+        // Edge-adjacent, the second folded over onto the first (coplanar overlap).
+        ("folded over", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0), v(1.0, 0.5, 0.0)], vec![[0, 1, 2], [1, 0, 3]]), vec![[0, 1]]),
+        // Edge-adjacent, coplanar, on opposite sides of the edge.
+        ("flat pair", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0), v(1.0, -1.0, 0.0)], vec![[0, 1, 2], [1, 0, 3]]), vec![]),
+        // Edge-adjacent, bent: meet only on the edge.
+        ("bent pair", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0), v(1.0, 0.5, 1.0)], vec![[0, 1, 2], [1, 0, 3]]), vec![]),
+        // Sharing one vertex, the second piercing the first's interior.
+        ("vertex piercing", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0), v(0.5, 0.5, 1.0), v(0.5, 0.5, -1.0)], vec![[0, 1, 2], [0, 3, 4]]), vec![[0, 1]]),
+        // Sharing one vertex, both far corners on one side: only the vertex.
+        ("vertex fan", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0), v(-1.0, -0.5, 1.0), v(-0.5, -1.0, 0.5)], vec![[0, 1, 2], [0, 3, 4]]), vec![]),
+        // Sharing one vertex, far corners straddling the plane but passing beside the face.
+        ("vertex straddle", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0), v(-1.0, -0.5, 1.0), v(-0.5, -1.0, -1.0)], vec![[0, 1, 2], [0, 3, 4]]), vec![]),
+        // Sharing one vertex, coplanar wedge overlapping from the shared corner.
+        ("vertex coplanar wedge", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0), v(1.0, 1.0, 0.0), v(2.0, 1.0, 0.0)], vec![[0, 1, 2], [0, 3, 4]]), vec![[0, 1]]),
+        // Far from the origin: an edge neighbour one ulp out of the plane does not
+        // overlap; the same neighbour exactly in the plane, folded over, does.
+        ("far, one ulp off", Mesh::new(vec![o, o + v(1.0, 0.0, 0.0), o + v(0.0, 1.0, 0.0), nearly], vec![[0, 1, 2], [1, 0, 3]]), vec![]),
+        ("far, folded exactly", Mesh::new(vec![o, o + v(1.0, 0.0, 0.0), o + v(0.0, 1.0, 0.0), o + v(0.5, 0.25, 0.0)], vec![[0, 1, 2], [1, 0, 3]]), vec![[0, 1]]),
+        // The same triangle twice (all three corners shared).
+        ("duplicate", Mesh::new(vec![v(0.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(0.0, 2.0, 0.0)], vec![[0, 1, 2], [2, 1, 0]]), vec![[0, 1]]),
+    ];
+    for (name, mesh, expected) in cases {
+        for (variant, m) in [("welded", mesh.clone()), ("soup", soup_of(&mesh))] {
+            let found = self_intersection::find(&m, &Bvh::over_faces(&m));
+            assert_eq!(found, self_intersection::find_brute_force(&m), "{name} ({variant}): BVH path differs from brute force");
+            assert_eq!(found, expected, "{name} ({variant})");
+        }
+    }
+}
+
+#[test]
+fn unwelded_icosphere_matches_the_welded_one() {
+    // Every corner unwelded: all neighbour pairs go through the canonical ids.
+    let mut sphere = icosphere(3).unwrap();
+    let mut other = icosphere(3).unwrap();
+    other.positions.iter_mut().for_each(|p| *p = *p * 0.5 + v(0.9, 0.0, 0.0));
+    append(&mut sphere, &other);
+    let welded = run(&sphere);
+    let soup = run(&soup_of(&sphere));
+    assert!(welded.self_intersecting_pairs > 0);
+    assert_eq!(soup.defects.self_intersecting_pairs, welded.defects.self_intersecting_pairs);
+}
