@@ -255,6 +255,8 @@ def cmd_tables(args):
     lines += ["", "### Goals (issue 4, held-out shapes)", ""]
     lines += goals(entries)
     text = "\n".join(lines) + "\n"
+    if args.notes and Path(args.notes).is_file():
+        text = Path(args.notes).read_text().replace("{{TABLES}}", text)
     Path(args.out).write_text(text)
     print(text)
 
@@ -337,6 +339,7 @@ def main():
     s = sub.add_parser("tables")
     s.add_argument("--root", default=".cache/eval")
     s.add_argument("--out", required=True)
+    s.add_argument("--notes", help="Markdown with a {{TABLES}} line: the tables are put there")
     args = p.parse_args()
     {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "tables": cmd_tables}[
         args.cmd

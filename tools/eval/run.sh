@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The issue-4 evaluation: every method on the test split, clean and noisy sparse inputs,
-# then the tables (tools/eval/TABLES.md, pasted into RESULTS.md and models/MODEL_CARD.md).
+# then tools/eval/RESULTS.md (tools/eval/notes.md with the tables put in; copied into
+# models/MODEL_CARD.md "Evaluation").
 #
 #   tools/eval/run.sh                 # everything that is not done yet (resumes per shape)
 #   STAGES="nmf poisson" tools/eval/run.sh
@@ -17,11 +18,16 @@ PY="${PY:-.cache/venv-bench/bin/python}"
 ROOT="${EVAL_ROOT:-.cache/eval}"
 STAGES="${STAGES:-inputs nmf laplace mlp poisson fit tables}"
 MLP_MODEL="${MLP_MODEL:-.cache/models/mlp-small.safetensors}"
+# The binary that runs `reconstruct --mode fit` (any meshflow build that has it).
+FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
 # Poisson depth 6 gives ~4,500 faces on these shapes (depth 5: ~1,200, depth 7: ~18,000;
 # `eval.py calibrate`), the closest to NMF's 5,120.
 POISSON_DEPTH="${POISSON_DEPTH:-6}"
-# Fitting budget per shape, and the stratified subset it runs on (2 per category, ≤ 40).
-FIT_ARGS="${FIT_ARGS:---fit-seconds 20}"
+# Fitting budget per shape (`reconstruct --mode fit`), and the stratified subset it runs on:
+# the first shape of each of the 26 test categories in split order (fitting all 255 shapes twice
+# does not fit in a session on 2 shared cores).
+FIT_ARGS="${FIT_ARGS:---model models/nmf-small.safetensors --time-budget 15}"
+FIT_SUBSET="${FIT_SUBSET:---per-category 1 --total 26}"
 # One thread per job: the machine's cores are shared.
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
 NICE="nice -n ${EVAL_NICE:-10}"
@@ -30,7 +36,8 @@ has() { case " $STAGES " in *" $1 "*) return 0 ;; *) return 1 ;; esac; }
 mkdir -p "$ROOT/clean" "$ROOT/noisy"
 if has inputs; then
     $NICE "$PY" tools/eval/eval.py noisy --out "$ROOT/inputs/noisy"
-    $NICE "$PY" tools/eval/eval.py subset --out "$ROOT/fit_subset.txt"
+    # shellcheck disable=SC2086
+    [ -f "$ROOT/fit_subset.txt" ] || $NICE "$PY" tools/eval/eval.py subset $FIT_SUBSET --out "$ROOT/fit_subset.txt"
 fi
 for cond in clean noisy; do
     inputs=()
@@ -55,9 +62,9 @@ for cond in clean noisy; do
             --label poisson --out "$out/poisson.jsonl" > /dev/null
     fi
     if has fit; then
-        if "$MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then
+        if "$FIT_MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then
             # shellcheck disable=SC2086
-            $NICE "$PY" tools/eval/eval.py fit --ids "$ROOT/fit_subset.txt" "${inputs[@]}" --meshflow "$MESHFLOW" \
+            $NICE "$PY" tools/eval/eval.py fit --ids "$ROOT/fit_subset.txt" "${inputs[@]}" --meshflow "$FIT_MESHFLOW" \
                 --out "$out/fit-meshes" -- $FIT_ARGS
             [ -f "$out/fit-meshes/times.json" ] && $NICE "$MESHFLOW" eval --method meshes --meshes "$out/fit-meshes" \
                 --times "$out/fit-meshes/times.json" --ids "$ROOT/fit_subset.txt" --label nmf-fit --out "$out/nmf-fit.jsonl" > /dev/null
@@ -67,6 +74,6 @@ for cond in clean noisy; do
     fi
 done
 if has tables; then
-    "$PY" tools/eval/eval.py tables --root "$ROOT" --out tools/eval/TABLES.md > /dev/null
-    echo "run.sh: wrote tools/eval/TABLES.md" >&2
+    "$PY" tools/eval/eval.py tables --root "$ROOT" --notes tools/eval/notes.md --out tools/eval/RESULTS.md > /dev/null
+    echo "run.sh: wrote tools/eval/RESULTS.md" >&2
 fi
