@@ -20,6 +20,8 @@ enum Command {
     Forward(commands::forward::ForwardArgs),
     /// Reconstruct a certified manifold mesh from a point cloud or a mesh.
     Reconstruct(commands::reconstruct::ReconstructArgs),
+    /// Reconstruct a certified manifold mesh from one image (PNG or JPEG; alpha is the mask).
+    Image(commands::image::ImageArgs),
     /// Convert an NMF checkpoint (official torch.save or safetensors) to safetensors + JSON.
     ConvertCheckpoint(commands::convert_checkpoint::ConvertCheckpointArgs),
     /// Evaluate a method on a data set split: the paper's metrics per shape and a summary.
@@ -36,6 +38,7 @@ fn main() {
         Command::Check(args) => commands::check::run(args),
         Command::Forward(args) => commands::forward::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
+        Command::Image(args) => commands::image::run(args),
         Command::ConvertCheckpoint(args) => commands::convert_checkpoint::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Train(args) => commands::train::run(args),

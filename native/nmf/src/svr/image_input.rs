@@ -194,6 +194,28 @@ impl InputImage {
     pub fn rgb(&self, x: usize, y: usize) -> [f32; 3] {
         self.rgb[y * self.width + x]
     }
+
+    /// Writes the image as an 8-bit PNG (RGBA when it has a mask, else RGB): for pipelines
+    /// that hand images on, and for tests that need an image file.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        let byte = |v: f32| (v * 255.0).round() as u8;
+        let (w, h) = (self.width as u32, self.height as u32);
+        let saved = match &self.alpha {
+            Some(alpha) => {
+                let data = self.rgb.iter().zip(alpha).flat_map(|(c, &a)| [byte(c[0]), byte(c[1]), byte(c[2]), byte(a)]);
+                image::RgbaImage::from_raw(w, h, data.collect()).map(|i| i.save_with_format(path, image::ImageFormat::Png))
+            }
+            None => {
+                let data = self.rgb.iter().flat_map(|c| c.map(byte));
+                image::RgbImage::from_raw(w, h, data.collect()).map(|i| i.save_with_format(path, image::ImageFormat::Png))
+            }
+        };
+        match saved {
+            Some(Ok(())) => Ok(()),
+            Some(Err(e)) => Err(NmfError::Write { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) }),
+            None => unreachable!("the pixel buffer always matches the image size"),
+        }
+    }
 }
 
 fn check_size(width: usize, height: usize, name: &str) -> Result<()> {
@@ -595,6 +617,15 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn written_pngs_read_back() {
+        let data: Vec<f32> = (0..10 * 9 * 4).map(|i| if i % 4 == 3 { (i % 3 * 100) as f32 / 255.0 } else { (i % 256) as f32 / 255.0 }).collect();
+        let image = InputImage::from_channels(10, 9, 4, &data, "test").unwrap();
+        let path = scratch("roundtrip.png");
+        image.write_png(&path).unwrap();
+        assert_eq!(InputImage::read(&path).unwrap(), image);
     }
 
     #[test]
