@@ -14,8 +14,8 @@ if [ ! -x "$RUN_DIR/meshflow" ] || [ target/release/meshflow -nt "$RUN_DIR/meshf
     cp target/release/meshflow "$RUN_DIR/meshflow.tmp" && mv "$RUN_DIR/meshflow.tmp" "$RUN_DIR/meshflow"
 fi
 export RAYON_NUM_THREADS="${MESHFLOW_TRAIN_THREADS:-1}"
-# Keep freed tensor memory in the heap (candle allocates a fresh buffer per op).
-export GLIBC_TUNABLES="glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=4294967296:glibc.malloc.top_pad=268435456"
+# No malloc tunables that keep freed memory: the run stays at ~1.5 GB RSS (1.2 GB of it the
+# packed renders while loading).
 echo $$ > "$RUN_DIR/run.pid"
 for attempt in $(seq 1 20); do
     echo "=== $(date -u +%FT%TZ) attempt $attempt: $RUN_DIR/meshflow train-svr --run-dir $RUN_DIR $*" >> "$RUN_DIR/train.out"

@@ -456,7 +456,15 @@ impl SvrTrainer {
         let loss = chamfer_loss(&predicted, &target)?;
         let value = loss.to_scalar::<f32>()? as f64;
         if value.is_finite() {
-            let grads = loss.backward()?;
+            let mut grads = loss.backward()?;
+            // candle leaves a variable's gradient attached to the forward graph (only inner
+            // nodes' gradients are detached), and Adam's moments are built from it, so each
+            // step's whole graph stayed alive through the moment chain (~80 MB a step).
+            for (_, var) in self.adam.params() {
+                if let Some(g) = grads.remove(var.as_tensor()) {
+                    grads.insert(var.as_tensor(), g.detach());
+                }
+            }
             self.adam.step(&grads, self.config.learning_rate_at(step))?;
         } else {
             self.state.skipped_steps += 1;
