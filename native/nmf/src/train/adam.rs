@@ -53,6 +53,10 @@ impl Adam {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
+            // candle leaves a variable's gradient attached to the forward graph (only inner
+            // nodes' gradients are detached); the moments are built from it, so without this
+            // every step's whole graph would stay alive through the moment chain.
+            let g = &g.detach();
             let m = ((&self.first[i] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
             let v = ((&self.second[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
             let denom = ((&v / correction2)?.sqrt()? + self.eps)?;
