@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use clap::Args;
 use meshflow_nmf::svr::train::{export, RenderSet, SvrTrainConfig, SvrTrainer};
-use meshflow_nmf::svr::EncoderConfig;
+use meshflow_nmf::svr::{EncoderConfig, SvrModel};
 
 #[derive(Args, Debug)]
 pub struct TrainSvrArgs {
@@ -59,6 +59,16 @@ pub struct TrainSvrArgs {
     /// With --export: store the weights as float16
     #[arg(long)]
     pub f16: bool,
+    /// Predict the points of every render of this split (its first view) with --model, write
+    /// them to --predict-out as <id>.npy (N×3 f32, centred) + times.json, and exit
+    #[arg(long, value_name = "SPLIT")]
+    pub predict_split: Option<String>,
+    /// SVR weights for --predict-split
+    #[arg(long, default_value = "models/svr-small.safetensors")]
+    pub model: PathBuf,
+    /// Folder for --predict-split's clouds
+    #[arg(long, value_name = "DIR")]
+    pub predict_out: Option<PathBuf>,
 }
 
 fn config_from(args: &TrainSvrArgs) -> SvrTrainConfig {
@@ -113,6 +123,10 @@ pub fn run(args: TrainSvrArgs) -> anyhow::Result<()> {
         println!("exported {} -> {}", source.display(), output.display());
         return Ok(());
     }
+    if let Some(split) = &args.predict_split {
+        let Some(out) = &args.predict_out else { bail!("--predict-split needs --predict-out DIR") };
+        return predict(&args, split, out);
+    }
     let config = config_from(&args);
     if let Some(steps) = args.bench {
         if steps == 0 {
@@ -151,4 +165,43 @@ pub fn run(args: TrainSvrArgs) -> anyhow::Result<()> {
     let mut trainer = SvrTrainer::open(&args.run_dir, &args.data, config)?;
     trainer.run()?;
     Ok(())
+}
+
+/// The network's points for each shape's first render of `split`, as the point-cloud path's
+/// inputs (`meshflow eval --inputs DIR`), with the seconds each prediction took.
+fn predict(args: &TrainSvrArgs, split: &str, out: &std::path::Path) -> anyhow::Result<()> {
+    let model = SvrModel::load(&args.model).with_context(|| format!("loading {}", args.model.display()))?;
+    let set = RenderSet::load(&args.data, split)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut times = serde_json::Map::new();
+    for (shape, id) in set.ids.iter().enumerate() {
+        let image = set.images(&[set.views[shape][0]], model.background())?;
+        let started = Instant::now();
+        let points = model.predict_points(&image)?;
+        times.insert(id.clone(), serde_json::json!(started.elapsed().as_secs_f64()));
+        let flat: Vec<f32> = points.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
+        let path = out.join(format!("{id}.npy"));
+        write_npy_f32(&path, &flat, points.len()).with_context(|| format!("writing {}", path.display()))?;
+    }
+    let times_path = out.join("times.json");
+    std::fs::write(&times_path, serde_json::to_string_pretty(&times)?)?;
+    let total: f64 = times.values().filter_map(|v| v.as_f64()).sum();
+    println!("predicted {} {split} shapes into {} ({:.1} ms per image)", set.ids.len(), out.display(), 1e3 * total / set.ids.len() as f64);
+    Ok(())
+}
+
+/// A little-endian f32 (rows, 3) .npy, version 1.0.
+fn write_npy_f32(path: &std::path::Path, values: &[f32], rows: usize) -> std::io::Result<()> {
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, 3), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for v in values {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(path, bytes)
 }
