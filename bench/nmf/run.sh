@@ -22,6 +22,13 @@ if [ -z "${SKIP_BUILD:-}" ]; then
 fi
 [ -f $B/nmf_paper_random.pt ] || $PY bench/nmf/bench_pytorch.py prepare > "$RUNS/prepare.json"
 
+# The AMX path (split-bf16 tiles) runs beside the default f32 kernel where the CPU and OS allow it.
+AMX=
+if MESHFLOW_DYNAMICS_KERNEL=amx target/release/examples/bench_dynamics --hidden 64 --latent 8 --points 64 \
+     --evals 1 --solves 1 --check 0 > /dev/null 2> "$RUNS/amx_probe.txt"; then
+  AMX=1
+fi
+
 common=(--checkpoint $B/nmf_paper_random.pt --points $B/points.npy --template $B/template_ico4.obj)
 # Appends the JSON line of a command, with its peak RSS, to $RUNS/$1.jsonl.
 record() {
@@ -39,8 +46,16 @@ for round in $(seq 1 "$ROUNDS"); do
   # One thread each: the kernels compared without thread-scheduling effects of a busy machine.
   RAYON_NUM_THREADS=1 record rust_eval_1t target/release/examples/bench_dynamics --json --evals 30 --solves 3
   MESHFLOW_DYNAMICS_KERNEL=portable record rust_eval_portable target/release/examples/bench_dynamics --json --evals 30 --solves 3
+  if [ -n "$AMX" ]; then
+    MESHFLOW_DYNAMICS_KERNEL=amx record rust_eval_amx target/release/examples/bench_dynamics --json --evals 30 --solves 5
+    MESHFLOW_DYNAMICS_KERNEL=amx-bf16x3 record rust_eval_amx_bf16x3 target/release/examples/bench_dynamics --json --evals 30 --solves 3
+    RAYON_NUM_THREADS=1 MESHFLOW_DYNAMICS_KERNEL=amx record rust_eval_amx_1t target/release/examples/bench_dynamics --json --evals 30 --solves 3
+  fi
   record torch_eval_1t $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30 --threads 1
   record rust_full target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out.npy" --json
+  if [ -n "$AMX" ]; then
+    MESHFLOW_DYNAMICS_KERNEL=amx record rust_full_amx target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out_amx.npy" --json
+  fi
   record torch_optimized $PY bench/nmf/bench_pytorch.py full "${common[@]}" --formulation optimized --repeats 1 --out "$RUNS/torch_optimized_out.npy"
   record torch_official $PY bench/nmf/bench_pytorch.py full "${common[@]}" --formulation official --repeats 1 --out "$RUNS/torch_official_out.npy"
 done

@@ -15,6 +15,12 @@ def rows(name):
         return [json.loads(line) for line in f if line.strip()]
 
 
+def optional_rows(name):
+    """Rows of a run that only exists on some machines (the AMX path), else []."""
+    path = os.path.join(run_dir, name + ".jsonl")
+    return rows(name) if os.path.exists(path) else []
+
+
 def med(values):
     return statistics.median(values)
 
@@ -44,7 +50,10 @@ torch_off_cpu = med([r["run"]["official_eval_cpu_ms"] for r in torch_eval])
 eval_1t_cpu = med([r["run"]["cpu_ms_per_eval"] for r in rust_eval_1t])
 rust_solve = med([r["run"]["solve_ms"] for r in rust_eval])
 torch_solve = med([r["run"]["optimized_solve_ms"] for r in torch_eval])
-loads = [r["load"].split()[0] for r in rust_full + opt + off]
+rust_eval_amx, rust_eval_amx3 = optional_rows("rust_eval_amx"), optional_rows("rust_eval_amx_bf16x3")
+rust_eval_amx_1t, rust_full_amx = optional_rows("rust_eval_amx_1t"), optional_rows("rust_full_amx")
+have_amx = bool(rust_full_amx and rust_eval_amx)
+loads = [r["load"].split()[0] for r in rust_full + rust_full_amx + opt + off]
 
 out_rust = np.load(os.path.join(run_dir, "rust_out.npy"))
 out_off = np.load(os.path.join(run_dir, "torch_official_out.npy"))
@@ -56,6 +65,70 @@ with open(os.path.join(run_dir, "machine.txt")) as f:
 
 def mb(rows_):
     return med([r["peak_rss_kb"] for r in rows_]) / 1024
+
+
+def err(rows_):
+    """Max precision error over the rounds of a bench_dynamics run (relative to max output)."""
+    vals = [r["run"].get("max_rel_err") for r in rows_]
+    vals = [v for v in vals if v is not None]
+    return f"{max(vals):.1e}" if vals else "—"
+
+
+def eval_row(label, rows_):
+    e, c = med([r["run"]["eval_ms"] for r in rows_]), med([r["run"]["cpu_ms_per_eval"] for r in rows_])
+    return f"| {label} | {e:.2f} | {gflop / e * 1e3:.0f} | {c:.2f} | {err(rows_)} |"
+
+
+amx_full_rows = ""
+amx_round_lines = ""
+amx_eval_rows = ""
+amx_note = ""
+if have_amx:
+    amx_ms = med([r["run"]["forward_ms"] for r in rust_full_amx])
+    amx_load_ms = med([r["run"]["load_ms"] for r in rust_full_amx])
+    amx_kernel = rust_eval_amx[-1]["run"]["kernel"]
+    out_amx = np.load(os.path.join(run_dir, "rust_out_amx.npy"))
+    amx_full_rows = (
+        f"| **meshflow, AMX path** (`MESHFLOW_DYNAMICS_KERNEL=amx`: {amx_kernel}) | **{amx_ms:.0f}** "
+        f"(+{amx_load_ms:.0f} checkpoint load) | {rust_full_amx[-1]['run']['nfe_total']} | {mb(rust_full_amx):.0f} | "
+        f"**{amx_ms / opt_ms:.2f}×** / **{amx_ms / off_ms:.3f}×** |\n"
+    )
+    amx_round_lines = (
+        f"\nAMX path: per-round times {[round(r['run']['forward_ms']) for r in rust_full_amx]}; same-round ratios "
+        f"AMX / optimized {[round(a['run']['forward_ms'] / b['run']['median_ms'], 2) for a, b in zip(rust_full_amx, opt)]}, "
+        f"AMX / official {[round(a['run']['forward_ms'] / b['run']['median_ms'], 3) for a, b in zip(rust_full_amx, off)]}."
+    )
+    amx_eval_rows = "\n".join(
+        row
+        for row in [
+            eval_row(f"**meshflow AMX path** ({amx_kernel}: 6 bf16 tile products, f32-exact split), 2 threads", rust_eval_amx),
+            eval_row("meshflow AMX bf16x3 (`amx-bf16x3`: 3 products, 16-bit split), 2 threads", rust_eval_amx3)
+            if rust_eval_amx3
+            else "",
+            eval_row(f"meshflow AMX path ({amx_kernel}), 1 thread", rust_eval_amx_1t) if rust_eval_amx_1t else "",
+        ]
+        if row
+    ) + "\n"
+    amx_note = f"""
+## The AMX path and its precision
+
+On CPUs with AMX-BF16 whose OS grants the tile state (Linux `arch_prctl(ARCH_REQ_XCOMP_PERM)`,
+checked once per process), `MESHFLOW_DYNAMICS_KERNEL=amx` runs the two 512×512 residual layers on
+AMX tiles (`TDPBF16PS`, f32 accumulation); l1, l4 and the epilogue stay AVX-512 f32. Plain bf16
+(8-bit mantissa) is too coarse for rtol 1e-5, so every f32 is split into bf16 parts:
+
+- `amx` = **bf16x6**: `x = hi + mid + lo` is exact (24 bits), and the six products of order
+  ≥ 2⁻¹⁶ (`hh + hm + mh + hl + mm + lh`) are kept; the dropped ones are ~2⁻²⁴, f32's own rounding.
+- `amx-bf16x3`: `x ≈ hi + lo` (16 bits), products `hh + hl + lh` (relative error ~2⁻¹⁷ per product).
+
+Weights are split and packed once per shape in VNNI tile order; activations are split once per
+layer (the first residual layer's epilogue writes the second layer's split input directly).
+"Max rel. error" is one evaluation on 400 points against the f64 reference (`reference_eval`),
+as max |error| / max |output|. Full inference: max |AMX − f32 kernel| = {np.abs(out_amx - out_rust).max():.2e},
+max |AMX − official PyTorch| = {np.abs(out_amx - out_off).max():.2e} (output magnitude {np.abs(out_off).max():.3f});
+the step counts are identical ({rust_full_amx[-1]['run']['nfe_total']} vs {rust_full[-1]['run']['nfe_total']} evaluations).
+The f32 AVX-512 kernel stays the default (see `native/nmf/src/dynamics_kernel.rs` for why).
+"""
 
 
 print(f"""# NMF inference speed: meshflow (Rust, fused kernel) vs PyTorch
@@ -74,16 +147,16 @@ optimized PyTorch formulation reproduces it with a custom torchdiffeq norm); 2 t
 
 ## Full inference (6 NODE solves)
 
-| | time (ms) | nfe | peak RSS (MB) | ours / this |
+| | time (ms) | nfe | peak RSS (MB) | ours / this (AMX row: vs optimized / vs official) |
 |---|---:|---:|---:|---:|
 | **meshflow** `meshflow forward` (fused kernel) | **{ours_ms:.0f}** (+{ours_load_ms:.0f} checkpoint load) | {rust_full[-1]['run']['nfe_total']} | {mb(rust_full):.0f} | 1 |
 | PyTorch optimized (cond once, 3-D state, odeint) | {opt_ms:.0f} | {opt[-1]['run']['nfe_total']} | {mb(opt):.0f} | **{ours_ms / opt_ms:.2f}×** (goal ≤ 0.8×) |
 | PyTorch official (1003-dim state, odeint_adjoint) | {off_ms:.0f} | {off[-1]['run']['nfe_total']} | {mb(off):.0f} | **{ours_ms / off_ms:.3f}×** (goal ≤ 0.1×) |
-
+{amx_full_rows}
 Per-round times (ms): meshflow {[round(r['run']['forward_ms']) for r in rust_full]}, optimized
 {[round(r['run']['median_ms']) for r in opt]}, official {[round(r['run']['median_ms']) for r in off]}.
 Same-round ratios: ours / optimized {[round(a['run']['forward_ms'] / b['run']['median_ms'], 2) for a, b in zip(rust_full, opt)]},
-ours / official {[round(a['run']['forward_ms'] / b['run']['median_ms'], 3) for a, b in zip(rust_full, off)]}.
+ours / official {[round(a['run']['forward_ms'] / b['run']['median_ms'], 3) for a, b in zip(rust_full, off)]}.{amx_round_lines}
 Peak RSS is of the whole process (Python + torch runtime on the PyTorch side).
 
 Same weights, same result: max |meshflow − official| = {np.abs(out_rust - out_off).max():.2e},
@@ -92,14 +165,14 @@ max |meshflow − optimized| = {np.abs(out_rust - out_opt).max():.2e} (output ma
 
 ## One dynamics evaluation (N = 2520, hidden 512, {gflop:.2f} GFLOP)
 
-| | wall (ms) | GFLOP/s (wall) | CPU time (ms, all threads) |
-|---|---:|---:|---:|
-| **meshflow** fused kernel, 2 threads | **{eval_ms:.2f}** | **{gflop / eval_ms * 1e3:.0f}** (goal ≥ 180) | {eval_cpu:.2f} → {2 * gflop / eval_cpu * 1e3:.0f} GFLOP/s if both cores were free |
-| meshflow portable path (`gemm` crate per block + epilogue pass), 2 threads | {eval_portable:.2f} | {gflop / eval_portable * 1e3:.0f} | {eval_portable_cpu:.2f} |
-| PyTorch optimized (cond once), 2 threads | {torch_opt_eval:.2f} | {gflop / torch_opt_eval * 1e3:.0f} | {torch_opt_cpu:.2f} |
-| PyTorch official (cond on every point, 1003-dim input), 2 threads | {torch_off_eval:.2f} | — | {torch_off_cpu:.2f} |
-| meshflow, 1 thread | {eval_1t:.2f} | {gflop / eval_1t * 1e3:.0f} | {eval_1t_cpu:.2f} |
-| PyTorch optimized, 1 thread | {torch_opt_eval_1t:.2f} | {gflop / torch_opt_eval_1t * 1e3:.0f} | {torch_opt_cpu_1t:.2f} |
+| | wall (ms) | GFLOP/s (wall) | CPU time (ms, all threads) | max rel. error |
+|---|---:|---:|---:|---:|
+| **meshflow** fused kernel (f32 AVX-512), 2 threads | **{eval_ms:.2f}** | **{gflop / eval_ms * 1e3:.0f}** (goal ≥ 180) | {eval_cpu:.2f} → {2 * gflop / eval_cpu * 1e3:.0f} GFLOP/s if both cores were free | {err(rust_eval)} |
+{amx_eval_rows}| meshflow portable path (`gemm` crate per block + epilogue pass), 2 threads | {eval_portable:.2f} | {gflop / eval_portable * 1e3:.0f} | {eval_portable_cpu:.2f} | {err(rust_eval_portable)} |
+| PyTorch optimized (cond once), 2 threads | {torch_opt_eval:.2f} | {gflop / torch_opt_eval * 1e3:.0f} | {torch_opt_cpu:.2f} | |
+| PyTorch official (cond on every point, 1003-dim input), 2 threads | {torch_off_eval:.2f} | — | {torch_off_cpu:.2f} | |
+| meshflow f32 kernel, 1 thread | {eval_1t:.2f} | {gflop / eval_1t * 1e3:.0f} | {eval_1t_cpu:.2f} | |
+| PyTorch optimized, 1 thread | {torch_opt_eval_1t:.2f} | {gflop / torch_opt_eval_1t * 1e3:.0f} | {torch_opt_cpu_1t:.2f} | |
 
 Reading the table: per core, the fused kernel and PyTorch's sgemm are close (1 thread:
 {eval_1t_cpu:.1f} vs {torch_opt_cpu_1t:.1f} ms of CPU per evaluation); the large 2-thread gap on this oversubscribed
@@ -108,9 +181,9 @@ threads) while the kernel's rayon workers take tile blocks dynamically and spend
 time with 1 or 2 threads. The GFLOP/s goal assumes two free cores, which this machine did not
 have during any run; the CPU-time column gives the estimate for that case.
 
-One dopri5 solve over [0, 0.2] (14 evaluations): meshflow {rust_solve:.0f} ms, PyTorch optimized
+One dopri5 solve over [0, 0.2] (14 evaluations): meshflow {rust_solve:.0f} ms{f", AMX path {med([r['run']['solve_ms'] for r in rust_eval_amx]):.0f} ms" if have_amx else ""}, PyTorch optimized
 {torch_solve:.0f} ms.
-
+{amx_note}
 How the kernel gets there: `s = tanh(cond(z))` is one vector per shape; rows are split into
 tile-aligned blocks that one thread carries through all four layers in its L2; the two 512×512
 layers run a 14×32 AVX-512 micro-kernel (28 accumulators in registers, full k) against weights

@@ -2,11 +2,16 @@
 //! solve over [0, 0.2] with the official diluted norm, at the paper's size by default.
 //!
 //! `cargo run --release -p meshflow-nmf --example bench_dynamics -- [--hidden 512] [--latent 1000]
-//!  [--points 2520] [--evals 40] [--solves 7] [--tol 1e-5] [--json]`
+//!  [--points 2520] [--evals 40] [--solves 7] [--tol 1e-5] [--check 400] [--json]`
+//!
+//! The kernel is the default one or the one `MESHFLOW_DYNAMICS_KERNEL` names. `--check M`
+//! (default 400, 0 = off) also measures its precision on the first M points of one evaluation
+//! against the f64 reference (`reference_eval`): max abs error and max abs error relative to
+//! the largest output.
 
 use std::time::Instant;
 
-use meshflow_nmf::dynamics_kernel::{FusedDynamics, OdeFuncWeights};
+use meshflow_nmf::dynamics_kernel::{reference_eval, FusedDynamics, OdeFuncWeights};
 use meshflow_nmf::ode::{solve, ErrorNorm, Method, VectorField};
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -34,6 +39,7 @@ fn main() {
     let mut solves = 7usize;
     let mut tol = 1e-5f64;
     let mut json = false;
+    let mut check = 400usize;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -45,6 +51,7 @@ fn main() {
             "--evals" => evals = value().parse().expect("--evals"),
             "--solves" => solves = value().parse().expect("--solves"),
             "--tol" => tol = value().parse().expect("--tol"),
+            "--check" => check = value().parse().expect("--check"),
             "--json" => {
                 json = true;
                 i += 1;
@@ -57,7 +64,10 @@ fn main() {
 
     let weights = OdeFuncWeights::random(hidden, latent, 0);
     let z: Vec<f32> = (0..latent).map(|j| ((j * 7919 % 1000) as f32 / 500.0 - 1.0) * 0.5).collect();
-    let mut field = FusedDynamics::new(&weights, &z, points);
+    let mut field = FusedDynamics::try_new(&weights, &z, points).unwrap_or_else(|e| {
+        eprintln!("bench_dynamics: {e}");
+        std::process::exit(2)
+    });
     // Points on a unit sphere (golden spiral), as a template would be.
     let x: Vec<f32> = (0..points)
         .flat_map(|k| {
@@ -97,16 +107,37 @@ fn main() {
             })
             .collect(),
     );
+    // Precision of one evaluation on the first `check` points (the kernel ran on all of them).
+    let check = check.min(points);
+    let (max_abs_err, max_rel_err) = if check > 0 {
+        field.eval(&x, &mut out);
+        let reference = reference_eval(&weights, &z, &x[..check * 3]);
+        let max_abs = out.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let scale = reference.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        (max_abs as f64, (max_abs / scale) as f64)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
     let threads = rayon::current_num_threads();
     let kernel = field.kernel_name();
     let dim = field.dim();
     if json {
         println!(
-            "{{\"hidden\":{hidden},\"latent\":{latent},\"points\":{points},\"threads\":{threads},\"kernel\":\"{kernel}\",\"eval_ms\":{eval_ms:.3},\"gflops\":{gflops:.1},\"cpu_ms_per_eval\":{cpu_ms_per_eval:.2},\"solve_ms\":{solve_ms:.2},\"solve_nfe\":{nfe},\"dim\":{dim}}}"
+            "{{\"hidden\":{hidden},\"latent\":{latent},\"points\":{points},\"threads\":{threads},\"kernel\":\"{kernel}\",\"eval_ms\":{eval_ms:.3},\"gflops\":{gflops:.1},\"cpu_ms_per_eval\":{cpu_ms_per_eval:.2},\"solve_ms\":{solve_ms:.2},\"solve_nfe\":{nfe},\"dim\":{dim},\"check_points\":{check},\"max_abs_err\":{},\"max_rel_err\":{}}}",
+            json_number(max_abs_err),
+            json_number(max_rel_err)
         );
     } else {
         println!("kernel {kernel}, {threads} threads, hidden {hidden}, N {points}");
         println!("one evaluation: {eval_ms:.3} ms median of {evals} ({gflops:.1} GFLOP/s); CPU time {cpu_ms_per_eval:.2} ms/eval");
         println!("dopri5 solve [0, 0.2], tol {tol:e}, official norm: {solve_ms:.2} ms median of {solves}, nfe {nfe}");
+        if check > 0 {
+            println!("precision on {check} points vs f64 reference: max abs error {max_abs_err:.2e}, relative to max output {max_rel_err:.2e}");
+        }
     }
+}
+
+/// JSON has no NaN: an unmeasured value is `null`.
+fn json_number(v: f64) -> String {
+    if v.is_finite() { format!("{v:.3e}") } else { "null".into() }
 }

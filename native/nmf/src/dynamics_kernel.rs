@@ -18,8 +18,15 @@
 //! padded with zero columns to a multiple of 32; zero weights and biases keep the padding zero.
 //!
 //! On CPUs with AMX (and an OS that grants its tile state) the residual layers can instead run
-//! on AMX tiles in split-bf16 ("bf16x3", see [`amx`]); `MESHFLOW_DYNAMICS_KERNEL=amx|avx512|
-//! portable` picks a kernel explicitly.
+//! on AMX tiles in split-bf16 (see `amx.rs`): `MESHFLOW_DYNAMICS_KERNEL=amx` (bf16x6, f32-level
+//! per evaluation, ~2× less CPU than the f32 kernel), `amx-bf16x3` (16-bit, ~2.7× less), `avx512`
+//! or `portable` picks a kernel explicitly. The f32 AVX-512 kernel stays the default: with
+//! either AMX split every solver-parity case keeps torchdiffeq's nfe/accepted/rejected counts and
+//! the paper-style solves stay within 3e-6 of torch, but the long solves of the sharp test field
+//! (T = 1 and 4) amplify the changed rounding to 1.4e-4/2.3e-4 (bf16x6) and up to 3e-3 (bf16x3)
+//! against torch, beyond `tests/solver_parity.rs`'s 1e-4 (the f32 kernel: ≤ 4.5e-5). bf16x6 is
+//! not less accurate (one paper-size evaluation against the f64 reference: 3.5e-7 relative, the
+//! f32 kernel 4.4e-7); it rounds differently from torch's f32 sgemm, and those runs are sensitive.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -144,6 +151,10 @@ const BLOCK_ROWS: usize = TILE_ROWS * 8;
 #[cfg(target_arch = "x86_64")]
 const AMX_BLOCK_ROWS: usize = amx::ROW_PAIR * 4;
 
+/// The split `MESHFLOW_DYNAMICS_KERNEL=amx` means.
+#[cfg(target_arch = "x86_64")]
+const AMX_SPLIT: amx::Split = amx::Split::Bf16x6;
+
 /// Splits `n_points` rows into blocks of whole `tile_rows`-row tiles (at most `block_rows`
 /// rows), with a block count that is a multiple of `workers` and tile counts differing by at
 /// most one, so the workers finish together. Returns the first row of each block and a final
@@ -165,7 +176,7 @@ enum Kernel {
     Avx512,
     /// AMX tiles in split-bf16 for the residual layers, AVX-512 for the rest.
     #[cfg(target_arch = "x86_64")]
-    Amx,
+    Amx(amx::Split),
     Portable,
 }
 
@@ -174,7 +185,7 @@ impl Kernel {
     fn blocking(self) -> (usize, usize) {
         match self {
             #[cfg(target_arch = "x86_64")]
-            Kernel::Amx => (amx::ROW_PAIR, AMX_BLOCK_ROWS),
+            Kernel::Amx(_) => (amx::ROW_PAIR, AMX_BLOCK_ROWS),
             _ => (TILE_ROWS, BLOCK_ROWS),
         }
     }
@@ -197,8 +208,8 @@ impl ResidualLinear {
         let mut bias = vec![0.0f32; padded];
         bias[..hidden].copy_from_slice(b);
         #[cfg(target_arch = "x86_64")]
-        if kernel == Kernel::Amx {
-            return ResidualLinear { packed: Vec::new(), tiles: amx::pack_weights(w, hidden, padded), bias };
+        if let Kernel::Amx(split) = kernel {
+            return ResidualLinear { packed: Vec::new(), tiles: amx::pack_weights(w, hidden, padded, split), bias };
         }
         let mut packed = vec![0.0f32; hidden * padded];
         match kernel {
@@ -223,7 +234,7 @@ impl ResidualLinear {
                 }
             }
             #[cfg(target_arch = "x86_64")]
-            Kernel::Amx => unreachable!("packed above"),
+            Kernel::Amx(_) => unreachable!("packed above"),
         }
         ResidualLinear {
             packed,
@@ -306,7 +317,7 @@ impl FusedDynamics {
         let (tile_rows, block_rows) = kernel.blocking();
         let block_starts = block_starts(n_points, threads, tile_rows, block_rows);
         #[cfg(target_arch = "x86_64")]
-        let split_len = if kernel == Kernel::Amx { amx::split_len(block_rows, padded) } else { 0 };
+        let split_len = if let Kernel::Amx(split) = kernel { amx::split_len(block_rows, padded, split) } else { 0 };
         let workers = (0..threads.min(block_starts.len() - 1).max(1))
             .map(|_| Scratch {
                 ping: vec![0.0; block_rows * padded],
@@ -339,14 +350,16 @@ impl FusedDynamics {
         self.n_points
     }
 
-    /// Which matmul kernel runs: "avx512", "amx" (split-bf16 tiles) or "portable" (the
-    /// `gemm` crate).
+    /// Which matmul kernel runs: "avx512", "amx-bf16x3" / "amx-bf16x6" (split-bf16 tiles) or
+    /// "portable" (the `gemm` crate).
     pub fn kernel_name(&self) -> &'static str {
         match self.kernel {
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 => "avx512",
             #[cfg(target_arch = "x86_64")]
-            Kernel::Amx => "amx",
+            Kernel::Amx(amx::Split::Bf16x3) => "amx-bf16x3",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Amx(amx::Split::Bf16x6) => "amx-bf16x6",
             Kernel::Portable => "portable",
         }
     }
@@ -370,15 +383,16 @@ impl FusedDynamics {
                 avx512::last_layer(self, &ping[..rows * hp], out);
             },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Amx => unsafe {
+            Kernel::Amx(split) => unsafe {
                 // SAFETY: Kernel::Amx is only chosen when `amx::available()` (AMX-BF16,
                 // AVX-512F/BW, tile state granted). The residual layers read the split tiles
                 // (zero past `rows`) and write only the `rows` real rows.
                 let (ping, pong) = (&mut scratch.ping[..rows * hp], &mut scratch.pong[..rows * hp]);
                 avx512::first_layer(self, state, ping);
-                amx::split_rows(ping, rows, hp, &mut scratch.split_in);
-                amx::residual(&scratch.split_in, ping, pong, Some(&mut scratch.split_mid), rows, hp, &self.l2.tiles, &self.l2.bias);
-                amx::residual(&scratch.split_mid, pong, ping, None, rows, hp, &self.l3.tiles, &self.l3.bias);
+                amx::split_rows(ping, rows, hp, split, &mut scratch.split_in);
+                let (l2, l3) = (&self.l2, &self.l3);
+                amx::residual(&scratch.split_in, ping, pong, Some(&mut scratch.split_mid), rows, hp, split, &l2.tiles, &l2.bias);
+                amx::residual(&scratch.split_mid, pong, ping, None, rows, hp, split, &l3.tiles, &l3.bias);
                 avx512::last_layer(self, ping, out);
             },
             Kernel::Portable => {
@@ -410,13 +424,22 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             "avx512" if Kernel::avx512_available() => Ok(Kernel::Avx512),
             #[cfg(target_arch = "x86_64")]
-            "amx" => amx::available()
-                .map(|()| Kernel::Amx)
-                .map_err(|why| format!("MESHFLOW_DYNAMICS_KERNEL=amx, but {why}")),
+            "amx" | "amx-bf16x3" | "amx-bf16x6" => {
+                let split = match name {
+                    "amx-bf16x3" => amx::Split::Bf16x3,
+                    "amx-bf16x6" => amx::Split::Bf16x6,
+                    _ => AMX_SPLIT,
+                };
+                amx::available()
+                    .map(|()| Kernel::Amx(split))
+                    .map_err(|why| format!("MESHFLOW_DYNAMICS_KERNEL={name}, but {why}"))
+            }
             "avx512" => Err("MESHFLOW_DYNAMICS_KERNEL=avx512, but this CPU lacks AVX-512F/FMA".into()),
             #[cfg(not(target_arch = "x86_64"))]
-            "amx" => Err("MESHFLOW_DYNAMICS_KERNEL=amx, but AMX exists on x86_64 only".into()),
-            other => Err(format!("MESHFLOW_DYNAMICS_KERNEL={other:?} is not one of amx, avx512, portable")),
+            "amx" | "amx-bf16x3" | "amx-bf16x6" => Err(format!("MESHFLOW_DYNAMICS_KERNEL={name}, but AMX exists on x86_64 only")),
+            other => Err(format!(
+                "MESHFLOW_DYNAMICS_KERNEL={other:?} is not one of amx, amx-bf16x3, amx-bf16x6, avx512, portable"
+            )),
         }
     }
 
@@ -659,9 +682,9 @@ impl SplitMix64 {
     }
 }
 
-/// The official per-point formulation in f64 (cond applied to every point), for tests.
-#[cfg(test)]
-pub(crate) fn reference_eval(w: &OdeFuncWeights, z: &[f32], state: &[f32]) -> Vec<f32> {
+/// The official per-point formulation in f64 (cond applied to every point): the yardstick for
+/// the kernels' precision in tests and in `examples/bench_dynamics.rs --check`.
+pub fn reference_eval(w: &OdeFuncWeights, z: &[f32], state: &[f32]) -> Vec<f32> {
     let h = w.hidden;
     let lin = |wt: &[f32], b: &[f32], x: &[f64], n_out: usize| -> Vec<f64> {
         (0..n_out)
@@ -688,9 +711,10 @@ pub(crate) fn reference_eval(w: &OdeFuncWeights, z: &[f32], state: &[f32]) -> Ve
 mod tests {
     use super::*;
 
-    /// Bound on the AMX (bf16x3) kernel's max abs error against the f64 reference.
+    /// Bound on the AMX bf16x3 kernel's max abs error against the f64 reference (bf16x6 is
+    /// held to the f32 kernels' 2e-5).
     #[cfg(target_arch = "x86_64")]
-    const AMX_MAX_ERROR: f32 = 2e-4;
+    const AMX_BF16X3_MAX_ERROR: f32 = 2e-4;
 
     fn points(n: usize, seed: u64) -> Vec<f32> {
         let mut rng = SplitMix64(seed);
@@ -743,10 +767,12 @@ mod tests {
             return;
         }
         // Partial row pairs and tiles, padded hidden widths, several blocks, paper size.
-        for (h, n) in [(32, 1), (40, 37), (64, 250), (96, 113), (512, 120), (512, 300)] {
-            let max_err = max_error(h, 16, n, Kernel::Amx);
-            eprintln!("amx hidden {h} n {n}: max abs error {max_err:.2e}");
-            assert!(max_err < AMX_MAX_ERROR, "hidden {h} n {n}: max error {max_err}");
+        for (split, bound) in [(amx::Split::Bf16x3, AMX_BF16X3_MAX_ERROR), (amx::Split::Bf16x6, 2e-5)] {
+            for (h, n) in [(32, 1), (40, 37), (64, 250), (96, 113), (512, 120), (512, 300)] {
+                let max_err = max_error(h, 16, n, Kernel::Amx(split));
+                eprintln!("{split:?} hidden {h} n {n}: max abs error {max_err:.2e}");
+                assert!(max_err < bound, "{split:?} hidden {h} n {n}: max error {max_err}");
+            }
         }
     }
 
@@ -754,10 +780,13 @@ mod tests {
     fn kernel_names_are_checked() {
         assert_eq!(Kernel::named("portable"), Ok(Kernel::Portable));
         let err = Kernel::named("fast").unwrap_err();
-        assert!(err.contains("\"fast\"") && err.contains("amx, avx512, portable"), "{err}");
+        assert!(err.contains("\"fast\"") && err.contains("amx-bf16x6, avx512, portable"), "{err}");
         #[cfg(target_arch = "x86_64")]
         match amx::available() {
-            Ok(()) => assert_eq!(Kernel::named("amx"), Ok(Kernel::Amx)),
+            Ok(()) => {
+                assert_eq!(Kernel::named("amx"), Ok(Kernel::Amx(AMX_SPLIT)));
+                assert_eq!(Kernel::named("amx-bf16x3"), Ok(Kernel::Amx(amx::Split::Bf16x3)));
+            }
             Err(why) => assert!(Kernel::named("amx").unwrap_err().contains(&why)),
         }
     }
@@ -770,7 +799,7 @@ mod tests {
         let mut kernels = vec![Kernel::default_for_cpu()];
         #[cfg(target_arch = "x86_64")]
         if amx::available().is_ok() {
-            kernels.push(Kernel::Amx);
+            kernels.extend([Kernel::Amx(amx::Split::Bf16x3), Kernel::Amx(amx::Split::Bf16x6)]);
         }
         for kernel in kernels {
             let mut f = FusedDynamics::with_kernel(&w, &[0.5; 8], 15, kernel).unwrap();
