@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 
 mod convert;
 mod errors;
+mod image_api;
 mod mesh_api;
 mod nmf_api;
 mod progress;
@@ -26,6 +27,7 @@ fn meshflow_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("Cancelled", py.get_type::<errors::Cancelled>())?;
     m.add_class::<progress::PyProgress>()?;
     m.add_class::<nmf_api::PyModel>()?;
+    m.add_class::<image_api::PySvrModel>()?;
     m.add_function(wrap_pyfunction!(mesh_api::check, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::read_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::read_points, m)?)?;
@@ -36,6 +38,7 @@ fn meshflow_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_api::icosphere, m)?)?;
     m.add_function(wrap_pyfunction!(nmf_api::reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(nmf_api::fit, m)?)?;
+    m.add_function(wrap_pyfunction!(image_api::reconstruct_image, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
