@@ -16,6 +16,7 @@ def _draw_reconstruct(layout, context):
     else:
         box.label(text="No model file: set it in Preferences", icon="ERROR")
     box.operator("meshflow.reconstruct", icon="OUTLINER_OB_POINTCLOUD")
+    box.operator("meshflow.reconstruct_image", icon="IMAGE_DATA")
     # Fit to Points: the fitting mode; its budgets default to the preferences.
     box.operator("meshflow.fit", icon="MOD_SHRINKWRAP")
 
