@@ -8,6 +8,7 @@ import json
 import os
 import struct
 import subprocess
+import zlib
 
 import numpy as np
 import pytest
@@ -60,7 +61,7 @@ def disc_rgba(width=90, height=70, dtype=np.uint8):
     y, x = np.mgrid[0:height, 0:width]
     inside = (x - 50) ** 2 + (y - 30) ** 2 < 20 ** 2
     image = np.zeros((height, width, 4), dtype=np.float32)
-    image[..., :3] = (0.8, 0.4, 0.1)
+    image[..., :3] = (0.8, 0.4, 0.2)  # exact in 8 and 16 bits
     image[..., 3] = inside
     if dtype == np.uint8:
         return (image * 255).round().astype(np.uint8)
@@ -227,24 +228,31 @@ def test_operator_bad_input(factory_scene, svr_model, tmp_path):
     assert not [o for o in bpy.data.objects if o.name.endswith("_meshflow")]
 
 
+def write_gray_png(path, values, bits):
+    """A grayscale PNG (colour type 0) of 8 or 16 bits per pixel, written byte by byte."""
+    height, width = values.shape
+    dtype = ">u2" if bits == 16 else "u1"
+    rows = b"".join(b"\0" + row.astype(dtype).tobytes() for row in values)
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, bits, 0, 0, 0, 0))
+                + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+
+
 def test_operator_converts_16_bit_and_grayscale_pngs(factory_scene, svr_model, tmp_path):
     bpy = factory_scene
     set_models(bpy)
-    gray16 = bpy.data.images.new("gray16", 64, 48, float_buffer=True)
-    gray16.pixels.foreach_set(np.tile([0.3, 0.3, 0.3, 1.0], 64 * 48).astype(np.float32))
-    path = str(tmp_path / "gray16.png")
-    gray16.filepath_raw = path
-    gray16.file_format = "PNG"
-    scene = bpy.context.scene
-    scene.render.image_settings.file_format = "PNG"
-    scene.render.image_settings.color_mode = "BW"
-    scene.render.image_settings.color_depth = "16"
-    gray16.save_render(path, scene=scene)
-    with open(path, "rb") as f:
-        header = f.read(26)
-    assert header[24] == 16 and header[25] == 0, "a 16-bit grayscale PNG was written"
-    assert bpy.ops.meshflow.reconstruct_image(filepath=path, svr_model=svr_model, template_level=2) == {"FINISHED"}
-    assert bpy.context.active_object.name == "gray16_meshflow"
+    y, x = np.mgrid[0:48, 0:64]
+    shape = ((x - 32) ** 2 + (y - 24) ** 2 < 15 ** 2)
+    for bits, top in ((16, 65535), (8, 255)):
+        path = str(tmp_path / f"gray{bits}.png")
+        write_gray_png(path, np.where(shape, top // 3, top), bits)
+        assert bpy.ops.meshflow.reconstruct_image(filepath=path, svr_model=svr_model, template_level=2) == {"FINISHED"}
+        assert bpy.context.active_object.name == f"gray{bits}_meshflow"
+        assert_certified_single_shell(bpy.context.active_object)
 
 
 # --- the command line ---------------------------------------------------------------------
