@@ -213,7 +213,8 @@ def cmd_tables(args):
         ("NMF pretrained", "nmf"),
         ("NMF + 3 Laplace", "nmf-laplace3"),
         ("MLP baseline (not certified)", "mlp"),
-        ("Poisson (Open3D)", "poisson"),
+        ("Poisson depth 5 (NMF's face budget)", "poisson-d5"),
+        ("Poisson depth 6", "poisson-d6"),
         ("NMF fit (subset)", "nmf-fit"),
         ("NMF pretrained (fit subset)", "nmf-fitsubset"),
     ]
@@ -297,17 +298,42 @@ def goals(entries):
             )
         else:
             out.append("  - fitting beats pretrained on Chamfer: **not measured** (no fitting results)")
-        poisson = {r["id"]: r for r in ok_rows("Poisson (Open3D)", cond)}
+        poisson = {r["id"]: r for r in ok_rows("Poisson depth 5 (NMF's face budget)", cond)}
         pairs = [(r["chamfer_x1e3"], poisson[r["id"]]["chamfer_x1e3"]) for r in nmf if r["id"] in poisson]
         if pairs:
             a, b = np.mean([x for x, _ in pairs]), np.mean([y for _, y in pairs])
             out.append(
                 f"  - pretrained within 1.5× of Poisson's Chamfer: {a:.2f} vs {b:.2f} = {a / b:.2f}× "
-                f"on {len(pairs)} shapes → {verdict(a <= 1.5 * b)}"
+                f"on {len(pairs)} shapes, Poisson at depth 5 (mean faces in the table) → {verdict(a <= 1.5 * b)}"
             )
         else:
             out.append("  - pretrained within 1.5× of Poisson's Chamfer: **not measured** (no Poisson results)")
     return out
+
+
+BEGIN, END = "<!-- evaluation:begin (tools/eval/eval.py card) -->", "<!-- evaluation:end -->"
+
+
+def cmd_card(args):
+    """Put RESULTS.md's tables and goals into the model card's "Evaluation" section."""
+    results = Path(args.results).read_text()
+    body = results.split("## Results", 1)[1].strip()
+    section = (
+        f"{BEGIN}\n## Evaluation\n\n"
+        "Issue 4's table on the held-out test split, clean and noisy sparse inputs "
+        "(method details and metric definitions: `tools/eval/RESULTS.md`; rerun: `tools/eval/run.sh`).\n\n"
+        + (Path(args.preface).read_text().strip() + "\n\n" if args.preface and Path(args.preface).is_file() else "")
+        + body.replace("\n### ", "\n#### ").replace("\n## ", "\n### ")
+        + f"\n{END}\n"
+    )
+    card = Path(args.card).read_text()
+    if BEGIN in card and END in card:
+        a = card.index(BEGIN)
+        b = card.index(END) + len(END) + 1
+        card = card[:a] + section + card[b:]
+    else:
+        card = card.rstrip("\n") + "\n\n" + section
+    Path(args.card).write_text(card)
 
 
 def main():
@@ -340,8 +366,12 @@ def main():
     s.add_argument("--root", default=".cache/eval")
     s.add_argument("--out", required=True)
     s.add_argument("--notes", help="Markdown with a {{TABLES}} line: the tables are put there")
+    s = sub.add_parser("card")
+    s.add_argument("--results", default="tools/eval/RESULTS.md")
+    s.add_argument("--card", default="models/MODEL_CARD.md")
+    s.add_argument("--preface", help="Markdown put before the tables (notes on this run)")
     args = p.parse_args()
-    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "tables": cmd_tables}[
+    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "tables": cmd_tables, "card": cmd_card}[
         args.cmd
     ](args)
 

@@ -20,9 +20,6 @@ STAGES="${STAGES:-inputs nmf laplace mlp poisson fit tables}"
 MLP_MODEL="${MLP_MODEL:-.cache/models/mlp-small.safetensors}"
 # The binary that runs `reconstruct --mode fit` (any meshflow build that has it).
 FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
-# Poisson depth 6 gives ~4,500 faces on these shapes (depth 5: ~1,200, depth 7: ~18,000;
-# `eval.py calibrate`), the closest to NMF's 5,120.
-POISSON_DEPTH="${POISSON_DEPTH:-6}"
 # Fitting budget per shape (`reconstruct --mode fit`), and the stratified subset it runs on:
 # the first shape of each of the 26 test categories in split order (fitting all 255 shapes twice
 # does not fit in a session on 2 shared cores).
@@ -57,9 +54,14 @@ for cond in clean noisy; do
         fi
     fi
     if has poisson; then
-        $NICE "$PY" tools/eval/eval.py poisson --depth "$POISSON_DEPTH" "${inputs[@]}" --out "$out/poisson-meshes"
-        $NICE "$MESHFLOW" eval --method meshes --meshes "$out/poisson-meshes" --times "$out/poisson-meshes/times.json" \
-            --label poisson --out "$out/poisson.jsonl" > /dev/null
+        # Depth 5 is the face budget of NMF on the whole test split (mean ≈ 4,500 faces); depth
+        # 6 (≈ 4× that) is the depth the calibration on the first shapes suggested, kept as a row.
+        for depth in 5 6; do
+            name=poisson-d$depth
+            $NICE "$PY" tools/eval/eval.py poisson --depth "$depth" "${inputs[@]}" --out "$out/$name-meshes"
+            $NICE "$MESHFLOW" eval --method meshes --meshes "$out/$name-meshes" --times "$out/$name-meshes/times.json" \
+                --label "$name" "${inputs[@]}" --out "$out/$name.jsonl" > /dev/null
+        done
     fi
     if has fit; then
         if "$FIT_MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then
@@ -67,7 +69,7 @@ for cond in clean noisy; do
             $NICE "$PY" tools/eval/eval.py fit --ids "$ROOT/fit_subset.txt" "${inputs[@]}" --meshflow "$FIT_MESHFLOW" \
                 --out "$out/fit-meshes" -- $FIT_ARGS
             [ -f "$out/fit-meshes/times.json" ] && $NICE "$MESHFLOW" eval --method meshes --meshes "$out/fit-meshes" \
-                --times "$out/fit-meshes/times.json" --ids "$ROOT/fit_subset.txt" --label nmf-fit --out "$out/nmf-fit.jsonl" > /dev/null
+                --times "$out/fit-meshes/times.json" --ids "$ROOT/fit_subset.txt" --label nmf-fit "${inputs[@]}" --out "$out/nmf-fit.jsonl" > /dev/null
         else
             echo "run.sh: this meshflow has no \`reconstruct --mode fit\`; fitting rows skipped" >&2
         fi
