@@ -33,7 +33,8 @@ fn meshflow_fit(output: &PathBuf, extra: &[&str]) -> Output {
 #[test]
 fn three_iterations_report_the_fit_and_write_a_certified_mesh() {
     let out = scratch("vase.obj");
-    let run = meshflow_fit(&out, &["--iterations", "3", "--json"]);
+    // A time budget that a loaded CI machine cannot exhaust, so the iteration budget governs.
+    let run = meshflow_fit(&out, &["--iterations", "3", "--time-budget", "900", "--json"]);
     assert!(run.status.success(), "stderr: {}", String::from_utf8_lossy(&run.stderr));
     assert!(run.stderr.is_empty(), "--json is quiet on stderr: {}", String::from_utf8_lossy(&run.stderr));
     let json: serde_json::Value = serde_json::from_slice(&run.stdout).expect("one JSON object");
