@@ -429,6 +429,7 @@ def test_fit_to_points_headless(factory_scene, native, tmp_path):
     prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
     assert prefs.fit_time_budget == pytest.approx(30.0) and prefs.fit_iterations == 0
     prefs.fit_iterations = 2  # the preference is the operator's default
+    prefs.fit_time_budget = 900.0  # more than a loaded machine needs for 2 steps: the steps govern
     assert bpy.ops.meshflow.fit(template_level=3) == {"FINISHED"}
     result = bpy.context.active_object
     assert result is not source and result.name == "Scan_meshflow_fit"
