@@ -3,7 +3,9 @@ encoding, optimises the flow on this one point cloud within a time budget and an
 budget (whichever ends first), then reconstructs and certifies with the fitted flow exactly
 as Reconstruct does. For clouds unlike the training set (a scan, a sculpt).
 
-Every convention is Reconstruct's (it is a subclass): the same inputs, a new object named
+Every convention is Reconstruct's (it shares Reconstruct's input properties and its
+execute/invoke/modal functions; it is not a subclass, because subclassing a registered
+operator breaks Blender's class lookup for the parent): the same inputs, a new object named
 after the source in its world transform, the source never changed, the sphere UV map, the
 certified report, undo, `execute()` doing all the work headless, and in the UI a worker
 thread with a progress bar that Esc cancels. The model itself is never changed."""
@@ -14,6 +16,8 @@ from bpy.props import FloatProperty, IntProperty
 
 from .. import lib, preferences, report
 from . import reconstruct
+
+_Reconstruct = reconstruct.MESHFLOW_OT_reconstruct
 
 
 class FitJob(reconstruct.Job):
@@ -38,7 +42,7 @@ class FitJob(reconstruct.Job):
         self.seconds = time.perf_counter() - start
 
 
-class MESHFLOW_OT_fit(reconstruct.MESHFLOW_OT_reconstruct):
+class MESHFLOW_OT_fit(bpy.types.Operator):
     """Fit the flow to the active point cloud (or mesh, or point file) for a time budget, then
     reconstruct a certified closed manifold mesh with it; the result is a new object"""
 
@@ -46,6 +50,10 @@ class MESHFLOW_OT_fit(reconstruct.MESHFLOW_OT_reconstruct):
     bl_label = "Fit to Points"
     bl_options = {"REGISTER", "UNDO"}
 
+    # Reconstruct's inputs (the same property definitions, read before either class registers).
+    filepath: _Reconstruct.__annotations__["filepath"]
+    template_level: _Reconstruct.__annotations__["template_level"]
+    surface_samples: _Reconstruct.__annotations__["surface_samples"]
     time_budget: FloatProperty(
         name="Time Budget", default=30.0, min=0.1, max=3600.0, unit="TIME_ABSOLUTE",
         description="Seconds of fitting before the certified reconstruction "
@@ -61,7 +69,7 @@ class MESHFLOW_OT_fit(reconstruct.MESHFLOW_OT_reconstruct):
             self.time_budget = prefs.fit_time_budget
         if not self.properties.is_property_set("iterations"):
             self.iterations = prefs.fit_iterations
-        job = super()._gather(context)
+        job = _Reconstruct._gather(self, context)
         return FitJob(job, self.time_budget, self.iterations or None)
 
     def _finish(self, context, job):
@@ -72,7 +80,7 @@ class MESHFLOW_OT_fit(reconstruct.MESHFLOW_OT_reconstruct):
         if job.error is not None:
             self.report({"ERROR"}, f"Fit failed ({type(job.error).__name__}): {job.error}")
             return {"CANCELLED"}
-        status = super()._finish(context, job)
+        status = _Reconstruct._finish(self, context, job)
         obj = context.view_layer.objects.active
         # Named as a fit; the certified report Reconstruct stored follows the new name.
         report.forget(obj.name)
@@ -88,8 +96,15 @@ class MESHFLOW_OT_fit(reconstruct.MESHFLOW_OT_reconstruct):
                     f'{1e3 * stats["chamfer_after"]:.3f} ({change:+.1f}%)')
         return status
 
+    _job = None
+    _thread = None
+    _timer = None
+    _store_report = staticmethod(_Reconstruct._store_report)
+    execute = _Reconstruct.execute
+    modal = _Reconstruct.modal
+
     def invoke(self, context, event):
-        status = super().invoke(context, event)
+        status = _Reconstruct.invoke(self, context, event)
         if status == {"RUNNING_MODAL"}:
             self.report({"INFO"}, f"Fitting for up to {self.time_budget:.0f} s... (Esc cancels)")
         return status
