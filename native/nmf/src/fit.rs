@@ -404,7 +404,8 @@ mod tests {
                 ..ReconstructOptions::default()
             },
             max_iterations,
-            time_budget: 120.0,
+            // Far more than the steps need even on a loaded machine: the step budget governs.
+            time_budget: 900.0,
             target_points: 1024,
             surface_samples: 1024,
             chamfer_samples: 4000,
