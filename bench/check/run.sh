@@ -35,7 +35,7 @@ fi
 make -s venv
 cargo build --release -p meshflow-cli
 # Measure a copy: other builds in this tree may replace target/release/meshflow mid-run.
-cp target/release/meshflow "$OUT/meshflow"
+cp "${CARGO_TARGET_DIR:-target}/release/meshflow" "$OUT/meshflow"
 export MESHFLOW="$OUT/meshflow"
 
 if [ ! -f "$OUT/meshes/manifest.json" ] || [ bench/check/make_meshes.py -nt "$OUT/meshes/manifest.json" ]; then

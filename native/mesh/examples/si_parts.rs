@@ -1,0 +1,96 @@
+//! Where the self-intersection time goes (default level 8, 1.3M triangles): BVH
+//! build, traversal alone, traversal + narrow phase; best wall time and mean
+//! process CPU time (robust to other load) of N runs.
+//!
+//! `cargo run --release -p meshflow-mesh --example si_parts [-- LEVEL [N]]`;
+//! `ONLY_BUILD=1` or `ONLY_FIND=1` times one part (for `perf record`).
+use std::collections::HashMap;
+use std::time::Instant;
+
+use meshflow_mesh::bvh::{face_boxes, Bvh};
+use meshflow_mesh::check::geometry::{exactly_degenerate_mask, unwelded_and_canonical_vertices};
+use meshflow_mesh::check::self_intersection;
+use meshflow_mesh::icosphere::icosphere;
+use meshflow_mesh::{Mesh, Vec3};
+
+fn subdivide(mesh: &Mesh) -> Mesh {
+    let mut positions = mesh.positions.clone();
+    let mut midpoint: HashMap<(u32, u32), u32> = HashMap::with_capacity(mesh.triangles.len() * 3 / 2);
+    let mut mid = |a: u32, b: u32, positions: &mut Vec<Vec3>| {
+        *midpoint.entry((a.min(b), a.max(b))).or_insert_with(|| {
+            positions.push(((positions[a as usize] + positions[b as usize]) * 0.5).normalize());
+            positions.len() as u32 - 1
+        })
+    };
+    let mut triangles = Vec::with_capacity(mesh.triangles.len() * 4);
+    for &[a, b, c] in &mesh.triangles {
+        let (ab, bc, ca) = (mid(a, b, &mut positions), mid(b, c, &mut positions), mid(c, a, &mut positions));
+        triangles.extend_from_slice(&[[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+    }
+    Mesh::new(positions, triangles)
+}
+
+/// CPU time of the whole process (all threads), from /proc, in milliseconds.
+fn cpu_ms() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return f64::NAN };
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (ticks(11) + ticks(12)) * 10.0
+}
+
+/// Best wall time of `n` runs, and the mean CPU time per run (robust to other load).
+fn best<T>(n: usize, mut f: impl FnMut() -> T) -> (String, T) {
+    let mut best = f64::INFINITY;
+    let mut out = None;
+    let cpu = cpu_ms();
+    for _ in 0..n {
+        let t = Instant::now();
+        let r = f();
+        best = best.min(t.elapsed().as_secs_f64() * 1e3);
+        out = Some(r);
+    }
+    (format!("{best:.1} ms wall, {:.0} ms CPU", (cpu_ms() - cpu) / n as f64), out.unwrap())
+}
+
+fn main() {
+    let level: u32 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(8);
+    let mut mesh = icosphere(level.min(6)).unwrap();
+    for _ in 6..level {
+        mesh = subdivide(&mesh);
+    }
+    if std::env::var("ONLY_BUILD").is_ok() {
+        let (t, _) = best(30, || Bvh::over_faces(&mesh));
+        println!("over_faces {t}");
+        return;
+    }
+    if std::env::var("ONLY_FIND").is_ok() {
+        let bvh = Bvh::over_faces(&mesh);
+        let degenerate = exactly_degenerate_mask(&mesh);
+        let canonical = unwelded_and_canonical_vertices(&mesh).1;
+        let (t, pairs) = best(20, || self_intersection::find_with(&mesh, &bvh, &degenerate, canonical.as_deref()));
+        println!("find_with {t} pairs {}", pairs.len());
+        return;
+    }
+    let n: usize = std::env::args().nth(2).and_then(|a| a.parse().ok()).unwrap_or(10);
+    let (t, boxes) = best(n, || face_boxes(&mesh));
+    println!("face_boxes {t}");
+    let (t, bvh) = best(n, || Bvh::build(&boxes));
+    println!("build {t}");
+    let (t, _) = best(n, || Bvh::over_faces(&mesh));
+    println!("over_faces {t}");
+    let (t, c) = best(n, || {
+        let count = std::sync::atomic::AtomicUsize::new(0);
+        bvh.self_overlaps(|_, _| {
+            count.fetch_add(0, std::sync::atomic::Ordering::Relaxed);
+            false
+        });
+        count.into_inner()
+    });
+    println!("traversal only {t} {c}");
+    let (t, pairs) = best(n, || bvh.self_overlaps(|p, q| p ^ q == 1).len());
+    println!("traversal, trivial accept {t} {pairs}");
+    let degenerate = exactly_degenerate_mask(&mesh);
+    let canonical = unwelded_and_canonical_vertices(&mesh).1;
+    let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &bvh, &degenerate, canonical.as_deref()));
+    println!("find_with (narrow phase included) {t} pairs {}", pairs.len());
+}
