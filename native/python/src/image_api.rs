@@ -86,7 +86,8 @@ fn input_image(py: Python<'_>, image: &Bound<'_, PyAny>) -> PyResult<InputImage>
             _ => None,
         }
     }
-    let bad_shape = || value_error(format!("image must have shape (H, W) or (H, W, C) with C in 1..4, got {}", describe()));
+    let bad_shape =
+        || value_error(format!("image must have shape (H, W) or (H, W, C) with C in 1..4, got {}", describe()));
     let (values, shape): (Vec<f32>, Vec<usize>) = if let Ok(a) = image.cast::<PyArrayDyn<u8>>() {
         let a = a.readonly();
         (a.as_array().iter().map(|&v| v as f32 / 255.0).collect(), a.shape().to_vec())

@@ -78,7 +78,10 @@ impl ImageInputOptions {
             return Err(NmfError::Input(format!("the network's input size {h}×{w} is empty")));
         }
         if !self.background.iter().all(|c| (0.0..=1.0).contains(c)) {
-            return Err(NmfError::Input(format!("background colour {:?} must have channels in [0, 1]", self.background)));
+            return Err(NmfError::Input(format!(
+                "background colour {:?} must have channels in [0, 1]",
+                self.background
+            )));
         }
         if !(self.object_fill > 0.0 && self.object_fill <= 1.0) {
             return Err(NmfError::Input(format!("object_fill must be in (0, 1], got {}", self.object_fill)));
@@ -114,13 +117,12 @@ impl InputImage {
         let format = match reader.format() {
             Some(format @ (image::ImageFormat::Png | image::ImageFormat::Jpeg)) => format,
             Some(other) => {
-                return Err(NmfError::Input(format!(
-                    "{name} is a {other:?} image; only PNG and JPEG are supported"
-                )))
+                return Err(NmfError::Input(format!("{name} is a {other:?} image; only PNG and JPEG are supported")))
             }
             None => return Err(NmfError::Input(format!("{name} is not an image (neither PNG nor JPEG)"))),
         };
-        let decode_error = |e: image::ImageError| NmfError::Input(format!("{name}: cannot decode this {format:?} image: {e}"));
+        let decode_error =
+            |e: image::ImageError| NmfError::Input(format!("{name}: cannot decode this {format:?} image: {e}"));
         let mut decoder = reader.into_decoder().map_err(decode_error)?;
         let orientation = decoder.orientation().map_err(decode_error)?;
         let mut decoded = DynamicImage::from_decoder(decoder).map_err(decode_error)?;
@@ -203,16 +205,20 @@ impl InputImage {
         let saved = match &self.alpha {
             Some(alpha) => {
                 let data = self.rgb.iter().zip(alpha).flat_map(|(c, &a)| [byte(c[0]), byte(c[1]), byte(c[2]), byte(a)]);
-                image::RgbaImage::from_raw(w, h, data.collect()).map(|i| i.save_with_format(path, image::ImageFormat::Png))
+                image::RgbaImage::from_raw(w, h, data.collect())
+                    .map(|i| i.save_with_format(path, image::ImageFormat::Png))
             }
             None => {
                 let data = self.rgb.iter().flat_map(|c| c.map(byte));
-                image::RgbImage::from_raw(w, h, data.collect()).map(|i| i.save_with_format(path, image::ImageFormat::Png))
+                image::RgbImage::from_raw(w, h, data.collect())
+                    .map(|i| i.save_with_format(path, image::ImageFormat::Png))
             }
         };
         match saved {
             Some(Ok(())) => Ok(()),
-            Some(Err(e)) => Err(NmfError::Write { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) }),
+            Some(Err(e)) => {
+                Err(NmfError::Write { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) })
+            }
             None => unreachable!("the pixel buffer always matches the image size"),
         }
     }
@@ -337,9 +343,8 @@ fn taps(out_len: usize, start: f64, extent: f64, len: usize) -> Vec<Taps> {
             let on_image = centre >= 0.0 && centre < len as f64;
             let first = (centre - support - 0.5).floor() as isize + 1;
             let last = (centre + support - 0.5).ceil() as isize - 1;
-            let mut weights: Vec<f32> = (first..=last)
-                .map(|j| (1.0 - ((j as f64 + 0.5) - centre).abs() / support).max(0.0) as f32)
-                .collect();
+            let mut weights: Vec<f32> =
+                (first..=last).map(|j| (1.0 - ((j as f64 + 0.5) - centre).abs() / support).max(0.0) as f32).collect();
             let sum: f32 = weights.iter().sum();
             if sum > 0.0 {
                 weights.iter_mut().for_each(|w| *w /= sum);
@@ -497,9 +502,11 @@ mod tests {
 
         // 8-bit grayscale with alpha: the alpha is the mask.
         let path = scratch("gray_alpha.png");
-        ImageBuffer::from_fn(12, 12, |x, y| LumaA([100u8, if (4..8).contains(&x) && (4..8).contains(&y) { 255 } else { 0 }]))
-            .save(&path)
-            .unwrap();
+        ImageBuffer::from_fn(12, 12, |x, y| {
+            LumaA([100u8, if (4..8).contains(&x) && (4..8).contains(&y) { 255 } else { 0 }])
+        })
+        .save(&path)
+        .unwrap();
         let image = InputImage::read(&path).unwrap();
         assert!(image.has_mask());
         let prepared = prepare(&image, &options(12)).unwrap();
@@ -533,7 +540,10 @@ mod tests {
         assert_eq!(image.rgb(6, 2), [0.0, 0.0, 1.0]);
         let prepared = prepare(&image, &options(8)).unwrap();
         // The mask is the right half (x 4..8): the crop centres on it.
-        assert!(prepared.framing.masked && (prepared.framing.crop_left + prepared.framing.crop_side / 2.0 - 6.0).abs() < 1e-9);
+        assert!(
+            prepared.framing.masked
+                && (prepared.framing.crop_left + prepared.framing.crop_side / 2.0 - 6.0).abs() < 1e-9
+        );
     }
 
     #[test]
@@ -541,7 +551,11 @@ mod tests {
         // A red 10×10 square at (30..40, 50..60) on a transparent 100×80 canvas.
         let path = scratch("masked.png");
         ImageBuffer::from_fn(100, 80, |x, y| {
-            if (30..40).contains(&x) && (50..60).contains(&y) { Rgba([255u8, 0, 0, 255]) } else { Rgba([0, 255, 0, 0]) }
+            if (30..40).contains(&x) && (50..60).contains(&y) {
+                Rgba([255u8, 0, 0, 255])
+            } else {
+                Rgba([0, 255, 0, 0])
+            }
         })
         .save(&path)
         .unwrap();
@@ -586,8 +600,9 @@ mod tests {
         let p = planes(&prepare(&image, &options(16)).unwrap().tensor);
         assert!(p[0][8][2] < 0.05 && p[0][8][13] > 0.95, "{} {}", p[0][8][2], p[0][8][13]);
         // Grown 10 → 137, values stay in [0, 1] and the mean is kept.
-        let small = InputImage::from_channels(10, 10, 1, &(0..100).map(|i| (i % 10) as f32 / 9.0).collect::<Vec<_>>(), "small")
-            .unwrap();
+        let small =
+            InputImage::from_channels(10, 10, 1, &(0..100).map(|i| (i % 10) as f32 / 9.0).collect::<Vec<_>>(), "small")
+                .unwrap();
         let t = prepare(&small, &options(137)).unwrap().tensor;
         assert_eq!(t.dims(), &[1, 3, 137, 137]);
         let values = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
@@ -621,7 +636,9 @@ mod tests {
 
     #[test]
     fn written_pngs_read_back() {
-        let data: Vec<f32> = (0..10 * 9 * 4).map(|i| if i % 4 == 3 { (i % 3 * 100) as f32 / 255.0 } else { (i % 256) as f32 / 255.0 }).collect();
+        let data: Vec<f32> = (0..10 * 9 * 4)
+            .map(|i| if i % 4 == 3 { (i % 3 * 100) as f32 / 255.0 } else { (i % 256) as f32 / 255.0 })
+            .collect();
         let image = InputImage::from_channels(10, 9, 4, &data, "test").unwrap();
         let path = scratch("roundtrip.png");
         image.write_png(&path).unwrap();
