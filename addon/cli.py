@@ -3,6 +3,8 @@
 
     blender -b -P addon/cli.py -- check MESH [--json] [--report OUT.json]
     blender -b -P addon/cli.py -- reconstruct INPUT -o OUT.obj [--model PATH] [--template-level 4]
+                                                [--fit [--time-budget S] [--iterations N]]
+    blender -b -P addon/cli.py -- image IMAGE -o OUT.obj [--svr-model PATH] [--model PATH]
     blender -b -P addon/cli.py -- droptest MESH [--reference MESH] [--frames N] [--report OUT.json]
     blender -b -P addon/cli.py -- render INPUT [INPUT ...] -o OUT.png [--reconstruct --model PATH]
 
@@ -54,6 +56,19 @@ def parse(argv):
     rec.add_argument("--template-level", type=int, default=4)
     rec.add_argument("--tolerance", type=float, help="solver tolerance (default: the add-on preference)")
     rec.add_argument("--threads", type=int, help="native threads (default: the add-on preference)")
+    rec.add_argument("--fit", action="store_true",
+                     help="fit the flow to this cloud first (Fit to Points), then reconstruct")
+    rec.add_argument("--time-budget", type=float, help="--fit: seconds of fitting (default: the add-on preference)")
+    rec.add_argument("--iterations", type=int, help="--fit: most optimisation steps (default: the add-on preference)")
+
+    img = sub.add_parser("image", help="reconstruct a manifold mesh from one image (PNG/JPEG; alpha is the mask)")
+    img.add_argument("input", help="image: .png or .jpg")
+    img.add_argument("-o", "--output", required=True, help="output mesh: .obj (with the sphere UVs), .ply or .stl")
+    img.add_argument("--svr-model", help="single-view model file (default: the shipped svr-small)")
+    img.add_argument("--model", help="NMF model file (default: the add-on preference, else the shipped model)")
+    img.add_argument("--template-level", type=int, default=4)
+    img.add_argument("--tolerance", type=float, help="solver tolerance (default: the add-on preference)")
+    img.add_argument("--threads", type=int, help="native threads (default: the add-on preference)")
 
     drop = sub.add_parser("droptest", help="the paper's rubber soft-body drop test on a mesh file")
     drop.add_argument("mesh")
@@ -149,10 +164,8 @@ def run_check(args):
             print(f"  - {reason}")
 
 
-def run_reconstruct(args, module):
-    extension = os.path.splitext(args.output)[1].lower()
-    if extension not in MESH_EXPORTERS:
-        raise CliError(f"unsupported output type {extension!r} (expected {', '.join(MESH_EXPORTERS)})")
+def apply_preferences(args, module):
+    """Command-line overrides of the add-on preferences the operators read."""
     prefs = bpy.context.preferences.addons[module].preferences
     if args.model:
         prefs.model_path = os.path.abspath(args.model)
@@ -160,17 +173,56 @@ def run_reconstruct(args, module):
         prefs.solver_tolerance = args.tolerance
     if args.threads is not None:
         prefs.threads = args.threads
-    call(bpy.ops.meshflow.reconstruct, filepath=os.path.abspath(args.input), template_level=args.template_level)
+
+
+def output_extension(args):
+    extension = os.path.splitext(args.output)[1].lower()
+    if extension not in MESH_EXPORTERS:
+        raise CliError(f"unsupported output type {extension!r} (expected {', '.join(MESH_EXPORTERS)})")
+    return extension
+
+
+def export_active(args, extension):
+    """Write the operator's new (active, selected) object and say whether it is certified."""
     obj = bpy.context.view_layer.objects.active
     options = {"filepath": os.path.abspath(args.output), "export_selected_objects": True,
                "forward_axis": "Y", "up_axis": "Z"}
     if extension == ".obj":
         options.update(export_uv=True, export_materials=False, export_normals=False)
+    elif extension == ".ply":
+        # PLY stores UVs and normals per vertex, so writing them would split the closed
+        # shell along the UV seam; the mesh must arrive as welded as it was made.
+        options.update(export_uv=False, export_normals=False)
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     getattr(bpy.ops.wm, MESH_EXPORTERS[extension])(**options)
     certified = bool(obj.get("meshflow_certified"))
     print(f"{args.output}: {len(obj.data.vertices)} vertices, {len(obj.data.polygons)} faces, "
           + ("certified manifold" if certified else "NOT certified"))
+
+
+def run_reconstruct(args, module):
+    extension = output_extension(args)
+    apply_preferences(args, module)
+    props = {"filepath": os.path.abspath(args.input), "template_level": args.template_level}
+    if args.fit:
+        if args.time_budget is not None:
+            props["time_budget"] = args.time_budget
+        if args.iterations is not None:
+            props["iterations"] = args.iterations
+        call(bpy.ops.meshflow.fit, **props)
+    else:
+        if args.time_budget is not None or args.iterations is not None:
+            raise CliError("--time-budget and --iterations need --fit")
+        call(bpy.ops.meshflow.reconstruct, **props)
+    export_active(args, extension)
+
+
+def run_image(args, module):
+    extension = output_extension(args)
+    apply_preferences(args, module)
+    call(bpy.ops.meshflow.reconstruct_image, filepath=os.path.abspath(args.input),
+         svr_model=os.path.abspath(args.svr_model) if args.svr_model else "", template_level=args.template_level)
+    export_active(args, extension)
 
 
 def run_droptest(args):
@@ -321,6 +373,8 @@ def main():
             run_check(args)
         elif args.command == "reconstruct":
             run_reconstruct(args, module)
+        elif args.command == "image":
+            run_image(args, module)
         elif args.command == "render":
             run_render(args, module)
         else:

@@ -118,3 +118,42 @@ def test_render_a_reconstruction_beside_its_input(blender, native, tmp_path):
     with open(out, "rb") as png:
         head = png.read(24)
     assert head[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", head[16:24]) == (320, 160)
+
+
+def test_reconstruct_fit_writes_a_certified_mesh(blender, native, tmp_path):
+    sphere = native.icosphere(3)
+    points = native.sample_surface(sphere["vertices"] * np.float32(np.array([2.0, 1.0, 1.0], np.float32)),
+                                   sphere["faces"], 3000, seed=1)
+    points_path = str(tmp_path / "ellipsoid.npy")
+    np.save(points_path, points)
+    out = str(tmp_path / "ellipsoid_fit.obj")
+    # The shipped model (no --model); a time budget no machine exhausts, so 2 steps governs.
+    run = run_cli("reconstruct", points_path, "-o", out, "--fit", "--iterations", "2", "--time-budget", "600",
+                  "--template-level", "3")
+    assert run.returncode == 0, run.stderr
+    assert "certified manifold" in run.stdout
+    mesh = native.read_mesh(out)
+    report = native.check(mesh["vertices"], mesh["faces"])
+    assert mesh["vertices"].shape == (642, 3) and report["shells"] == 1 and report["watertight"]
+    assert report["self_intersecting_faces"] == 0
+    # Fit budgets without --fit are a usage error, not silently ignored.
+    misuse = run_cli("reconstruct", points_path, "-o", out, "--iterations", "2")
+    assert misuse.returncode == 2 and "need --fit" in misuse.stderr
+
+
+def test_image_writes_a_certified_mesh(blender, native, tmp_path):
+    from test_image import write_gray_png, write_random_svr_model
+
+    svr_model = write_random_svr_model(str(tmp_path / "svr-random.safetensors"))
+    y, x = np.mgrid[0:48, 0:64]
+    image = str(tmp_path / "disc.png")
+    write_gray_png(image, np.where((x - 32) ** 2 + (y - 24) ** 2 < 15 ** 2, 80, 255), 8)
+    out = str(tmp_path / "disc_meshflow.ply")
+    run = run_cli("image", image, "-o", out, "--svr-model", svr_model, "--template-level", "2")
+    assert run.returncode == 0, run.stderr
+    assert "certified manifold" in run.stdout
+    mesh = native.read_mesh(out)
+    assert mesh["faces"].shape == (320, 3)
+    assert native.check(mesh["vertices"], mesh["faces"])["watertight"]
+    missing = run_cli("image", str(tmp_path / "missing.png"), "-o", out, "--svr-model", svr_model)
+    assert missing.returncode in (1, 2) and "missing.png" in missing.stderr
