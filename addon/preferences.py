@@ -5,21 +5,20 @@ import os
 import bpy
 from bpy.props import FloatProperty, IntProperty, StringProperty
 
-# A model shipped inside the extension (models/*.safetensors) is the default when the
+# The models shipped inside the extension; the point-cloud one is the default when the
 # preference is empty.
 _SHIPPED_MODEL_DIR = os.path.join(os.path.dirname(__file__), "models")
 
 
+# The point-cloud model the extension ships (models/MODEL_CARD.md); named, not searched for,
+# because the same folder also holds the single-view model.
+SHIPPED_MODEL_NAME = "nmf-small.safetensors"
+
+
 def shipped_model_path():
-    """The first model file shipped in the extension's models/ folder, or ''."""
-    try:
-        names = sorted(os.listdir(_SHIPPED_MODEL_DIR))
-    except OSError:
-        return ""
-    for name in names:
-        if name.endswith((".safetensors", ".pt", ".pth")):
-            return os.path.join(_SHIPPED_MODEL_DIR, name)
-    return ""
+    """The point-cloud model shipped in the extension's models/ folder, or '' when absent."""
+    path = os.path.join(_SHIPPED_MODEL_DIR, SHIPPED_MODEL_NAME)
+    return path if os.path.isfile(path) else ""
 
 
 class MeshflowPreferences(bpy.types.AddonPreferences):
