@@ -24,3 +24,28 @@ nice -n 10 "$BIN" eval --method nmf --inputs "$OUT/predicted" --ids "$OUT/ids.tx
 nice -n 10 "$BIN" eval --method nmf --ids "$OUT/ids.txt" --label points \
     --out "$OUT/points.jsonl" > "$OUT/points.log" 2>&1
 .cache/venv-torch/bin/python tools/svr/table.py "$OUT"
+# The user path on the same renders: `meshflow image` (PNG decode, mask framing at
+# --object-fill, network, NMF, certification), scored as meshes with its own wall time.
+IMG="$OUT/image"
+mkdir -p "$IMG/meshes"
+echo "{" > "$IMG/times.json"
+first=1
+while read -r id; do
+    start=$(date +%s.%N)
+    nice -n 10 "$BIN" image ".cache/data/renders/$id/00.png" -o "$IMG/meshes/$id.obj" --object-fill "${OBJECT_FILL:-0.8}" > /dev/null 2>> "$IMG/errors.log" || true
+    end=$(date +%s.%N)
+    [ "$first" -eq 1 ] || echo "," >> "$IMG/times.json"
+    first=0
+    printf '"%s": %.4f' "$id" "$(echo "$end - $start" | bc)" >> "$IMG/times.json"
+done < "$OUT/ids.txt"
+echo "}" >> "$IMG/times.json"
+nice -n 10 "$BIN" eval --method meshes --meshes "$IMG/meshes" --times "$IMG/times.json" --ids "$OUT/ids.txt" \
+    --label image --out "$OUT/image.jsonl" > "$OUT/image.log" 2>&1
+.cache/venv-torch/bin/python - "$OUT" <<'PY'
+import json, sys
+s = json.load(open(f"{sys.argv[1]}/image.summary.json"))["groups"]["all"]
+# `--method meshes` does not certify; the column shows single closed shells (meshflow image certified them).
+print(f"| the test render's PNG → `meshflow image` (object fill 0.8) | {s['shapes']} | {s['chamfer_x1e3']:.2f} | "
+      f"{s['normal_consistency']:.3f} | {s['fscore']:.4f} | {s['nm_vertices_1e5']:.1f} | {s['nm_edges_1e5']:.1f} | "
+      f"{s['nm_faces_percent']:.2f} | {s['self_intersection_percent']:.2f} | {s['single_closed_shell_percent']:.0f}* | {s['seconds']:.2f} |")
+PY
