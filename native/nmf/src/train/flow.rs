@@ -169,17 +169,23 @@ mod tests {
         let points = Tensor::from_vec(points, (2, 64, 3), &Device::Cpu).unwrap();
         let template = crate::template::Template::icosphere(1).unwrap();
         let template = Tensor::from_vec(template.flat_vertices(), (template.vertex_count(), 3), &Device::Cpu).unwrap();
-        let out = forward(&model, &points, &template, 1).unwrap();
-        let loss = (chamfer_loss(&out.stages[0], &points).unwrap() + chamfer_loss(&out.stages[2], &points).unwrap())
-            .unwrap();
-        let grads = loss.backward().unwrap();
-        for (key, var) in varmap.data().lock().unwrap().iter() {
-            if key.contains("running_") {
-                continue;
+        // Both architectures use every weight; they must compute different maps.
+        let mut finals = Vec::new();
+        for arch in [Arch::Nmf, Arch::Mlp] {
+            let out = forward_arch(&model, &points, &template, 1, arch).unwrap();
+            let loss = (chamfer_loss(&out.stages[0], &points).unwrap() + chamfer_loss(&out.stages[2], &points).unwrap())
+                .unwrap();
+            let grads = loss.backward().unwrap();
+            for (key, var) in varmap.data().lock().unwrap().iter() {
+                if key.contains("running_") {
+                    continue;
+                }
+                let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{key} gets no gradient ({arch:?})"));
+                let size = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+                assert!(size > 0.0 && size.is_finite(), "{key}: gradient norm² {size}");
             }
-            let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{key} gets no gradient"));
-            let size = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
-            assert!(size > 0.0 && size.is_finite(), "{key}: gradient norm² {size}");
+            finals.push(out.stages[2].flatten_all().unwrap().to_vec1::<f32>().unwrap());
         }
+        assert!(finals[0].iter().zip(&finals[1]).any(|(a, b)| (a - b).abs() > 1e-3));
     }
 }
