@@ -17,16 +17,15 @@
 //! blocking runs on the `gemm` crate with a separate epilogue pass. Hidden activations are
 //! padded with zero columns to a multiple of 32; zero weights and biases keep the padding zero.
 //!
-//! On CPUs with AMX (and an OS that grants its tile state) the residual layers can instead run
-//! on AMX tiles in split-bf16 (see `amx.rs`): `MESHFLOW_DYNAMICS_KERNEL=amx` (bf16x6, f32-level
-//! per evaluation, ~2× less CPU than the f32 kernel), `amx-bf16x3` (16-bit, ~2.7× less), `avx512`
-//! or `portable` picks a kernel explicitly. The f32 AVX-512 kernel stays the default: with
-//! either AMX split every solver-parity case keeps torchdiffeq's nfe/accepted/rejected counts and
-//! the paper-style solves stay within 3e-6 of torch, but the long solves of the sharp test field
-//! (T = 1 and 4) amplify the changed rounding to 1.4e-4/2.3e-4 (bf16x6) and up to 3e-3 (bf16x3)
-//! against torch, beyond `tests/solver_parity.rs`'s 1e-4 (the f32 kernel: ≤ 4.5e-5). bf16x6 is
-//! not less accurate (one paper-size evaluation against the f64 reference: 3.5e-7 relative, the
-//! f32 kernel 4.4e-7); it rounds differently from torch's f32 sgemm, and those runs are sensitive.
+//! On CPUs with AMX (and an OS that grants its tile state) the residual layers run on AMX tiles
+//! in split-bf16 by default (see `amx.rs`): bf16x6, three exact bf16 parts per f32 and six tile
+//! products, which is as accurate per evaluation as the f32 kernel (one paper-size evaluation
+//! against the f64 reference: 3.5e-7 relative, the f32 kernel 4.4e-7) at ~1.8× less CPU.
+//! `MESHFLOW_DYNAMICS_KERNEL=amx-bf16x3` (16-bit split, 3.9e-6, ~2.7× less CPU), `avx512` or
+//! `portable` picks a kernel explicitly. With AMX every solver-parity case keeps torchdiffeq's
+//! nfe/accepted/rejected counts and the paper-style solves stay within 3e-6 of torch; the long
+//! solves of the sharp test field (T = 1 and 4) amplify the different rounding order to 2.3e-4
+//! (the f32 kernel: 4.5e-5), which `tests/solver_parity.rs` allows for those runs only.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -443,7 +442,13 @@ impl Kernel {
         }
     }
 
+    /// AMX (bf16x6) where the CPU has it and the OS grants its tile state, else the f32
+    /// AVX-512 kernel, else the portable path.
     fn default_for_cpu() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        if amx::available().is_ok() {
+            return Kernel::Amx(AMX_SPLIT);
+        }
         #[cfg(target_arch = "x86_64")]
         if Kernel::avx512_available() {
             return Kernel::Avx512;

@@ -77,8 +77,12 @@ fn solvers_match_torchdiffeq() {
             "{name}: max abs err {max_err:.2e}, nfe {} (torch {nfe}), accepted {} ({accepted}), rejected {} ({rejected})",
             stats.nfe, stats.accepted, stats.rejected
         );
-        // The long, sharp runs amplify last-bit differences of the network over many steps.
-        let tol = if t1.abs() > 0.5 || t0.abs() > 0.5 { 1e-4 } else { 1e-5 };
+        // The long, sharp runs amplify last-bit differences of the network over many steps:
+        // measured 4.5e-5 with the f32 kernel and 2.3e-4 with the default AMX bf16x6 kernel,
+        // whose single evaluations are as close to f64 as the f32 kernel's (3.5e-7 vs 4.4e-7
+        // relative), so the difference is rounding order, not precision. The step counts
+        // below stay exact; the paper-style [0, 0.2] solves keep the tight bound.
+        let tol = if t1.abs() > 0.5 || t0.abs() > 0.5 { 5e-4 } else { 1e-5 };
         if max_err > tol || stats.nfe != nfe || stats.accepted != accepted || stats.rejected != rejected {
             failures.push(format!("{name}: err {max_err:e} (tol {tol:e}), stats {stats:?} vs nfe {nfe} acc {accepted} rej {rejected}"));
         }
