@@ -39,12 +39,16 @@ record() {
   echo "{\"run\": $json, \"peak_rss_kb\": $rss, \"load\": \"$(cut -d' ' -f1-3 /proc/loadavg)\"}" >> "$RUNS/$name.jsonl"
 }
 
+# The f32 rows name their kernel: the default is the AMX path where the CPU has it.
+F32_KERNEL=portable
+grep -qw avx512f /proc/cpuinfo && F32_KERNEL=avx512
+
 for round in $(seq 1 "$ROUNDS"); do
   echo "round $round/$ROUNDS (load $(cut -d' ' -f1 /proc/loadavg))" >&2
-  record rust_eval target/release/examples/bench_dynamics --json --evals 30 --solves 5
+  MESHFLOW_DYNAMICS_KERNEL=$F32_KERNEL record rust_eval target/release/examples/bench_dynamics --json --evals 30 --solves 5
   record torch_eval $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30
   # One thread each: the kernels compared without thread-scheduling effects of a busy machine.
-  RAYON_NUM_THREADS=1 record rust_eval_1t target/release/examples/bench_dynamics --json --evals 30 --solves 3
+  RAYON_NUM_THREADS=1 MESHFLOW_DYNAMICS_KERNEL=$F32_KERNEL record rust_eval_1t target/release/examples/bench_dynamics --json --evals 30 --solves 3
   MESHFLOW_DYNAMICS_KERNEL=portable record rust_eval_portable target/release/examples/bench_dynamics --json --evals 30 --solves 3
   if [ -n "$AMX" ]; then
     MESHFLOW_DYNAMICS_KERNEL=amx record rust_eval_amx target/release/examples/bench_dynamics --json --evals 30 --solves 5
@@ -52,7 +56,7 @@ for round in $(seq 1 "$ROUNDS"); do
     RAYON_NUM_THREADS=1 MESHFLOW_DYNAMICS_KERNEL=amx record rust_eval_amx_1t target/release/examples/bench_dynamics --json --evals 30 --solves 3
   fi
   record torch_eval_1t $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30 --threads 1
-  record rust_full target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out.npy" --json
+  MESHFLOW_DYNAMICS_KERNEL=$F32_KERNEL record rust_full target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out.npy" --json
   if [ -n "$AMX" ]; then
     MESHFLOW_DYNAMICS_KERNEL=amx record rust_full_amx target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out_amx.npy" --json
   fi

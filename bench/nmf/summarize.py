@@ -149,7 +149,7 @@ optimized PyTorch formulation reproduces it with a custom torchdiffeq norm); 2 t
 
 | | time (ms) | nfe | peak RSS (MB) | ours / this (AMX row: vs optimized / vs official) |
 |---|---:|---:|---:|---:|
-| **meshflow** `meshflow forward` (fused kernel) | **{ours_ms:.0f}** (+{ours_load_ms:.0f} checkpoint load) | {rust_full[-1]['run']['nfe_total']} | {mb(rust_full):.0f} | 1 |
+| **meshflow** `meshflow forward`, f32 AVX-512 kernel (`MESHFLOW_DYNAMICS_KERNEL=avx512`) | **{ours_ms:.0f}** (+{ours_load_ms:.0f} checkpoint load) | {rust_full[-1]['run']['nfe_total']} | {mb(rust_full):.0f} | 1 |
 | PyTorch optimized (cond once, 3-D state, odeint) | {opt_ms:.0f} | {opt[-1]['run']['nfe_total']} | {mb(opt):.0f} | **{ours_ms / opt_ms:.2f}×** (goal ≤ 0.8×) |
 | PyTorch official (1003-dim state, odeint_adjoint) | {off_ms:.0f} | {off[-1]['run']['nfe_total']} | {mb(off):.0f} | **{ours_ms / off_ms:.3f}×** (goal ≤ 0.1×) |
 {amx_full_rows}
