@@ -3,9 +3,10 @@ encoding, optimises the flow on this one point cloud within a time budget and an
 budget (whichever ends first), then reconstructs and certifies with the fitted flow exactly
 as Reconstruct does. For clouds unlike the training set (a scan, a sculpt).
 
-Every convention is Reconstruct's (it shares Reconstruct's input properties and its
-execute/invoke/modal functions; it is not a subclass, because subclassing a registered
-operator breaks Blender's class lookup for the parent): the same inputs, a new object named
+Every convention is Reconstruct's (it shares Reconstruct's input properties and, through
+`native_job.NativeJobOperator`, the same execute/invoke/modal; it is not a subclass of
+Reconstruct, because subclassing a registered operator breaks Blender's class lookup for the
+parent): the same inputs, a new object named
 after the source in its world transform, the source never changed, the sphere UV map, the
 certified report, undo, `execute()` doing all the work headless, and in the UI a worker
 thread with a progress bar that Esc cancels. The model itself is never changed."""
@@ -15,7 +16,7 @@ import bpy
 from bpy.props import FloatProperty, IntProperty
 
 from .. import lib, preferences, report
-from . import reconstruct
+from . import native_job, reconstruct
 
 _Reconstruct = reconstruct.MESHFLOW_OT_reconstruct
 
@@ -42,7 +43,7 @@ class FitJob(reconstruct.Job):
         self.seconds = time.perf_counter() - start
 
 
-class MESHFLOW_OT_fit(bpy.types.Operator):
+class MESHFLOW_OT_fit(native_job.NativeJobOperator, bpy.types.Operator):
     """Fit the flow to the active point cloud (or mesh, or point file) for a time budget, then
     reconstruct a certified closed manifold mesh with it; the result is a new object"""
 
@@ -96,18 +97,11 @@ class MESHFLOW_OT_fit(bpy.types.Operator):
                     f'{1e3 * stats["chamfer_after"]:.3f} ({change:+.1f}%)')
         return status
 
-    _job = None
-    _thread = None
-    _timer = None
+    _thread_name = "meshflow-fit"
     _store_report = staticmethod(_Reconstruct._store_report)
-    execute = _Reconstruct.execute
-    modal = _Reconstruct.modal
 
-    def invoke(self, context, event):
-        status = _Reconstruct.invoke(self, context, event)
-        if status == {"RUNNING_MODAL"}:
-            self.report({"INFO"}, f"Fitting for up to {self.time_budget:.0f} s... (Esc cancels)")
-        return status
+    def running_message(self):
+        return f"Fitting for up to {self.time_budget:.0f} s... (Esc cancels)"
 
 
 classes = (MESHFLOW_OT_fit,)

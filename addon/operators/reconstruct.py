@@ -5,7 +5,6 @@ Headless and from scripts `execute()` does all the work. In the UI `invoke()` ru
 native call on a worker thread (it releases the GIL), polls its `Progress` from a timer for
 the progress bar, and Esc cancels it."""
 import os
-import threading
 import time
 
 import bpy
@@ -13,6 +12,7 @@ import numpy as np
 from bpy.props import IntProperty, StringProperty
 
 from .. import lib, preferences, report
+from . import native_job
 
 # Loaded models, keyed by (path, modification time), so a second run does not reload.
 _MODELS = {}
@@ -58,7 +58,7 @@ class Job:
         self.seconds = time.perf_counter() - start
 
 
-class MESHFLOW_OT_reconstruct(bpy.types.Operator):
+class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
     """Reconstruct a closed manifold mesh from the active point cloud (a mesh without faces, a
     Point Cloud object), a mesh to re-mesh, or a point-cloud file; the result is a new object"""
 
@@ -76,9 +76,10 @@ class MESHFLOW_OT_reconstruct(bpy.types.Operator):
         name="Surface Samples", default=30000, min=1000, max=10_000_000,
         description="Points sampled from a mesh's surface when a mesh with faces is re-meshed")
 
-    _job = None
-    _thread = None
-    _timer = None
+    _thread_name = "meshflow-reconstruct"
+
+    def running_message(self):
+        return "Reconstructing... (Esc cancels)"
 
     # --- input ------------------------------------------------------------------------
     def _gather(self, context):
@@ -172,54 +173,6 @@ class MESHFLOW_OT_reconstruct(bpy.types.Operator):
             object_name=obj.name, report=checked, defects=defects, source="BASE",
             checked_fingerprint=fingerprint, base_fingerprint=fingerprint, indices_match_base=True,
             polygon_of_triangle=np.arange(len(result["faces"]), dtype=np.int32)))
-
-    # --- headless: everything in execute() ----------------------------------------------
-    def execute(self, context):
-        try:
-            job = self._gather(context)
-        except lib.InputError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        try:
-            job.run()
-        finally:
-            wm.progress_end()
-        return self._finish(context, job)
-
-    # --- UI: worker thread + timer, Esc cancels ------------------------------------------
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            self._job = self._gather(context)
-        except lib.InputError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        self._thread = threading.Thread(target=self._job.run, name="meshflow-reconstruct", daemon=True)
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        self._thread.start()
-        self.report({"INFO"}, "Reconstructing... (Esc cancels)")
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        if event.type == "ESC":
-            # The worker stops at its next checkpoint; the timer below then finishes.
-            self._job.progress.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(100.0 * self._job.progress.fraction)
-        if self._thread.is_alive():
-            return {"PASS_THROUGH"}
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        return self._finish(context, self._job)
 
 
 classes = (MESHFLOW_OT_reconstruct,)

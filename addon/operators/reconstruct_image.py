@@ -8,7 +8,6 @@ top row first, so the array is flipped here. Headless `execute()` does all the w
 UI `invoke()` runs the native call on a worker thread (GIL released), polls its Progress for
 the progress bar, and Esc cancels it, as Reconstruct does."""
 import os
-import threading
 import time
 
 import bpy
@@ -16,6 +15,7 @@ import numpy as np
 from bpy.props import IntProperty, StringProperty
 
 from .. import lib, preferences
+from . import native_job
 from .reconstruct import MESHFLOW_OT_reconstruct, load_model
 
 SHIPPED_SVR_MODEL = os.path.join(os.path.dirname(os.path.dirname(__file__)), "models", "svr-small.safetensors")
@@ -78,7 +78,7 @@ def _image_names(self, context, edit_text):
     return [image.name for image in bpy.data.images if edit_text.lower() in image.name.lower()]
 
 
-class MESHFLOW_OT_reconstruct_image(bpy.types.Operator):
+class MESHFLOW_OT_reconstruct_image(native_job.NativeJobOperator, bpy.types.Operator):
     """Reconstruct a closed manifold mesh from one image (a PNG/JPEG file or an image
     datablock; alpha is the mask); the new object is placed at the 3D cursor"""
 
@@ -99,9 +99,10 @@ class MESHFLOW_OT_reconstruct_image(bpy.types.Operator):
         name="Template Level", default=4, min=2, max=6,
         description="Icosphere subdivision of the template: 4 gives 2562 vertices, as in the paper")
 
-    _job = None
-    _thread = None
-    _timer = None
+    _thread_name = "meshflow-reconstruct-image"
+
+    def running_message(self):
+        return "Reconstructing from the image... (Esc cancels)"
 
     def _gather(self, context):
         prefs = preferences.get(context)
@@ -157,51 +158,6 @@ class MESHFLOW_OT_reconstruct_image(bpy.types.Operator):
         else:
             self.report({"WARNING"}, summary + ", NOT certified: " + "; ".join(result["defects"]))
         return {"FINISHED"}
-
-    def execute(self, context):
-        try:
-            job = self._gather(context)
-        except lib.InputError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        try:
-            job.run()
-        finally:
-            wm.progress_end()
-        return self._finish(context, job)
-
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            self._job = self._gather(context)
-        except lib.InputError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        self._thread = threading.Thread(target=self._job.run, name="meshflow-reconstruct-image", daemon=True)
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        self._thread.start()
-        self.report({"INFO"}, "Reconstructing from the image... (Esc cancels)")
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        if event.type == "ESC":
-            self._job.progress.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(100.0 * self._job.progress.fraction)
-        if self._thread.is_alive():
-            return {"PASS_THROUGH"}
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        return self._finish(context, self._job)
 
 
 classes = (MESHFLOW_OT_reconstruct_image,)
