@@ -16,7 +16,7 @@ use meshflow_nmf::svr::{Preprocessing, SvrModel};
 use meshflow_nmf::{NeuralMeshFlow, ReconstructOptions, Template};
 
 use super::forward::SolverArgs;
-use super::reconstruct::{default_model_candidates, resolve_model};
+use super::reconstruct::{self, default_model_candidates, resolve_model};
 
 /// File name of the single-view model this project trains and ships, beside the NMF model.
 pub const SHIPPED_SVR_MODEL: &str = "svr-small.safetensors";
@@ -179,26 +179,10 @@ pub fn run(args: ImageArgs) -> anyhow::Result<()> {
             mesh.mesh.face_count(),
             result.image_ms + result.predict_ms + mesh.timings.total_ms
         );
-        for (i, a) in mesh.attempts.iter().enumerate() {
-            let verdict = if a.defects.is_empty() { "clean".to_string() } else { a.defects.join("; ") };
-            println!("  solve {}: {:?}, nfe {:?}, {:.0} ms: {verdict}", i + 1, a.solver, a.nfe, a.forward_ms);
-        }
+        reconstruct::print_attempts(mesh);
         println!("{}", mesh.report.summary());
     }
-    if mesh.certified {
-        if !args.json {
-            println!("certified: no self-intersections, no flipped faces, positive volume");
-        }
-    } else {
-        eprintln!(
-            "meshflow: warning: certification FAILED after {} re-solve(s): {}",
-            mesh.certification_rounds,
-            mesh.defects().join("; ")
-        );
-        if args.require_certified {
-            std::process::exit(1);
-        }
-    }
+    reconstruct::announce_certification(mesh, args.json, args.require_certified);
     Ok(())
 }
 

@@ -285,17 +285,29 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
             result.mesh.face_count(),
             result.timings.total_ms
         );
-        for (i, a) in result.attempts.iter().enumerate() {
-            let verdict = if a.defects.is_empty() { "clean".to_string() } else { a.defects.join("; ") };
-            println!("  solve {}: {:?}, nfe {:?}, {:.0} ms: {verdict}", i + 1, a.solver, a.nfe, a.forward_ms);
-        }
+        print_attempts(&result);
         if let Some(stats) = &fit_stats {
             println!("{}", fit_summary(stats));
         }
         println!("{}", result.report.summary());
     }
+    announce_certification(&result, args.json, args.require_certified);
+    Ok(())
+}
+
+/// One line per solve of the certified path: solver, evaluations, time, and what was wrong.
+pub fn print_attempts(result: &Reconstruction) {
+    for (i, a) in result.attempts.iter().enumerate() {
+        let verdict = if a.defects.is_empty() { "clean".to_string() } else { a.defects.join("; ") };
+        println!("  solve {}: {:?}, nfe {:?}, {:.0} ms: {verdict}", i + 1, a.solver, a.nfe, a.forward_ms);
+    }
+}
+
+/// Says whether the result is certified; an uncertified result is always announced on
+/// stderr, and ends the process with status 1 under `--require-certified`.
+pub fn announce_certification(result: &Reconstruction, json: bool, require_certified: bool) {
     if result.certified {
-        if !args.json {
+        if !json {
             println!("certified: no self-intersections, no flipped faces, positive volume");
         }
     } else {
@@ -304,11 +316,10 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
             result.certification_rounds,
             result.defects().join("; ")
         );
-        if args.require_certified {
+        if require_certified {
             std::process::exit(1);
         }
     }
-    Ok(())
 }
 
 /// The fit statistics in the JSON report (Chamfer-L2 in the input's unit sphere).
