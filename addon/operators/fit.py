@@ -10,7 +10,6 @@ parent): the same inputs, a new object named
 after the source in its world transform, the source never changed, the sphere UV map, the
 certified report, undo, `execute()` doing all the work headless, and in the UI a worker
 thread with a progress bar that Esc cancels. The model itself is never changed."""
-import time
 
 import bpy
 from bpy.props import FloatProperty, IntProperty
@@ -29,18 +28,11 @@ class FitJob(reconstruct.Job):
         self.time_budget = time_budget
         self.max_iterations = max_iterations
 
-    def run(self):
-        """The native part; safe to call off the main thread (touches no Blender data)."""
-        start = time.perf_counter()
-        try:
-            model = reconstruct.load_model(self.model_path)
-            self.result = lib.native().fit(
-                model, self.points, time_budget=self.time_budget, max_iterations=self.max_iterations,
-                template_level=self.template_level, rtol=self.rtol, progress=self.progress,
-                threads=self.threads)
-        except Exception as error:  # reported on the main thread, by type
-            self.error = error
-        self.seconds = time.perf_counter() - start
+    def call(self):
+        return lib.native().fit(
+            reconstruct.load_model(self.model_path), self.points, time_budget=self.time_budget,
+            max_iterations=self.max_iterations, template_level=self.template_level, rtol=self.rtol,
+            progress=self.progress, threads=self.threads)
 
 
 class MESHFLOW_OT_fit(native_job.NativeJobOperator, bpy.types.Operator):

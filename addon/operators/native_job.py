@@ -7,11 +7,50 @@ A mixin, not a base operator: subclassing a *registered* operator breaks Blender
 lookup for the parent, a plain mixin does not. The operator provides `_gather(context)`,
 which reads the input and returns a job with `run()`, `progress` and the result, or raises
 `lib.InputError`, and `_finish(context, job)`, which creates the result on the main thread."""
+import os
 import threading
+import time
 
 import bpy
 
 from .. import lib
+
+
+# Loaded models, one per kind (`Model`, `SvrModel`), keyed by (path, modification time), so a
+# second run does not reload and an edited file is read again.
+_MODELS = {}
+
+
+def cached_model(kind, path):
+    """The native `kind` (a class name of the native module) loaded from `path`."""
+    key = (path, os.stat(path).st_mtime_ns)
+    cached = _MODELS.get(kind)
+    if cached is None or cached[0] != key:
+        _MODELS[kind] = (key, getattr(lib.native(), kind)(path))
+    return _MODELS[kind][1]
+
+
+class NativeJob:
+    """One native call: gathered on the main thread, `run()` safe off it (it touches no
+    Blender data). Subclasses hold the inputs and implement `call()`, which returns the
+    result; an error is kept and reported on the main thread, by type."""
+
+    def __init__(self):
+        self.progress = lib.native().Progress()
+        self.result = None
+        self.error = None
+        self.seconds = 0.0
+
+    def call(self):
+        raise NotImplementedError
+
+    def run(self):
+        start = time.perf_counter()
+        try:
+            self.result = self.call()
+        except Exception as error:  # reported on the main thread, by type
+            self.error = error
+        self.seconds = time.perf_counter() - start
 
 
 class NativeJobOperator:

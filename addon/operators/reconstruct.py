@@ -5,7 +5,6 @@ Headless and from scripts `execute()` does all the work. In the UI `invoke()` ru
 native call on a worker thread (it releases the GIL), polls its `Progress` from a timer for
 the progress bar, and Esc cancels it."""
 import os
-import time
 
 import bpy
 import numpy as np
@@ -14,23 +13,15 @@ from bpy.props import IntProperty, StringProperty
 from .. import lib, preferences, report
 from . import native_job
 
-# Loaded models, keyed by (path, modification time), so a second run does not reload.
-_MODELS = {}
-
-
 def load_model(path):
-    native = lib.native()
-    key = (path, os.stat(path).st_mtime_ns)
-    if key not in _MODELS:
-        _MODELS.clear()
-        _MODELS[key] = native.Model(path)
-    return _MODELS[key]
+    return native_job.cached_model("Model", path)
 
 
-class Job:
+class Job(native_job.NativeJob):
     """Everything a reconstruction needs, gathered on the main thread."""
 
     def __init__(self, points, source, name, matrix, note, model_path, rtol, threads, template_level):
+        super().__init__()
         self.points = points
         self.source_name = source.name if source is not None else None
         self.name = name
@@ -40,22 +31,11 @@ class Job:
         self.rtol = rtol
         self.threads = threads
         self.template_level = template_level
-        self.progress = lib.native().Progress()
-        self.result = None
-        self.error = None
-        self.seconds = 0.0
 
-    def run(self):
-        """The native part; safe to call off the main thread (touches no Blender data)."""
-        start = time.perf_counter()
-        try:
-            model = load_model(self.model_path)
-            self.result = lib.native().reconstruct(
-                model, self.points, template_level=self.template_level, rtol=self.rtol,
-                progress=self.progress, threads=self.threads)
-        except Exception as error:  # reported on the main thread, by type
-            self.error = error
-        self.seconds = time.perf_counter() - start
+    def call(self):
+        return lib.native().reconstruct(
+            load_model(self.model_path), self.points, template_level=self.template_level, rtol=self.rtol,
+            progress=self.progress, threads=self.threads)
 
 
 class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):

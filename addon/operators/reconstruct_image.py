@@ -8,7 +8,6 @@ top row first, so the array is flipped here. Headless `execute()` does all the w
 UI `invoke()` runs the native call on a worker thread (GIL released), polls its Progress for
 the progress bar, and Esc cancels it, as Reconstruct does."""
 import os
-import time
 
 import bpy
 import numpy as np
@@ -20,16 +19,8 @@ from .reconstruct import MESHFLOW_OT_reconstruct, load_model
 
 SHIPPED_SVR_MODEL = os.path.join(os.path.dirname(os.path.dirname(__file__)), "models", "svr-small.safetensors")
 
-# Loaded SVR models, keyed by (path, modification time).
-_SVR_MODELS = {}
-
-
 def load_svr_model(path):
-    key = (path, os.stat(path).st_mtime_ns)
-    if key not in _SVR_MODELS:
-        _SVR_MODELS.clear()
-        _SVR_MODELS[key] = lib.native().SvrModel(path)
-    return _SVR_MODELS[key]
+    return native_job.cached_model("SvrModel", path)
 
 
 def datablock_pixels(image):
@@ -44,10 +35,11 @@ def datablock_pixels(image):
     return np.ascontiguousarray(flat.reshape(height, width, channels)[::-1])
 
 
-class ImageJob:
+class ImageJob(native_job.NativeJob):
     """Everything a reconstruction from an image needs, gathered on the main thread."""
 
     def __init__(self, image, name, location, svr_path, nmf_path, rtol, threads, template_level):
+        super().__init__()
         self.image = image
         self.name = name
         self.location = location
@@ -56,22 +48,12 @@ class ImageJob:
         self.rtol = rtol
         self.threads = threads
         self.template_level = template_level
-        self.progress = lib.native().Progress()
-        self.result = None
-        self.error = None
-        self.seconds = 0.0
 
-    def run(self):
-        """The native part; safe off the main thread (touches no Blender data)."""
-        start = time.perf_counter()
-        try:
-            self.result = lib.native().reconstruct_image(
-                load_svr_model(self.svr_path), load_model(self.nmf_path), self.image,
-                template_level=self.template_level, rtol=self.rtol, progress=self.progress,
-                threads=self.threads)
-        except Exception as error:  # reported on the main thread, by type
-            self.error = error
-        self.seconds = time.perf_counter() - start
+    def call(self):
+        return lib.native().reconstruct_image(
+            load_svr_model(self.svr_path), load_model(self.nmf_path), self.image,
+            template_level=self.template_level, rtol=self.rtol, progress=self.progress,
+            threads=self.threads)
 
 
 def _image_names(self, context, edit_text):
