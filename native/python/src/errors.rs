@@ -3,6 +3,7 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use meshflow_mesh::MeshError;
+use meshflow_nmf::NmfError;
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
 use pyo3::prelude::*;
 
@@ -54,4 +55,23 @@ where
             Err(MeshflowError::new_err(format!("internal error in meshflow_native (please report): {what}")))
         }
     })
+}
+
+/// The NMF engine's errors: missing file, unusable model file (OSError), bad input
+/// (ValueError), cancellation, and internal failures (MeshflowError).
+pub fn nmf_error(err: NmfError) -> PyErr {
+    match err {
+        NmfError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(err.to_string())
+        }
+        NmfError::Io { .. } | NmfError::Write { .. } => PyOSError::new_err(err.to_string()),
+        // A file that is not a usable model: "cannot read this model file".
+        NmfError::Checkpoint { .. } | NmfError::Tensor { .. } | NmfError::Config(_) => {
+            PyOSError::new_err(err.to_string())
+        }
+        NmfError::Input(_) | NmfError::Template(_) => PyValueError::new_err(err.to_string()),
+        NmfError::Mesh(mesh) => mesh_error(mesh),
+        NmfError::Cancelled => Cancelled::new_err("cancelled"),
+        NmfError::Ode(_) | NmfError::Candle(_) => MeshflowError::new_err(err.to_string()),
+    }
 }

@@ -6,33 +6,17 @@ use std::sync::Arc;
 use meshflow_nmf::svr::image_input::{InputImage, DEFAULT_OBJECT_FILL};
 use meshflow_nmf::svr::reconstruct_image::{reconstruct_image as reconstruct_from_image, ImageReconstructOptions};
 use meshflow_nmf::svr::{Preprocessing, SvrModel};
-use meshflow_nmf::{NeuralMeshFlow, NmfError, Solver, Template};
+use meshflow_nmf::{NeuralMeshFlow, Solver, Template};
 use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert;
-use crate::errors::{mesh_error, run_detached, value_error, Cancelled, MeshflowError};
+use crate::errors::{nmf_error, run_detached, value_error};
 use crate::mesh_api::report_dict;
+use crate::nmf_api::PyModel;
 use crate::progress::PyProgress;
 use crate::threads;
-
-fn nmf_error(err: NmfError) -> PyErr {
-    match err {
-        NmfError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            PyFileNotFoundError::new_err(err.to_string())
-        }
-        NmfError::Io { .. } | NmfError::Write { .. } => PyOSError::new_err(err.to_string()),
-        NmfError::Checkpoint { .. } | NmfError::Tensor { .. } | NmfError::Config(_) => {
-            PyOSError::new_err(err.to_string())
-        }
-        NmfError::Input(_) | NmfError::Template(_) => PyValueError::new_err(err.to_string()),
-        NmfError::Mesh(mesh) => mesh_error(mesh),
-        NmfError::Cancelled => Cancelled::new_err("reconstruction cancelled"),
-        other => MeshflowError::new_err(other.to_string()),
-    }
-}
 
 /// SvrModel(path): single-view weights (image → points), loaded once: this project's
 /// `.safetensors` (with its `.json` config) or the authors' PointsSVR torch checkpoint.
@@ -111,13 +95,14 @@ fn input_image(py: Python<'_>, image: &Bound<'_, PyAny>) -> PyResult<InputImage>
     InputImage::from_channels(w, h, c, &values, "image").map_err(nmf_error)
 }
 
-/// The NMF model argument: a `Model` (its file is loaded here) or a path.
-fn load_nmf_model(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<NeuralMeshFlow> {
-    let path: PathBuf = match model.getattr("path") {
-        Ok(path) if model.get_type().name().is_ok_and(|n| n == "Model") => path.extract()?,
-        _ => model.extract().map_err(|_| value_error("nmf_model must be a meshflow_native.Model or a path"))?,
-    };
-    run_detached(py, || NeuralMeshFlow::load(&path).map_err(nmf_error))
+/// The NMF model argument: a `Model` (its loaded network is shared, not reloaded) or a path.
+fn nmf_model_of(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<Arc<NeuralMeshFlow>> {
+    if let Ok(loaded) = model.cast::<PyModel>() {
+        return Ok(loaded.get().inner.clone());
+    }
+    let path: PathBuf =
+        model.extract().map_err(|_| value_error("nmf_model must be a meshflow_native.Model or a path"))?;
+    run_detached(py, || NeuralMeshFlow::load(&path).map(Arc::new).map_err(nmf_error))
 }
 
 /// reconstruct_image(svr_model, nmf_model, image, template_level=4, rtol=None, progress=None,
@@ -158,7 +143,7 @@ pub fn reconstruct_image<'py>(
     })?;
     let threads = threads::validate(threads)?;
     let input = input_image(py, image)?;
-    let nmf = load_nmf_model(py, nmf_model)?;
+    let nmf = nmf_model_of(py, nmf_model)?;
     let mut options = ImageReconstructOptions {
         preprocessing: official_quirks.map(|on| if on { Preprocessing::AuthorsQuirks } else { Preprocessing::Plain }),
         object_fill,

@@ -7,39 +7,21 @@ use meshflow_mesh::PointCloud;
 use meshflow_nmf::checkpoint::{self, LoadedCheckpoint};
 use meshflow_nmf::fit::{fit as fit_points, FitOptions, DEFAULT_TIME_BUDGET};
 use meshflow_nmf::reconstruct::{reconstruct as reconstruct_points, ReconstructOptions, Reconstruction};
-use meshflow_nmf::{NeuralMeshFlow, NmfError, Solver, Template};
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
+use meshflow_nmf::{NeuralMeshFlow, Solver, Template};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert;
-use crate::errors::{mesh_error, run_detached, value_error, Cancelled, MeshflowError};
+use crate::errors::{nmf_error, run_detached, value_error};
 use crate::mesh_api::report_dict;
 use crate::progress::PyProgress;
 use crate::threads;
-
-fn nmf_error(err: NmfError) -> PyErr {
-    match err {
-        NmfError::Io { ref source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            PyFileNotFoundError::new_err(err.to_string())
-        }
-        NmfError::Io { .. } | NmfError::Write { .. } => PyOSError::new_err(err.to_string()),
-        // A file that is not a usable model: "cannot read this model file".
-        NmfError::Checkpoint { .. } | NmfError::Tensor { .. } | NmfError::Config(_) => {
-            PyOSError::new_err(err.to_string())
-        }
-        NmfError::Input(_) | NmfError::Template(_) => PyValueError::new_err(err.to_string()),
-        NmfError::Mesh(mesh) => mesh_error(mesh),
-        NmfError::Cancelled => Cancelled::new_err("cancelled"),
-        NmfError::Ode(_) | NmfError::Candle(_) => MeshflowError::new_err(err.to_string()),
-    }
-}
 
 /// Model(path): NMF weights, loaded once and shared by every `reconstruct` call:
 /// this project's `.safetensors` (with its `.json` config) or the authors' torch checkpoint.
 #[pyclass(module = "meshflow_native", name = "Model", frozen)]
 pub struct PyModel {
-    inner: Arc<NeuralMeshFlow>,
+    pub(crate) inner: Arc<NeuralMeshFlow>,
     /// The loaded tensors (sharing storage with `inner`), which `fit` copies and optimises.
     weights: Arc<LoadedCheckpoint>,
     #[pyo3(get)]
