@@ -30,6 +30,7 @@ use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::load_points;
 use crate::train::rng::SplitMix64;
+use crate::train::run_dir::{io_error, publish_best, publish_checkpoint, read_json, write_json, EpochOrder};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SvrTrainConfig {
@@ -229,20 +230,6 @@ impl RenderSet {
     }
 }
 
-fn io_error(path: &Path, source: std::io::Error) -> NmfError {
-    NmfError::Write { path: path.to_path_buf(), source }
-}
-
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| NmfError::Io { path: path.to_path_buf(), source })?;
-    serde_json::from_str(&text).map_err(|e| input_error(path, e))
-}
-
-fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).expect("serialisable") + "\n";
-    std::fs::write(path, text).map_err(|e| io_error(path, e))
-}
-
 /// Every tensor of the small network with its shape, keyed like the checkpoint.
 pub fn expected_tensors(config: &SvrConfig) -> Result<Vec<(String, Vec<usize>)>> {
     let EncoderConfig::Small { channels, feature } = &config.encoder else {
@@ -310,7 +297,7 @@ pub struct SvrTrainer {
     /// (shape, render row) pairs of the fixed validation subset.
     val: RenderSet,
     val_rows: Vec<(usize, usize)>,
-    epoch_order: Option<(u64, Vec<usize>)>,
+    epoch_order: EpochOrder,
 }
 
 impl SvrTrainer {
@@ -354,7 +341,7 @@ impl SvrTrainer {
         let adam = Adam::new(params)?;
         let count = config.val_images.min(val.len());
         let val_rows = (0..count).map(|i| i * val.len() / count).map(|s| (s, val.views[s][0])).collect();
-        Ok(SvrTrainer { config, state: SvrTrainState::default(), run_dir, varmap, model, adam, train, val, val_rows, epoch_order: None })
+        Ok(SvrTrainer { config, state: SvrTrainState::default(), run_dir, varmap, model, adam, train, val, val_rows, epoch_order: EpochOrder::new(0x5F20_0000) })
     }
 
     pub fn train_shapes(&self) -> usize {
@@ -394,49 +381,23 @@ impl SvrTrainer {
     /// A complete checkpoint in a new folder, then `latest` is renamed onto it.
     pub fn checkpoint(&self) -> Result<()> {
         let Some(run_dir) = &self.run_dir else { return Ok(()) };
-        let name = format!("ckpt-{:08}", self.state.step);
-        let dir = run_dir.join(&name);
-        std::fs::create_dir_all(&dir).map_err(|e| io_error(&dir, e))?;
-        self.save_weights(&dir.join("weights.safetensors"))?;
-        self.adam.save(&dir.join("adam.safetensors"))?;
-        write_json(&dir.join("state.json"), &self.state)?;
-        let latest = run_dir.join("latest");
-        let previous = std::fs::read_to_string(&latest).ok();
-        let tmp = run_dir.join("latest.tmp");
-        std::fs::write(&tmp, format!("{name}\n")).map_err(|e| io_error(&tmp, e))?;
-        std::fs::rename(&tmp, &latest).map_err(|e| io_error(&latest, e))?;
-        if let Some(prev) = previous.map(|p| p.trim().to_string()).filter(|p| *p != name && p.starts_with("ckpt-")) {
-            std::fs::remove_dir_all(run_dir.join(prev)).ok();
-        }
-        Ok(())
+        publish_checkpoint(run_dir, self.state.step, |dir| {
+            self.save_weights(&dir.join("weights.safetensors"))?;
+            self.adam.save(&dir.join("adam.safetensors"))?;
+            write_json(&dir.join("state.json"), &self.state)
+        })
     }
 
     fn save_best(&self) -> Result<()> {
         let Some(run_dir) = &self.run_dir else { return Ok(()) };
-        let tmp = run_dir.join("best.tmp");
-        std::fs::create_dir_all(&tmp).map_err(|e| io_error(&tmp, e))?;
-        self.save_weights(&tmp.join("weights.safetensors"))?;
-        write_json(&tmp.join("state.json"), &self.state)?;
-        let best = run_dir.join("best");
-        std::fs::remove_dir_all(&best).ok();
-        std::fs::rename(&tmp, &best).map_err(|e| io_error(&best, e))
+        publish_best(run_dir, |dir| {
+            self.save_weights(&dir.join("weights.safetensors"))?;
+            write_json(&dir.join("state.json"), &self.state)
+        })
     }
 
     fn batch_shapes(&mut self, step: u64) -> Vec<usize> {
-        let n = self.train.len() as u64;
-        let b = self.config.batch as u64;
-        (0..b)
-            .map(|k| {
-                let position = step * b + k;
-                let epoch = position / n;
-                if self.epoch_order.as_ref().map(|(e, _)| *e) != Some(epoch) {
-                    let mut order: Vec<usize> = (0..n as usize).collect();
-                    SplitMix64::new(self.config.seed ^ 0x5F20_0000 ^ epoch.wrapping_mul(0x2545_F491_4F6C_DD1D)).shuffle(&mut order);
-                    self.epoch_order = Some((epoch, order));
-                }
-                self.epoch_order.as_ref().expect("set above").1[(position % n) as usize]
-            })
-            .collect()
+        self.epoch_order.batch(self.config.seed, step, self.config.batch, self.train.len())
     }
 
     pub fn epoch(&self) -> f64 {

@@ -10,6 +10,8 @@
 //! - [`chamfer`]: the paper's Chamfer loss (squared L2, mean per direction, summed).
 //! - [`adam`]: Adam whose moments can be checkpointed; [`rng`]: a seedable RNG whose state
 //!   is saved too, so an interrupted run resumes exactly.
+//! - [`run_dir`]: checkpoints with an atomic `latest`, `best/`, JSON, the seeded epoch order
+//!   (shared with the single-view trainer).
 //! - [`trainer`]: the loop: loss 1·L_v + 2·L_p1 + 7·L_p2 over 10, step-decay learning rate,
 //!   validation Chamfer, CSV log, checkpoints and resume.
 pub mod adam;
@@ -18,6 +20,7 @@ pub mod dataset;
 pub mod flow;
 pub mod rk4;
 pub mod rng;
+pub(crate) mod run_dir;
 pub mod surface_sampling;
 pub mod trainer;
 

@@ -33,6 +33,7 @@ use crate::train::dataset::ShapeSet;
 use crate::train::flow;
 use crate::train::flow::Arch;
 use crate::train::rng::SplitMix64;
+use crate::train::run_dir::{io_error, publish_best, publish_checkpoint, read_json, write_json, EpochOrder};
 use crate::train::surface_sampling::sample_surface;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -173,26 +174,6 @@ pub struct Validation {
     pub chamfer_p2: f64,
 }
 
-fn io_error(path: &Path, source: std::io::Error) -> NmfError {
-    NmfError::Write {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| NmfError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| NmfError::Input(format!("{}: {e}", path.display())))
-}
-
-fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).expect("serialisable") + "\n";
-    std::fs::write(path, text).map_err(|e| io_error(path, e))
-}
-
 /// torch's default Linear/Conv1d initialisation (uniform ±1/√fan_in for weight and bias);
 /// BatchNorm weight 1, bias 0, running statistics 0 and 1.
 pub fn initial_varmap(config: &NmfConfig, rng: &mut SplitMix64) -> Result<VarMap> {
@@ -237,7 +218,7 @@ pub struct Trainer {
     val: ShapeSet,
     template: Tensor,
     faces: Vec<[u32; 3]>,
-    epoch_order: Option<(u64, Vec<usize>)>,
+    epoch_order: EpochOrder,
 }
 
 impl Trainer {
@@ -330,7 +311,7 @@ impl Trainer {
             val,
             template,
             faces,
-            epoch_order: None,
+            epoch_order: EpochOrder::new(0xE90C_0000),
         })
     }
 
@@ -382,58 +363,26 @@ impl Trainer {
         let Some(run_dir) = &self.run_dir else {
             return Ok(());
         };
-        let name = format!("ckpt-{:08}", self.state.step);
-        let dir = run_dir.join(&name);
-        std::fs::create_dir_all(&dir).map_err(|e| io_error(&dir, e))?;
-        self.save_weights(&dir.join("weights.safetensors"))?;
-        self.adam.save(&dir.join("adam.safetensors"))?;
-        write_json(&dir.join("state.json"), &self.state)?;
-        let latest = run_dir.join("latest");
-        let previous = std::fs::read_to_string(&latest).ok();
-        let tmp = run_dir.join("latest.tmp");
-        std::fs::write(&tmp, format!("{name}\n")).map_err(|e| io_error(&tmp, e))?;
-        std::fs::rename(&tmp, &latest).map_err(|e| io_error(&latest, e))?;
-        if let Some(prev) = previous
-            .map(|p| p.trim().to_string())
-            .filter(|p| *p != name && p.starts_with("ckpt-"))
-        {
-            std::fs::remove_dir_all(run_dir.join(prev)).ok();
-        }
-        Ok(())
+        publish_checkpoint(run_dir, self.state.step, |dir| {
+            self.save_weights(&dir.join("weights.safetensors"))?;
+            self.adam.save(&dir.join("adam.safetensors"))?;
+            write_json(&dir.join("state.json"), &self.state)
+        })
     }
 
     fn save_best(&self) -> Result<()> {
         let Some(run_dir) = &self.run_dir else {
             return Ok(());
         };
-        let tmp = run_dir.join("best.tmp");
-        std::fs::create_dir_all(&tmp).map_err(|e| io_error(&tmp, e))?;
-        self.save_weights(&tmp.join("weights.safetensors"))?;
-        write_json(&tmp.join("state.json"), &self.state)?;
-        let best = run_dir.join("best");
-        std::fs::remove_dir_all(&best).ok();
-        std::fs::rename(&tmp, &best).map_err(|e| io_error(&best, e))
+        publish_best(run_dir, |dir| {
+            self.save_weights(&dir.join("weights.safetensors"))?;
+            write_json(&dir.join("state.json"), &self.state)
+        })
     }
 
     /// The training shapes of `step`'s batch: epochs are seeded permutations.
     fn batch_indices(&mut self, step: u64) -> Vec<usize> {
-        let n = self.train.len() as u64;
-        let b = self.config.batch as u64;
-        (0..b)
-            .map(|k| {
-                let position = step * b + k;
-                let epoch = position / n;
-                if self.epoch_order.as_ref().map(|(e, _)| *e) != Some(epoch) {
-                    let mut order: Vec<usize> = (0..n as usize).collect();
-                    SplitMix64::new(
-                        self.config.seed ^ 0xE90C_0000 ^ epoch.wrapping_mul(0x2545_F491_4F6C_DD1D),
-                    )
-                    .shuffle(&mut order);
-                    self.epoch_order = Some((epoch, order));
-                }
-                self.epoch_order.as_ref().expect("set above").1[(position % n) as usize]
-            })
-            .collect()
+        self.epoch_order.batch(self.config.seed, step, self.config.batch, self.train.len())
     }
 
     pub fn epoch(&self) -> f64 {
