@@ -125,35 +125,164 @@ def cmd_subset(args):
     Path(args.out).write_text("\n".join(stratified_subset(args.data, args.split, args.per_category, args.total)) + "\n")
 
 
+def _locked(path):
+    """An exclusive flock on `path` (created), or None when another process holds it."""
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def _unlock(fd):
+    import fcntl
+
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+
+
+def fit_records(out):
+    """The per-shape fit records (fit.jsonl), the last one per id."""
+    path = Path(out) / "fit.jsonl"
+    recs = {}
+    if path.is_file():
+        for line in open(path):
+            if line.strip():
+                r = json.loads(line)
+                recs[r["id"]] = r
+    return recs
+
+
+def write_fit_index(out, ids):
+    """times.json ({id: CPU seconds of the fit process}, for `meshflow eval --times`) and
+    done.txt (the fitted ids in split order, for `meshflow eval --ids`) from fit.jsonl."""
+    out = Path(out)
+    recs = fit_records(out)
+    done = [s for s in ids if s in recs and (out / f"{s}.obj").is_file()]
+    for name, text in [
+        ("times.json", json.dumps({s: recs[s]["cpu_seconds"] for s in done})),
+        ("done.txt", "".join(f"{s}\n" for s in done)),
+    ]:
+        tmp = out / f"{name}.{os.getpid()}.tmp"
+        tmp.write_text(text)
+        os.replace(tmp, out / name)
+    return done
+
+
 def cmd_fit(args):
+    """`meshflow reconstruct --mode fit --json` per shape, resumable and shared: any number of
+    these processes may run on the same --out at once (each shape is claimed with a flock on
+    locks/<id>.lock, released when its process ends, so a killed run leaves nothing stale).
+    One JSON line per shape goes to fit.jsonl: the CLI's fit statistics (iterations,
+    fitting seconds, Chamfer before/after in the input's unit sphere, ...) plus the process's
+    wall and CPU seconds (CPU seconds do not count time the process was stopped, e.g. by
+    SIGSTOP, or waiting for a shared core)."""
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    times_path = out / "times.json"
-    times = json.loads(times_path.read_text()) if times_path.is_file() else {}
-    ids = [l.strip() for l in open(args.ids) if l.strip()]
+    (out / "locks").mkdir(parents=True, exist_ok=True)
+    all_ids = split_ids(args.data, args.split)
+    ids = [l.strip() for l in open(args.ids) if l.strip()] if args.ids else all_ids
+    if args.limit:
+        ids = ids[: args.limit]
+    done_before = fit_records(out)
     for k, sid in enumerate(ids):
-        if (out / f"{sid}.obj").is_file() and sid in times:
+        if sid in done_before and (out / f"{sid}.obj").is_file():
             continue
-        source = Path(args.inputs) / f"{sid}.npy" if args.inputs else Path(args.data) / "points" / f"{sid}.npy"
-        if not args.inputs:
-            # The data set stores float16 (N, 6); the CLI reads float32 .npy.
-            tmp_in = out / f"{sid}.input.npy"
-            np.save(tmp_in, load_points(args.data, sid)[0])
-            source = tmp_in
-        start = time.perf_counter()
-        cmd = [args.meshflow, "reconstruct", str(source), "-o", str(out / f"{sid}.obj"), "--mode", "fit"] + args.extra
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        seconds = time.perf_counter() - start
-        if not args.inputs:
-            tmp_in.unlink(missing_ok=True)
-        if r.returncode != 0:
-            print(f"fit {sid}: exit {r.returncode}: {r.stderr.strip()[-300:]}", file=sys.stderr)
-            continue
-        times[sid] = seconds
-        tmp = out / "times.json.tmp"
-        tmp.write_text(json.dumps(times))
-        os.replace(tmp, times_path)
-        print(f"fit [{k + 1}/{len(ids)}] {sid}: {seconds:.1f}s", file=sys.stderr)
+        lock = _locked(out / "locks" / f"{sid}.lock")
+        if lock is None:
+            continue  # another worker has it
+        try:
+            if sid in fit_records(out) and (out / f"{sid}.obj").is_file():
+                continue
+            if args.inputs:
+                source = Path(args.inputs) / f"{sid}.npy"
+                tmp_in = None
+            else:
+                # The data set stores float16 (N, 6); the CLI reads float32 .npy.
+                tmp_in = out / f"{sid}.input.npy"
+                np.save(tmp_in, load_points(args.data, sid)[0])
+                source = tmp_in
+            cmd = [args.meshflow, "reconstruct", str(source), "-o", str(out / f"{sid}.obj"), "--mode", "fit", "--json"]
+            cmd += args.extra
+            load1 = os.getloadavg()[0]
+            start = time.perf_counter()
+            with open(out / f"{sid}.stdout.tmp", "w+") as so, open(out / f"{sid}.stderr.tmp", "w+") as se:
+                p = subprocess.Popen(cmd, stdout=so, stderr=se)
+                _, status, usage = os.wait4(p.pid, 0)
+                p.returncode = os.waitstatus_to_exitcode(status)
+                wall = time.perf_counter() - start
+                so.seek(0)
+                se.seek(0)
+                stdout, stderr = so.read(), se.read()
+            os.unlink(so.name)
+            os.unlink(se.name)
+            if tmp_in is not None:
+                tmp_in.unlink(missing_ok=True)
+            if p.returncode != 0:
+                print(f"fit {sid}: exit {p.returncode}: {stderr.strip()[-300:]}", file=sys.stderr)
+                continue
+            report = json.loads(stdout.strip().splitlines()[-1])
+            fit = report.get("fit") or {}
+            rec = {
+                "id": sid,
+                "iterations": fit.get("iterations"),
+                "fit_seconds": fit.get("seconds"),
+                "chamfer_before_x1e3": fit["chamfer_before"] * 1e3 if fit.get("chamfer_before") is not None else None,
+                "chamfer_after_x1e3": fit["chamfer_after"] * 1e3 if fit.get("chamfer_after") is not None else None,
+                "improvement_x1e3_per_second": fit["improvement_per_second"] * 1e3
+                if fit.get("improvement_per_second") is not None
+                else None,
+                "stopped_by": fit.get("stopped_by"),
+                "skipped_steps": fit.get("skipped_steps"),
+                "loss_first": fit.get("loss_first"),
+                "loss_last": fit.get("loss_last"),
+                "fit_total_seconds": fit.get("total_seconds"),
+                "certified": report.get("certified"),
+                "certification_rounds": report.get("certification_rounds"),
+                "faces": report.get("faces"),
+                "wall_seconds": wall,
+                "cpu_seconds": usage.ru_utime + usage.ru_stime,
+                "load1_at_start": load1,
+                "args": args.extra,
+                "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            }
+            index_lock = None
+            while index_lock is None:
+                index_lock = _locked(out / "locks" / "index.lock")
+                if index_lock is None:
+                    time.sleep(0.05)
+            try:
+                with open(out / "fit.jsonl", "a") as f:
+                    f.write(json.dumps(rec) + "\n")
+                n = len(write_fit_index(out, all_ids))
+            finally:
+                _unlock(index_lock)
+            print(
+                f"fit [{n} done; {k + 1}/{len(ids)}] {sid}: {rec['iterations']} it, fit {rec['fit_seconds']:.1f} s, "
+                f"cpu {rec['cpu_seconds']:.1f} s, wall {wall:.1f} s, Chamfer x1e3 "
+                f"{rec['chamfer_before_x1e3']:.2f} -> {rec['chamfer_after_x1e3']:.2f}",
+                file=sys.stderr,
+            )
+        finally:
+            _unlock(lock)
+    write_fit_index(out, all_ids)
+
+
+def cmd_laplace_inputs(args):
+    """times.json for the saved pretrained meshes ({id: NMF seconds} from nmf.jsonl); exit 1
+    when some scored shape has no saved mesh (then run.sh runs NMF again for the Laplace row)."""
+    rows = [r for r in read_rows(args.jsonl) if "error" not in r]
+    meshes = Path(args.meshes)
+    if not rows or any(not (meshes / f"{r['id']}.obj").is_file() for r in rows):
+        sys.exit(1)
+    (meshes / "times.json").write_text(json.dumps({r["id"]: r["seconds"] for r in rows}))
+
+
+def cmd_fit_index(args):
+    print(len(write_fit_index(args.out, split_ids(args.data, args.split))))
 
 
 # ---------------------------------------------------------------- tables
@@ -170,9 +299,15 @@ COLUMNS = [
 
 
 def read_rows(path):
+    """The rows of a results file, one per shape (the last, should two runs have appended one)."""
     if not Path(path).is_file():
         return []
-    return [json.loads(l) for l in open(path) if l.strip()]
+    rows = {}
+    for l in open(path):
+        if l.strip():
+            r = json.loads(l)
+            rows[r["id"]] = r
+    return list(rows.values())
 
 
 def mean(rows, key):
@@ -198,49 +333,49 @@ def row_cells(rows, expected):
 HEADER = ["method", "input", "shapes", *[c[0] for c in COLUMNS], "single closed shell %", "faces", "s/shape"]
 
 
-def table(lines, entries, expected_of, group=None):
-    lines.append("| " + " | ".join(HEADER) + " |")
-    lines.append("|" + "---|" * len(HEADER))
-    for label, condition, rows in entries:
-        if group:
-            rows = [r for r in rows if r.get("genus_class") == group]
-        lines.append("| " + " | ".join([label, condition, *row_cells(rows, expected_of(label, condition, group))]) + " |")
+def genus_class(info, sid):
+    g = info[sid]["genus"]
+    return "genus 0" if g == "0" else "genus > 0" if g else "genus unknown"
 
 
 def cmd_tables(args):
     root = Path(args.root)
+    all_ids = split_ids(args.data, args.split)
+    info = manifest(args.data)
+    # The shapes fitting was asked to cover: a stratified subset (fit_subset.txt) or the split.
+    fit_target = [l.strip() for l in open(root / "fit_subset.txt") if l.strip()] if (root / "fit_subset.txt").is_file() else all_ids
+    iters = sorted({str(r.get("iterations")) for c in ["clean", "noisy"] for r in fit_records(root / c / "fit-meshes").values()})
+    fit_label = "NMF fit" + (f" ({'/'.join(iters)} steps)" if iters else "")
     methods = [
         ("NMF pretrained", "nmf"),
         ("NMF + 3 Laplace", "nmf-laplace3"),
         ("MLP baseline (not certified)", "mlp"),
         ("Poisson depth 5 (NMF's face budget)", "poisson-d5"),
         ("Poisson depth 6", "poisson-d6"),
-        ("NMF fit (subset)", "nmf-fit"),
-        ("NMF pretrained (fit subset)", "nmf-fitsubset"),
+        (fit_label, "nmf-fit"),
+        ("NMF pretrained (on the fitted shapes)", "nmf-fitted"),
     ]
-    all_ids = split_ids(args.data, args.split)
-    info = manifest(args.data)
-    subset = [l.strip() for l in open(root / "fit_subset.txt")] if (root / "fit_subset.txt").is_file() else []
-    classes = collections.Counter(
-        ("genus 0" if info[s]["genus"] == "0" else "genus > 0" if info[s]["genus"] else "genus unknown") for s in all_ids
-    )
-    sub_classes = collections.Counter(
-        ("genus 0" if info[s]["genus"] == "0" else "genus > 0" if info[s]["genus"] else "genus unknown") for s in subset
-    )
-
-    def expected(label, condition, group):
-        sub = "subset" in label
-        if group is None:
-            return len(subset) if sub else len(all_ids)
-        return (sub_classes if sub else classes)[group]
+    classes = collections.Counter(genus_class(info, s) for s in all_ids)
+    fit_classes = collections.Counter(genus_class(info, s) for s in fit_target)
 
     entries = []
     for condition in ["clean", "noisy"]:
+        fitted = {r["id"] for r in read_rows(root / condition / "nmf-fit.jsonl") if "error" not in r}
         for label, name in methods:
-            rows = read_rows(root / condition / f"{name}.jsonl")
-            if name == "nmf-fitsubset":
-                rows = [r for r in read_rows(root / condition / "nmf.jsonl") if r["id"] in set(subset)]
-            entries.append((label, condition, rows))
+            if name == "nmf-fitted":
+                # Only needed while fitting has not covered every shape the other rows cover.
+                if len(fitted) == len(all_ids):
+                    continue
+                rows = [r for r in read_rows(root / condition / "nmf.jsonl") if r["id"] in fitted]
+                expected = (lambda n: (lambda group: n if group is None else None))(len(fitted))
+            else:
+                rows = read_rows(root / condition / f"{name}.jsonl")
+                target = fit_target if name == "nmf-fit" else all_ids
+                counts = fit_classes if name == "nmf-fit" else classes
+                expected = (lambda t, c: (lambda group: len(t) if group is None else c[group]))(target, counts)
+            if not rows:
+                continue  # a method not run (the notes say why)
+            entries.append((label, condition, name, rows, expected))
     lines = [
         f"Test split: {len(all_ids)} shapes ({classes['genus 0']} genus 0, {classes['genus > 0']} genus > 0, "
         f"{classes['genus unknown']} of unknown genus: the source mesh is not a closed manifold). "
@@ -249,12 +384,14 @@ def cmd_tables(args):
         "### All test shapes",
         "",
     ]
-    table(lines, entries, expected)
+    table(lines, entries)
     for group in ["genus 0", "genus > 0", "genus unknown"]:
         lines += ["", f"### {group} (ground truth {group})", ""]
-        table(lines, entries, expected, group)
+        table(lines, entries, group)
+    lines += ["", "### Per-shape fitting on the test split", ""]
+    lines += fit_table(root)
     lines += ["", "### Goals (issue 4, held-out shapes)", ""]
-    lines += goals(entries)
+    lines += goals(entries, len(all_ids))
     text = "\n".join(lines) + "\n"
     if args.notes and Path(args.notes).is_file():
         text = Path(args.notes).read_text().replace("{{TABLES}}", text)
@@ -262,15 +399,71 @@ def cmd_tables(args):
     print(text)
 
 
-def goals(entries):
-    by = {(l, c): rows for l, c, rows in entries}
+def table(lines, entries, group=None):
+    lines.append("| " + " | ".join(HEADER) + " |")
+    lines.append("|" + "---|" * len(HEADER))
+    for label, condition, _, rows, expected in entries:
+        if group:
+            rows = [r for r in rows if r.get("genus_class") == group]
+        n = expected(group)
+        lines.append("| " + " | ".join([label, condition, *row_cells(rows, len(rows) if n is None else n)]) + " |")
+
+
+def fit_table(root):
+    """The fit's own statistics per condition (fit.jsonl) beside the evaluation's Chamfer."""
+    out = [
+        "`meshflow reconstruct --mode fit --json` per shape (fit.jsonl). \"Fit frame\" is the CLI's "
+        "Chamfer-L2 ×10³ of the certified mesh against the input cloud in the input's unit sphere, "
+        "before (pretrained) and after fitting; \"eval\" is the table's Chamfer against the clean "
+        "ground truth after the official re-normalisation. CPU s is the 1-thread process's user+system "
+        "time (pretrained solve, fitting, certified solve; not counting time it was paused or waiting "
+        "for a core); wall s includes both.",
+        "",
+        "| input | shapes | steps | certified | CPU s/shape mean (median) | fit wall s median | "
+        "fit frame: CD before → after (mean change) | improved | CD gain ×10³ per CPU s "
+        "(mean of shapes) | CLI's gain ×10³ per fitting wall s (median) | eval CD pretrained → fit | eval: improved |",
+        "|---|---:|---|---:|---|---:|---|---:|---:|---:|---|---:|",
+    ]
+    for cond in ["clean", "noisy"]:
+        recs = list(fit_records(root / cond / "fit-meshes").values())
+        if not recs:
+            out.append(f"| {cond} | 0 | – | – | – | – | – | – | – | – | – | – |")
+            continue
+        steps = sorted({r["iterations"] for r in recs})
+        cpu = np.array([r["cpu_seconds"] for r in recs])
+        wall = np.array([r["fit_seconds"] for r in recs])
+        before = np.array([r["chamfer_before_x1e3"] for r in recs])
+        after = np.array([r["chamfer_after_x1e3"] for r in recs])
+        change = 100 * np.mean((after - before) / before)
+        per_cpu = np.mean((before - after) / cpu)
+        cert = sum(1 for r in recs if r.get("certified"))
+        pre = {r["id"]: r["chamfer_x1e3"] for r in read_rows(root / cond / "nmf.jsonl") if "error" not in r}
+        fit = {r["id"]: r["chamfer_x1e3"] for r in read_rows(root / cond / "nmf-fit.jsonl") if "error" not in r}
+        both = [s for s in fit if s in pre]
+        ev = (
+            f"{np.mean([pre[s] for s in both]):.2f} → {np.mean([fit[s] for s in both]):.2f} ({len(both)} shapes)"
+            if both
+            else "–"
+        )
+        ev_better = f"{sum(1 for s in both if fit[s] < pre[s])}/{len(both)}" if both else "–"
+        out.append(
+            f"| {cond} | {len(recs)} | {', '.join(map(str, steps))} | {cert}/{len(recs)} | "
+            f"{cpu.mean():.1f} ({np.median(cpu):.1f}) | {np.median(wall):.1f} | "
+            f"{before.mean():.2f} → {after.mean():.2f} ({change:+.1f}%) | {int(np.sum(after < before))}/{len(recs)} | "
+            f"{per_cpu:.3f} | {np.median([r['improvement_x1e3_per_second'] for r in recs]):.3f} | {ev} | {ev_better} |"
+        )
+    return out
+
+
+def goals(entries, n_all):
+    by = {(name, c): rows for _, c, name, rows, _ in entries}
     out = []
 
-    def ok_rows(label, cond):
-        return [r for r in by.get((label, cond), []) if "error" not in r]
+    def ok_rows(name, cond):
+        return [r for r in by.get((name, cond), []) if "error" not in r]
 
     for cond in ["clean", "noisy"]:
-        nmf = ok_rows("NMF pretrained", cond)
+        nmf = ok_rows("nmf", cond)
         if not nmf:
             out.append(f"- {cond}: NMF pretrained has no results yet.")
             continue
@@ -286,19 +479,21 @@ def goals(entries):
         out.append(f"  - 0.00% self-intersections after certification: {si:.3f}% → {verdict(si == 0)}")
         out.append(f"  - NM-Faces below 0.71%: {nmfp:.3f}% → {verdict(nmfp < 0.71)}")
         out.append(f"  - 100% single closed shells: {closed:.1f}% → {verdict(closed == 100)}")
-        fit = ok_rows("NMF fit (subset)", cond)
-        base = {r["id"]: r for r in ok_rows("NMF pretrained (fit subset)", cond)}
+        fit = ok_rows("nmf-fit", cond)
+        base = {r["id"]: r for r in nmf}
         pairs = [(r["chamfer_x1e3"], base[r["id"]]["chamfer_x1e3"]) for r in fit if r["id"] in base]
         if pairs:
             f, p = np.mean([a for a, _ in pairs]), np.mean([b for _, b in pairs])
             better = sum(1 for a, b in pairs if a < b)
+            cover = "all" if len(pairs) == n_all else f"only {len(pairs)} of the {n_all}"
             out.append(
                 f"  - fitting beats pretrained on Chamfer: {f:.2f} vs {p:.2f} on the same {len(pairs)} shapes "
-                f"({better} of them improved) → {verdict(f < p)}"
+                f"({cover} test shapes; {better} of them improved) → {verdict(f < p)}"
+                + ("" if len(pairs) == n_all else " (on the shapes covered)")
             )
         else:
             out.append("  - fitting beats pretrained on Chamfer: **not measured** (no fitting results)")
-        poisson = {r["id"]: r for r in ok_rows("Poisson depth 5 (NMF's face budget)", cond)}
+        poisson = {r["id"]: r for r in ok_rows("poisson-d5", cond)}
         pairs = [(r["chamfer_x1e3"], poisson[r["id"]]["chamfer_x1e3"]) for r in nmf if r["id"] in poisson]
         if pairs:
             a, b = np.mean([x for x, _ in pairs]), np.mean([y for _, y in pairs])
@@ -358,10 +553,16 @@ def main():
     s.add_argument("--total", type=int, default=40)
     s = sub.add_parser("fit")
     s.add_argument("--out", required=True)
-    s.add_argument("--ids", required=True)
+    s.add_argument("--ids", help="only these shape ids (one a line, e.g. a `subset` file); default the whole split")
+    s.add_argument("--limit", type=int, help="at most this many shapes")
     s.add_argument("--inputs")
     s.add_argument("--meshflow", default="target/release/meshflow")
     s.add_argument("extra", nargs="*", help="extra `meshflow reconstruct` arguments (after --)")
+    s = sub.add_parser("laplace-inputs")
+    s.add_argument("--jsonl", required=True)
+    s.add_argument("--meshes", required=True)
+    s = sub.add_parser("fit-index")
+    s.add_argument("--out", required=True)
     s = sub.add_parser("tables")
     s.add_argument("--root", default=".cache/eval")
     s.add_argument("--out", required=True)
@@ -371,7 +572,7 @@ def main():
     s.add_argument("--card", default="models/MODEL_CARD.md")
     s.add_argument("--preface", help="Markdown put before the tables (notes on this run)")
     args = p.parse_args()
-    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "tables": cmd_tables, "card": cmd_card}[
+    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "tables": cmd_tables, "card": cmd_card}[
         args.cmd
     ](args)
 

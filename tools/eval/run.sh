@@ -8,23 +8,29 @@
 #
 # Stages: inputs nmf laplace mlp poisson fit tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
 # (one line per shape; shapes already there are skipped, so an interrupted run resumes).
+# The committed copies of the per-shape results are in tools/eval/results/ (copy them back into
+# .cache/eval/ to regenerate the tables without rerunning).
 # Needs: target/release/meshflow (make build), the data set (make data), .cache/venv-bench
-# (Open3D 0.20) and, for the MLP rows, .cache/models/mlp-small.safetensors
-# (rebuild: see models/MODEL_CARD.md "MLP-deformation baseline").
+# (Open3D 0.20) and, for the MLP rows, the baseline's weights (MLP_MODEL; rebuild: see
+# models/MODEL_CARD.md "MLP-deformation baseline").
 set -eu
 cd "$(dirname "$0")/../.."
 MESHFLOW="${MESHFLOW:-target/release/meshflow}"
 PY="${PY:-.cache/venv-bench/bin/python}"
 ROOT="${EVAL_ROOT:-.cache/eval}"
 STAGES="${STAGES:-inputs nmf laplace mlp poisson fit tables}"
-MLP_MODEL="${MLP_MODEL:-.cache/models/mlp-small.safetensors}"
+MLP_MODEL="${MLP_MODEL:-tools/eval/baselines/mlp-small.safetensors}"
 # The binary that runs `reconstruct --mode fit` (any meshflow build that has it).
 FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
-# Fitting budget per shape (`reconstruct --mode fit`), and the stratified subset it runs on:
-# the first shape of each of the 26 test categories in split order (fitting all 255 shapes twice
-# does not fit in a session on 2 shared cores).
-FIT_ARGS="${FIT_ARGS:---model models/nmf-small.safetensors --time-budget 15}"
-FIT_SUBSET="${FIT_SUBSET:---per-category 1 --total 26}"
+# Fitting: an ITERATION budget per shape, so the result does not depend on the machine's load
+# (or on the process being paused); the time budget is set out of reach. 40 steps are about 14 s
+# of fitting (15 s for the whole fit process) on a free core (tools/eval/notes.md, "NMF fit"). All test shapes by default;
+# FIT_SUBSET="--per-category 1 --total 26" fits only a stratified subset (first shape of each
+# category, as session 2 did). FIT_JOBS shapes are fitted at once (1 thread each).
+FIT_ITERATIONS="${FIT_ITERATIONS:-40}"
+FIT_ARGS="${FIT_ARGS:---model models/nmf-small.safetensors --iterations $FIT_ITERATIONS --time-budget 100000}"
+FIT_SUBSET="${FIT_SUBSET:-}"
+FIT_JOBS="${FIT_JOBS:-2}"
 # One thread per job: the machine's cores are shared.
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
 NICE="nice -n ${EVAL_NICE:-10}"
@@ -33,18 +39,29 @@ has() { case " $STAGES " in *" $1 "*) return 0 ;; *) return 1 ;; esac; }
 mkdir -p "$ROOT/clean" "$ROOT/noisy"
 if has inputs; then
     $NICE "$PY" tools/eval/eval.py noisy --out "$ROOT/inputs/noisy"
-    # shellcheck disable=SC2086
-    [ -f "$ROOT/fit_subset.txt" ] || $NICE "$PY" tools/eval/eval.py subset $FIT_SUBSET --out "$ROOT/fit_subset.txt"
+    if [ -n "$FIT_SUBSET" ]; then
+        # shellcheck disable=SC2086
+        [ -f "$ROOT/fit_subset.txt" ] || $NICE "$PY" tools/eval/eval.py subset $FIT_SUBSET --out "$ROOT/fit_subset.txt"
+    fi
 fi
 for cond in clean noisy; do
     inputs=()
     [ "$cond" = noisy ] && inputs=(--inputs "$ROOT/inputs/noisy")
     out="$ROOT/$cond"
     if has nmf; then
-        $NICE "$MESHFLOW" eval --method nmf --label nmf "${inputs[@]}" --out "$out/nmf.jsonl" > /dev/null
+        mkdir -p "$out/nmf-meshes"
+        $NICE "$MESHFLOW" eval --method nmf --label nmf "${inputs[@]}" --save-meshes "$out/nmf-meshes" \
+            --out "$out/nmf.jsonl" > /dev/null
     fi
     if has laplace; then
-        $NICE "$MESHFLOW" eval --method nmf --smooth 3 --label nmf-laplace3 "${inputs[@]}" --out "$out/nmf-laplace3.jsonl" > /dev/null
+        # The pretrained meshes saved by the nmf stage, smoothed (s/shape = NMF's + smoothing);
+        # without them (an older nmf.jsonl), NMF is run again.
+        if "$PY" tools/eval/eval.py laplace-inputs --jsonl "$out/nmf.jsonl" --meshes "$out/nmf-meshes"; then
+            $NICE "$MESHFLOW" eval --method meshes --meshes "$out/nmf-meshes" --times "$out/nmf-meshes/times.json" \
+                --smooth 3 --label nmf-laplace3 "${inputs[@]}" --out "$out/nmf-laplace3.jsonl" > /dev/null
+        else
+            $NICE "$MESHFLOW" eval --method nmf --smooth 3 --label nmf-laplace3 "${inputs[@]}" --out "$out/nmf-laplace3.jsonl" > /dev/null
+        fi
     fi
     if has mlp; then
         if [ -f "$MLP_MODEL" ]; then
@@ -56,7 +73,7 @@ for cond in clean noisy; do
     if has poisson; then
         # Depth 5 is the face budget of NMF on the whole test split (mean ≈ 4,500 faces); depth
         # 6 (≈ 4× that) is the depth the calibration on the first shapes suggested, kept as a row.
-        for depth in 5 6; do
+        for depth in ${POISSON_DEPTHS:-5 6}; do
             name=poisson-d$depth
             $NICE "$PY" tools/eval/eval.py poisson --depth "$depth" "${inputs[@]}" --out "$out/$name-meshes"
             $NICE "$MESHFLOW" eval --method meshes --meshes "$out/$name-meshes" --times "$out/$name-meshes/times.json" \
@@ -65,11 +82,19 @@ for cond in clean noisy; do
     fi
     if has fit; then
         if "$FIT_MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then
-            # shellcheck disable=SC2086
-            $NICE "$PY" tools/eval/eval.py fit --ids "$ROOT/fit_subset.txt" "${inputs[@]}" --meshflow "$FIT_MESHFLOW" \
-                --out "$out/fit-meshes" -- $FIT_ARGS
-            [ -f "$out/fit-meshes/times.json" ] && $NICE "$MESHFLOW" eval --method meshes --meshes "$out/fit-meshes" \
-                --times "$out/fit-meshes/times.json" --ids "$ROOT/fit_subset.txt" --label nmf-fit "${inputs[@]}" --out "$out/nmf-fit.jsonl" > /dev/null
+            ids=()
+            [ -n "$FIT_SUBSET" ] && ids=(--ids "$ROOT/fit_subset.txt")
+            # FIT_JOBS workers share the folder (each shape is claimed by one of them).
+            for _ in $(seq "$FIT_JOBS"); do
+                # shellcheck disable=SC2086
+                $NICE "$PY" tools/eval/eval.py fit "${ids[@]}" "${inputs[@]}" --meshflow "$FIT_MESHFLOW" \
+                    --out "$out/fit-meshes" -- $FIT_ARGS &
+            done
+            wait
+            "$PY" tools/eval/eval.py fit-index --out "$out/fit-meshes" > /dev/null
+            [ -s "$out/fit-meshes/done.txt" ] && $NICE "$MESHFLOW" eval --method meshes --meshes "$out/fit-meshes" \
+                --times "$out/fit-meshes/times.json" --ids "$out/fit-meshes/done.txt" --label nmf-fit "${inputs[@]}" \
+                --out "$out/nmf-fit.jsonl" > /dev/null
         else
             echo "run.sh: this meshflow has no \`reconstruct --mode fit\`; fitting rows skipped" >&2
         fi
