@@ -146,8 +146,11 @@ def _unlock(fd):
 
 
 def fit_records(out):
-    """The per-shape fit records (fit.jsonl), the last one per id."""
+    """The per-shape fit records (fit.jsonl in the fit's mesh folder, or the committed copy
+    <condition>/nmf-fit-stats.jsonl beside it), the last one per id."""
     path = Path(out) / "fit.jsonl"
+    if not path.is_file():
+        path = Path(out).parent / "nmf-fit-stats.jsonl"
     recs = {}
     if path.is_file():
         for line in open(path):
@@ -260,6 +263,20 @@ def cmd_fit(args):
                 n = len(write_fit_index(out, all_ids))
             finally:
                 _unlock(index_lock)
+            if args.eval_out:
+                # Score the shape at once (the same `meshflow eval --method meshes` as run.sh's
+                # pass over the folder, which then skips it), in this worker's slot.
+                one = out / "locks" / f"{sid}.ids"
+                one.write_text(sid + "\n")
+                ev = [args.meshflow, "eval", "--data", args.data, "--split", args.split, "--method", "meshes",
+                      "--meshes", str(out), "--times", str(out / "times.json"), "--ids", str(one),
+                      "--label", args.label, "--out", args.eval_out]
+                if args.inputs:
+                    ev += ["--inputs", args.inputs]
+                e = subprocess.run(ev, capture_output=True, text=True)
+                one.unlink(missing_ok=True)
+                if e.returncode != 0:
+                    print(f"fit {sid}: meshflow eval exit {e.returncode}: {e.stderr.strip()[-300:]}", file=sys.stderr)
             print(
                 f"fit [{n} done; {k + 1}/{len(ids)}] {sid}: {rec['iterations']} it, fit {rec['fit_seconds']:.1f} s, "
                 f"cpu {rec['cpu_seconds']:.1f} s, wall {wall:.1f} s, Chamfer x1e3 "
@@ -269,6 +286,29 @@ def cmd_fit(args):
         finally:
             _unlock(lock)
     write_fit_index(out, all_ids)
+
+
+def cmd_save(args):
+    """Copy the per-shape results (.cache/eval/<condition>/*.jsonl and the fit statistics) into
+    the committed folder; a file replaces its committed copy only when it has at least as many
+    shapes, so a partial rerun never overwrites a complete committed one."""
+    src, dst = Path(args.root), Path(args.to)
+    for cond in ["clean", "noisy"]:
+        files = {p.name: p for p in sorted((src / cond).glob("*.jsonl"))}
+        if (src / cond / "fit-meshes" / "fit.jsonl").is_file():
+            files["nmf-fit-stats.jsonl"] = src / cond / "fit-meshes" / "fit.jsonl"
+        for name, path in files.items():
+            if path.name.endswith(".summary.jsonl"):
+                continue
+            target = dst / cond / name
+            new = len({json.loads(l)["id"] for l in open(path) if l.strip()})
+            old = len({json.loads(l)["id"] for l in open(target) if l.strip()}) if target.is_file() else -1
+            if new >= old:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                target.write_text(open(path).read())
+                print(f"save: {cond}/{name}: {new} shapes", file=sys.stderr)
+            else:
+                print(f"save: {cond}/{name}: kept the committed copy ({old} shapes > {new})", file=sys.stderr)
 
 
 def cmd_laplace_inputs(args):
@@ -452,6 +492,31 @@ def fit_table(root):
             f"{before.mean():.2f} → {after.mean():.2f} ({change:+.1f}%) | {int(np.sum(after < before))}/{len(recs)} | "
             f"{per_cpu:.3f} | {np.median([r['improvement_x1e3_per_second'] for r in recs]):.3f} | {ev} | {ev_better} |"
         )
+    out += [
+        "",
+        "By source (fit frame; gain per CPU s as above; eval = the table's Chamfer, pretrained → fit):",
+        "",
+        "| input | source | shapes | fit frame: CD before → after (mean change) | improved | CD gain ×10³ per CPU s | eval CD pretrained → fit |",
+        "|---|---|---:|---|---:|---:|---|",
+    ]
+    for cond in ["clean", "noisy"]:
+        recs = list(fit_records(root / cond / "fit-meshes").values())
+        pre = {r["id"]: r["chamfer_x1e3"] for r in read_rows(root / cond / "nmf.jsonl") if "error" not in r}
+        fit = {r["id"]: r["chamfer_x1e3"] for r in read_rows(root / cond / "nmf-fit.jsonl") if "error" not in r}
+        by_source = collections.defaultdict(list)
+        for r in recs:
+            by_source[r["id"].split("-")[0]].append(r)
+        for source, rs in sorted(by_source.items()):
+            before = np.array([r["chamfer_before_x1e3"] for r in rs])
+            after = np.array([r["chamfer_after_x1e3"] for r in rs])
+            cpu = np.array([r["cpu_seconds"] for r in rs])
+            both = [r["id"] for r in rs if r["id"] in fit and r["id"] in pre]
+            ev = f"{np.mean([pre[s] for s in both]):.2f} → {np.mean([fit[s] for s in both]):.2f}" if both else "–"
+            out.append(
+                f"| {cond} | {source} | {len(rs)} | {before.mean():.2f} → {after.mean():.2f} "
+                f"({100 * np.mean((after - before) / before):+.1f}%) | {int(np.sum(after < before))}/{len(rs)} | "
+                f"{np.mean((before - after) / cpu):.3f} | {ev} |"
+            )
     return out
 
 
@@ -557,7 +622,12 @@ def main():
     s.add_argument("--limit", type=int, help="at most this many shapes")
     s.add_argument("--inputs")
     s.add_argument("--meshflow", default="target/release/meshflow")
+    s.add_argument("--eval-out", help="score each fitted mesh at once into this JSONL (meshflow eval --method meshes)")
+    s.add_argument("--label", default="nmf-fit", help="the method name in --eval-out's rows")
     s.add_argument("extra", nargs="*", help="extra `meshflow reconstruct` arguments (after --)")
+    s = sub.add_parser("save")
+    s.add_argument("--root", default=".cache/eval")
+    s.add_argument("--to", default="tools/eval/results")
     s = sub.add_parser("laplace-inputs")
     s.add_argument("--jsonl", required=True)
     s.add_argument("--meshes", required=True)
@@ -572,7 +642,7 @@ def main():
     s.add_argument("--card", default="models/MODEL_CARD.md")
     s.add_argument("--preface", help="Markdown put before the tables (notes on this run)")
     args = p.parse_args()
-    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "tables": cmd_tables, "card": cmd_card}[
+    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "save": cmd_save, "tables": cmd_tables, "card": cmd_card}[
         args.cmd
     ](args)
 

@@ -6,7 +6,7 @@
 #   tools/eval/run.sh                 # everything that is not done yet (resumes per shape)
 #   STAGES="nmf poisson" tools/eval/run.sh
 #
-# Stages: inputs nmf laplace mlp poisson fit tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
+# Stages: inputs nmf laplace mlp poisson fit save tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
 # (one line per shape; shapes already there are skipped, so an interrupted run resumes).
 # The committed copies of the per-shape results are in tools/eval/results/ (copy them back into
 # .cache/eval/ to regenerate the tables without rerunning).
@@ -18,7 +18,7 @@ cd "$(dirname "$0")/../.."
 MESHFLOW="${MESHFLOW:-target/release/meshflow}"
 PY="${PY:-.cache/venv-bench/bin/python}"
 ROOT="${EVAL_ROOT:-.cache/eval}"
-STAGES="${STAGES:-inputs nmf laplace mlp poisson fit tables}"
+STAGES="${STAGES:-inputs nmf laplace mlp poisson fit save tables}"
 MLP_MODEL="${MLP_MODEL:-tools/eval/baselines/mlp-small.safetensors}"
 # The binary that runs `reconstruct --mode fit` (any meshflow build that has it).
 FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
@@ -100,7 +100,14 @@ for cond in clean noisy; do
         fi
     fi
 done
+# save: the per-shape results into tools/eval/results/ (committed; a file is replaced only by
+# one with at least as many shapes). The tables are made from that folder, so they can be
+# regenerated on a machine without .cache/eval.
+RESULTS_DIR="${RESULTS_DIR:-tools/eval/results}"
+if has save; then
+    "$PY" tools/eval/eval.py save --root "$ROOT" --to "$RESULTS_DIR"
+fi
 if has tables; then
-    "$PY" tools/eval/eval.py tables --root "$ROOT" --notes tools/eval/notes.md --out tools/eval/RESULTS.md > /dev/null
+    "$PY" tools/eval/eval.py tables --root "$RESULTS_DIR" --notes tools/eval/notes.md --out tools/eval/RESULTS.md > /dev/null
     echo "run.sh: wrote tools/eval/RESULTS.md" >&2
 fi
