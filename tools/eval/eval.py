@@ -121,6 +121,18 @@ def stratified_subset(data, split, per_category, total):
     return picked[:total]
 
 
+def round_robin_by_category(data, ids):
+    """`ids` interleaved by category in proportion to each category's size (the k-th of n shapes
+    of a category is placed at (k + 1/2) / n), so that a run stopped part-way has covered every
+    category in the split's proportions."""
+    info = manifest(data)
+    groups = collections.OrderedDict()
+    for sid in ids:
+        groups.setdefault(info.get(sid, {}).get("category", ""), []).append(sid)
+    keyed = [((k + 0.5) / len(g), gi, sid) for gi, g in enumerate(groups.values()) for k, sid in enumerate(g)]
+    return [sid for _, _, sid in sorted(keyed)]
+
+
 def cmd_subset(args):
     Path(args.out).write_text("\n".join(stratified_subset(args.data, args.split, args.per_category, args.total)) + "\n")
 
@@ -188,6 +200,8 @@ def cmd_fit(args):
     (out / "locks").mkdir(parents=True, exist_ok=True)
     all_ids = split_ids(args.data, args.split)
     ids = [l.strip() for l in open(args.ids) if l.strip()] if args.ids else all_ids
+    if args.order == "stratified":
+        ids = round_robin_by_category(args.data, ids)
     if args.limit:
         ids = ids[: args.limit]
     done_before = fit_records(out)
@@ -620,6 +634,8 @@ def main():
     s.add_argument("--out", required=True)
     s.add_argument("--ids", help="only these shape ids (one a line, e.g. a `subset` file); default the whole split")
     s.add_argument("--limit", type=int, help="at most this many shapes")
+    s.add_argument("--order", choices=["stratified", "split"], default="stratified",
+                   help="stratified (default): one shape of each category in turn, so a partial run is a stratified sample")
     s.add_argument("--inputs")
     s.add_argument("--meshflow", default="target/release/meshflow")
     s.add_argument("--eval-out", help="score each fitted mesh at once into this JSONL (meshflow eval --method meshes)")
