@@ -445,7 +445,7 @@ def cmd_tables(args):
     lines += ["", "### Per-shape fitting on the test split", ""]
     lines += fit_table(root)
     lines += ["", "### Goals (issue 4, held-out shapes)", ""]
-    lines += goals(entries, len(all_ids))
+    lines += goals(entries, len(all_ids), root)
     text = "\n".join(lines) + "\n"
     if args.notes and Path(args.notes).is_file():
         text = Path(args.notes).read_text().replace("{{TABLES}}", text)
@@ -534,8 +534,14 @@ def fit_table(root):
     return out
 
 
-def goals(entries, n_all):
+def fit_records_for(by, cond):
+    root = by.get("root")
+    return list(fit_records(Path(root) / cond / "fit-meshes").values()) if root else []
+
+
+def goals(entries, n_all, root=None):
     by = {(name, c): rows for _, c, name, rows, _ in entries}
+    by["root"] = root
     out = []
 
     def ok_rows(name, cond):
@@ -570,6 +576,16 @@ def goals(entries, n_all):
                 f"({cover} test shapes; {better} of them improved) → {verdict(f < p)}"
                 + ("" if len(pairs) == n_all else " (on the shapes covered)")
             )
+            stats = fit_records_for(by, cond)
+            if stats:
+                cert = sum(1 for r in stats if r.get("certified"))
+                si_shapes = sum(1 for r in fit if r.get("self_intersecting_pairs"))
+                out.append(
+                    f"  - fitted outputs certified by `reconstruct --mode fit`: {cert}/{len(stats)}; fitted meshes with "
+                    f"self-intersections: {si_shapes}/{len(fit)} (SI {mean(fit, 'self_intersection_percent'):.4f}%), "
+                    f"NM-vertices/edges {sum(r['nm_vertices'] for r in fit)} / {sum(r['nm_edges_open3d'] for r in fit)}, "
+                    f"single closed shells {100 * sum(1 for r in fit if r['single_closed_shell']) / len(fit):.1f}%"
+                )
         else:
             out.append("  - fitting beats pretrained on Chamfer: **not measured** (no fitting results)")
         poisson = {r["id"]: r for r in ok_rows("poisson-d5", cond)}
@@ -580,6 +596,13 @@ def goals(entries, n_all):
                 f"  - pretrained within 1.5× of Poisson's Chamfer: {a:.2f} vs {b:.2f} = {a / b:.2f}× "
                 f"on {len(pairs)} shapes, Poisson at depth 5 (mean faces in the table) → {verdict(a <= 1.5 * b)}"
             )
+            fpairs = [(r["chamfer_x1e3"], poisson[r["id"]]["chamfer_x1e3"]) for r in fit if r["id"] in poisson]
+            if fpairs:
+                a, b = np.mean([x for x, _ in fpairs]), np.mean([y for _, y in fpairs])
+                out.append(
+                    f"  - (for reference, not the goal: NMF *with fitting* against the same Poisson: {a:.2f} vs {b:.2f} "
+                    f"= {a / b:.2f}× on the {len(fpairs)} fitted shapes)"
+                )
         else:
             out.append("  - pretrained within 1.5× of Poisson's Chamfer: **not measured** (no Poisson results)")
     return out
