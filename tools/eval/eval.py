@@ -3,8 +3,12 @@
   noisy    write the noisy sparse inputs: per test shape 2,500 of its points (without
            replacement) plus Gaussian noise of sigma = 0.5% of its radius, seeded by the id
   poisson  screened Poisson (Open3D) per shape, resumable, with the seconds per shape
-  fit      `meshflow reconstruct --mode fit` per shape of a stratified subset, resumable
+  fit      `meshflow reconstruct --mode fit --json` per shape (the whole split, or --ids), resumable;
+           several workers may share one output folder; per-shape statistics in fit.jsonl
+  subset   a stratified subset of the split (first shapes of each category), for a quick fit run
+  save     copy the per-shape results into tools/eval/results/ (committed)
   tables   the Markdown tables and goal verdicts from the JSONL results
+  card     put RESULTS.md's tables into models/MODEL_CARD.md "Evaluation"
 
 Every method sees the same inputs: the data set's 10,000 points (clean) or the noisy set;
 the ground truth is always the clean 10,000 points with normals (meshflow eval).
