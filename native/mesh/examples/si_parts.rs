@@ -3,7 +3,8 @@
 //! process CPU time (robust to other load) of N runs.
 //!
 //! `cargo run --release -p meshflow-mesh --example si_parts [-- LEVEL [N]]`;
-//! `ONLY_BUILD=1` or `ONLY_FIND=1` times one part (for `perf record`).
+//! `ONLY_BUILD=1` or `ONLY_FIND=1` times one part (for `perf record` or callgrind),
+//! `WHOLE=1` the whole self-intersection check (build + find).
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -38,18 +39,20 @@ fn cpu_ms() -> f64 {
     (ticks(11) + ticks(12)) * 10.0
 }
 
-/// Best wall time of `n` runs, and the mean CPU time per run (robust to other load).
+/// Median and best wall time of `n` runs, and the mean CPU time per run.
 fn best<T>(n: usize, mut f: impl FnMut() -> T) -> (String, T) {
-    let mut best = f64::INFINITY;
+    let mut walls = Vec::with_capacity(n);
     let mut out = None;
     let cpu = cpu_ms();
     for _ in 0..n {
         let t = Instant::now();
         let r = f();
-        best = best.min(t.elapsed().as_secs_f64() * 1e3);
+        walls.push(t.elapsed().as_secs_f64() * 1e3);
         out = Some(r);
     }
-    (format!("{best:.1} ms wall, {:.0} ms CPU", (cpu_ms() - cpu) / n as f64), out.unwrap())
+    walls.sort_by(f64::total_cmp);
+    let (median, best) = (walls[walls.len() / 2], walls[0]);
+    (format!("{median:.1} ms median wall (best {best:.1}), {:.0} ms CPU", (cpu_ms() - cpu) / n as f64), out.unwrap())
 }
 
 fn main() {
@@ -58,20 +61,27 @@ fn main() {
     for _ in 6..level {
         mesh = subdivide(&mesh);
     }
+    let n: usize = std::env::args().nth(2).and_then(|a| a.parse().ok()).unwrap_or(10);
     if std::env::var("ONLY_BUILD").is_ok() {
-        let (t, _) = best(30, || Bvh::over_faces(&mesh));
+        let (t, _) = best(n, || Bvh::over_faces(&mesh));
         println!("over_faces {t}");
+        return;
+    }
+    if std::env::var("WHOLE").is_ok() {
+        let degenerate = exactly_degenerate_mask(&mesh);
+        let canonical = unwelded_and_canonical_vertices(&mesh).1;
+        let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &Bvh::over_faces(&mesh), &degenerate, canonical.as_deref()));
+        println!("build + find_with {t} pairs {}", pairs.len());
         return;
     }
     if std::env::var("ONLY_FIND").is_ok() {
         let bvh = Bvh::over_faces(&mesh);
         let degenerate = exactly_degenerate_mask(&mesh);
         let canonical = unwelded_and_canonical_vertices(&mesh).1;
-        let (t, pairs) = best(20, || self_intersection::find_with(&mesh, &bvh, &degenerate, canonical.as_deref()));
+        let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &bvh, &degenerate, canonical.as_deref()));
         println!("find_with {t} pairs {}", pairs.len());
         return;
     }
-    let n: usize = std::env::args().nth(2).and_then(|a| a.parse().ok()).unwrap_or(10);
     let (t, boxes) = best(n, || face_boxes(&mesh));
     println!("face_boxes {t}");
     let (t, bvh) = best(n, || Bvh::build(&boxes));

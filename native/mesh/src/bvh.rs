@@ -48,7 +48,9 @@ impl Aabb {
 
 /// Items per leaf: two 4-lane vector compares per axis and bound test a box
 /// against a whole leaf.
-pub const LEAF_SIZE: usize = 8;
+pub const LEAF_SIZE: usize = 32;
+/// Every lane of a leaf, as a lane mask.
+const ALL_LANES: u32 = u32::MAX >> (32 - LEAF_SIZE);
 
 /// The boxes of one leaf, one array per bound and axis. Lanes past the last item
 /// hold [`Aabb::EMPTY`], which overlaps nothing.
@@ -80,11 +82,17 @@ impl Leaf {
         }
     }
 
-    /// Bit `lane` set when that lane's box overlaps `query` (closed boxes).
+    /// Bit `lane` set when that lane's box overlaps `query` (closed boxes). `AVX`:
+    /// the caller runs with AVX enabled ([`Bvh::self_overlaps`] checks the CPU once).
     #[inline(always)]
-    fn overlapping_lanes(&self, query: &Aabb) -> u32 {
+    fn overlapping_lanes<const AVX: bool>(&self, query: &Aabb, candidates: u32) -> u32 {
         #[cfg(target_arch = "x86_64")]
         {
+            if AVX {
+                // SAFETY: AVX is only requested from code compiled with it after
+                // `is_x86_feature_detected!("avx")` (`Bvh::drain_avx`).
+                return unsafe { self.overlapping_lanes_avx(query, candidates) };
+            }
             // SSE is part of the x86-64 baseline: no feature detection needed.
             use std::arch::x86_64::*;
             // SAFETY: every load reads 4 floats at offset 0 or 4 of an 8-float array.
@@ -92,6 +100,9 @@ impl Leaf {
                 let mut mask = 0u32;
                 for half in 0..LEAF_SIZE / 4 {
                     let offset = 4 * half;
+                    if (candidates >> offset) & 0xf == 0 {
+                        continue;
+                    }
                     let mut all = _mm_castsi128_ps(_mm_set1_epi32(-1));
                     for axis in 0..3 {
                         let lo = _mm_loadu_ps(self.min[axis].as_ptr().add(offset));
@@ -101,7 +112,7 @@ impl Leaf {
                     }
                     mask |= (_mm_movemask_ps(all) as u32) << offset;
                 }
-                mask
+                mask & candidates
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
@@ -111,7 +122,35 @@ impl Leaf {
                 let hit = (0..3).all(|axis| self.min[axis][lane] <= query.max[axis] && query.min[axis] <= self.max[axis][lane]);
                 mask |= (hit as u32) << lane;
             }
-            mask
+            mask & candidates
+        }
+    }
+
+    /// [`Leaf::overlapping_lanes`] with one 8-lane compare per bound and axis.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    #[inline]
+    unsafe fn overlapping_lanes_avx(&self, query: &Aabb, candidates: u32) -> u32 {
+        use std::arch::x86_64::*;
+        // SAFETY: `Leaf` is 32-byte aligned and each axis array is 32 bytes, so every
+        // load is an aligned read of one whole 8-float array.
+        unsafe {
+            let mut mask = 0u32;
+            for half in 0..LEAF_SIZE / 8 {
+                let offset = 8 * half;
+                if (candidates >> offset) & 0xff == 0 {
+                    continue;
+                }
+                let mut all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+                for axis in 0..3 {
+                    let lo = _mm256_load_ps(self.min[axis].as_ptr().add(offset));
+                    let hi = _mm256_load_ps(self.max[axis].as_ptr().add(offset));
+                    all = _mm256_and_ps(all, _mm256_cmp_ps::<_CMP_LE_OQ>(lo, _mm256_set1_ps(query.max[axis])));
+                    all = _mm256_and_ps(all, _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_set1_ps(query.min[axis]), hi));
+                }
+                mask |= (_mm256_movemask_ps(all) as u32) << offset;
+            }
+            mask & candidates
         }
     }
 }
@@ -159,52 +198,45 @@ pub struct Bvh {
 impl Bvh {
     /// One box per triangle of `mesh`, item `f` = face `f`.
     pub fn over_faces(mesh: &Mesh) -> Bvh {
-        Bvh::build(&face_boxes(mesh))
+        Bvh::build_with(mesh.triangles.len(), |f| face_box(mesh, f))
     }
 
     /// Builds the hierarchy over `boxes`; item `i` is `boxes[i]`.
     pub fn build(boxes: &[Aabb]) -> Bvh {
-        let count = boxes.len();
-        let box_of = |i: usize| boxes[i];
+        Bvh::build_with(boxes.len(), |i| boxes[i])
+    }
+
+    /// Builds the hierarchy over `count` items whose boxes `box_of` computes (twice
+    /// per item: for its Morton code and for its leaf), so that no array of boxes is
+    /// ever held: the tree's shape depends on the Morton codes alone, the leaves are
+    /// filled from the sorted items, and node bounds are then taken bottom-up.
+    pub fn build_with(count: usize, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
         // Node and leaf indices must stay below the leaf tag bit.
         assert!(count < 1 << 30, "too many items for a u32-indexed BVH");
         if count == 0 {
             return Bvh { nodes: Vec::new(), order: Vec::new(), leaves: Vec::new() };
         }
-        let centres_bounds = (0..count)
-            .into_par_iter()
-            .with_min_len(CHUNK)
-            .map(|i| {
-                let c = box_of(i).centre();
-                Aabb { min: c, max: c }
-            })
-            .reduce(|| Aabb::EMPTY, Aabb::union);
-        let top = ((1u32 << MORTON_BITS) - 1) as f32;
-        let scale = Vec3::splat(top) / (centres_bounds.max - centres_bounds.min).max(Vec3::splat(f32::MIN_POSITIVE));
-        // Morton code in the high 32 bits, item index in the low 32: sorting by the
-        // high half alone keeps equal codes in index order (LSD radix is stable).
-        let mut keyed: Vec<u64> = (0..count)
-            .into_par_iter()
-            .with_min_len(CHUNK)
-            .map(|i| {
-                let q = ((box_of(i).centre() - centres_bounds.min) * scale).clamp(Vec3::ZERO, Vec3::splat(top));
-                (morton3(q.x as u32, q.y as u32, q.z as u32) as u64) << 32 | i as u64
-            })
-            .collect();
-        radix_sort_high_half(&mut keyed);
-        let codes: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|k| (k >> 32) as u32).collect();
-        let order: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|&k| k as u32).collect();
-        drop(keyed);
-        let sorted_boxes: Vec<Aabb> = order.par_iter().with_min_len(CHUNK).map(|&i| box_of(i as usize)).collect();
-        let (nodes, leaf_count) = build_parallel(&codes, &sorted_boxes, 0, count, PARALLEL_BUILD_DEPTH);
+        let (codes, order) = morton_sorted(count, |i| box_of(i).centre());
+        let (mut nodes, leaf_count) = build_parallel(&codes, 0, count, PARALLEL_BUILD_DEPTH);
+        drop(codes);
         // Leaf nodes appear in the node array in leaf-index order.
         let mut ranges = Vec::with_capacity(leaf_count as usize);
         ranges.extend(nodes.iter().filter(|n| n.is_leaf()).map(|n| (n.start as usize, n.end as usize)));
-        let leaves: Vec<Leaf> = ranges
+        let (leaves, leaf_bounds): (Vec<Leaf>, Vec<Aabb>) = ranges
             .par_iter()
             .with_min_len(CHUNK / LEAF_SIZE)
-            .map(|&(start, end)| Leaf::new(sorted_boxes[start..end].iter().copied()).0)
-            .collect();
+            .map(|&(start, end)| Leaf::new(order[start..end].iter().map(|&i| box_of(i as usize))))
+            .unzip();
+        // Children follow their parent in depth-first order, so a reverse sweep sees
+        // both children of a node before the node.
+        for index in (0..nodes.len()).rev() {
+            let node = nodes[index];
+            nodes[index].bounds = if node.is_leaf() {
+                leaf_bounds[node.leaf()]
+            } else {
+                nodes[index + 1].bounds.union(nodes[node.right as usize].bounds)
+            };
+        }
         Bvh { nodes, order, leaves }
     }
 
@@ -252,7 +284,7 @@ impl Bvh {
             }
             if node.is_leaf() {
                 let base = node.start as usize;
-                let mut lanes = self.leaves[node.leaf()].overlapping_lanes(query);
+                let mut lanes = self.leaves[node.leaf()].overlapping_lanes::<false>(query, ALL_LANES);
                 while lanes != 0 {
                     let position = base + lanes.trailing_zeros() as usize;
                     lanes &= lanes - 1;
@@ -280,12 +312,31 @@ impl Bvh {
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
+        let mut pairs = self.self_overlaps_positions(accept);
+        pairs.par_iter_mut().with_min_len(CHUNK).for_each(|pair| {
+            let (f, g) = (self.order[pair[0] as usize], self.order[pair[1] as usize]);
+            *pair = [f.min(g), f.max(g)];
+        });
+        pairs.par_sort_unstable();
+        pairs
+    }
+
+    /// [`Bvh::self_overlaps`] with the kept pairs left as sorted positions `[p, q]`,
+    /// in no particular order, for callers that work in sorted order throughout.
+    pub fn self_overlaps_positions<F>(&self, accept: F) -> Vec<[u32; 2]>
+    where
+        F: Fn(usize, usize) -> bool + Sync,
+    {
         if self.nodes.is_empty() {
             return Vec::new();
         }
         let mut tasks = Vec::new();
         self.split_self_task(0, PARALLEL_TRAVERSAL_DEPTH, &mut tasks);
-        let mut pairs: Vec<[u32; 2]> = tasks
+        #[cfg(target_arch = "x86_64")]
+        let avx = std::arch::is_x86_feature_detected!("avx");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx = false;
+        tasks
             .par_iter()
             .fold(
                 || (Vec::with_capacity(128), Vec::new()),
@@ -295,7 +346,12 @@ impl Bvh {
                         Task::Within(node) => (node, node),
                         Task::Between(a, b) => (a, b),
                     });
-                    self.drain(&mut stack, &accept, &mut found);
+                    if avx {
+                        // SAFETY: the CPU has AVX (checked above).
+                        unsafe { self.drain_avx(&mut stack, &accept, &mut found) };
+                    } else {
+                        self.drain::<false, F>(&mut stack, &accept, &mut found);
+                    }
                     (stack, found)
                 },
             )
@@ -306,9 +362,7 @@ impl Bvh {
                 }
                 a.extend_from_slice(&b);
                 a
-            });
-        pairs.par_sort_unstable();
-        pairs
+            })
     }
 
     fn split_self_task(&self, index: u32, depth: u32, tasks: &mut Vec<Task>) {
@@ -344,12 +398,13 @@ impl Bvh {
     /// Every overlapping pair under the node pairs on `stack`: `(a, a)` means pairs
     /// within subtree `a`, `(a, b)` pairs with one item under each of two disjoint
     /// subtrees.
-    fn drain<F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
+    #[inline(always)]
+    fn drain<const AVX: bool, F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
         while let Some((a, b)) = stack.pop() {
             let na = &self.nodes[a as usize];
             if a == b {
                 if na.is_leaf() {
-                    self.leaf_pairs(na, na, accept, found);
+                    self.leaf_pairs::<AVX, F>(na, na, accept, found);
                 } else {
                     stack.push((a + 1, a + 1));
                     stack.push((na.right, na.right));
@@ -362,7 +417,7 @@ impl Bvh {
                 continue;
             }
             match (na.is_leaf(), nb.is_leaf()) {
-                (true, true) => self.leaf_pairs(na, nb, accept, found),
+                (true, true) => self.leaf_pairs::<AVX, F>(na, nb, accept, found),
                 (false, true) => {
                     stack.push((a + 1, b));
                     stack.push((na.right, b));
@@ -384,23 +439,37 @@ impl Bvh {
         }
     }
 
+    /// [`Bvh::drain`] compiled with AVX, for 8-lane leaf compares.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn drain_avx<F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
+        self.drain::<true, F>(stack, accept, found)
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    unsafe fn drain_avx<F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
+        self.drain::<false, F>(stack, accept, found)
+    }
+
     /// Overlapping pairs between leaf nodes `a` and `b`; within the leaf when they
     /// are the same node.
-    #[inline]
-    fn leaf_pairs<F: Fn(usize, usize) -> bool>(&self, a: &Node, b: &Node, accept: &F, found: &mut Vec<[u32; 2]>) {
+    #[inline(always)]
+    fn leaf_pairs<const AVX: bool, F: Fn(usize, usize) -> bool>(&self, a: &Node, b: &Node, accept: &F, found: &mut Vec<[u32; 2]>) {
         let same = std::ptr::eq(a, b);
         let (la, lb) = (&self.leaves[a.leaf()], &self.leaves[b.leaf()]);
         let (base_a, base_b) = (a.start as usize, b.start as usize);
-        // Lanes of `a` that reach `b` at all; padding lanes never do.
-        let mut lanes = la.overlapping_lanes(&b.bounds);
+        // Lanes of each leaf that reach the other leaf at all (padding lanes never
+        // do); only those are paired, and blocks of `b` without one are skipped.
+        let mut lanes = la.overlapping_lanes::<AVX>(&b.bounds, ALL_LANES);
+        let reaching_a = if same { lanes } else { lb.overlapping_lanes::<AVX>(&a.bounds, ALL_LANES) };
         while lanes != 0 {
             let i = lanes.trailing_zeros() as usize;
             lanes &= lanes - 1;
-            let query = la.lane(i);
-            let mut hits = lb.overlapping_lanes(&query);
+            let mut candidates = reaching_a;
             if same {
-                hits &= !((2u32 << i) - 1);
+                candidates &= !(2u32 << i).wrapping_sub(1);
             }
+            let mut hits = lb.overlapping_lanes::<AVX>(&la.lane(i), candidates);
             while hits != 0 {
                 let j = hits.trailing_zeros() as usize;
                 hits &= hits - 1;
@@ -412,8 +481,7 @@ impl Bvh {
     #[inline]
     fn offer<F: Fn(usize, usize) -> bool>(&self, p: usize, q: usize, accept: &F, found: &mut Vec<[u32; 2]>) {
         if accept(p, q) {
-            let (f, g) = (self.order[p], self.order[q]);
-            found.push([f.min(g), f.max(g)]);
+            found.push([p as u32, q as u32]);
         }
     }
 }
@@ -431,6 +499,37 @@ const PARALLEL_TRAVERSAL_DEPTH: u32 = 10;
 const PARALLEL_BUILD_DEPTH: u32 = 4;
 /// Items per parallel work unit in the flat passes.
 const CHUNK: usize = 8192;
+
+/// Items `0..count` sorted by the Morton code of `point(i)` on a 1024³ grid over the
+/// points' bounds (ties in index order): the codes, and the item at each sorted
+/// position. Spatially close items end up close in the order, which is what the BVH
+/// splits on and what the checker renumbers vertices by for cache locality.
+pub fn morton_sorted(count: usize, point: impl Fn(usize) -> Vec3 + Sync) -> (Vec<u32>, Vec<u32>) {
+    let bounds = (0..count)
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .map(|i| {
+            let c = point(i);
+            Aabb { min: c, max: c }
+        })
+        .reduce(|| Aabb::EMPTY, Aabb::union);
+    let top = ((1u32 << MORTON_BITS) - 1) as f32;
+    let scale = Vec3::splat(top) / (bounds.max - bounds.min).max(Vec3::splat(f32::MIN_POSITIVE));
+    // Morton code in the high 32 bits, item index in the low 32: sorting by the
+    // high half alone keeps equal codes in index order (LSD radix is stable).
+    let mut keyed: Vec<u64> = (0..count)
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .map(|i| {
+            let q = ((point(i) - bounds.min) * scale).clamp(Vec3::ZERO, Vec3::splat(top));
+            (morton3(q.x as u32, q.y as u32, q.z as u32) as u64) << 32 | i as u64
+        })
+        .collect();
+    radix_sort_high_half(&mut keyed);
+    let codes: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|k| (k >> 32) as u32).collect();
+    let order: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|&k| k as u32).collect();
+    (codes, order)
+}
 
 /// Stable LSD radix sort of `keys` by their high 32 bits, which hold a
 /// `3 × MORTON_BITS`-bit code: 10 bits per pass. Each pass runs in parallel over
@@ -501,19 +600,19 @@ impl ScatterTarget {
 /// [`build_range`] with the top `depth` levels forked across threads; each half is
 /// built into its own array and the two are appended behind their parent. Returns
 /// the nodes and the number of leaves among them.
-fn build_parallel(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, depth: u32) -> (Vec<Node>, u32) {
+fn build_parallel(codes: &[u32], start: usize, end: usize, depth: u32) -> (Vec<Node>, u32) {
     if depth == 0 || end - start <= 4 * CHUNK {
         let mut nodes = Vec::with_capacity(2 * (end - start) / LEAF_SIZE + 1);
         let mut leaves = 0;
-        build_range(codes, boxes, start, end, &mut nodes, &mut leaves);
+        build_range(codes, start, end, &mut nodes, &mut leaves);
         return (nodes, leaves);
     }
     let split = split_position(codes, start, end);
     let ((left, left_leaves), (right, right_leaves)) =
-        rayon::join(|| build_parallel(codes, boxes, start, split, depth - 1), || build_parallel(codes, boxes, split, end, depth - 1));
+        rayon::join(|| build_parallel(codes, start, split, depth - 1), || build_parallel(codes, split, end, depth - 1));
     let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
     let right_index = 1 + left.len() as u32;
-    nodes.push(Node { bounds: left[0].bounds.union(right[0].bounds), start: start as u32, end: end as u32, right: right_index });
+    nodes.push(Node { bounds: Aabb::EMPTY, start: start as u32, end: end as u32, right: right_index });
     let shifted = |n: &Node, by: u32, leaves_by: u32| Node { right: n.right + if n.is_leaf() { leaves_by } else { by }, ..*n };
     nodes.extend(left.iter().map(|n| shifted(n, 1, 0)));
     nodes.extend(right.iter().map(|n| shifted(n, right_index, left_leaves)));
@@ -532,23 +631,20 @@ pub fn face_boxes(mesh: &Mesh) -> Vec<Aabb> {
     (0..mesh.triangles.len()).into_par_iter().with_min_len(CHUNK).map(|f| face_box(mesh, f)).collect()
 }
 
-/// Nodes over sorted items `start..end`, depth first; returns their bounds.
-fn build_range(codes: &[u32], boxes: &[Aabb], start: usize, end: usize, nodes: &mut Vec<Node>, leaves: &mut u32) -> Aabb {
+/// Nodes over sorted items `start..end`, depth first, with their bounds left empty
+/// (the caller fills them in from the leaves).
+fn build_range(codes: &[u32], start: usize, end: usize, nodes: &mut Vec<Node>, leaves: &mut u32) {
     let index = nodes.len();
     nodes.push(Node { bounds: Aabb::EMPTY, start: start as u32, end: end as u32, right: 0 });
-    let bounds = if end - start <= LEAF_SIZE {
+    if end - start <= LEAF_SIZE {
         nodes[index].right = LEAF_NODE | *leaves;
         *leaves += 1;
-        boxes[start..end].iter().fold(Aabb::EMPTY, |b, x| b.union(*x))
     } else {
         let split = split_position(codes, start, end);
-        let left = build_range(codes, boxes, start, split, nodes, leaves);
+        build_range(codes, start, split, nodes, leaves);
         nodes[index].right = nodes.len() as u32;
-        let right = build_range(codes, boxes, split, end, nodes, leaves);
-        left.union(right)
-    };
-    nodes[index].bounds = bounds;
-    bounds
+        build_range(codes, split, end, nodes, leaves);
+    }
 }
 
 /// Where the highest differing Morton bit of the sorted range `start..end` flips,
@@ -658,3 +754,4 @@ mod tests {
         assert_eq!(morton3(0x3ff, 0x3ff, 0x3ff), (1u32 << 30) - 1);
     }
 }
+
