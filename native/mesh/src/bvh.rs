@@ -89,8 +89,8 @@ impl Leaf {
         #[cfg(target_arch = "x86_64")]
         {
             if AVX {
-                // SAFETY: AVX is only requested from code compiled with it after
-                // `is_x86_feature_detected!("avx")` (`Bvh::drain_avx`).
+                // SAFETY: AVX is only requested from code compiled with AVX2 after
+                // `is_x86_feature_detected!("avx2")` (`Bvh::drain_avx2`).
                 return unsafe { self.overlapping_lanes_avx(query, candidates) };
             }
             // SSE is part of the x86-64 baseline: no feature detection needed.
@@ -149,6 +149,90 @@ impl Leaf {
                     all = _mm256_and_ps(all, _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_set1_ps(query.min[axis]), hi));
                 }
                 mask |= (_mm256_movemask_ps(all) as u32) << offset;
+            }
+            mask & candidates
+        }
+    }
+}
+
+/// Three `u32` keys per item of one leaf, one array per key, lanes as in [`Leaf`]:
+/// for [`Bvh::self_overlaps_unshared`], which never pairs items sharing a key (the
+/// self-intersection check's canonical corner ids, so neighbours are never offered).
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+pub struct LeafKeys {
+    keys: [[u32; LEAF_SIZE]; 3],
+}
+
+impl LeafKeys {
+    #[inline(always)]
+    fn lane(&self, lane: usize) -> [u32; 3] {
+        [self.keys[0][lane], self.keys[1][lane], self.keys[2][lane]]
+    }
+
+    /// Bit `lane` set, among `candidates`, when that lane shares a key with `query`.
+    #[inline(always)]
+    fn sharing_lanes<const AVX: bool>(&self, query: [u32; 3], candidates: u32) -> u32 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if AVX {
+                // SAFETY: as for `Leaf::overlapping_lanes` (AVX2 checked by the caller).
+                return unsafe { self.sharing_lanes_avx2(query, candidates) };
+            }
+            use std::arch::x86_64::*;
+            // SAFETY: every load reads 4 keys at a multiple of 4 inside a key array.
+            unsafe {
+                let mut mask = 0u32;
+                for block in 0..LEAF_SIZE / 4 {
+                    let offset = 4 * block;
+                    if (candidates >> offset) & 0xf == 0 {
+                        continue;
+                    }
+                    let mut any = _mm_setzero_si128();
+                    for key in &self.keys {
+                        let lanes = _mm_loadu_si128(key.as_ptr().add(offset).cast());
+                        for &q in &query {
+                            any = _mm_or_si128(any, _mm_cmpeq_epi32(lanes, _mm_set1_epi32(q as i32)));
+                        }
+                    }
+                    mask |= (_mm_movemask_ps(_mm_castsi128_ps(any)) as u32) << offset;
+                }
+                mask & candidates
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let mut mask = 0u32;
+            for lane in 0..LEAF_SIZE {
+                let shared = self.keys.iter().any(|key| query.contains(&key[lane]));
+                mask |= (shared as u32) << lane;
+            }
+            mask & candidates
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn sharing_lanes_avx2(&self, query: [u32; 3], candidates: u32) -> u32 {
+        use std::arch::x86_64::*;
+        // SAFETY: `LeafKeys` is 32-byte aligned and each key array a multiple of 8
+        // keys, so every load is an aligned read of 8 keys inside one array.
+        unsafe {
+            let mut mask = 0u32;
+            for block in 0..LEAF_SIZE / 8 {
+                let offset = 8 * block;
+                if (candidates >> offset) & 0xff == 0 {
+                    continue;
+                }
+                let mut any = _mm256_setzero_si256();
+                for key in &self.keys {
+                    let lanes = _mm256_load_si256(key.as_ptr().add(offset).cast());
+                    for &q in &query {
+                        any = _mm256_or_si256(any, _mm256_cmpeq_epi32(lanes, _mm256_set1_epi32(q as i32)));
+                    }
+                }
+                mask |= (_mm256_movemask_ps(_mm256_castsi256_ps(any)) as u32) << offset;
             }
             mask & candidates
         }
@@ -327,13 +411,52 @@ impl Bvh {
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
+        self.traverse::<false, F>(&[], accept)
+    }
+
+    /// The keys of every item, three per item, for [`Bvh::self_overlaps_unshared`]:
+    /// `key_of(p)` for the item at sorted position `p`.
+    pub fn leaf_keys(&self, key_of: impl Fn(usize) -> [u32; 3] + Sync) -> Vec<LeafKeys> {
+        let ranges: Vec<(usize, usize)> =
+            self.nodes.iter().filter(|n| n.is_leaf()).map(|n| (n.start as usize, n.end as usize)).collect();
+        ranges
+            .par_iter()
+            .with_min_len(CHUNK / LEAF_SIZE)
+            .map(|&(start, end)| {
+                let mut leaf = LeafKeys { keys: [[u32::MAX; LEAF_SIZE]; 3] };
+                for (lane, p) in (start..end).enumerate() {
+                    let k = key_of(p);
+                    for (key, &value) in leaf.keys.iter_mut().zip(&k) {
+                        key[lane] = value;
+                    }
+                }
+                leaf
+            })
+            .collect()
+    }
+
+    /// [`Bvh::self_overlaps_positions`] without the pairs whose items share a key
+    /// (`keys` from [`Bvh::leaf_keys`]): those are dropped with a few vector compares
+    /// per leaf lane instead of being offered one by one.
+    pub fn self_overlaps_unshared<F>(&self, keys: &[LeafKeys], accept: F) -> Vec<[u32; 2]>
+    where
+        F: Fn(usize, usize) -> bool + Sync,
+    {
+        assert_eq!(keys.len(), self.leaves.len(), "keys were made for a different BVH");
+        self.traverse::<true, F>(keys, accept)
+    }
+
+    fn traverse<const KEYED: bool, F>(&self, keys: &[LeafKeys], accept: F) -> Vec<[u32; 2]>
+    where
+        F: Fn(usize, usize) -> bool + Sync,
+    {
         if self.nodes.is_empty() {
             return Vec::new();
         }
         let mut tasks = Vec::new();
         self.split_self_task(0, PARALLEL_TRAVERSAL_DEPTH, &mut tasks);
         #[cfg(target_arch = "x86_64")]
-        let avx = std::arch::is_x86_feature_detected!("avx");
+        let avx = std::arch::is_x86_feature_detected!("avx2");
         #[cfg(not(target_arch = "x86_64"))]
         let avx = false;
         tasks
@@ -347,10 +470,10 @@ impl Bvh {
                         Task::Between(a, b) => (a, b),
                     });
                     if avx {
-                        // SAFETY: the CPU has AVX (checked above).
-                        unsafe { self.drain_avx(&mut stack, &accept, &mut found) };
+                        // SAFETY: the CPU has AVX2 (checked above).
+                        unsafe { self.drain_avx2::<KEYED, F>(&mut stack, keys, &accept, &mut found) };
                     } else {
-                        self.drain::<false, F>(&mut stack, &accept, &mut found);
+                        self.drain::<false, KEYED, F>(&mut stack, keys, &accept, &mut found);
                     }
                     (stack, found)
                 },
@@ -399,12 +522,18 @@ impl Bvh {
     /// within subtree `a`, `(a, b)` pairs with one item under each of two disjoint
     /// subtrees.
     #[inline(always)]
-    fn drain<const AVX: bool, F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
+    fn drain<const AVX: bool, const KEYED: bool, F: Fn(usize, usize) -> bool>(
+        &self,
+        stack: &mut Vec<(u32, u32)>,
+        keys: &[LeafKeys],
+        accept: &F,
+        found: &mut Vec<[u32; 2]>,
+    ) {
         while let Some((a, b)) = stack.pop() {
             let na = &self.nodes[a as usize];
             if a == b {
                 if na.is_leaf() {
-                    self.leaf_pairs::<AVX, F>(na, na, accept, found);
+                    self.leaf_pairs::<AVX, KEYED, F>(na, na, keys, accept, found);
                 } else {
                     stack.push((a + 1, a + 1));
                     stack.push((na.right, na.right));
@@ -417,7 +546,7 @@ impl Bvh {
                 continue;
             }
             match (na.is_leaf(), nb.is_leaf()) {
-                (true, true) => self.leaf_pairs::<AVX, F>(na, nb, accept, found),
+                (true, true) => self.leaf_pairs::<AVX, KEYED, F>(na, nb, keys, accept, found),
                 (false, true) => {
                     stack.push((a + 1, b));
                     stack.push((na.right, b));
@@ -439,22 +568,41 @@ impl Bvh {
         }
     }
 
-    /// [`Bvh::drain`] compiled with AVX, for 8-lane leaf compares.
+    /// [`Bvh::drain`] compiled with AVX2, for 8-lane leaf compares.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx")]
-    unsafe fn drain_avx<F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
-        self.drain::<true, F>(stack, accept, found)
+    #[target_feature(enable = "avx2")]
+    unsafe fn drain_avx2<const KEYED: bool, F: Fn(usize, usize) -> bool>(
+        &self,
+        stack: &mut Vec<(u32, u32)>,
+        keys: &[LeafKeys],
+        accept: &F,
+        found: &mut Vec<[u32; 2]>,
+    ) {
+        self.drain::<true, KEYED, F>(stack, keys, accept, found)
     }
 
     #[cfg(not(target_arch = "x86_64"))]
-    unsafe fn drain_avx<F: Fn(usize, usize) -> bool>(&self, stack: &mut Vec<(u32, u32)>, accept: &F, found: &mut Vec<[u32; 2]>) {
-        self.drain::<false, F>(stack, accept, found)
+    unsafe fn drain_avx2<const KEYED: bool, F: Fn(usize, usize) -> bool>(
+        &self,
+        stack: &mut Vec<(u32, u32)>,
+        keys: &[LeafKeys],
+        accept: &F,
+        found: &mut Vec<[u32; 2]>,
+    ) {
+        self.drain::<false, KEYED, F>(stack, keys, accept, found)
     }
 
     /// Overlapping pairs between leaf nodes `a` and `b`; within the leaf when they
     /// are the same node.
     #[inline(always)]
-    fn leaf_pairs<const AVX: bool, F: Fn(usize, usize) -> bool>(&self, a: &Node, b: &Node, accept: &F, found: &mut Vec<[u32; 2]>) {
+    fn leaf_pairs<const AVX: bool, const KEYED: bool, F: Fn(usize, usize) -> bool>(
+        &self,
+        a: &Node,
+        b: &Node,
+        keys: &[LeafKeys],
+        accept: &F,
+        found: &mut Vec<[u32; 2]>,
+    ) {
         let same = std::ptr::eq(a, b);
         let (la, lb) = (&self.leaves[a.leaf()], &self.leaves[b.leaf()]);
         let (base_a, base_b) = (a.start as usize, b.start as usize);
@@ -470,6 +618,9 @@ impl Bvh {
                 candidates &= !(2u32 << i).wrapping_sub(1);
             }
             let mut hits = lb.overlapping_lanes::<AVX>(&la.lane(i), candidates);
+            if KEYED && hits != 0 {
+                hits &= !keys[b.leaf()].sharing_lanes::<AVX>(keys[a.leaf()].lane(i), hits);
+            }
             while hits != 0 {
                 let j = hits.trailing_zeros() as usize;
                 hits &= hits - 1;

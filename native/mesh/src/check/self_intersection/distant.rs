@@ -10,16 +10,11 @@ use crate::bvh::Bvh;
 /// Intersecting pairs of faces with no common canonical corner, as sorted positions
 /// of `bvh` (`ids[p]` = the corners of the face at sorted position `p`).
 pub(super) fn intersecting_distant(bvh: &Bvh, ids: &[[u32; 3]], positions: &[Vec3]) -> Vec<[u32; 2]> {
-    bvh.self_overlaps_positions(|p, q| {
+    // Pairs sharing a corner id are dropped inside the leaf tests; two degenerate
+    // faces ([DEGENERATE; 3] both) share one too.
+    let keys = bvh.leaf_keys(|p| ids[p]);
+    bvh.self_overlaps_unshared(&keys, |p, q| {
         let (a, b) = (ids[p], ids[q]);
-        a[0] != DEGENERATE && b[0] != DEGENERATE && !shares_corner(a, b) && exact_test(a, b, positions)
+        a[0] != DEGENERATE && b[0] != DEGENERATE && exact_test(a, b, positions)
     })
-}
-
-#[inline(always)]
-fn shares_corner(a: [u32; 3], b: [u32; 3]) -> bool {
-    // Branch-free: which corner is shared varies from pair to pair, so an early exit
-    // would mispredict.
-    let hit = |v: u32| (v == b[0]) | (v == b[1]) | (v == b[2]);
-    hit(a[0]) | hit(a[1]) | hit(a[2])
 }
