@@ -411,7 +411,7 @@ impl Bvh {
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
-        self.traverse::<false, F>(&[], accept)
+        self.traverse::<false, F>(&[], accept, avx2_available())
     }
 
     /// The keys of every item, three per item, for [`Bvh::self_overlaps_unshared`]:
@@ -443,10 +443,11 @@ impl Bvh {
         F: Fn(usize, usize) -> bool + Sync,
     {
         assert_eq!(keys.len(), self.leaves.len(), "keys were made for a different BVH");
-        self.traverse::<true, F>(keys, accept)
+        self.traverse::<true, F>(keys, accept, avx2_available())
     }
 
-    fn traverse<const KEYED: bool, F>(&self, keys: &[LeafKeys], accept: F) -> Vec<[u32; 2]>
+    /// The traversal, with the AVX2 leaf tests when `avx2` (which the CPU must have).
+    fn traverse<const KEYED: bool, F>(&self, keys: &[LeafKeys], accept: F, avx2: bool) -> Vec<[u32; 2]>
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
@@ -455,10 +456,6 @@ impl Bvh {
         }
         let mut tasks = Vec::new();
         self.split_self_task(0, PARALLEL_TRAVERSAL_DEPTH, &mut tasks);
-        #[cfg(target_arch = "x86_64")]
-        let avx = std::arch::is_x86_feature_detected!("avx2");
-        #[cfg(not(target_arch = "x86_64"))]
-        let avx = false;
         tasks
             .par_iter()
             .fold(
@@ -469,8 +466,8 @@ impl Bvh {
                         Task::Within(node) => (node, node),
                         Task::Between(a, b) => (a, b),
                     });
-                    if avx {
-                        // SAFETY: the CPU has AVX2 (checked above).
+                    if avx2 {
+                        // SAFETY: the caller checked that the CPU has AVX2.
                         unsafe { self.drain_avx2::<KEYED, F>(&mut stack, keys, &accept, &mut found) };
                     } else {
                         self.drain::<false, KEYED, F>(&mut stack, keys, &accept, &mut found);
@@ -634,6 +631,18 @@ impl Bvh {
         if accept(p, q) {
             found.push([p as u32, q as u32]);
         }
+    }
+}
+
+/// Whether the 8-lane leaf tests can run here.
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -884,6 +893,50 @@ mod tests {
             }
         }
         assert_eq!(found, expected);
+    }
+
+    #[test]
+    fn unshared_overlaps_match_all_pairs_on_both_leaf_paths() {
+        // Boxes with keys drawn from a small range, so that many overlapping pairs
+        // share one and must be dropped; the SSE and AVX2 leaf tests must agree.
+        let mut seed = 55555u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut boxes = Vec::new();
+        let mut keys = Vec::new();
+        for i in 0..3000u32 {
+            let c = Vec3::new(rnd(), rnd(), rnd()) * 6.0;
+            let h = Vec3::new(rnd(), rnd(), rnd()) * 0.3;
+            boxes.push(Aabb { min: c - h, max: c + h });
+            keys.push([i % 97, 97 + i % 89, 200 + (i * 7) % 83]);
+        }
+        let bvh = Bvh::build(&boxes);
+        let leaf_keys = bvh.leaf_keys(|p| keys[bvh.item(p) as usize]);
+        let mut expected = Vec::new();
+        for i in 0..boxes.len() {
+            for j in i + 1..boxes.len() {
+                if boxes[i].overlaps(&boxes[j]) && !keys[i].iter().any(|k| keys[j].contains(k)) {
+                    expected.push([i as u32, j as u32]);
+                }
+            }
+        }
+        assert!(expected.len() > 1000);
+        let to_items = |mut pairs: Vec<[u32; 2]>| {
+            for pair in &mut pairs {
+                let (f, g) = (bvh.item(pair[0] as usize), bvh.item(pair[1] as usize));
+                *pair = [f.min(g), f.max(g)];
+            }
+            pairs.sort_unstable();
+            pairs
+        };
+        for avx2 in [false, avx2_available()] {
+            let found = to_items(bvh.traverse::<true, _>(&leaf_keys, |_, _| true, avx2));
+            assert_eq!(found, expected, "avx2 = {avx2}");
+            let all = to_items(bvh.traverse::<false, _>(&[], |_, _| true, avx2));
+            assert_eq!(all, bvh.self_overlaps(|_, _| true), "avx2 = {avx2}");
+        }
     }
 
     #[test]
