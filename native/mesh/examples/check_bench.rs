@@ -89,13 +89,12 @@ fn main() {
             let r = report.unwrap();
             let rss_after = peak_rss_bytes().unwrap_or(0);
             println!(
-                "{:>8} triangles {:>7}: best of {repeats} {:8.1} ms wall, {:6.0} ms CPU | self-intersection {:7.1} ms (bvh {:6.1}) | pairs {} boundary {} inconsistent {} duplicates {} ready {}",
+                "{:>8} triangles {:>7}: best of {repeats} {:8.1} ms wall, {:6.0} ms CPU | self-intersection {:7.1} ms | pairs {} boundary {} inconsistent {} duplicates {} ready {}",
                 mesh.triangles.len(),
                 label,
                 best,
                 cpu_best,
                 r.timings_ms["self_intersection"],
-                r.timings_ms["bvh"],
                 r.self_intersecting_pairs,
                 r.boundary_edges,
                 r.inconsistent_edges,

@@ -1,10 +1,10 @@
 //! Where the self-intersection time goes (default level 8, 1.3M triangles): BVH
-//! build, traversal alone, traversal + narrow phase; best wall time and mean
-//! process CPU time (robust to other load) of N runs.
+//! build, traversal alone, the whole check; median and best wall time and mean
+//! process CPU time of N runs.
 //!
 //! `cargo run --release -p meshflow-mesh --example si_parts [-- LEVEL [N]]`;
-//! `ONLY_BUILD=1` or `ONLY_FIND=1` times one part (for `perf record` or callgrind),
-//! `WHOLE=1` the whole self-intersection check (build + find).
+//! `ONLY_BUILD=1` times the BVH build alone, `WHOLE=1` the whole check (for
+//! `perf record` or callgrind); `MESH=path` reads the mesh from a file instead.
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -61,24 +61,19 @@ fn main() {
     for _ in 6..level {
         mesh = subdivide(&mesh);
     }
+    if let Ok(path) = std::env::var("MESH") {
+        mesh = meshflow_mesh::io::read_mesh(std::path::Path::new(&path)).unwrap();
+    }
     let n: usize = std::env::args().nth(2).and_then(|a| a.parse().ok()).unwrap_or(10);
     if std::env::var("ONLY_BUILD").is_ok() {
         let (t, _) = best(n, || Bvh::over_faces(&mesh));
         println!("over_faces {t}");
         return;
     }
+    let degenerate = exactly_degenerate_mask(&mesh);
+    let canonical = unwelded_and_canonical_vertices(&mesh).1;
     if std::env::var("WHOLE").is_ok() {
-        let degenerate = exactly_degenerate_mask(&mesh);
-        let canonical = unwelded_and_canonical_vertices(&mesh).1;
-        let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &Bvh::over_faces(&mesh), &degenerate, canonical.as_deref()));
-        println!("build + find_with {t} pairs {}", pairs.len());
-        return;
-    }
-    if std::env::var("ONLY_FIND").is_ok() {
-        let bvh = Bvh::over_faces(&mesh);
-        let degenerate = exactly_degenerate_mask(&mesh);
-        let canonical = unwelded_and_canonical_vertices(&mesh).1;
-        let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &bvh, &degenerate, canonical.as_deref()));
+        let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &degenerate, canonical.as_deref()));
         println!("find_with {t} pairs {}", pairs.len());
         return;
     }
@@ -88,19 +83,8 @@ fn main() {
     println!("build {t}");
     let (t, _) = best(n, || Bvh::over_faces(&mesh));
     println!("over_faces {t}");
-    let (t, c) = best(n, || {
-        let count = std::sync::atomic::AtomicUsize::new(0);
-        bvh.self_overlaps(|_, _| {
-            count.fetch_add(0, std::sync::atomic::Ordering::Relaxed);
-            false
-        });
-        count.into_inner()
-    });
-    println!("traversal only {t} {c}");
     let (t, pairs) = best(n, || bvh.self_overlaps(|p, q| p ^ q == 1).len());
     println!("traversal, trivial accept {t} {pairs}");
-    let degenerate = exactly_degenerate_mask(&mesh);
-    let canonical = unwelded_and_canonical_vertices(&mesh).1;
-    let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &bvh, &degenerate, canonical.as_deref()));
-    println!("find_with (narrow phase included) {t} pairs {}", pairs.len());
+    let (t, pairs) = best(n, || self_intersection::find_with(&mesh, &degenerate, canonical.as_deref()));
+    println!("find_with (whole check: local copy, BVH, both passes) {t} pairs {}", pairs.len());
 }

@@ -30,6 +30,11 @@ impl Aabb {
         points.iter().fold(Aabb::EMPTY, |b, &p| Aabb { min: b.min.min(p), max: b.max.max(p) })
     }
 
+    /// [`Aabb::of_points`] for many points, in parallel.
+    pub fn of_points_parallel(points: &[Vec3]) -> Aabb {
+        points.par_iter().with_min_len(CHUNK).map(|&p| Aabb { min: p, max: p }).reduce(|| Aabb::EMPTY, Aabb::union)
+    }
+
     #[inline]
     pub fn union(self, other: Aabb) -> Aabb {
         Aabb { min: self.min.min(other.min), max: self.max.max(other.max) }
@@ -282,7 +287,10 @@ pub struct Bvh {
 impl Bvh {
     /// One box per triangle of `mesh`, item `f` = face `f`.
     pub fn over_faces(mesh: &Mesh) -> Bvh {
-        Bvh::build_with(mesh.triangles.len(), |f| face_box(mesh, f))
+        // The vertices' bounds contain every face centre: one pass over the positions
+        // instead of one over the faces.
+        let bounds = Aabb::of_points_parallel(&mesh.positions);
+        Bvh::build_within(mesh.triangles.len(), bounds, |f| face_box(mesh, f))
     }
 
     /// Builds the hierarchy over `boxes`; item `i` is `boxes[i]`.
@@ -295,12 +303,27 @@ impl Bvh {
     /// ever held: the tree's shape depends on the Morton codes alone, the leaves are
     /// filled from the sorted items, and node bounds are then taken bottom-up.
     pub fn build_with(count: usize, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
+        let bounds = centre_bounds(count, |i| box_of(i).centre());
+        Bvh::build_within(count, bounds, box_of)
+    }
+
+    /// [`Bvh::build_with`] with a box known to contain every item's box centre
+    /// (items with an empty box, [`Aabb::EMPTY`], may be anywhere: they never overlap).
+    pub fn build_within(count: usize, bounds: Aabb, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
+        Bvh::build_from_codes(count, |i| morton_code(box_of(i).centre(), bounds), &box_of)
+    }
+
+    /// [`Bvh::build_with`] with each item's Morton code given (`code_of`: 30 bits,
+    /// as [`morton_code`] makes them): the code of any point of the item's box will
+    /// do, e.g. of a corner the caller has already sorted, which saves reading the
+    /// item's geometry to make one.
+    pub fn build_from_codes(count: usize, code_of: impl Fn(usize) -> u32 + Sync, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
         // Node and leaf indices must stay below the leaf tag bit.
         assert!(count < 1 << 30, "too many items for a u32-indexed BVH");
         if count == 0 {
             return Bvh { nodes: Vec::new(), order: Vec::new(), leaves: Vec::new() };
         }
-        let (codes, order) = morton_sorted(count, |i| box_of(i).centre());
+        let (codes, order) = sorted_by_code(count, code_of);
         let (mut nodes, leaf_count) = build_parallel(&codes, 0, count, PARALLEL_BUILD_DEPTH);
         drop(codes);
         // Leaf nodes appear in the node array in leaf-index order.
@@ -660,31 +683,42 @@ const PARALLEL_BUILD_DEPTH: u32 = 4;
 /// Items per parallel work unit in the flat passes.
 const CHUNK: usize = 8192;
 
-/// Items `0..count` sorted by the Morton code of `point(i)` on a 1024³ grid over the
-/// points' bounds (ties in index order): the codes, and the item at each sorted
-/// position. Spatially close items end up close in the order, which is what the BVH
-/// splits on and what the checker renumbers vertices by for cache locality.
-pub fn morton_sorted(count: usize, point: impl Fn(usize) -> Vec3 + Sync) -> (Vec<u32>, Vec<u32>) {
-    let bounds = (0..count)
+/// Bounds of `point(i)` over `0..count`.
+fn centre_bounds(count: usize, point: impl Fn(usize) -> Vec3 + Sync) -> Aabb {
+    (0..count)
         .into_par_iter()
         .with_min_len(CHUNK)
         .map(|i| {
             let c = point(i);
             Aabb { min: c, max: c }
         })
-        .reduce(|| Aabb::EMPTY, Aabb::union);
+        .reduce(|| Aabb::EMPTY, Aabb::union)
+}
+
+/// Items `0..count` sorted by the Morton code of `point(i)` on a 1024³ grid over
+/// `bounds`, which must contain every point (ties in index order): the codes, and the
+/// item at each sorted position. Spatially close items end up close in the order,
+/// which is what the BVH splits on.
+pub fn morton_sorted_within(count: usize, bounds: Aabb, point: impl Fn(usize) -> Vec3 + Sync) -> (Vec<u32>, Vec<u32>) {
+    sorted_by_code(count, |i| morton_code(point(i), bounds))
+}
+
+/// The Morton code of `point` on a 1024³ grid over `bounds` (points outside are
+/// clamped onto it; a NaN coordinate counts as the low end).
+#[inline]
+pub fn morton_code(point: Vec3, bounds: Aabb) -> u32 {
     let top = ((1u32 << MORTON_BITS) - 1) as f32;
     let scale = Vec3::splat(top) / (bounds.max - bounds.min).max(Vec3::splat(f32::MIN_POSITIVE));
-    // Morton code in the high 32 bits, item index in the low 32: sorting by the
-    // high half alone keeps equal codes in index order (LSD radix is stable).
-    let mut keyed: Vec<u64> = (0..count)
-        .into_par_iter()
-        .with_min_len(CHUNK)
-        .map(|i| {
-            let q = ((point(i) - bounds.min) * scale).clamp(Vec3::ZERO, Vec3::splat(top));
-            (morton3(q.x as u32, q.y as u32, q.z as u32) as u64) << 32 | i as u64
-        })
-        .collect();
+    let q = ((point - bounds.min) * scale).clamp(Vec3::ZERO, Vec3::splat(top));
+    morton3(q.x as u32, q.y as u32, q.z as u32)
+}
+
+/// Items `0..count` sorted by `code_of(i)` (30 bits), ties in index order: the
+/// sorted codes, and the item at each sorted position.
+fn sorted_by_code(count: usize, code_of: impl Fn(usize) -> u32 + Sync) -> (Vec<u32>, Vec<u32>) {
+    // The code in the high 32 bits, item index in the low 32: sorting by the high
+    // half alone keeps equal codes in index order (LSD radix is stable).
+    let mut keyed: Vec<u64> = (0..count).into_par_iter().with_min_len(CHUNK).map(|i| (code_of(i) as u64) << 32 | i as u64).collect();
     radix_sort_high_half(&mut keyed);
     let codes: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|k| (k >> 32) as u32).collect();
     let order: Vec<u32> = keyed.par_iter().with_min_len(CHUNK).map(|&k| k as u32).collect();

@@ -13,7 +13,6 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::bvh::Bvh;
 use crate::error::Result;
 use crate::mesh::Mesh;
 
@@ -180,10 +179,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
 
     let intersecting_pairs = if options.self_intersections {
         let t = Instant::now();
-        let bvh = Bvh::over_faces(mesh);
-        timed("bvh", t);
-        let t = Instant::now();
-        let pairs = self_intersection::find_with(mesh, &bvh, &exactly_degenerate, canonical_vertices.as_deref());
+        let pairs = self_intersection::find_with(mesh, &exactly_degenerate, canonical_vertices.as_deref());
         timed("self_intersection", t);
         pairs
     } else {

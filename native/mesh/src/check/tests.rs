@@ -88,7 +88,7 @@ fn clean_icosphere_is_ready() {
         assert!(r.area > 0.0 && r.area < 4.0 * std::f64::consts::PI);
         assert!(r.edge_length.min > 0.0 && r.edge_length.min <= r.edge_length.mean && r.edge_length.mean <= r.edge_length.max);
         assert!((r.simulation_ms_per_frame - 0.18 * r.vertices as f64).abs() < 1e-9);
-        for key in ["incidence", "edge_table", "boundary_edges", "non_manifold_vertices", "self_intersection", "bvh", "unwelded_vertices"] {
+        for key in ["incidence", "edge_table", "boundary_edges", "non_manifold_vertices", "self_intersection", "unwelded_vertices"] {
             assert!(r.timings_ms.contains_key(key), "{key}");
         }
     }
@@ -376,8 +376,7 @@ proptest! {
 
     #[test]
     fn bvh_self_intersections_equal_brute_force(mesh in small_mesh()) {
-        let bvh = Bvh::over_faces(&mesh);
-        prop_assert_eq!(self_intersection::find(&mesh, &bvh), self_intersection::find_brute_force(&mesh));
+        prop_assert_eq!(self_intersection::find(&mesh), self_intersection::find_brute_force(&mesh));
     }
 
     #[test]
@@ -435,7 +434,7 @@ fn neighbour_fast_paths_equal_brute_force() {
     ];
     for (name, mesh, expected) in cases {
         for (variant, m) in [("welded", mesh.clone()), ("soup", soup_of(&mesh))] {
-            let found = self_intersection::find(&m, &Bvh::over_faces(&m));
+            let found = self_intersection::find(&m);
             assert_eq!(found, self_intersection::find_brute_force(&m), "{name} ({variant}): BVH path differs from brute force");
             assert_eq!(found, expected, "{name} ({variant})");
         }
@@ -453,4 +452,44 @@ fn unwelded_icosphere_matches_the_welded_one() {
     let soup = run(&soup_of(&sphere));
     assert!(welded.self_intersecting_pairs > 0);
     assert_eq!(soup.defects.self_intersecting_pairs, welded.defects.self_intersecting_pairs);
+}
+
+#[test]
+fn self_intersections_do_not_depend_on_vertex_or_face_order() {
+    // The check works on a copy renumbered for locality; any input order must give
+    // the same pairs (mapped through the permutation).
+    let mut mesh = icosphere(3).unwrap();
+    let mut other = icosphere(2).unwrap();
+    other.positions.iter_mut().for_each(|p| *p = *p * 0.4 + v(0.8, 0.1, 0.0));
+    append(&mut mesh, &other);
+    let expected = self_intersection::find(&mesh);
+    assert!(!expected.is_empty());
+    let (nv, nf) = (mesh.positions.len(), mesh.triangles.len());
+    // Deterministic scrambles: i -> (i * step + 7) mod n, a bijection for a prime step
+    // larger than n.
+    let permutation = |n: usize, step: usize| -> Vec<u32> { (0..n).map(|i| ((i * step + 7) % n) as u32).collect() };
+    let (vertex_perm, face_perm) = (permutation(nv, 7919), permutation(nf, 104_729));
+    for perm in [&vertex_perm, &face_perm] {
+        let mut sorted = perm.clone();
+        sorted.sort_unstable();
+        assert!(sorted.iter().enumerate().all(|(i, &p)| p as usize == i));
+    }
+    let mut positions = vec![Vec3::ZERO; nv];
+    for (old, &new) in vertex_perm.iter().enumerate() {
+        positions[new as usize] = mesh.positions[old];
+    }
+    let mut triangles = vec![[0u32; 3]; nf];
+    for (old, &new) in face_perm.iter().enumerate() {
+        triangles[new as usize] = mesh.triangles[old].map(|v| vertex_perm[v as usize]);
+    }
+    let shuffled = Mesh::new(positions, triangles);
+    let mut mapped: Vec<[u32; 2]> = expected
+        .iter()
+        .map(|&[f, g]| {
+            let (a, b) = (face_perm[f as usize], face_perm[g as usize]);
+            [a.min(b), a.max(b)]
+        })
+        .collect();
+    mapped.sort_unstable();
+    assert_eq!(self_intersection::find(&shuffled), mapped);
 }

@@ -12,11 +12,11 @@
 //!   visited around each vertex and mostly settled by one or two certified plane-side
 //!   tests;
 //! * pairs sharing none ([`distant`]): the BVH's overlapping boxes, minus the
-//!   neighbours, each through the full exact test.
+//!   neighbours (dropped inside the leaf tests), each through the full exact test.
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::bvh::Bvh;
+use crate::bvh::{morton_sorted_within, Aabb, Bvh};
 use crate::mesh::Mesh;
 use crate::predicates::TrianglePlane;
 use crate::triangle_intersection::{nondegenerate_triangles_intersect, triangles_with_matches_intersect, NO_MATCH};
@@ -26,17 +26,10 @@ use super::geometry::{exactly_degenerate_mask, unwelded_and_canonical_vertices};
 mod distant;
 mod neighbours;
 
-/// Intersecting face pairs `[low, high]`, sorted. `bvh` must have been built over
-/// this mesh's faces ([`Bvh::over_faces`]).
-pub fn find(mesh: &Mesh, bvh: &Bvh) -> Vec<[u32; 2]> {
+/// Intersecting face pairs `[low, high]`, sorted.
+pub fn find(mesh: &Mesh) -> Vec<[u32; 2]> {
     let canonical = unwelded_and_canonical_vertices(mesh).1;
-    find_with(mesh, bvh, &exactly_degenerate_mask(mesh), canonical.as_deref())
-}
-
-/// [`find`] with the exactly-degenerate face mask already computed.
-pub fn find_excluding(mesh: &Mesh, bvh: &Bvh, degenerate: &[bool]) -> Vec<[u32; 2]> {
-    let canonical = unwelded_and_canonical_vertices(mesh).1;
-    find_with(mesh, bvh, degenerate, canonical.as_deref())
+    find_with(mesh, &exactly_degenerate_mask(mesh), canonical.as_deref())
 }
 
 /// Marks a face left out (exactly degenerate) in the canonical corner ids; no vertex
@@ -46,42 +39,75 @@ const DEGENERATE: u32 = u32::MAX;
 /// [`find`] with the degenerate mask and the canonical vertex map
 /// ([`unwelded_and_canonical_vertices`]; `None` = every vertex is its own) already
 /// computed.
-pub fn find_with(mesh: &Mesh, bvh: &Bvh, degenerate: &[bool], canonical: Option<&[u32]>) -> Vec<[u32; 2]> {
-    assert_eq!(bvh.len(), mesh.triangles.len(), "BVH was built over a different mesh");
+///
+/// Everything runs on a local copy laid out for the cache, whatever order the file
+/// had: canonical vertices renumbered in Morton order of their positions, and faces in
+/// the BVH's (Morton) order, so that spatially close faces and corners are close in
+/// memory. On the benchmark's icospheres, whose vertex order comes from numpy's edge
+/// sort, that halves the time against working on the file's order.
+pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) -> Vec<[u32; 2]> {
     assert_eq!(degenerate.len(), mesh.triangles.len(), "degenerate mask has the wrong length");
     if let Some(map) = canonical {
         assert_eq!(map.len(), mesh.positions.len(), "canonical vertex map has the wrong length");
     }
-    // Faces in the BVH's sorted order: spatially close faces are then close in
-    // memory, for the leaf pairs and for the fans (whose faces are close in space).
-    let ids: Vec<[u32; 3]> = (0..bvh.len())
-        .into_par_iter()
-        .with_min_len(8192)
-        .map(|p| {
-            let f = bvh.item(p) as usize;
-            match (degenerate[f], canonical) {
-                (true, _) => [DEGENERATE; 3],
-                (false, Some(map)) => mesh.triangles[f].map(|v| map[v as usize]),
-                (false, None) => mesh.triangles[f],
-            }
+    let positions = &mesh.positions;
+    let bounds = Aabb::of_points_parallel(positions);
+    let (vertex_codes, vertex_order) = morton_sorted_within(positions.len(), bounds, |v| positions[v]);
+    let mut rank = vec![0u32; positions.len()];
+    for (r, &v) in vertex_order.iter().enumerate() {
+        rank[v as usize] = r as u32;
+    }
+    let local_positions: Vec<Vec3> = vertex_order.par_iter().with_min_len(CHUNK).map(|&v| positions[v as usize]).collect();
+    drop(vertex_order);
+    // Canonical corners of every face in the new numbering, in face order.
+    let face_ids: Vec<[u32; 3]> = mesh
+        .triangles
+        .par_iter()
+        .zip(degenerate.par_iter())
+        .with_min_len(CHUNK)
+        .map(|(t, &degenerate)| match (degenerate, canonical) {
+            (true, _) => [DEGENERATE; 3],
+            (false, Some(map)) => t.map(|v| rank[map[v as usize] as usize]),
+            (false, None) => t.map(|v| rank[v as usize]),
         })
         .collect();
+    drop(rank);
+    // Degenerate faces get an empty box: the BVH never pairs them.
+    // Each face is placed by the Morton code of its lowest-numbered corner, which is
+    // known without reading any position (the codes are in vertex order already).
+    let bvh = Bvh::build_from_codes(
+        face_ids.len(),
+        |f| match face_ids[f] {
+            [DEGENERATE, ..] => 0,
+            [a, b, c] => vertex_codes[a.min(b).min(c) as usize],
+        },
+        |f| match face_ids[f] {
+            [DEGENERATE, ..] => Aabb::EMPTY,
+            ids => Aabb::of_points(&ids.map(|v| local_positions[v as usize])),
+        },
+    );
+    drop(vertex_codes);
+    let ids: Vec<[u32; 3]> = (0..bvh.len()).into_par_iter().with_min_len(CHUNK).map(|p| face_ids[bvh.item(p) as usize]).collect();
+    drop(face_ids);
     let (mut pairs, neighbours) = rayon::join(
-        || distant::intersecting_distant(bvh, &ids, &mesh.positions),
+        || distant::intersecting_distant(&bvh, &ids, &local_positions),
         || {
-            let fans = neighbours::CornerFans::build(&ids, mesh.positions.len());
-            neighbours::intersecting_neighbours(&fans, &ids, &mesh.positions)
+            let fans = neighbours::CornerFans::build(&ids, local_positions.len());
+            neighbours::intersecting_neighbours(&fans, &ids, &local_positions)
         },
     );
     pairs.extend_from_slice(&neighbours);
     // Back from sorted positions to face indices.
-    pairs.par_iter_mut().with_min_len(8192).for_each(|pair| {
+    pairs.par_iter_mut().with_min_len(CHUNK).for_each(|pair| {
         let (f, g) = (bvh.item(pair[0] as usize), bvh.item(pair[1] as usize));
         *pair = [f.min(g), f.max(g)];
     });
     pairs.par_sort_unstable();
     pairs
 }
+
+/// Items per parallel work unit in the flat passes.
+const CHUNK: usize = 8192;
 
 /// The full exact test of two non-degenerate faces given by their canonical corners.
 #[cold]
