@@ -100,25 +100,18 @@ impl Leaf {
             }
             // SSE is part of the x86-64 baseline: no feature detection needed.
             use std::arch::x86_64::*;
-            // SAFETY: every load reads 4 floats at offset 0 or 4 of an 8-float array.
-            unsafe {
-                let mut mask = 0u32;
-                for half in 0..LEAF_SIZE / 4 {
-                    let offset = 4 * half;
-                    if (candidates >> offset) & 0xf == 0 {
-                        continue;
-                    }
-                    let mut all = _mm_castsi128_ps(_mm_set1_epi32(-1));
-                    for axis in 0..3 {
-                        let lo = _mm_loadu_ps(self.min[axis].as_ptr().add(offset));
-                        let hi = _mm_loadu_ps(self.max[axis].as_ptr().add(offset));
-                        all = _mm_and_ps(all, _mm_cmple_ps(lo, _mm_set1_ps(query.max[axis])));
-                        all = _mm_and_ps(all, _mm_cmple_ps(_mm_set1_ps(query.min[axis]), hi));
-                    }
-                    mask |= (_mm_movemask_ps(all) as u32) << offset;
+            // SAFETY: every load reads 4 floats at a multiple of 4 inside a
+            // LEAF_SIZE-float array.
+            by_blocks::<4>(candidates, |offset| unsafe {
+                let mut all = _mm_castsi128_ps(_mm_set1_epi32(-1));
+                for axis in 0..3 {
+                    let lo = _mm_loadu_ps(self.min[axis].as_ptr().add(offset));
+                    let hi = _mm_loadu_ps(self.max[axis].as_ptr().add(offset));
+                    all = _mm_and_ps(all, _mm_cmple_ps(lo, _mm_set1_ps(query.max[axis])));
+                    all = _mm_and_ps(all, _mm_cmple_ps(_mm_set1_ps(query.min[axis]), hi));
                 }
-                mask & candidates
-            }
+                _mm_movemask_ps(all) as u32
+            })
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
@@ -137,27 +130,34 @@ impl Leaf {
     #[inline]
     unsafe fn overlapping_lanes_avx(&self, query: &Aabb, candidates: u32) -> u32 {
         use std::arch::x86_64::*;
-        // SAFETY: `Leaf` is 32-byte aligned and each axis array is 32 bytes, so every
-        // load is an aligned read of one whole 8-float array.
-        unsafe {
-            let mut mask = 0u32;
-            for half in 0..LEAF_SIZE / 8 {
-                let offset = 8 * half;
-                if (candidates >> offset) & 0xff == 0 {
-                    continue;
-                }
-                let mut all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
-                for axis in 0..3 {
-                    let lo = _mm256_load_ps(self.min[axis].as_ptr().add(offset));
-                    let hi = _mm256_load_ps(self.max[axis].as_ptr().add(offset));
-                    all = _mm256_and_ps(all, _mm256_cmp_ps::<_CMP_LE_OQ>(lo, _mm256_set1_ps(query.max[axis])));
-                    all = _mm256_and_ps(all, _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_set1_ps(query.min[axis]), hi));
-                }
-                mask |= (_mm256_movemask_ps(all) as u32) << offset;
+        // SAFETY: `Leaf` is 32-byte aligned and each axis array a multiple of 8
+        // floats, so every load is an aligned read of 8 floats inside one array.
+        by_blocks::<8>(candidates, |offset| unsafe {
+            let mut all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+            for axis in 0..3 {
+                let lo = _mm256_load_ps(self.min[axis].as_ptr().add(offset));
+                let hi = _mm256_load_ps(self.max[axis].as_ptr().add(offset));
+                all = _mm256_and_ps(all, _mm256_cmp_ps::<_CMP_LE_OQ>(lo, _mm256_set1_ps(query.max[axis])));
+                all = _mm256_and_ps(all, _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_set1_ps(query.min[axis]), hi));
             }
-            mask & candidates
+            _mm256_movemask_ps(all) as u32
+        })
+    }
+}
+
+/// A lane mask built `WIDTH` lanes at a time by `block(offset)` (the mask of lanes
+/// `offset..offset + WIDTH`), skipping blocks with no lane among `candidates`, and
+/// kept to those.
+#[inline(always)]
+fn by_blocks<const WIDTH: usize>(candidates: u32, mut block: impl FnMut(usize) -> u32) -> u32 {
+    let block_lanes = (1u32 << WIDTH) - 1;
+    let mut mask = 0u32;
+    for offset in (0..LEAF_SIZE).step_by(WIDTH) {
+        if (candidates >> offset) & block_lanes != 0 {
+            mask |= block(offset) << offset;
         }
     }
+    mask & candidates
 }
 
 /// Three `u32` keys per item of one leaf, one array per key, lanes as in [`Leaf`]:
@@ -186,24 +186,16 @@ impl LeafKeys {
             }
             use std::arch::x86_64::*;
             // SAFETY: every load reads 4 keys at a multiple of 4 inside a key array.
-            unsafe {
-                let mut mask = 0u32;
-                for block in 0..LEAF_SIZE / 4 {
-                    let offset = 4 * block;
-                    if (candidates >> offset) & 0xf == 0 {
-                        continue;
+            by_blocks::<4>(candidates, |offset| unsafe {
+                let mut any = _mm_setzero_si128();
+                for key in &self.keys {
+                    let lanes = _mm_loadu_si128(key.as_ptr().add(offset).cast());
+                    for &q in &query {
+                        any = _mm_or_si128(any, _mm_cmpeq_epi32(lanes, _mm_set1_epi32(q as i32)));
                     }
-                    let mut any = _mm_setzero_si128();
-                    for key in &self.keys {
-                        let lanes = _mm_loadu_si128(key.as_ptr().add(offset).cast());
-                        for &q in &query {
-                            any = _mm_or_si128(any, _mm_cmpeq_epi32(lanes, _mm_set1_epi32(q as i32)));
-                        }
-                    }
-                    mask |= (_mm_movemask_ps(_mm_castsi128_ps(any)) as u32) << offset;
                 }
-                mask & candidates
-            }
+                _mm_movemask_ps(_mm_castsi128_ps(any)) as u32
+            })
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
@@ -223,24 +215,16 @@ impl LeafKeys {
         use std::arch::x86_64::*;
         // SAFETY: `LeafKeys` is 32-byte aligned and each key array a multiple of 8
         // keys, so every load is an aligned read of 8 keys inside one array.
-        unsafe {
-            let mut mask = 0u32;
-            for block in 0..LEAF_SIZE / 8 {
-                let offset = 8 * block;
-                if (candidates >> offset) & 0xff == 0 {
-                    continue;
+        by_blocks::<8>(candidates, |offset| unsafe {
+            let mut any = _mm256_setzero_si256();
+            for key in &self.keys {
+                let lanes = _mm256_load_si256(key.as_ptr().add(offset).cast());
+                for &q in &query {
+                    any = _mm256_or_si256(any, _mm256_cmpeq_epi32(lanes, _mm256_set1_epi32(q as i32)));
                 }
-                let mut any = _mm256_setzero_si256();
-                for key in &self.keys {
-                    let lanes = _mm256_load_si256(key.as_ptr().add(offset).cast());
-                    for &q in &query {
-                        any = _mm256_or_si256(any, _mm256_cmpeq_epi32(lanes, _mm256_set1_epi32(q as i32)));
-                    }
-                }
-                mask |= (_mm256_movemask_ps(_mm256_castsi256_ps(any)) as u32) << offset;
             }
-            mask & candidates
-        }
+            _mm256_movemask_ps(_mm256_castsi256_ps(any)) as u32
+        })
     }
 }
 
