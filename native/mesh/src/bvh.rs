@@ -32,7 +32,7 @@ impl Aabb {
 
     /// [`Aabb::of_points`] for many points, in parallel.
     pub fn of_points_parallel(points: &[Vec3]) -> Aabb {
-        points.par_iter().with_min_len(CHUNK).map(|&p| Aabb { min: p, max: p }).reduce(|| Aabb::EMPTY, Aabb::union)
+        bounds_of(points.len(), |i| points[i])
     }
 
     #[inline]
@@ -51,8 +51,8 @@ impl Aabb {
     }
 }
 
-/// Items per leaf: two 4-lane vector compares per axis and bound test a box
-/// against a whole leaf.
+/// Items per leaf: a box is tested against a whole leaf by 8-lane (AVX) or 4-lane
+/// (SSE) compares, skipping blocks of lanes that cannot matter.
 pub const LEAF_SIZE: usize = 32;
 /// Every lane of a leaf, as a lane mask.
 const ALL_LANES: u32 = u32::MAX >> (32 - LEAF_SIZE);
@@ -287,7 +287,7 @@ impl Bvh {
     /// ever held: the tree's shape depends on the Morton codes alone, the leaves are
     /// filled from the sorted items, and node bounds are then taken bottom-up.
     pub fn build_with(count: usize, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
-        let bounds = centre_bounds(count, |i| box_of(i).centre());
+        let bounds = bounds_of(count, |i| box_of(i).centre());
         Bvh::build_within(count, bounds, box_of)
     }
 
@@ -310,9 +310,8 @@ impl Bvh {
         let (codes, order) = sorted_by_code(count, code_of);
         let (mut nodes, leaf_count) = build_parallel(&codes, 0, count, PARALLEL_BUILD_DEPTH);
         drop(codes);
-        // Leaf nodes appear in the node array in leaf-index order.
-        let mut ranges = Vec::with_capacity(leaf_count as usize);
-        ranges.extend(nodes.iter().filter(|n| n.is_leaf()).map(|n| (n.start as usize, n.end as usize)));
+        let ranges = leaf_ranges(&nodes);
+        debug_assert_eq!(ranges.len(), leaf_count as usize);
         let (leaves, leaf_bounds): (Vec<Leaf>, Vec<Aabb>) = ranges
             .par_iter()
             .with_min_len(CHUNK / LEAF_SIZE)
@@ -403,7 +402,13 @@ impl Bvh {
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
-        let mut pairs = self.self_overlaps_positions(accept);
+        self.item_pairs(self.traverse::<false, F>(&[], accept, avx2_available()))
+    }
+
+    /// Pairs of sorted positions `[p, q]`, in any order, as item pairs `[low, high]`,
+    /// sorted: what [`Bvh::self_overlaps`] returns, for callers of
+    /// [`Bvh::self_overlaps_unshared`] that work in sorted order throughout.
+    pub fn item_pairs(&self, mut pairs: Vec<[u32; 2]>) -> Vec<[u32; 2]> {
         pairs.par_iter_mut().with_min_len(CHUNK).for_each(|pair| {
             let (f, g) = (self.order[pair[0] as usize], self.order[pair[1] as usize]);
             *pair = [f.min(g), f.max(g)];
@@ -412,21 +417,10 @@ impl Bvh {
         pairs
     }
 
-    /// [`Bvh::self_overlaps`] with the kept pairs left as sorted positions `[p, q]`,
-    /// in no particular order, for callers that work in sorted order throughout.
-    pub fn self_overlaps_positions<F>(&self, accept: F) -> Vec<[u32; 2]>
-    where
-        F: Fn(usize, usize) -> bool + Sync,
-    {
-        self.traverse::<false, F>(&[], accept, avx2_available())
-    }
-
     /// The keys of every item, three per item, for [`Bvh::self_overlaps_unshared`]:
     /// `key_of(p)` for the item at sorted position `p`.
     pub fn leaf_keys(&self, key_of: impl Fn(usize) -> [u32; 3] + Sync) -> Vec<LeafKeys> {
-        let ranges: Vec<(usize, usize)> =
-            self.nodes.iter().filter(|n| n.is_leaf()).map(|n| (n.start as usize, n.end as usize)).collect();
-        ranges
+        leaf_ranges(&self.nodes)
             .par_iter()
             .with_min_len(CHUNK / LEAF_SIZE)
             .map(|&(start, end)| {
@@ -442,9 +436,11 @@ impl Bvh {
             .collect()
     }
 
-    /// [`Bvh::self_overlaps_positions`] without the pairs whose items share a key
-    /// (`keys` from [`Bvh::leaf_keys`]): those are dropped with a few vector compares
-    /// per leaf lane instead of being offered one by one.
+    /// The overlapping pairs of [`Bvh::self_overlaps`] without those whose items share
+    /// a key (`keys` from [`Bvh::leaf_keys`]), which are dropped with a few vector
+    /// compares per leaf lane instead of being offered one by one. `accept` sees only
+    /// the rest; the kept pairs come back as sorted positions `[p, q]` in no
+    /// particular order ([`Bvh::item_pairs`] turns them into item pairs).
     pub fn self_overlaps_unshared<F>(&self, keys: &[LeafKeys], accept: F) -> Vec<[u32; 2]>
     where
         F: Fn(usize, usize) -> bool + Sync,
@@ -667,8 +663,8 @@ const PARALLEL_BUILD_DEPTH: u32 = 4;
 /// Items per parallel work unit in the flat passes.
 const CHUNK: usize = 8192;
 
-/// Bounds of `point(i)` over `0..count`.
-fn centre_bounds(count: usize, point: impl Fn(usize) -> Vec3 + Sync) -> Aabb {
+/// Bounds of `point(i)` over `0..count`, in parallel.
+fn bounds_of(count: usize, point: impl Fn(usize) -> Vec3 + Sync) -> Aabb {
     (0..count)
         .into_par_iter()
         .with_min_len(CHUNK)
@@ -797,6 +793,12 @@ fn build_parallel(codes: &[u32], start: usize, end: usize, depth: u32) -> (Vec<N
     (nodes, left_leaves + right_leaves)
 }
 
+/// The sorted-position range of every leaf, in leaf-index order (leaf nodes appear
+/// in the node array in that order).
+fn leaf_ranges(nodes: &[Node]) -> Vec<(usize, usize)> {
+    nodes.iter().filter(|n| n.is_leaf()).map(|n| (n.start as usize, n.end as usize)).collect()
+}
+
 /// Closed bounds of face `f`.
 #[inline]
 pub fn face_box(mesh: &Mesh, f: usize) -> Aabb {
@@ -856,6 +858,27 @@ fn morton3(x: u32, y: u32, z: u32) -> u32 {
 mod tests {
     use super::*;
 
+    /// Every pair `[i, j]`, i < j, of overlapping boxes that `keep` accepts.
+    fn overlapping_pairs(boxes: &[Aabb], keep: impl Fn(usize, usize) -> bool) -> Vec<[u32; 2]> {
+        let mut pairs = Vec::new();
+        for i in 0..boxes.len() {
+            for j in i + 1..boxes.len() {
+                if boxes[i].overlaps(&boxes[j]) && keep(i, j) {
+                    pairs.push([i as u32, j as u32]);
+                }
+            }
+        }
+        pairs
+    }
+
+    /// A seeded LCG drawing uniform floats in [0, 1).
+    fn unit_lcg(mut seed: u64) -> impl FnMut() -> f32 {
+        move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        }
+    }
+
     #[test]
     fn self_overlaps_match_all_pairs() {
         // A jittered grid of boxes, some touching exactly.
@@ -874,15 +897,7 @@ mod tests {
         boxes.push(Aabb { min: Vec3::splat(21.0), max: Vec3::splat(22.0) });
         let bvh = Bvh::build(&boxes);
         let found = bvh.self_overlaps(|_, _| true);
-        let mut expected = Vec::new();
-        for i in 0..boxes.len() {
-            for j in i + 1..boxes.len() {
-                if boxes[i].overlaps(&boxes[j]) {
-                    expected.push([i as u32, j as u32]);
-                }
-            }
-        }
-        assert_eq!(found, expected);
+        assert_eq!(found, overlapping_pairs(&boxes, |_, _| true));
         assert!(found.contains(&[500, 501]));
     }
 
@@ -890,11 +905,7 @@ mod tests {
     fn many_boxes_match_all_pairs() {
         // Enough boxes for the parallel build and the unrolled traversal to matter,
         // with clusters of identical centres (equal Morton codes).
-        let mut seed = 987654321u64;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rnd = unit_lcg(987654321);
         let mut boxes = Vec::new();
         for i in 0..6000 {
             let c = if i % 10 == 0 { Vec3::splat(0.5) } else { Vec3::new(rnd(), rnd(), rnd()) * 10.0 };
@@ -902,26 +913,14 @@ mod tests {
             boxes.push(Aabb { min: c - h, max: c + h });
         }
         let found = Bvh::build(&boxes).self_overlaps(|_, _| true);
-        let mut expected = Vec::new();
-        for i in 0..boxes.len() {
-            for j in i + 1..boxes.len() {
-                if boxes[i].overlaps(&boxes[j]) {
-                    expected.push([i as u32, j as u32]);
-                }
-            }
-        }
-        assert_eq!(found, expected);
+        assert_eq!(found, overlapping_pairs(&boxes, |_, _| true));
     }
 
     #[test]
     fn unshared_overlaps_match_all_pairs_on_both_leaf_paths() {
         // Boxes with keys drawn from a small range, so that many overlapping pairs
         // share one and must be dropped; the SSE and AVX2 leaf tests must agree.
-        let mut seed = 55555u64;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rnd = unit_lcg(55555);
         let mut boxes = Vec::new();
         let mut keys = Vec::new();
         for i in 0..3000u32 {
@@ -932,27 +931,12 @@ mod tests {
         }
         let bvh = Bvh::build(&boxes);
         let leaf_keys = bvh.leaf_keys(|p| keys[bvh.item(p) as usize]);
-        let mut expected = Vec::new();
-        for i in 0..boxes.len() {
-            for j in i + 1..boxes.len() {
-                if boxes[i].overlaps(&boxes[j]) && !keys[i].iter().any(|k| keys[j].contains(k)) {
-                    expected.push([i as u32, j as u32]);
-                }
-            }
-        }
+        let expected = overlapping_pairs(&boxes, |i, j| !keys[i].iter().any(|k| keys[j].contains(k)));
         assert!(expected.len() > 1000);
-        let to_items = |mut pairs: Vec<[u32; 2]>| {
-            for pair in &mut pairs {
-                let (f, g) = (bvh.item(pair[0] as usize), bvh.item(pair[1] as usize));
-                *pair = [f.min(g), f.max(g)];
-            }
-            pairs.sort_unstable();
-            pairs
-        };
         for avx2 in [false, avx2_available()] {
-            let found = to_items(bvh.traverse::<true, _>(&leaf_keys, |_, _| true, avx2));
+            let found = bvh.item_pairs(bvh.traverse::<true, _>(&leaf_keys, |_, _| true, avx2));
             assert_eq!(found, expected, "avx2 = {avx2}");
-            let all = to_items(bvh.traverse::<false, _>(&[], |_, _| true, avx2));
+            let all = bvh.item_pairs(bvh.traverse::<false, _>(&[], |_, _| true, avx2));
             assert_eq!(all, bvh.self_overlaps(|_, _| true), "avx2 = {avx2}");
         }
     }

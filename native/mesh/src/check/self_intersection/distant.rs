@@ -8,13 +8,15 @@ use super::{exact_test, DEGENERATE};
 use crate::bvh::Bvh;
 
 /// Intersecting pairs of faces with no common canonical corner, as sorted positions
-/// of `bvh` (`ids[p]` = the corners of the face at sorted position `p`).
+/// of `bvh` (`ids[p]` = the corners of the face at sorted position `p`). Degenerate
+/// faces must have empty boxes in `bvh` ([`super::find_with`] builds it so), so they
+/// are never offered.
 pub(super) fn intersecting_distant(bvh: &Bvh, ids: &[[u32; 3]], positions: &[Vec3]) -> Vec<[u32; 2]> {
-    // Pairs sharing a corner id are dropped inside the leaf tests; two degenerate
-    // faces ([DEGENERATE; 3] both) share one too.
+    // Pairs sharing a corner id are dropped inside the leaf tests.
     let keys = bvh.leaf_keys(|p| ids[p]);
     bvh.self_overlaps_unshared(&keys, |p, q| {
         let (a, b) = (ids[p], ids[q]);
-        a[0] != DEGENERATE && b[0] != DEGENERATE && exact_test(a, b, positions)
+        debug_assert!(a[0] != DEGENERATE && b[0] != DEGENERATE, "a degenerate face was offered");
+        exact_test(a, b, positions)
     })
 }

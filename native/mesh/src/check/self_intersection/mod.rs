@@ -41,7 +41,7 @@ const DEGENERATE: u32 = u32::MAX;
 /// computed.
 ///
 /// Everything runs on a local copy laid out for the cache, whatever order the file
-/// had: canonical vertices renumbered in Morton order of their positions, and faces in
+/// had: vertices renumbered in Morton order of their positions, and faces in
 /// the BVH's (Morton) order, so that spatially close faces and corners are close in
 /// memory. On the benchmark's icospheres, whose vertex order comes from numpy's edge
 /// sort, that halves the time against working on the file's order.
@@ -72,9 +72,9 @@ pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) ->
         })
         .collect();
     drop(rank);
-    // Degenerate faces get an empty box: the BVH never pairs them.
     // Each face is placed by the Morton code of its lowest-numbered corner, which is
     // known without reading any position (the codes are in vertex order already).
+    // Degenerate faces get an empty box: the BVH never pairs them.
     let bvh = Bvh::build_from_codes(
         face_ids.len(),
         |f| match face_ids[f] {
@@ -98,12 +98,7 @@ pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) ->
     );
     pairs.extend_from_slice(&neighbours);
     // Back from sorted positions to face indices.
-    pairs.par_iter_mut().with_min_len(CHUNK).for_each(|pair| {
-        let (f, g) = (bvh.item(pair[0] as usize), bvh.item(pair[1] as usize));
-        *pair = [f.min(g), f.max(g)];
-    });
-    pairs.par_sort_unstable();
-    pairs
+    bvh.item_pairs(pairs)
 }
 
 /// Items per parallel work unit in the flat passes.
