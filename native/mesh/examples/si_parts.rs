@@ -50,6 +50,9 @@ fn best<T>(n: usize, mut f: impl FnMut() -> T) -> (String, T) {
         walls.push(t.elapsed().as_secs_f64() * 1e3);
         out = Some(r);
     }
+    if std::env::var("WALLS").is_ok() {
+        eprintln!("walls in run order (ms): {walls:.0?}");
+    }
     walls.sort_by(f64::total_cmp);
     let (median, best) = (walls[walls.len() / 2], walls[0]);
     (format!("{median:.1} ms median wall (best {best:.1}), {:.0} ms CPU", (cpu_ms() - cpu) / n as f64), out.unwrap())

@@ -302,32 +302,20 @@ impl Bvh {
     /// do, e.g. of a corner the caller has already sorted, which saves reading the
     /// item's geometry to make one.
     pub fn build_from_codes(count: usize, code_of: impl Fn(usize) -> u32 + Sync, box_of: impl Fn(usize) -> Aabb + Sync) -> Bvh {
-        // Node and leaf indices must stay below the leaf tag bit.
-        assert!(count < 1 << 30, "too many items for a u32-indexed BVH");
-        if count == 0 {
-            return Bvh { nodes: Vec::new(), order: Vec::new(), leaves: Vec::new() };
-        }
-        let (codes, order) = sorted_by_code(count, code_of);
-        let (mut nodes, leaf_count) = build_parallel(&codes, 0, count, PARALLEL_BUILD_DEPTH);
-        drop(codes);
-        let ranges = leaf_ranges(&nodes);
-        debug_assert_eq!(ranges.len(), leaf_count as usize);
-        let (leaves, leaf_bounds): (Vec<Leaf>, Vec<Aabb>) = ranges
-            .par_iter()
-            .with_min_len(CHUNK / LEAF_SIZE)
-            .map(|&(start, end)| Leaf::new(order[start..end].iter().map(|&i| box_of(i as usize))))
-            .unzip();
-        // Children follow their parent in depth-first order, so a reverse sweep sees
-        // both children of a node before the node.
-        for index in (0..nodes.len()).rev() {
-            let node = nodes[index];
-            nodes[index].bounds = if node.is_leaf() {
-                leaf_bounds[node.leaf()]
-            } else {
-                nodes[index + 1].bounds.union(nodes[node.right as usize].bounds)
-            };
-        }
-        Bvh { nodes, order, leaves }
+        let sorted = MortonOrder::by_codes(count, code_of);
+        let order = &sorted.order;
+        let (nodes, leaves) = assemble(&sorted.codes, |p| box_of(order[p] as usize));
+        Bvh { nodes, order: sorted.order, leaves }
+    }
+
+    /// The second half of [`Bvh::build_from_codes`], for a caller that has laid its
+    /// own per-item data out in the sorted order first: `box_at(p)` is the box of the
+    /// item at sorted position `p`. Reading the leaves' boxes in sorted order instead
+    /// of through the item index saves a random access per item, which on 1.3M faces
+    /// is most of the build's time.
+    pub fn build_sorted(sorted: MortonOrder, box_at: impl Fn(usize) -> Aabb + Sync) -> Bvh {
+        let (nodes, leaves) = assemble(&sorted.codes, box_at);
+        Bvh { nodes, order: sorted.order, leaves }
     }
 
     pub fn len(&self) -> usize {
@@ -769,6 +757,55 @@ impl ScatterTarget {
     unsafe fn write(&self, index: usize, value: u64) {
         unsafe { *self.0.add(index) = value };
     }
+}
+
+/// Items sorted by a 30-bit Morton code (ties in index order): the first half of a
+/// build ([`Bvh::build_sorted`]).
+pub struct MortonOrder {
+    codes: Vec<u32>,
+    order: Vec<u32>,
+}
+
+impl MortonOrder {
+    /// Items `0..count` sorted by `code_of(i)`.
+    pub fn by_codes(count: usize, code_of: impl Fn(usize) -> u32 + Sync) -> MortonOrder {
+        // Node and leaf indices must stay below the leaf tag bit.
+        assert!(count < 1 << 30, "too many items for a u32-indexed BVH");
+        let (codes, order) = sorted_by_code(count, code_of);
+        MortonOrder { codes, order }
+    }
+
+    /// The item at each sorted position.
+    pub fn items(&self) -> &[u32] {
+        &self.order
+    }
+}
+
+/// The nodes and leaves over items with sorted `codes`, `box_at(p)` = the box of the
+/// item at sorted position `p`. The tree's shape depends on the codes alone; the
+/// leaves are filled from the sorted items, and node bounds are then taken
+/// bottom-up.
+fn assemble(codes: &[u32], box_at: impl Fn(usize) -> Aabb + Sync) -> (Vec<Node>, Vec<Leaf>) {
+    if codes.is_empty() {
+        return (Vec::new(), Vec::new());
+    }
+    debug_assert!(codes.windows(2).all(|w| w[0] <= w[1]), "codes are not sorted");
+    let (mut nodes, leaf_count) = build_parallel(codes, 0, codes.len(), PARALLEL_BUILD_DEPTH);
+    let ranges = leaf_ranges(&nodes);
+    debug_assert_eq!(ranges.len(), leaf_count as usize);
+    let (leaves, leaf_bounds): (Vec<Leaf>, Vec<Aabb>) =
+        ranges.par_iter().with_min_len(CHUNK / LEAF_SIZE).map(|&(start, end)| Leaf::new((start..end).map(&box_at))).unzip();
+    // Children follow their parent in depth-first order, so a reverse sweep sees
+    // both children of a node before the node.
+    for index in (0..nodes.len()).rev() {
+        let node = nodes[index];
+        nodes[index].bounds = if node.is_leaf() {
+            leaf_bounds[node.leaf()]
+        } else {
+            nodes[index + 1].bounds.union(nodes[node.right as usize].bounds)
+        };
+    }
+    (nodes, leaves)
 }
 
 /// [`build_range`] with the top `depth` levels forked across threads; each half is

@@ -16,7 +16,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::bvh::{morton_sorted_within, Aabb, Bvh};
+use crate::bvh::{morton_sorted_within, Aabb, Bvh, MortonOrder};
 use crate::mesh::Mesh;
 use crate::predicates::TrianglePlane;
 use crate::triangle_intersection::{nondegenerate_triangles_intersect, triangles_with_matches_intersect, NO_MATCH};
@@ -74,21 +74,20 @@ pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) ->
     drop(rank);
     // Each face is placed by the Morton code of its lowest-numbered corner, which is
     // known without reading any position (the codes are in vertex order already).
-    // Degenerate faces get an empty box: the BVH never pairs them.
-    let bvh = Bvh::build_from_codes(
-        face_ids.len(),
-        |f| match face_ids[f] {
-            [DEGENERATE, ..] => 0,
-            [a, b, c] => vertex_codes[a.min(b).min(c) as usize],
-        },
-        |f| match face_ids[f] {
-            [DEGENERATE, ..] => Aabb::EMPTY,
-            ids => Aabb::of_points(&ids.map(|v| local_positions[v as usize])),
-        },
-    );
+    let sorted = MortonOrder::by_codes(face_ids.len(), |f| match face_ids[f] {
+        [DEGENERATE, ..] => 0,
+        [a, b, c] => vertex_codes[a.min(b).min(c) as usize],
+    });
     drop(vertex_codes);
-    let ids: Vec<[u32; 3]> = (0..bvh.len()).into_par_iter().with_min_len(CHUNK).map(|p| face_ids[bvh.item(p) as usize]).collect();
+    // The faces' corners in sorted order: the one random gather over the faces.
+    // Every later pass, the BVH's leaves included, reads them in this order.
+    let ids: Vec<[u32; 3]> = sorted.items().par_iter().with_min_len(CHUNK).map(|&f| face_ids[f as usize]).collect();
     drop(face_ids);
+    // Degenerate faces get an empty box: the BVH never pairs them.
+    let bvh = Bvh::build_sorted(sorted, |p| match ids[p] {
+        [DEGENERATE, ..] => Aabb::EMPTY,
+        corners => Aabb::of_points(&corners.map(|v| local_positions[v as usize])),
+    });
     let (mut pairs, neighbours) = rayon::join(
         || distant::intersecting_distant(&bvh, &ids, &local_positions),
         || {
