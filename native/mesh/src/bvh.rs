@@ -67,17 +67,33 @@ struct Leaf {
 }
 
 impl Leaf {
-    fn new(boxes: impl Iterator<Item = Aabb>) -> (Leaf, Aabb) {
+    fn new(boxes: impl Iterator<Item = Aabb>) -> Leaf {
         let mut leaf = Leaf { min: [[f32::INFINITY; LEAF_SIZE]; 3], max: [[f32::NEG_INFINITY; LEAF_SIZE]; 3] };
-        let mut bounds = Aabb::EMPTY;
         for (lane, b) in boxes.take(LEAF_SIZE).enumerate() {
             for axis in 0..3 {
                 leaf.min[axis][lane] = b.min[axis];
                 leaf.max[axis][lane] = b.max[axis];
             }
-            bounds = bounds.union(b);
         }
-        (leaf, bounds)
+        leaf
+    }
+
+    /// The box around every lane (empty lanes add nothing). Reduced 8 lanes at a
+    /// time, element-wise, which compiles to vector min/max (a plain fold would be
+    /// a serial chain).
+    fn bounds(&self) -> Aabb {
+        fn reduce(lanes: &[f32; LEAF_SIZE], start: f32, pick: impl Fn(f32, f32) -> f32) -> f32 {
+            let mut acc = [start; 8];
+            for block in lanes.chunks_exact(8) {
+                for (a, &x) in acc.iter_mut().zip(block) {
+                    *a = pick(*a, x);
+                }
+            }
+            acc.into_iter().fold(start, &pick)
+        }
+        let low = |axis: usize| reduce(&self.min[axis], f32::INFINITY, |a, x| if x < a { x } else { a });
+        let high = |axis: usize| reduce(&self.max[axis], f32::NEG_INFINITY, |a, x| if x > a { x } else { a });
+        Aabb { min: Vec3::new(low(0), low(1), low(2)), max: Vec3::new(high(0), high(1), high(2)) }
     }
 
     fn lane(&self, lane: usize) -> Aabb {
@@ -775,6 +791,15 @@ impl MortonOrder {
         MortonOrder { codes, order }
     }
 
+    /// An order sorted by the caller: `order[p]` = the item at sorted position `p`,
+    /// `codes[p]` its code, non-decreasing.
+    pub fn from_sorted(codes: Vec<u32>, order: Vec<u32>) -> MortonOrder {
+        assert_eq!(codes.len(), order.len(), "one code per sorted item");
+        assert!(order.len() < 1 << 30, "too many items for a u32-indexed BVH");
+        debug_assert!(codes.windows(2).all(|w| w[0] <= w[1]), "codes are not sorted");
+        MortonOrder { codes, order }
+    }
+
     /// The item at each sorted position.
     pub fn items(&self) -> &[u32] {
         &self.order
@@ -793,14 +818,14 @@ fn assemble(codes: &[u32], box_at: impl Fn(usize) -> Aabb + Sync) -> (Vec<Node>,
     let (mut nodes, leaf_count) = build_parallel(codes, 0, codes.len(), PARALLEL_BUILD_DEPTH);
     let ranges = leaf_ranges(&nodes);
     debug_assert_eq!(ranges.len(), leaf_count as usize);
-    let (leaves, leaf_bounds): (Vec<Leaf>, Vec<Aabb>) =
-        ranges.par_iter().with_min_len(CHUNK / LEAF_SIZE).map(|&(start, end)| Leaf::new((start..end).map(&box_at))).unzip();
+    let mut leaves = Vec::with_capacity(ranges.len());
+    ranges.par_iter().with_min_len(CHUNK / LEAF_SIZE).map(|&(start, end)| Leaf::new((start..end).map(&box_at))).collect_into_vec(&mut leaves);
     // Children follow their parent in depth-first order, so a reverse sweep sees
     // both children of a node before the node.
     for index in (0..nodes.len()).rev() {
         let node = nodes[index];
         nodes[index].bounds = if node.is_leaf() {
-            leaf_bounds[node.leaf()]
+            leaves[node.leaf()].bounds()
         } else {
             nodes[index + 1].bounds.union(nodes[node.right as usize].bounds)
         };

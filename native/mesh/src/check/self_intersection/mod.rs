@@ -72,17 +72,24 @@ pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) ->
         })
         .collect();
     drop(rank);
-    // Each face is placed by the Morton code of its lowest-numbered corner, which is
-    // known without reading any position (the codes are in vertex order already).
-    let sorted = MortonOrder::by_codes(face_ids.len(), |f| match face_ids[f] {
-        [DEGENERATE, ..] => 0,
-        [a, b, c] => vertex_codes[a.min(b).min(c) as usize],
-    });
-    drop(vertex_codes);
+    // Each face is placed by the Morton code of its lowest-numbered corner. The
+    // vertices are in Morton order already, so sorting the faces by that corner's
+    // number is the same sort, and a counting sort over the vertices does it.
+    let order = faces_by_lowest_corner(&face_ids, local_positions.len());
     // The faces' corners in sorted order: the one random gather over the faces.
     // Every later pass, the BVH's leaves included, reads them in this order.
-    let ids: Vec<[u32; 3]> = sorted.items().par_iter().with_min_len(CHUNK).map(|&f| face_ids[f as usize]).collect();
+    let ids: Vec<[u32; 3]> = order.par_iter().with_min_len(CHUNK).map(|&f| face_ids[f as usize]).collect();
     drop(face_ids);
+    let codes: Vec<u32> = ids
+        .par_iter()
+        .with_min_len(CHUNK)
+        .map(|&t| match t {
+            [DEGENERATE, ..] => 0,
+            [a, b, c] => vertex_codes[a.min(b).min(c) as usize],
+        })
+        .collect();
+    drop(vertex_codes);
+    let sorted = MortonOrder::from_sorted(codes, order);
     // Degenerate faces get an empty box: the BVH never pairs them.
     let bvh = Bvh::build_sorted(sorted, |p| match ids[p] {
         [DEGENERATE, ..] => Aabb::EMPTY,
@@ -98,6 +105,30 @@ pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) ->
     pairs.extend_from_slice(&neighbours);
     // Back from sorted positions to face indices.
     bvh.item_pairs(pairs)
+}
+
+/// Face indices sorted by their lowest corner id, ties in face order, with the faces
+/// left out (`[DEGENERATE; 3]`) first: a counting sort with one bucket per vertex.
+fn faces_by_lowest_corner(face_ids: &[[u32; 3]], vertex_count: usize) -> Vec<u32> {
+    // Bucket 0 holds the left-out faces, bucket v + 1 the faces whose lowest corner is v.
+    let bucket = |t: &[u32; 3]| match *t {
+        [DEGENERATE, ..] => 0,
+        [a, b, c] => a.min(b).min(c) as usize + 1,
+    };
+    let mut next = vec![0u32; vertex_count + 2];
+    for t in face_ids {
+        next[bucket(t) + 1] += 1;
+    }
+    for b in 1..next.len() {
+        next[b] += next[b - 1];
+    }
+    let mut order = vec![0u32; face_ids.len()];
+    for (f, t) in face_ids.iter().enumerate() {
+        let slot = &mut next[bucket(t)];
+        order[*slot as usize] = f as u32;
+        *slot += 1;
+    }
+    order
 }
 
 /// Items per parallel work unit in the flat passes.
@@ -126,4 +157,15 @@ pub fn find_brute_force(mesh: &Mesh) -> Vec<[u32; 2]> {
         }
     }
     pairs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn faces_sort_by_lowest_corner_with_left_out_faces_first_and_ties_in_face_order() {
+        let face_ids = [[4, 2, 3], [DEGENERATE; 3], [0, 5, 1], [3, 2, 6], [1, 0, 2], [DEGENERATE; 3]];
+        assert_eq!(faces_by_lowest_corner(&face_ids, 7), vec![1, 5, 2, 4, 0, 3]);
+    }
 }

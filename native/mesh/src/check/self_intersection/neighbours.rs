@@ -36,15 +36,19 @@ impl CornerFans {
         for v in 0..vertex_count {
             offsets[v + 1] += offsets[v];
         }
-        let mut cursor: Vec<u32> = offsets[..vertex_count].to_vec();
         let mut corners = vec![0u32; offsets[vertex_count] as usize];
+        // offsets[v] serves as v's write cursor, and ends up at v's end, which is
+        // v + 1's start: shifting by one afterwards restores the offsets without a
+        // separate cursor array.
         for (f, t) in ids.iter().enumerate().filter(|(_, t)| t[0] != DEGENERATE) {
             for (k, &v) in t.iter().enumerate() {
-                let slot = &mut cursor[v as usize];
+                let slot = &mut offsets[v as usize];
                 corners[*slot as usize] = (3 * f + k) as u32;
                 *slot += 1;
             }
         }
+        offsets.copy_within(0..vertex_count, 1);
+        offsets[0] = 0;
         CornerFans { offsets, corners }
     }
 
