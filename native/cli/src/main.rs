@@ -3,6 +3,7 @@
 //! contains), 2 when an input cannot be read or an argument is wrong.
 use clap::{Parser, Subcommand};
 
+mod allocator;
 mod commands;
 
 #[derive(Parser)]
@@ -33,6 +34,7 @@ enum Command {
 }
 
 fn main() {
+    allocator::keep_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Check(args) => commands::check::run(args),
