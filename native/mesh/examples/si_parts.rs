@@ -4,7 +4,9 @@
 //!
 //! `cargo run --release -p meshflow-mesh --example si_parts [-- LEVEL [N]]`;
 //! `ONLY_BUILD=1` times the BVH build alone, `WHOLE=1` the whole check (for
-//! `perf record` or callgrind); `MESH=path` reads the mesh from a file instead.
+//! `perf record` or callgrind); `MESH=path` reads the mesh from a file instead;
+//! `WALLS=1` also prints every run's wall time in run order (the first run of a
+//! process pays for faulting in fresh memory).
 use std::collections::HashMap;
 use std::time::Instant;
 
