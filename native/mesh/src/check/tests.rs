@@ -51,6 +51,16 @@ fn append(a: &mut Mesh, b: &Mesh) {
 }
 
 /// Torus as a wrapped n × m grid.
+/// An icosphere of `level` and a second one of `other_level`, scaled by `scale` and
+/// centred at `centre`, in one mesh: two shells that pierce each other.
+fn pierced_sphere(level: u32, other_level: u32, scale: f32, centre: Vec3) -> Mesh {
+    let mut mesh = icosphere(level).unwrap();
+    let mut other = icosphere(other_level).unwrap();
+    other.positions.iter_mut().for_each(|p| *p = *p * scale + centre);
+    append(&mut mesh, &other);
+    mesh
+}
+
 fn torus(n: usize, m: usize) -> Mesh {
     let mut positions = Vec::new();
     for i in 0..n {
@@ -211,10 +221,7 @@ fn piercing_tetrahedra_pairs_are_exact() {
 
 #[test]
 fn piercing_spheres_match_brute_force() {
-    let mut mesh = icosphere(2).unwrap();
-    let mut other = icosphere(2).unwrap();
-    other.positions.iter_mut().for_each(|p| *p += v(0.7, 0.2, 0.1));
-    append(&mut mesh, &other);
+    let mesh = pierced_sphere(2, 2, 1.0, v(0.7, 0.2, 0.1));
     let r = run(&mesh);
     let brute = self_intersection::find_brute_force(&mesh);
     assert!(!brute.is_empty());
@@ -444,10 +451,7 @@ fn neighbour_fast_paths_equal_brute_force() {
 #[test]
 fn unwelded_icosphere_matches_the_welded_one() {
     // Every corner unwelded: all neighbour pairs go through the canonical ids.
-    let mut sphere = icosphere(3).unwrap();
-    let mut other = icosphere(3).unwrap();
-    other.positions.iter_mut().for_each(|p| *p = *p * 0.5 + v(0.9, 0.0, 0.0));
-    append(&mut sphere, &other);
+    let sphere = pierced_sphere(3, 3, 0.5, v(0.9, 0.0, 0.0));
     let welded = run(&sphere);
     let soup = run(&soup_of(&sphere));
     assert!(welded.self_intersecting_pairs > 0);
@@ -458,10 +462,7 @@ fn unwelded_icosphere_matches_the_welded_one() {
 fn self_intersections_do_not_depend_on_vertex_or_face_order() {
     // The check works on a copy renumbered for locality; any input order must give
     // the same pairs (mapped through the permutation).
-    let mut mesh = icosphere(3).unwrap();
-    let mut other = icosphere(2).unwrap();
-    other.positions.iter_mut().for_each(|p| *p = *p * 0.4 + v(0.8, 0.1, 0.0));
-    append(&mut mesh, &other);
+    let mesh = pierced_sphere(3, 2, 0.4, v(0.8, 0.1, 0.0));
     let expected = self_intersection::find(&mesh);
     assert!(!expected.is_empty());
     let (nv, nf) = (mesh.positions.len(), mesh.triangles.len());

@@ -15,6 +15,15 @@ use crate::mesh::Mesh;
 /// enough for two cores to balance.
 const VERTEX_CHUNK: usize = 4096;
 
+/// The face of corner `3f + k` (corner `k` of face `f`) and that face's other two
+/// corners, in winding order after it: the corner's outgoing and incoming neighbours.
+#[inline]
+pub fn corner_and_others(corner: u32, faces: &[[u32; 3]]) -> (usize, [u32; 2]) {
+    let (f, k) = ((corner / 3) as usize, (corner % 3) as usize);
+    let t = faces[f];
+    (f, [t[(k + 1) % 3], t[(k + 2) % 3]])
+}
+
 /// Face corners around each vertex. Corner `3f + k` is corner `k` of face `f`.
 pub struct Incidence {
     offsets: Vec<u32>,
@@ -98,9 +107,7 @@ impl EdgeTable {
                 for v in range {
                     local.clear();
                     for &corner in incidence.corners(v) {
-                        let (f, k) = ((corner / 3) as usize, (corner % 3) as usize);
-                        let next = tri[f][(k + 1) % 3];
-                        let prev = tri[f][(k + 2) % 3];
+                        let (f, [next, prev]) = corner_and_others(corner, tri);
                         // The half-edge v -> next is this corner's own. The half-edge
                         // prev -> v belongs to the previous corner; list it here too
                         // when v is the lower end, unless it is a self-loop v -> v,
@@ -216,9 +223,9 @@ pub fn non_manifold_vertices(mesh: &Mesh, incidence: &Incidence) -> Vec<u32> {
                 local.clear();
                 parent.clear();
                 for (slot, &corner) in corners.iter().enumerate() {
-                    let (f, k) = ((corner / 3) as usize, (corner % 3) as usize);
-                    local.push((tri[f][(k + 1) % 3] as u64) << 32 | slot as u64);
-                    local.push((tri[f][(k + 2) % 3] as u64) << 32 | slot as u64);
+                    for u in corner_and_others(corner, tri).1 {
+                        local.push((u as u64) << 32 | slot as u64);
+                    }
                     parent.push(slot as u32);
                 }
                 local.sort_unstable();

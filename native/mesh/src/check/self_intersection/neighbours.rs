@@ -23,6 +23,7 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::{exact_test, DEGENERATE};
+use crate::check::topology::corner_and_others;
 
 /// Faces around each canonical vertex, as corners `3f + k` (a counting sort, CSR).
 pub(super) struct CornerFans {
@@ -144,9 +145,8 @@ fn fan_pairs(v: u32, fan: &[u32], ids: &[[u32; 3]], positions: &[Vec3], scratch:
     let origin = positions[v as usize].as_dvec3();
     scratch.clear();
     scratch.extend(fan.iter().map(|&corner| {
-        let (face, k) = (corner / 3, (corner % 3) as usize);
-        let t = ids[face as usize];
-        let others = [t[(k + 1) % 3], t[(k + 2) % 3]];
+        let (face, others) = corner_and_others(corner, ids);
+        let face = face as u32;
         let edges = others.map(|u| positions[u as usize].as_dvec3() - origin);
         let [a, b] = edges;
         FanFace {
@@ -248,9 +248,7 @@ fn fan_projects_one_to_one(v: u32, fan: &[u32], ids: &[[u32; 3]], positions: &[V
     let mut others = [[0u32; 2]; MAX_CERTIFIED_FAN];
     let mut normal = Vec3::ZERO;
     for (slot, &corner) in others.iter_mut().zip(fan) {
-        let (face, c) = ((corner / 3) as usize, (corner % 3) as usize);
-        let t = ids[face];
-        *slot = [t[(c + 1) % 3], t[(c + 2) % 3]];
+        *slot = corner_and_others(corner, ids).1;
         normal += (positions[slot[0] as usize] - origin).cross(positions[slot[1] as usize] - origin);
     }
     let others = &others[..k];
@@ -328,18 +326,16 @@ fn turn_sign(a: [f64; 2], b: [f64; 2]) -> i8 {
 mod tests {
     use super::*;
     use crate::icosphere::icosphere;
+    use crate::rng::SplitMix64;
 
     /// The whole-fan certificate changes no answer: noisy spheres (folds, pierced
     /// fans, duplicates) and a double cone whose tips have more faces than it tries,
     /// with and without it, give the same pairs; and on a clean sphere it settles
-    /// every fan.
+    /// nearly every fan.
     #[test]
     fn fan_certificate_changes_no_answer() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut noise = move || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-        };
+        let mut rng = SplitMix64::new(0x9e37_79b9_7f4a_7c15);
+        let mut noise = move || rng.symmetric(0.5);
         let clean = icosphere(4).unwrap();
         let fans = CornerFans::build(&clean.triangles, clean.positions.len());
         let settled = (0..fans.vertex_count()).filter(|&v| fan_projects_one_to_one(v as u32, fans.fan(v), &clean.triangles, &clean.positions)).count();
