@@ -8,6 +8,7 @@ pub mod check;
 pub mod error;
 pub mod icosphere;
 pub mod io;
+pub mod kdtree;
 pub mod mesh;
 pub mod metrics;
 pub mod predicates;
