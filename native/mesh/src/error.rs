@@ -13,6 +13,18 @@ pub enum MeshError {
     UnsupportedFormat(String),
     #[error("invalid mesh: {0}")]
     Invalid(String),
+    /// The points are finite but bound no volume (one point, a line, a flat or open
+    /// patch): there is no closed surface to build, so no mesh is returned.
+    #[error("the points support no closed surface: {0}")]
+    NoClosedSurface(String),
+    #[error("cancelled by the user")]
+    Cancelled,
+}
+
+impl From<crate::progress::Cancelled> for MeshError {
+    fn from(_: crate::progress::Cancelled) -> Self {
+        MeshError::Cancelled
+    }
 }
 
 impl MeshError {

@@ -2,7 +2,8 @@
 //!
 //! Plain modules, one concept each: [`mesh`] holds the data types, [`io`] reads and
 //! writes files, [`icosphere`] builds templates, [`check`] tells whether a mesh is
-//! manifold and soft-body ready, [`bvh`] and [`predicates`] make that check fast and exact.
+//! manifold and soft-body ready, [`bvh`] and [`predicates`] make that check fast and exact,
+//! [`kdtree`] answers nearest-point queries, [`wrap`] builds a closed template from a cloud.
 pub mod bvh;
 pub mod check;
 pub mod error;
@@ -18,6 +19,7 @@ pub mod sample;
 pub mod smooth;
 pub mod triangle_intersection;
 pub mod weld;
+pub mod wrap;
 
 pub use error::{MeshError, Result};
 pub use glam::Vec3;

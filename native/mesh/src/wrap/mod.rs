@@ -1,0 +1,310 @@
+//! A coarse closed template from a point cloud: one closed, outward-oriented,
+//! self-intersection-free 2-manifold shell per object, with the genus the points
+//! support, evenly sized triangles and about `target_faces` faces. It is the start of
+//! the certified refinement, which keeps its topology.
+//!
+//! Stages ([`cloud_template`]):
+//! 1. [`cloud`]: merge repeats, drop outliers, measure spacing `d` and noise `σ`, reject
+//!    clouds on a point, a line or a plane;
+//! 2. closing radius `r`: half the user's `close_gaps`, or by default
+//!    `CLOSE_SPACINGS · d + CLOSE_NOISES · σ` (see [`auto_radius`]);
+//! 3. [`grid`] with voxel `r / 2` (capped node count), [`distance`] to the points near
+//!    them, [`closing`]: dilate by `r`, flood the outside, erode by an exact distance
+//!    transform ([`edt`]): a field positive inside the closed shape;
+//! 4. [`tetra`]: its zero surface by marching tetrahedra, closed and manifold and
+//!    intersection-free by construction; [`shells`] drops flat slivers and specks;
+//! 5. [`remesh`]: isotropic remeshing to the face budget, each pass certified by the
+//!    checker; a pass that breaks the promise is undone (the last certified mesh is
+//!    kept and the report says so).
+//! The result always passes [`certify`]; when it cannot, no mesh is returned.
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::check::{check, CheckOptions};
+use crate::error::{MeshError, Result};
+use crate::mesh::Mesh;
+use crate::progress::Progress;
+use crate::Vec3;
+
+pub mod closing;
+pub mod cloud;
+pub mod distance;
+pub mod edt;
+pub mod grid;
+pub mod quality;
+pub mod remesh;
+pub mod shells;
+pub mod tetra;
+
+#[cfg(test)]
+mod tests;
+
+pub use quality::TriangleQuality;
+pub use shells::ShellMeasure;
+
+/// Default closing radius in spacings (see [`auto_radius`]).
+pub const CLOSE_SPACINGS: f32 = 4.0;
+/// Default closing radius growth per unit of noise.
+pub const CLOSE_NOISES: f32 = 2.0;
+/// With the default radius, tries of the closing before giving up, each
+/// [`AUTO_GROWTH`] times wider than the last: the widest is about 3 times the first.
+pub const AUTO_ATTEMPTS: usize = 6;
+pub const AUTO_GROWTH: f32 = 1.25;
+/// Least inside volume, as a share of the volume within two voxels `h` of the points,
+/// for the closing to count as closed: a ball of radius R has about R / 12h, a slab of
+/// thickness t about t / 4h (so 0.25 at one voxel); the grid-scale pockets a leaking
+/// closing leaves inside its layer are far below.
+pub const LEAK_RATIO: f64 = 0.05;
+/// Default grid node cap: 2^24 nodes, about 170 MB of fields at peak.
+pub const MAX_GRID_NODES: usize = 1 << 24;
+/// Default face budget of the whole template.
+pub const TARGET_FACES: usize = 5_000;
+
+#[derive(Clone, Debug)]
+pub struct TemplateOptions {
+    /// "Close gaps up to" this width, in the cloud's units: gaps and holes narrower are
+    /// bridged, wider ones stay open (the closing radius is half of it). `None`: from the
+    /// cloud's spacing and noise.
+    pub close_gaps: Option<f32>,
+    /// Faces of the whole template (all shells together), about.
+    pub target_faces: usize,
+    /// Most grid nodes; a finer grid is coarsened to fit (and the closing widened).
+    pub max_grid_nodes: usize,
+}
+
+impl Default for TemplateOptions {
+    fn default() -> Self {
+        TemplateOptions { close_gaps: None, target_faces: TARGET_FACES, max_grid_nodes: MAX_GRID_NODES }
+    }
+}
+
+/// How the template was made, in numbers and words.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TemplateReport {
+    pub input_points: usize,
+    pub duplicates_merged: usize,
+    pub outliers_dropped: usize,
+    /// Median nearest-neighbour distance of the kept points.
+    pub spacing: f32,
+    /// Median local plane-fit residual.
+    pub noise: f32,
+    /// Closing radius used; gaps narrower than about twice it are bridged.
+    pub closing_radius: f32,
+    /// Where the radius came from.
+    pub closing_radius_rule: String,
+    pub grid: [usize; 3],
+    pub voxel: f32,
+    /// Shells kept, and the measures of each.
+    pub shells: usize,
+    pub shell_measures: Vec<ShellMeasure>,
+    /// Sum of the shells' genera.
+    pub genus: i64,
+    /// Why shells of the iso-surface were dropped.
+    pub dropped_shells: Vec<String>,
+    pub iso_faces: usize,
+    pub faces: usize,
+    pub vertices: usize,
+    /// Which stage the returned mesh comes from ("remeshed", or the last certified one).
+    pub stage: String,
+    pub quality: TriangleQuality,
+    /// Anything the user should know (a widened closing, an undone remeshing pass).
+    pub notes: Vec<String>,
+    pub timings_ms: BTreeMap<String, f64>,
+}
+
+/// The template and its report.
+#[derive(Clone, Debug)]
+pub struct CloudTemplate {
+    pub mesh: Mesh,
+    pub report: TemplateReport,
+}
+
+/// Builds the template of `points` (see the module documentation). Errors: a non-finite
+/// coordinate (`Invalid`), a bad option (`Invalid`), points that bound no volume
+/// (`NoClosedSurface`, saying why), a cancel (`Cancelled`). The returned mesh passes
+/// [`certify`].
+pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Progress) -> Result<CloudTemplate> {
+    if let Some(gap) = options.close_gaps {
+        if !(gap > 0.0) || !gap.is_finite() {
+            return Err(MeshError::Invalid(format!("close_gaps must be a positive width, not {gap}")));
+        }
+    }
+    if options.target_faces < 4 {
+        return Err(MeshError::Invalid(format!("target_faces {} is below 4", options.target_faces)));
+    }
+    let mut report = TemplateReport { input_points: points.len(), ..Default::default() };
+    let mut timer = Timer::new();
+
+    let stats = cloud::analyse(points, progress)?;
+    timer.lap(&mut report, "cloud");
+    progress.set(0.1);
+    report.duplicates_merged = stats.duplicates;
+    report.outliers_dropped = stats.outliers;
+    report.spacing = stats.spacing;
+    report.noise = stats.noise;
+
+    let (mut wanted, rule) = match options.close_gaps {
+        Some(gap) => (gap / 2.0, format!("close_gaps {gap} / 2")),
+        None => (
+            auto_radius(stats.spacing, stats.noise),
+            format!("{CLOSE_SPACINGS} x spacing {:.4} + {CLOSE_NOISES} x noise {:.4}", stats.spacing, stats.noise),
+        ),
+    };
+    let mut attempt = 0;
+    let (grid, radius, field) = loop {
+        let (grid, radius) = grid::Grid::fit(stats.bounds, wanted, options.max_grid_nodes)?;
+        progress.checkpoint()?;
+        let distance = distance::band_distance(&grid, &stats.points, radius);
+        progress.checkpoint()?;
+        let field = closing::close(&grid, &distance, radius);
+        drop(distance);
+        progress.checkpoint()?;
+        // A leak (the outside reaching in through a gap in the dilated layer) leaves at
+        // most grid-scale pockets inside: little inside volume against the band's.
+        let encloses = field.inside_nodes > 0
+            && field.max_depth >= grid.h
+            && field.inside_nodes as f64 >= LEAK_RATIO * field.band_nodes as f64;
+        if encloses {
+            if radius > wanted * 1.0001 {
+                report.notes.push(format!(
+                    "closing radius widened from {wanted:.4} to {radius:.4}: a finer grid than {:?} would exceed {} nodes",
+                    grid.dims, options.max_grid_nodes
+                ));
+            }
+            break (grid, radius, field);
+        }
+        attempt += 1;
+        if options.close_gaps.is_some() || attempt >= AUTO_ATTEMPTS {
+            let hint = if options.close_gaps.is_some() { "gaps wider than close_gaps" } else { "gaps wider than the widest default closing" };
+            return Err(MeshError::NoClosedSurface(format!(
+                "the points enclose no volume (closed with radius {radius:.4}, the deepest inside point is {:.4} deep, \
+                 under one voxel {:.4}): a flat or open patch, or {hint}",
+                field.max_depth.max(0.0),
+                grid.h
+            )));
+        }
+        report.notes.push(format!(
+            "closing radius {radius:.4} left the inside open (deepest point {:.4}, inside/band nodes {}/{}); widened by {AUTO_GROWTH}",
+            field.max_depth.max(0.0),
+            field.inside_nodes,
+            field.band_nodes
+        ));
+        wanted = radius * AUTO_GROWTH;
+    };
+    report.closing_radius = radius;
+    report.closing_radius_rule = if attempt > 0 { format!("{rule}, x {AUTO_GROWTH}^{attempt}") } else { rule };
+    report.grid = grid.dims;
+    report.voxel = grid.h;
+    timer.lap(&mut report, "closing");
+    progress.set(0.3);
+
+    let iso = tetra::extract(&grid, &field.values);
+    drop(field);
+    timer.lap(&mut report, "iso_surface");
+    let (labels, measures) = shells::measure(&iso);
+    let largest = measures.iter().map(|s| s.area).fold(0.0, f64::max);
+    let mut keep = vec![true; measures.len()];
+    for (s, k) in measures.iter().zip(&mut keep) {
+        if let Some(why) = shells::drop_reason(s, largest, grid.h, stats.spacing) {
+            report.dropped_shells.push(why);
+            *k = false;
+        }
+    }
+    if !keep.iter().any(|&k| k) {
+        return Err(MeshError::NoClosedSurface(format!(
+            "every closed piece was too thin or too small to be an object ({})",
+            report.dropped_shells.first().cloned().unwrap_or_default()
+        )));
+    }
+    let iso = shells::keep_shells(&iso, &labels, &keep);
+    report.iso_faces = iso.triangles.len();
+    timer.lap(&mut report, "shells");
+    if let Err(why) = certify(&iso) {
+        return Err(MeshError::Invalid(format!("the iso-surface failed certification ({why}); no template returned")));
+    }
+    timer.lap(&mut report, "certify_iso");
+    progress.set(0.5);
+    progress.checkpoint()?;
+
+    let target_length = remesh::target_edge_length(&iso, options.target_faces);
+    let outcome = remesh::remesh(&iso, target_length, progress)?;
+    report.notes.extend(outcome.notes);
+    report.stage = outcome.stage;
+    let mesh = outcome.mesh;
+    timer.lap(&mut report, "remesh");
+
+    let (_, measures) = shells::measure(&mesh);
+    report.shells = measures.len();
+    report.genus = measures.iter().map(|s| s.genus).sum();
+    report.shell_measures = measures;
+    report.faces = mesh.triangles.len();
+    report.vertices = mesh.positions.len();
+    report.quality = quality::triangle_quality(&mesh);
+    progress.set(1.0);
+    Ok(CloudTemplate { mesh, report })
+}
+
+/// The first closing radius tried by default: `CLOSE_SPACINGS · spacing + CLOSE_NOISES ·
+/// noise`. A uniform random sample of a surface (n points, spacing d) leaves empty
+/// discs of radius up to about `2·sqrt(ln n / π)·d` (3.2 d at 2,500 points, 3.4 d at
+/// 10,000, 4.3 d at 2,000,000); where the radius is smaller the outside leaks in
+/// through them and the cloud bounds nothing. So the closing starts small (holes stay
+/// open) and widens by [`AUTO_GROWTH`] while the inside leaks, at most
+/// [`AUTO_ATTEMPTS`] times. Noise thickens the layer of points and widens its holes,
+/// so it adds on top.
+pub fn auto_radius(spacing: f32, noise: f32) -> f32 {
+    CLOSE_SPACINGS * spacing + CLOSE_NOISES * noise
+}
+
+/// The template's promise, checked exactly by [`crate::check`]: faces present, every
+/// edge with exactly two faces, no non-manifold vertex, consistent orientation, every
+/// shell of positive volume (outward), no degenerate or duplicate face, no two faces
+/// intersecting. `Err` lists what failed.
+pub fn certify(mesh: &Mesh) -> std::result::Result<(), String> {
+    let report = check(mesh, &CheckOptions { collect_indices: false, ..Default::default() }).map_err(|e| e.to_string())?;
+    let mut failures = Vec::new();
+    if report.faces == 0 {
+        failures.push("no faces".to_string());
+    }
+    let counts = [
+        (report.boundary_edges, "boundary edges"),
+        (report.non_manifold_edges, "non-manifold edges"),
+        (report.non_manifold_vertices, "non-manifold vertices"),
+        (report.inconsistent_edges, "inconsistently oriented edges"),
+        (report.degenerate_faces, "degenerate faces"),
+        (report.duplicate_faces, "duplicate faces"),
+        (report.self_intersecting_faces, "self-intersecting faces"),
+    ];
+    for (count, what) in counts {
+        if count > 0 {
+            failures.push(format!("{count} {what}"));
+        }
+    }
+    if failures.is_empty() {
+        let (_, measures) = shells::measure(mesh);
+        let inverted = measures.iter().filter(|s| s.volume <= 0.0).count();
+        if inverted > 0 {
+            failures.push(format!("{inverted} shells inside out"));
+        }
+    }
+    if failures.is_empty() { Ok(()) } else { Err(failures.join(", ")) }
+}
+
+/// Wall time per stage, into the report.
+struct Timer {
+    last: Instant,
+}
+
+impl Timer {
+    fn new() -> Self {
+        Timer { last: Instant::now() }
+    }
+
+    fn lap(&mut self, report: &mut TemplateReport, stage: &str) {
+        let now = Instant::now();
+        report.timings_ms.insert(stage.to_string(), (now - self.last).as_secs_f64() * 1e3);
+        self.last = now;
+    }
+}

@@ -1,0 +1,224 @@
+//! Templates of sampled shapes with known topology, and every kind of bad input.
+use super::grid::Grid;
+use super::*;
+use crate::rng::SplitMix64;
+use crate::sample::sample_surface;
+
+/// `n` points sampled uniformly by area from the zero set of `sdf` (negative inside)
+/// within `[-extent, extent]³`, meshed on a fine grid by this module's own marching
+/// tetrahedra.
+fn implicit_cloud(sdf: impl Fn(Vec3) -> f32, extent: f32, n: usize, seed: u64) -> Vec<Vec3> {
+    let h = extent / 80.0;
+    let dims = [161usize; 3];
+    let grid = Grid { origin: Vec3::splat(-extent), h, dims };
+    let values: Vec<f32> = (0..grid.len())
+        .map(|i| {
+            let [a, b, c] = grid.coords(i);
+            -sdf(grid.position(a, b, c))
+        })
+        .collect();
+    let mesh = tetra::extract(&grid, &values);
+    sample_surface(&mesh, n, seed).positions
+}
+
+fn sphere_sdf(centre: Vec3, radius: f32) -> impl Fn(Vec3) -> f32 {
+    move |p| (p - centre).length() - radius
+}
+
+fn torus_sdf(major: f32, minor: f32) -> impl Fn(Vec3) -> f32 {
+    move |p| {
+        let q = (p.x * p.x + p.z * p.z).sqrt() - major;
+        (q * q + p.y * p.y).sqrt() - minor
+    }
+}
+
+/// A 3 x 1.2 x 0.4 plate with three round holes through it: genus 3.
+fn plate_sdf(p: Vec3) -> f32 {
+    let d = p.abs() - Vec3::new(1.5, 0.6, 0.2);
+    let outside = d.max(Vec3::ZERO).length();
+    let inside = d.x.max(d.y).max(d.z).min(0.0);
+    let mut sdf = outside + inside;
+    for x in [-1.0f32, 0.0, 1.0] {
+        let hole = 0.3 - ((p.x - x).powi(2) + p.y * p.y).sqrt();
+        sdf = sdf.max(hole);
+    }
+    sdf
+}
+
+fn build(points: &[Vec3]) -> CloudTemplate {
+    build_with(points, &TemplateOptions::default())
+}
+
+fn build_with(points: &[Vec3], options: &TemplateOptions) -> CloudTemplate {
+    let t = cloud_template(points, options, &Progress::new()).unwrap_or_else(|e| panic!("{e}"));
+    certify(&t.mesh).unwrap_or_else(|e| panic!("returned an uncertified template: {e}"));
+    assert_eq!(t.report.faces, t.mesh.triangles.len());
+    t
+}
+
+fn scaled(points: &[Vec3], scale: f32, shift: Vec3) -> Vec<Vec3> {
+    points.iter().map(|&p| p * scale + shift).collect()
+}
+
+fn bounds(points: &[Vec3]) -> (Vec3, Vec3) {
+    points.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)))
+}
+
+/// The template's bounds match the cloud's to within `tolerance` of the cloud's size.
+fn assert_hugs(t: &CloudTemplate, points: &[Vec3], tolerance: f32) {
+    let (a, b) = (bounds(&t.mesh.positions), bounds(points));
+    let size = (b.1 - b.0).max_element();
+    let worst = (a.0 - b.0).abs().max((a.1 - b.1).abs()).max_element();
+    assert!(worst <= tolerance * size, "template bounds {a:?} vs cloud {b:?}: off by {worst} of {size}");
+}
+
+#[test]
+fn spheres_of_any_scale_give_one_genus_0_shell() {
+    let unit = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 10_000, 1);
+    for (scale, shift) in [(1.0f32, Vec3::ZERO), (0.01, Vec3::new(3.0, -2.0, 1.0)), (250.0, Vec3::splat(1000.0))] {
+        let points = scaled(&unit, scale, shift);
+        let t = build(&points);
+        assert_eq!((t.report.shells, t.report.genus), (1, 0), "scale {scale}: {:?}", t.report);
+        assert_eq!(t.report.outliers_dropped, 0, "scale {scale}");
+        assert_hugs(&t, &points, 0.05);
+    }
+}
+
+#[test]
+fn tori_keep_their_hole() {
+    for (major, minor, n) in [(1.0f32, 0.35f32, 10_000usize), (1.0, 0.2, 10_000), (1.0, 0.5, 2_500)] {
+        let points = implicit_cloud(torus_sdf(major, minor), 1.6, n, 2);
+        for scale in [1.0f32, 40.0] {
+            let points = scaled(&points, scale, Vec3::ZERO);
+            let t = build(&points);
+            assert_eq!((t.report.shells, t.report.genus), (1, 1), "torus {major}/{minor} x{scale}: {:?}", t.report);
+            assert_hugs(&t, &points, 0.05);
+        }
+    }
+}
+
+#[test]
+fn a_plate_with_three_holes_has_genus_3() {
+    let points = implicit_cloud(plate_sdf, 1.7, 10_000, 3);
+    let t = build(&points);
+    assert_eq!((t.report.shells, t.report.genus), (1, 3), "{:?}", t.report);
+    assert_hugs(&t, &points, 0.05);
+}
+
+#[test]
+fn separate_spheres_give_separate_shells_and_close_ones_join() {
+    let one = implicit_cloud(sphere_sdf(Vec3::ZERO, 0.5), 0.7, 5_000, 4);
+    let mut apart = one.clone();
+    apart.extend(scaled(&one, 1.0, Vec3::new(1.5, 0.0, 0.0)));
+    let t = build(&apart);
+    assert_eq!((t.report.shells, t.report.genus), (2, 0), "{:?}", t.report);
+
+    // Closer than the closing diameter: the closing bridges the gap (documented).
+    let r = t.report.closing_radius;
+    let mut close = one.clone();
+    close.extend(scaled(&one, 1.0, Vec3::new(1.0 + r, 0.0, 0.0)));
+    let t = build(&close);
+    assert_eq!((t.report.shells, t.report.genus), (1, 0), "{:?}", t.report);
+}
+
+#[test]
+fn noisy_samples_keep_topology() {
+    let mut rng = SplitMix64::new(5);
+    for (sdf_points, genus) in [
+        (implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 2_500, 6), 0i64),
+        (implicit_cloud(torus_sdf(1.0, 0.4), 1.6, 2_500, 7), 1),
+    ] {
+        // Noise of 0.5% of the size along every axis.
+        let noisy: Vec<Vec3> = sdf_points
+            .iter()
+            .map(|&p| p + Vec3::new(rng.symmetric(0.02), rng.symmetric(0.02), rng.symmetric(0.02)))
+            .collect();
+        let t = build(&noisy);
+        assert_eq!((t.report.shells, t.report.genus), (1, genus), "{:?}", t.report);
+        assert!(t.report.noise > 0.0);
+    }
+}
+
+#[test]
+fn a_far_outlier_does_not_change_the_result() {
+    let mut points = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 5_000, 8);
+    let clean = build(&points);
+    points.push(Vec3::new(40.0, 0.0, 0.0));
+    points.push(Vec3::new(0.0, -15.0, 3.0));
+    let t = build(&points);
+    assert_eq!(t.report.outliers_dropped, 2);
+    assert_eq!(t.report.shells, 1);
+    assert_eq!(bounds(&t.mesh.positions), bounds(&clean.mesh.positions));
+}
+
+#[test]
+fn bad_input_gets_a_clear_error_and_no_mesh() {
+    let no_surface = |points: &[Vec3], words: &str| {
+        match cloud_template(points, &TemplateOptions::default(), &Progress::new()) {
+            Err(MeshError::NoClosedSurface(why)) => assert!(why.contains(words), "{why}"),
+            other => panic!("expected NoClosedSurface ({words}), got {:?}", other.map(|t| t.report)),
+        }
+    };
+    no_surface(&[], "0 distinct points");
+    no_surface(&vec![Vec3::new(1.0, 2.0, 3.0); 500], "same point");
+    no_surface(&[Vec3::ZERO, Vec3::X], "2 distinct points");
+    let line: Vec<Vec3> = (0..1000).map(|i| Vec3::new(1.0, 2.0, 3.0) * (i as f32 * 0.01)).collect();
+    no_surface(&line, "line");
+    let mut rng = SplitMix64::new(9);
+    let plane: Vec<Vec3> = (0..20_000).map(|_| Vec3::new(rng.symmetric(1.0), 0.5, rng.symmetric(1.0))).collect();
+    no_surface(&plane, "plane");
+    // A flat patch with a little thickness (noise): not exactly planar, still no inside.
+    let slab: Vec<Vec3> =
+        (0..20_000).map(|_| Vec3::new(rng.symmetric(1.0), rng.symmetric(0.002), rng.symmetric(1.0))).collect();
+    no_surface(&slab, "no volume");
+    // An open hemisphere: a surface with a hole wider than any default closing.
+    let hemisphere: Vec<Vec3> = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 10_000, 10)
+        .into_iter()
+        .filter(|p| p.y > 0.0)
+        .collect();
+    no_surface(&hemisphere, "no volume");
+
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let mut points = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 100, 11);
+        points[17].y = bad;
+        match cloud_template(&points, &TemplateOptions::default(), &Progress::new()) {
+            Err(MeshError::Invalid(why)) => assert!(why.contains("point 17"), "{why}"),
+            other => panic!("expected Invalid for {bad}, got {:?}", other.map(|t| t.report)),
+        }
+    }
+    let sphere = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 1000, 12);
+    for gap in [0.0f32, -1.0, f32::NAN] {
+        let options = TemplateOptions { close_gaps: Some(gap), ..Default::default() };
+        assert!(matches!(cloud_template(&sphere, &options, &Progress::new()), Err(MeshError::Invalid(_))));
+    }
+}
+
+#[test]
+fn close_gaps_decides_whether_a_hole_stays() {
+    // The torus's hole is 1.3 wide in its plane, but a ball dips into it from above and
+    // below: a ball of radius r stays out of the hole's centre only for r > 1.25
+    // (sqrt(1 + r²) − 0.35 < r), so gaps up to 2.5 must be closed to fill it.
+    let points = implicit_cloud(torus_sdf(1.0, 0.35), 1.6, 10_000, 13);
+    let t = build_with(&points, &TemplateOptions { close_gaps: Some(3.0), ..Default::default() });
+    assert_eq!((t.report.shells, t.report.genus), (1, 0), "{:?}", t.report);
+    let t = build_with(&points, &TemplateOptions { close_gaps: Some(0.5), ..Default::default() });
+    assert_eq!((t.report.shells, t.report.genus), (1, 1), "{:?}", t.report);
+}
+
+#[test]
+fn a_huge_cloud_extent_is_capped_and_reported() {
+    let unit = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 4_000, 14);
+    let options = TemplateOptions { max_grid_nodes: 20_000, ..Default::default() };
+    let t = build_with(&unit, &options);
+    assert!(t.report.grid.iter().product::<usize>() <= 20_000);
+    assert!(t.report.notes.iter().any(|n| n.contains("widened")), "{:?}", t.report.notes);
+    assert_eq!((t.report.shells, t.report.genus), (1, 0));
+}
+
+#[test]
+fn cancel_stops_the_job() {
+    let points = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 1000, 15);
+    let progress = Progress::new();
+    progress.cancel();
+    assert!(matches!(cloud_template(&points, &TemplateOptions::default(), &progress), Err(MeshError::Cancelled)));
+}
