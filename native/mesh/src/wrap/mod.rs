@@ -14,8 +14,11 @@
 //! 4. [`tetra`]: its zero surface by marching tetrahedra, closed and manifold and
 //!    intersection-free by construction; [`shells`] drops flat slivers and specks;
 //! 5. [`remesh`]: isotropic remeshing to the face budget, each pass certified by the
-//!    checker; a pass that breaks the promise is undone (the last certified mesh is
-//!    kept and the report says so).
+//!    checker; a pass that breaks the promise is undone and redone with the failing
+//!    region frozen, or remeshing stops at the last certified mesh (the report says so).
+//!    The iso-surface itself is certified only when it is what is returned (checking
+//!    its ~100k faces would take most of the time budget, and it is certified by
+//!    construction).
 //! The result always passes [`certify`]; when it cannot, no mesh is returned.
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -221,10 +224,6 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     let iso = shells::keep_shells(&iso, &labels, &keep);
     report.iso_faces = iso.triangles.len();
     timer.lap(&mut report, "shells");
-    if let Err(why) = certify(&iso) {
-        return Err(MeshError::Invalid(format!("the iso-surface failed certification ({why}); no template returned")));
-    }
-    timer.lap(&mut report, "certify_iso");
     progress.set(0.5);
     progress.checkpoint()?;
 
@@ -234,6 +233,14 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     report.stage = outcome.stage;
     let mesh = outcome.mesh;
     timer.lap(&mut report, "remesh");
+    if outcome.is_iso {
+        // Every remeshing pass failed: the iso-surface (certified by construction) is
+        // returned, so it is the one that must pass the checker now.
+        if let Err(why) = certify(&mesh) {
+            return Err(MeshError::Invalid(format!("the iso-surface failed certification ({why}); no template returned")));
+        }
+        timer.lap(&mut report, "certify_iso");
+    }
 
     let (_, measures) = shells::measure(&mesh);
     report.shells = measures.len();

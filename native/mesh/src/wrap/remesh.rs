@@ -1,11 +1,45 @@
-//! Isotropic remeshing of the iso-surface to the face budget.
+//! Isotropic remeshing of the iso-surface to an even mesh at the face budget (Botsch &
+//! Kobbelt, "A Remeshing Approach to Multiresolution Modeling", 2004), with every pass
+//! certified.
+//!
+//! One pass, for target edge length `L`:
+//! 1. split every edge longer than `4/3 L` at its midpoint;
+//! 2. collapse every edge shorter than `4/5 L` (shortest first) into its midpoint when
+//!    the link condition holds (the two ends share exactly the two opposite vertices,
+//!    which keeps the surface a manifold of the same genus), both opposite vertices
+//!    keep at least three edges, no new edge is longer than `4/3 L`, and no face around
+//!    it turns by more than [`MAX_TURN_DEG`] or becomes degenerate;
+//! 3. flip edges where that brings the four vertices' valences closer to 6, unless the
+//!    new edge exists already or a face would turn or fold;
+//! 4. move every vertex towards the mean of its neighbours within its tangent plane,
+//!    then onto the closest point of the iso-surface (projection keeps the shape), undone
+//!    per vertex if a face around it would turn too far.
+//! After each pass the mesh is certified ([`super::certify`]). A pass that fails is
+//! undone and redone with the region around the faces that failed frozen (no edit
+//! touches a vertex within `2L` of them), up to [`RETRIES`] times in all; thin parts,
+//! where the two sides are closer than `L`, then keep their finer iso-surface
+//! triangles. When retries run out, remeshing stops at the last certified mesh. The
+//! report says which.
 use crate::error::Result;
+use crate::kdtree::KdTree;
 use crate::mesh::Mesh;
 use crate::progress::Progress;
+use crate::Vec3;
+
+/// Passes of split, collapse, flip, smooth.
+pub const PASSES: usize = 8;
+/// Redone passes, over all passes, before remeshing gives up.
+pub const RETRIES: usize = 6;
+/// Iso-surface vertices whose triangles are searched when projecting.
+const PROJECTION_VERTICES: usize = 8;
+/// Largest turn of a face's normal a collapse, flip or smoothing step may cause.
+pub const MAX_TURN_DEG: f32 = 45.0;
 
 /// What remeshing returns: the mesh, the stage it comes from, and notes.
 pub struct Remeshed {
     pub mesh: Mesh,
+    /// No pass was certified: `mesh` is the input, not yet checked here.
+    pub is_iso: bool,
     pub stage: String,
     pub notes: Vec<String>,
 }
@@ -16,6 +50,455 @@ pub fn target_edge_length(mesh: &Mesh, faces: usize) -> f32 {
     (4.0 * area / (3f64.sqrt() * faces.max(1) as f64)).sqrt() as f32
 }
 
-pub fn remesh(mesh: &Mesh, _target_length: f32, _progress: &Progress) -> Result<Remeshed> {
-    Ok(Remeshed { mesh: mesh.clone(), stage: "iso-surface".into(), notes: vec![] })
+/// Remeshes the certified closed manifold `iso` towards edge length `target` (see the
+/// module documentation). The returned mesh is `iso` itself (`is_iso`) or a certified pass.
+pub fn remesh(iso: &Mesh, target: f32, progress: &Progress) -> Result<Remeshed> {
+    let reference = Reference::new(iso)?;
+    let mut certified = iso.clone();
+    let mut stage = "iso-surface".to_string();
+    let mut notes = Vec::new();
+    let cos_turn = MAX_TURN_DEG.to_radians().cos();
+    let mut frozen_at: Vec<Vec3> = Vec::new();
+    let mut retries = 0;
+    let mut pass = 1;
+    while pass <= PASSES {
+        progress.checkpoint()?;
+        let mut editable = Editable::new(&certified, &frozen_at, 2.0 * target)?;
+        editable.split_long(target * 4.0 / 3.0);
+        editable.collapse_short(target * 4.0 / 5.0, target * 4.0 / 3.0, cos_turn);
+        editable.flip_to_valence_6(cos_turn);
+        editable.smooth_and_project(&reference, cos_turn);
+        let mesh = editable.to_mesh();
+        match super::certify(&mesh) {
+            Ok(()) => {
+                certified = mesh;
+                stage = format!("remeshed ({pass} passes)");
+                pass += 1;
+                progress.set(0.5 + 0.5 * pass as f32 / PASSES as f32);
+            }
+            Err(why) => {
+                let failing = failing_faces(&mesh);
+                retries += 1;
+                if retries > RETRIES || failing.is_empty() {
+                    notes.push(format!("remeshing pass {pass} failed certification ({why}); kept {stage}"));
+                    break;
+                }
+                notes.push(format!(
+                    "remeshing pass {pass} failed certification ({why}); redone with {} faces' surroundings frozen",
+                    failing.len()
+                ));
+                frozen_at.extend(failing.iter().map(|&f| mesh.corners(f as usize).iter().sum::<Vec3>() / 3.0));
+            }
+        }
+    }
+    let is_iso = stage == "iso-surface";
+    Ok(Remeshed { mesh: certified, is_iso, stage, notes })
+}
+
+/// Faces that make `mesh` fail certification: those in a self-intersecting pair, or
+/// degenerate, or on a non-manifold or inconsistent edge.
+fn failing_faces(mesh: &Mesh) -> Vec<u32> {
+    let Ok(report) = crate::check::check(mesh, &crate::check::CheckOptions::default()) else { return Vec::new() };
+    let d = &report.defects;
+    let mut faces: Vec<u32> = d.self_intersecting_faces.iter().chain(&d.degenerate_faces).chain(&d.duplicate_faces).copied().collect();
+    let vertices: Vec<u32> = d
+        .non_manifold_edges
+        .iter()
+        .chain(&d.inconsistent_edges)
+        .chain(&d.boundary_edges)
+        .flat_map(|e| *e)
+        .chain(d.non_manifold_vertices.iter().copied())
+        .collect();
+    if !vertices.is_empty() {
+        faces.extend(
+            mesh.triangles.iter().enumerate().filter(|(_, t)| t.iter().any(|v| vertices.contains(v))).map(|(f, _)| f as u32),
+        );
+    }
+    faces.sort_unstable();
+    faces.dedup();
+    faces
+}
+
+/// The iso-surface, for projecting vertices back onto it: nearest iso vertex by a
+/// KD-tree, then the closest point on the triangles around it (the iso-surface is much
+/// finer than the remeshed one, so that is the closest point to within its own size).
+struct Reference<'a> {
+    mesh: &'a Mesh,
+    tree: KdTree,
+    /// CSR: faces around each vertex.
+    offsets: Vec<u32>,
+    faces: Vec<u32>,
+}
+
+impl<'a> Reference<'a> {
+    fn new(mesh: &'a Mesh) -> Result<Self> {
+        let tree = KdTree::new(&mesh.positions)?;
+        let mut offsets = vec![0u32; mesh.positions.len() + 1];
+        for t in &mesh.triangles {
+            for &v in t {
+                offsets[v as usize + 1] += 1;
+            }
+        }
+        for v in 0..mesh.positions.len() {
+            offsets[v + 1] += offsets[v];
+        }
+        let mut cursor = offsets.clone();
+        let mut faces = vec![0u32; mesh.triangles.len() * 3];
+        for (f, t) in mesh.triangles.iter().enumerate() {
+            for &v in t {
+                faces[cursor[v as usize] as usize] = f as u32;
+                cursor[v as usize] += 1;
+            }
+        }
+        Ok(Reference { mesh, tree, offsets, faces })
+    }
+
+    /// The closest point to `p` on the iso-surface's triangles near it that face the same
+    /// way as `normal` (a unit vector): on a thin part the other side is as near as this
+    /// one, and landing there would fold the surface through itself. `p` when no
+    /// triangle nearby faces that way.
+    fn project(&self, p: Vec3, normal: Vec3, scratch: &mut Vec<(u32, f32)>) -> Vec3 {
+        self.tree.k_nearest_into(p, PROJECTION_VERTICES, scratch);
+        let mut best = (f32::INFINITY, p);
+        for &(v, _) in scratch.iter() {
+            let (lo, hi) = (self.offsets[v as usize] as usize, self.offsets[v as usize + 1] as usize);
+            for &f in &self.faces[lo..hi] {
+                let [a, b, c] = self.mesh.corners(f as usize);
+                if (b - a).cross(c - a).normalize_or_zero().dot(normal) < 0.5 {
+                    continue;
+                }
+                let q = closest_point_on_triangle(p, a, b, c);
+                let d = (q - p).length_squared();
+                if d < best.0 {
+                    best = (d, q);
+                }
+            }
+        }
+        best.1
+    }
+}
+
+/// Closest point of triangle `abc` to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
+fn closest_point_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+/// A closed manifold triangle mesh under local edits: faces with alive flags and the
+/// faces around every vertex. Every edit keeps it closed, manifold and consistently
+/// wound (each one replaces corners in place, which keeps the winding).
+struct Editable {
+    positions: Vec<Vec3>,
+    faces: Vec<[u32; 3]>,
+    face_alive: Vec<bool>,
+    around: Vec<Vec<u32>>,
+    vertex_alive: Vec<bool>,
+    /// Vertices no edit may touch.
+    frozen: Vec<bool>,
+}
+
+impl Editable {
+    /// The editable copy of `mesh`, with the vertices within `radius` of any of
+    /// `frozen_at` frozen.
+    fn new(mesh: &Mesh, frozen_at: &[Vec3], radius: f32) -> Result<Self> {
+        let frozen = if frozen_at.is_empty() {
+            vec![false; mesh.positions.len()]
+        } else {
+            let tree = KdTree::new(frozen_at)?;
+            mesh.positions.iter().map(|&p| tree.any_within(p, radius)).collect()
+        };
+        let mut around = vec![Vec::new(); mesh.positions.len()];
+        for (f, t) in mesh.triangles.iter().enumerate() {
+            for &v in t {
+                around[v as usize].push(f as u32);
+            }
+        }
+        let vertex_alive = around.iter().map(|a| !a.is_empty()).collect();
+        Ok(Editable {
+            positions: mesh.positions.clone(),
+            faces: mesh.triangles.clone(),
+            face_alive: vec![true; mesh.triangles.len()],
+            around,
+            vertex_alive,
+            frozen,
+        })
+    }
+
+    fn is_frozen(&self, v: u32) -> bool {
+        self.frozen[v as usize]
+    }
+
+    fn to_mesh(&self) -> Mesh {
+        let mut remap = vec![u32::MAX; self.positions.len()];
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        for (t, _) in self.faces.iter().zip(&self.face_alive).filter(|(_, &a)| a) {
+            triangles.push(t.map(|v| {
+                if remap[v as usize] == u32::MAX {
+                    remap[v as usize] = positions.len() as u32;
+                    positions.push(self.positions[v as usize]);
+                }
+                remap[v as usize]
+            }));
+        }
+        Mesh::new(positions, triangles)
+    }
+
+    /// Unique undirected edges of the alive faces.
+    fn edges(&self) -> Vec<[u32; 2]> {
+        let mut edges: Vec<[u32; 2]> = Vec::with_capacity(self.faces.len() * 3 / 2);
+        for (t, _) in self.faces.iter().zip(&self.face_alive).filter(|(_, &a)| a) {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                if a < b {
+                    edges.push([a, b]);
+                }
+            }
+        }
+        edges
+    }
+
+    /// The faces with edge `ab`: `[f, g]` with `f` running a -> b, when there are exactly two.
+    fn edge_faces(&self, a: u32, b: u32) -> Option<[u32; 2]> {
+        let mut forward = None;
+        let mut backward = None;
+        for &f in &self.around[a as usize] {
+            let t = self.faces[f as usize];
+            for k in 0..3 {
+                if t[k] == a && t[(k + 1) % 3] == b {
+                    forward = Some(f);
+                } else if t[k] == b && t[(k + 1) % 3] == a {
+                    backward = Some(f);
+                }
+            }
+        }
+        Some([forward?, backward?])
+    }
+
+    fn opposite(&self, f: u32, a: u32, b: u32) -> u32 {
+        *self.faces[f as usize].iter().find(|&&v| v != a && v != b).expect("a triangle has a third corner")
+    }
+
+    fn neighbours(&self, v: u32) -> Vec<u32> {
+        let mut n: Vec<u32> = self.around[v as usize]
+            .iter()
+            .flat_map(|&f| self.faces[f as usize])
+            .filter(|&w| w != v)
+            .collect();
+        n.sort_unstable();
+        n.dedup();
+        n
+    }
+
+    fn valence(&self, v: u32) -> usize {
+        // Closed manifold: as many edges as faces around a vertex.
+        self.around[v as usize].len()
+    }
+
+    fn cross(&self, t: [u32; 3]) -> Vec3 {
+        let [a, b, c] = t.map(|v| self.positions[v as usize]);
+        (b - a).cross(c - a)
+    }
+
+    fn split_long(&mut self, high: f32) {
+        for [a, b] in self.edges() {
+            if self.is_frozen(a) || self.is_frozen(b) {
+                continue;
+            }
+            if (self.positions[a as usize] - self.positions[b as usize]).length() <= high {
+                continue;
+            }
+            let Some(fs) = self.edge_faces(a, b) else { continue };
+            let m = self.positions.len() as u32;
+            self.positions.push((self.positions[a as usize] + self.positions[b as usize]) * 0.5);
+            self.around.push(Vec::with_capacity(6));
+            self.vertex_alive.push(true);
+            self.frozen.push(false);
+            for f in fs {
+                let c = self.opposite(f, a, b);
+                let old = self.faces[f as usize];
+                let g = self.faces.len() as u32;
+                self.faces.push(old.map(|v| if v == a { m } else { v }));
+                self.face_alive.push(true);
+                self.faces[f as usize] = old.map(|v| if v == b { m } else { v });
+                let slot = self.around[b as usize].iter().position(|&x| x == f).expect("b is on f");
+                self.around[b as usize][slot] = g;
+                self.around[c as usize].push(g);
+                self.around[m as usize].extend([f, g]);
+            }
+        }
+    }
+
+    fn collapse_short(&mut self, low: f32, high: f32, cos_turn: f32) {
+        let mut short: Vec<(f32, [u32; 2])> = self
+            .edges()
+            .into_iter()
+            .map(|[a, b]| ((self.positions[a as usize] - self.positions[b as usize]).length(), [a, b]))
+            .filter(|&(l, _)| l < low)
+            .collect();
+        short.sort_by(|x, y| x.0.total_cmp(&y.0));
+        for (_, [a, b]) in short {
+            if !self.vertex_alive[a as usize] || !self.vertex_alive[b as usize] {
+                continue;
+            }
+            if (self.positions[a as usize] - self.positions[b as usize]).length() >= low {
+                continue;
+            }
+            self.try_collapse(a, b, high, cos_turn);
+        }
+    }
+
+    /// Collapses edge `ab` into its midpoint (kept as vertex `b`) if every condition of
+    /// the module documentation holds; returns whether it did.
+    fn try_collapse(&mut self, a: u32, b: u32, high: f32, cos_turn: f32) -> bool {
+        if self.is_frozen(a) || self.is_frozen(b) {
+            return false;
+        }
+        let Some(fs) = self.edge_faces(a, b) else { return false };
+        let (c, d) = (self.opposite(fs[0], a, b), self.opposite(fs[1], a, b));
+        if c == d || self.valence(c) <= 3 || self.valence(d) <= 3 {
+            return false;
+        }
+        let (na, nb) = (self.neighbours(a), self.neighbours(b));
+        let shared = na.iter().filter(|v| nb.binary_search(v).is_ok()).count();
+        if shared != 2 {
+            return false;
+        }
+        let p = (self.positions[a as usize] + self.positions[b as usize]) * 0.5;
+        if na.iter().chain(&nb).any(|&x| x != a && x != b && (self.positions[x as usize] - p).length() > high) {
+            return false;
+        }
+        for &f in self.around[a as usize].iter().chain(&self.around[b as usize]) {
+            if fs.contains(&f) {
+                continue;
+            }
+            let t = self.faces[f as usize];
+            let before = self.cross(t);
+            let moved = t.map(|v| if v == a || v == b { p } else { self.positions[v as usize] });
+            let after = (moved[1] - moved[0]).cross(moved[2] - moved[0]);
+            if !turn_within(before, after, cos_turn) {
+                return false;
+            }
+        }
+        for f in fs {
+            self.face_alive[f as usize] = false;
+            for v in self.faces[f as usize] {
+                self.around[v as usize].retain(|&x| x != f);
+            }
+        }
+        let moved: Vec<u32> = std::mem::take(&mut self.around[a as usize]);
+        for &f in &moved {
+            for v in self.faces[f as usize].iter_mut() {
+                if *v == a {
+                    *v = b;
+                }
+            }
+        }
+        self.around[b as usize].extend(moved);
+        self.vertex_alive[a as usize] = false;
+        self.positions[b as usize] = p;
+        true
+    }
+
+    fn flip_to_valence_6(&mut self, cos_turn: f32) {
+        for [a, b] in self.edges() {
+            let Some([f, g]) = self.edge_faces(a, b) else { continue };
+            let (c, d) = (self.opposite(f, a, b), self.opposite(g, a, b));
+            if c == d || self.valence(a) <= 3 || self.valence(b) <= 3 {
+                continue;
+            }
+            if [a, b, c, d].iter().any(|&v| self.is_frozen(v)) {
+                continue;
+            }
+            let deviation = |va: usize, vb: usize, vc: usize, vd: usize| {
+                [va, vb, vc, vd].iter().map(|&v| (v as i64 - 6).pow(2)).sum::<i64>()
+            };
+            let (va, vb, vc, vd) = (self.valence(a), self.valence(b), self.valence(c), self.valence(d));
+            if deviation(va - 1, vb - 1, vc + 1, vd + 1) >= deviation(va, vb, vc, vd) {
+                continue;
+            }
+            if self.neighbours(c).binary_search(&d).is_ok() {
+                continue;
+            }
+            // f = (a, b, c) and g = (b, a, d) become (c, a, d) and (d, b, c).
+            let (new_f, new_g) = ([c, a, d], [d, b, c]);
+            let old = self.cross(self.faces[f as usize]) + self.cross(self.faces[g as usize]);
+            let (nf, ng) = (self.cross(new_f), self.cross(new_g));
+            if !turn_within(old, nf, cos_turn) || !turn_within(old, ng, cos_turn) || !turn_within(nf, ng, cos_turn) {
+                continue;
+            }
+            self.faces[f as usize] = new_f;
+            self.faces[g as usize] = new_g;
+            self.around[a as usize].retain(|&x| x != g);
+            self.around[b as usize].retain(|&x| x != f);
+            self.around[c as usize].push(g);
+            self.around[d as usize].push(f);
+        }
+    }
+
+    fn smooth_and_project(&mut self, reference: &Reference, cos_turn: f32) {
+        let mut scratch = Vec::with_capacity(PROJECTION_VERTICES);
+        for v in 0..self.positions.len() as u32 {
+            if !self.vertex_alive[v as usize] || self.is_frozen(v) {
+                continue;
+            }
+            let neighbours = self.neighbours(v);
+            let p = self.positions[v as usize];
+            let centre = neighbours.iter().map(|&w| self.positions[w as usize]).sum::<Vec3>() / neighbours.len() as f32;
+            let normal = self.around[v as usize]
+                .iter()
+                .map(|&f| self.cross(self.faces[f as usize]))
+                .sum::<Vec3>()
+                .normalize_or_zero();
+            let step = centre - p;
+            let tangential = p + step - normal * normal.dot(step);
+            let target = reference.project(tangential, normal, &mut scratch);
+            let before: Vec<Vec3> = self.around[v as usize].iter().map(|&f| self.cross(self.faces[f as usize])).collect();
+            self.positions[v as usize] = target;
+            let ok = self.around[v as usize]
+                .iter()
+                .zip(&before)
+                .all(|(&f, &b)| turn_within(b, self.cross(self.faces[f as usize]), cos_turn));
+            if !ok {
+                self.positions[v as usize] = p;
+            }
+        }
+    }
+}
+
+/// Whether the face normal `before` (a cross product) turns into `after` by at most
+/// the angle whose cosine is `cos_turn`, and `after` is not degenerate.
+fn turn_within(before: Vec3, after: Vec3, cos_turn: f32) -> bool {
+    let (lb, la) = (before.length(), after.length());
+    if !(la > 1e-12 * lb.max(f32::MIN_POSITIVE)) || la == 0.0 {
+        return false;
+    }
+    before.dot(after) >= cos_turn * lb * la
 }

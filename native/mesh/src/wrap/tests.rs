@@ -8,8 +8,8 @@ use crate::sample::sample_surface;
 /// within `[-extent, extent]³`, meshed on a fine grid by this module's own marching
 /// tetrahedra.
 fn implicit_cloud(sdf: impl Fn(Vec3) -> f32, extent: f32, n: usize, seed: u64) -> Vec<Vec3> {
-    let h = extent / 80.0;
-    let dims = [161usize; 3];
+    let h = extent / 60.0;
+    let dims = [121usize; 3];
     let grid = Grid { origin: Vec3::splat(-extent), h, dims };
     let values: Vec<f32> = (0..grid.len())
         .map(|i| {
@@ -81,6 +81,12 @@ fn spheres_of_any_scale_give_one_genus_0_shell() {
         assert_eq!((t.report.shells, t.report.genus), (1, 0), "scale {scale}: {:?}", t.report);
         assert_eq!(t.report.outliers_dropped, 0, "scale {scale}");
         assert_hugs(&t, &points, 0.05);
+        // Remeshed to the budget, with even triangles.
+        assert!(t.report.stage.starts_with("remeshed"), "{}", t.report.stage);
+        let faces = t.report.faces as f64 / TARGET_FACES as f64;
+        assert!((0.7..1.3).contains(&faces), "{} faces for {TARGET_FACES}", t.report.faces);
+        assert!(t.report.quality.share_under_10deg < 0.01, "{:?}", t.report.quality);
+        assert!(t.report.quality.min_angle_deg > 15.0, "{:?}", t.report.quality);
     }
 }
 
