@@ -14,7 +14,7 @@ fi
 # One worker process, one BLAS thread, niced: the machine is shared with compilers.
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 nice -n 10 "$VENV/bin/python" "$ROOT/data/build_dataset.py" --out "$ROOT/.cache/data" "$@"
-# Single-view renders (issue 6): 137x137 Workbench views of every shape under .cache/data/renders/,
+# Single-view renders: 137x137 Workbench views of every shape under .cache/data/renders/,
 # through the dev venv's bpy; shapes already rendered are skipped (~0.06 s per view).
 BPY_PYTHON="$ROOT/.venv/bin/python"
 if [[ ! -x "$BPY_PYTHON" ]]; then

@@ -280,7 +280,7 @@ def test_shipped_svr_model_reconstructs_a_render(factory_scene, tmp_path):
     """The extension's own single-view model (empty svr_model) on a rendered-like picture."""
     bpy = factory_scene
     if not os.path.isfile(SHIPPED_SVR_MODEL):
-        pytest.skip("models/svr-small.safetensors is not trained and shipped yet (issue 6, training)")
+        pytest.skip("models/svr-small.safetensors is not trained and shipped yet")
     bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = ""
     path = str(tmp_path / "render.png")
     write_png(bpy, path, disc_rgba(137, 137, dtype=np.float32))

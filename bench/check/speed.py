@@ -34,7 +34,8 @@ OPEN3D_SELF_INTERSECTION_MAX_FACES = 21000  # all-pairs: 65 s at 80k faces, hour
 READ_KEYS = ("read", "read_mesh", "load", "parse", "io")
 # Our self-intersection check = building the face BVH + the exact pair tests, as the
 # Toolbox's figure includes BVHTree.FromBMesh.
-# "bvh" was a separate timing before session 3; now self_intersection includes its BVH.
+# "bvh" was a separate timing before commit e977fda (2026-12-17); since then self_intersection
+# includes its BVH; both keys are summed, so a binary from before that still reads right.
 SELF_INTERSECTION_KEYS = ("bvh", "self_intersection")
 
 

@@ -1,6 +1,6 @@
-"""PyTorch side of the NMF speed benchmark (issue 3, "Speed").
+"""PyTorch side of the NMF speed benchmark (bench/nmf/, RESULTS.md).
 
-Two formulations of the paper-size network (official-nmf-code.md §1, encoder 128-128-256-1000,
+Two formulations of the paper-size network (docs/nmf-architecture.md §1, encoder 128-128-256-1000,
 3 deform blocks × 2 NODE blocks with hidden 512, latent 1000, 4 instance norms), seeded random
 weights, eval mode, 2 threads:
 
@@ -37,7 +37,7 @@ HIDDEN, LATENT, TIME, TOL = 512, 1000, 0.2, 1e-5
 
 
 class Encoder(nn.Module):
-    """PointNet encoder, official key names (official-nmf-code.md §1.2)."""
+    """PointNet encoder, official key names (docs/nmf-architecture.md §1.2)."""
 
     def __init__(self, zdim=LATENT):
         super().__init__()
@@ -68,7 +68,7 @@ class Encoder(nn.Module):
 
 
 class ODEFunc(nn.Module):
-    """Official dynamics on the [x | z] state (§1.3)."""
+    """Official dynamics on the [x | z] state (docs/nmf-architecture.md §1.3)."""
 
     def __init__(self):
         super().__init__()

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# NMF speed benchmark (issue 3, "Speed"): our fused Rust engine against the official and an
+# NMF speed benchmark: our fused Rust engine against the official and an
 # optimized PyTorch formulation, same machine, same seeded weights, same inputs, interleaved
 # rounds; writes bench/nmf/RESULTS.md. Usage: bench/nmf/run.sh [ROUNDS]   (default 3)
 #

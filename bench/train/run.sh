@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Training speed benchmark (issue 4): samples (shapes) per second of `meshflow train` for each
+# Training speed benchmark: samples (shapes) per second of `meshflow train` for each
 # model size, same settings as the shipped run otherwise (batch 8, 2048 input points,
 # 2048 surface samples, RK4 2 steps per solve, level-3 template). Prints one JSON line per
 # size; copy the numbers into RESULTS.md with the load average (the machine is shared).

@@ -1,4 +1,4 @@
-"""Helpers of tools/eval/run.sh (the issue-4 evaluation). Subcommands:
+"""Helpers of tools/eval/run.sh (the paper's evaluation on the test split). Subcommands:
 
   noisy    write the noisy sparse inputs: per test shape 2,500 of its points (without
            replacement) plus Gaussian noise of sigma = 0.5% of its radius, seeded by the id
@@ -448,7 +448,7 @@ def cmd_tables(args):
         table(lines, entries, group)
     lines += ["", "### Per-shape fitting on the test split", ""]
     lines += fit_table(root)
-    lines += ["", "### Goals (issue 4, held-out shapes)", ""]
+    lines += ["", "### Goals (held-out shapes)", ""]
     lines += goals(entries, len(all_ids), root)
     text = "\n".join(lines) + "\n"
     if args.notes and Path(args.notes).is_file():
@@ -621,7 +621,7 @@ def cmd_card(args):
     body = results.split("## Results", 1)[1].strip()
     section = (
         f"{BEGIN}\n## Evaluation\n\n"
-        "Issue 4's table on the held-out test split, clean and noisy sparse inputs "
+        "The paper's table on the held-out test split, clean and noisy sparse inputs "
         "(method details and metric definitions: `tools/eval/RESULTS.md`; rerun: `tools/eval/run.sh`).\n\n"
         + (Path(args.preface).read_text().strip() + "\n\n" if args.preface and Path(args.preface).is_file() else "")
         + body.replace("\n### ", "\n#### ").replace("\n## ", "\n### ")

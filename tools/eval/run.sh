@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The issue-4 evaluation: every method on the test split, clean and noisy sparse inputs,
+# The paper's evaluation: every method on the test split, clean and noisy sparse inputs,
 # then tools/eval/RESULTS.md (tools/eval/notes.md with the tables put in; copied into
 # models/MODEL_CARD.md "Evaluation").
 #
@@ -26,7 +26,7 @@ FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
 # (or on the process being paused); the time budget is set out of reach. 40 steps are about 14 s
 # of fitting (15 s for the whole fit process) on a free core (tools/eval/notes.md, "NMF fit"). All test shapes by default;
 # FIT_SUBSET="--per-category 1 --total 26" fits only a stratified subset (first shape of each
-# category, as session 2 did). FIT_JOBS shapes are fitted at once (1 thread each).
+# category, as the run of 2026-12-14 did). FIT_JOBS shapes are fitted at once (1 thread each).
 FIT_ITERATIONS="${FIT_ITERATIONS:-40}"
 FIT_ARGS="${FIT_ARGS:---model models/nmf-small.safetensors --iterations $FIT_ITERATIONS --time-budget 100000}"
 FIT_SUBSET="${FIT_SUBSET:-}"

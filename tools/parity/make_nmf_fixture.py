@@ -1,7 +1,7 @@
 """Golden fixture for the Rust NMF network (native/nmf/tests/parity.rs).
 
 An independent PyTorch implementation of the official Neural Mesh Flow architecture
-(shared/reference/official-nmf-code.md §1-3): PointNet encoder with eval-mode BatchNorm,
+(docs/nmf-architecture.md, docs/ode-solvers.md): PointNet encoder with eval-mode BatchNorm,
 three DeformBlocks of two NODE blocks each, integrated by torchdiffeq dopri5 on the official
 [x | z] state (3 + latent channels, z with zero derivative) over t in [0, 0.2] with
 rtol = atol = tol, and the four InstanceNorms.  The weights are seeded and random, in a SMALL

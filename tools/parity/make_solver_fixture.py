@@ -1,6 +1,6 @@
 """Golden fixture for the Rust ODE solvers (native/nmf/src/ode) against torchdiffeq.
 
-A small official-style NMF dynamics network (ODEFunc, official-nmf-code.md §1.3; hidden 32,
+A small official-style NMF dynamics network (ODEFunc, docs/nmf-architecture.md §1.3; hidden 32,
 latent 16, torch default init, seeded) is integrated with torchdiffeq exactly as the official
 code calls it: dopri5 on the [x | z] state (3 + 16 channels per point, dz/dt = 0) with the time
 grid torch.tensor([0, T]) cast to float32, and the same on a plain 3-D state (cond(z) applied

@@ -1,6 +1,6 @@
 """Golden fixture for the authors' SVR layout in Rust (native/nmf/tests/svr_parity.rs).
 
-The authors' `PointsSVR` (official-nmf-code.md §6): torchvision `resnet18()` (fc included,
+The authors' `PointsSVR` (docs/nmf-single-view.md): torchvision `resnet18()` (fc included,
 its 1000 logits the feature) → decoder Linear 1000→2000, ReLU, Linear 2000→2000, ReLU,
 Linear 2000→3072 → 1024×3 points, centred. BatchNorm in eval mode.
 

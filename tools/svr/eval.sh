@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The paper's SVR table on held-out test renders (issue 6):
+# The paper's SVR table on held-out test renders:
 #   tools/svr/eval.sh [SVR_MODEL] [SHAPES]      (defaults: models/svr-small.safetensors, 64)
 # For SHAPES test shapes spread evenly over the split (all: 255), each shape's fixed test
 # render → `meshflow train-svr --predict-split` (the network's points) → `meshflow eval

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Start or resume the single-view training run (issue 6) the background-safe way:
+# Start or resume the single-view training run the background-safe way:
 #   nohup tools/svr/train.sh [RUN_DIR] [extra `meshflow train-svr` args] > /dev/null 2>&1 &
 # Resumes RUN_DIR's latest checkpoint (the `meshflow train-svr` default), restarts after a
 # crash (up to 20 times), appends everything it prints to RUN_DIR/train.out.

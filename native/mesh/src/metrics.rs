@@ -1,5 +1,5 @@
 //! The paper's geometric metrics, computed as the official evaluation computes them
-//! (`evaluation/tools.py` `compute_geometric_metrics_points`, official-nmf-code.md §5):
+//! (`evaluation/tools.py` `compute_geometric_metrics_points`, docs/metrics.md §1):
 //!
 //! - ground truth: points and normals, centred on their mean and divided by their largest
 //!   norm (unit sphere);

@@ -1,4 +1,4 @@
-//! Per-shape fitting (issue 4, "Per-shape fitting"): for a cloud unlike the training set,
+//! Per-shape fitting (models/MODEL_CARD.md, "Per-shape fitting"): for a cloud unlike the training set,
 //! start from the pretrained network and the input's pretrained encoding, optimise the flow
 //! on that one cloud with the training loss, then run the fitted network through the same
 //! certified path as [`crate::reconstruct`].

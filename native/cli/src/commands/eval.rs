@@ -1,4 +1,5 @@
-//! `meshflow eval`: the paper's evaluation table for one method on one split (issue 4).
+//! `meshflow eval`: the paper's evaluation table for one method on one split
+//! (definitions and quirks: docs/metrics.md).
 //!
 //! A method is either run here (`--method nmf`: the certified NMF reconstruction, optionally
 //! followed by `--smooth N` Laplacian iterations; `--method mlp`: the MLP-deformation

@@ -1,5 +1,5 @@
 //! `meshflow train`: train NMF on the built data set (`make data`) with candle autograd on
-//! the CPU (issue 4). Resumes from the run directory's latest checkpoint by default, so the
+//! the CPU. Resumes from the run directory's latest checkpoint by default, so the
 //! same command continues an interrupted run. `--bench N` measures training samples/s for a
 //! model size without writing anything; `--export OUT.safetensors` copies a run's best weights.
 use std::path::PathBuf;

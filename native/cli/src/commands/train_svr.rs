@@ -1,4 +1,4 @@
-//! `meshflow train-svr`: train the small single-view network (issue 6) on the built renders
+//! `meshflow train-svr`: train the small single-view network on the built renders
 //! (`make data`: `.cache/data/renders/`). Resumes the run directory's latest checkpoint, so the
 //! same command continues an interrupted run. `--bench N` times N steps without writing
 //! anything; `--export OUT.safetensors` ships a run's best weights (f16 with `--f16`).

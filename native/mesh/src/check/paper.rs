@@ -1,5 +1,5 @@
 //! The paper's manifoldness metrics, normalised as the official `worker.py` does
-//! (see shared/reference/official-nmf-code.md §5): E is trimesh's `mesh.edges`
+//! (docs/metrics.md §2): E is trimesh's `mesh.edges`
 //! count, which is 3F (half-edges, not unique edges).
 use serde::Serialize;
 

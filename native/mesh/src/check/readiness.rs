@@ -1,6 +1,6 @@
 //! The soft-body-ready verdict. Blender's soft body solver needs one welded, closed,
 //! manifold, consistently outward-oriented shell without self-intersections or
-//! zero-area faces (an unwelded soup collapses, see shared/reference/blender.md);
+//! zero-area faces (an unwelded soup collapses, docs/blender.md §1);
 //! each failed condition gets its own reason an artist can act on.
 use super::Report;
 

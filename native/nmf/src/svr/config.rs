@@ -10,7 +10,7 @@ use crate::error::{NmfError, Result};
 pub enum Preprocessing {
     /// This project's models: `[1, 3, H, W]` RGB in [0, 1], nothing else.
     Plain,
-    /// The authors' `PointsSVR` input (official-nmf-code.md §6), reproduced so `epoch_370`
+    /// The authors' `PointsSVR` input (docs/nmf-single-view.md §2), reproduced so `epoch_370`
     /// sees what it was trained on. Starting from the plain H×W×3 image in [0, 1]:
     /// - `normalize_imagenet` indexes dimension 1 of the H×W×3 array, so it "normalises"
     ///   pixel **columns** 0, 1, 2 (all channels): column c ← (column c − mean[c]) / std[c]

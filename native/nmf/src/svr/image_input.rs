@@ -14,7 +14,7 @@
 //!   reduction factor (antialiased when shrinking, bilinear when enlarging, exactly the
 //!   identity at 1:1); samples outside the image are the background colour.
 //!
-//! [`Preprocessing::AuthorsQuirks`] reproduces the authors' input pipeline (official-nmf-code.md §6) on
+//! [`Preprocessing::AuthorsQuirks`] reproduces the authors' input pipeline (docs/nmf-single-view.md §2) on
 //! top of that, for their `epoch_370` checkpoint: `normalize_imagenet` applied to an H×W×3
 //! array normalises pixel *columns* 0–2 instead of the colour channels, and `.transpose(0,2)`
 //! then hands the network a spatially transposed 3×W×H image.

@@ -1,4 +1,4 @@
-//! Single-view reconstruction (issue 6, official-nmf-code.md §6): one image in, a point
+//! Single-view reconstruction (docs/nmf-single-view.md): one image in, a point
 //! cloud out, which the point-cloud NMF ([`crate::reconstruct`]) turns into a certified mesh.
 //!
 //! Two networks share one front ([`SvrModel`]):
@@ -10,7 +10,7 @@
 //!
 //! Both end in the same [`point_decoder::PointDecoder`] and centre the predicted points.
 //!
-//! Contract with the image front (`image_input.rs`, owned by the interfaces engineer):
+//! Contract with the image front (`image_input.rs`):
 //! 1. decode the file, composite alpha over [`SvrModel::background`], resize/crop to
 //!    [`SvrModel::input_size`] (137×137), scale to [0, 1] → `[1, 3, H, W]` f32;
 //! 2. if [`SvrModel::preprocessing`] is [`Preprocessing::AuthorsQuirks`], apply the

@@ -1,4 +1,4 @@
-//! Training the small SVR network (issue 6): Chamfer between the predicted points and the
+//! Training the small SVR network (models/MODEL_CARD.md, "Single-view model"): Chamfer between the predicted points and the
 //! shape's points, one random rendered view per sample, Adam with step decay, validation
 //! Chamfer on the val renders, CSV logs, checkpoints that a restarted process resumes exactly.
 //!

@@ -1,4 +1,4 @@
-//! Adam (Kingma & Ba; torch.optim.Adam with weight decay 0, as official-nmf-code.md §4) over
+//! Adam (Kingma & Ba; torch.optim.Adam with weight decay 0, as the authors train, docs/nmf-training.md §3) over
 //! named candle `Var`s. Written here rather than using `candle_nn::AdamW` because its moments
 //! are private, and a resumed run must continue with the same moments.
 use std::collections::HashMap;

@@ -1,5 +1,5 @@
-//! The paper's Chamfer loss (`pytorch3d.loss.chamfer_distance` defaults, official-nmf-code.md
-//! §4): squared L2 to the nearest neighbour, averaged over each cloud, both directions
+//! The paper's Chamfer loss (`pytorch3d.loss.chamfer_distance` defaults, docs/nmf-training.md
+//! §2): squared L2 to the nearest neighbour, averaged over each cloud, both directions
 //! summed, averaged over the batch.
 //!
 //! The nearest-neighbour search is a non-differentiable argmin, so it runs on plain values

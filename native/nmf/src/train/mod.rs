@@ -1,4 +1,4 @@
-//! Training NMF on the CPU with candle autograd (issue 4, official-nmf-code.md §4).
+//! Training NMF on the CPU with candle autograd (the authors' training: docs/nmf-training.md).
 //!
 //! - [`dataset`]: the built point set (`.cache/data/points/<id>.npy`, f16 x y z nx ny nz) by split.
 //! - [`flow`]: the differentiable, batched forward pass through the same network structs the

@@ -1,8 +1,9 @@
 //! Fixed-step RK4 on candle tensors, so training backpropagates through the solver
-//! (official-nmf-code.md §2 uses the adjoint; the issue allows direct backprop through a
-//! fixed-step solver). The scheme is Kutta's 3/8 rule with the same step sizes as
-//! [`crate::ode`]'s `rk4` (torchdiffeq `method='rk4'`), so the flow a model is trained on
-//! is the flow `Solver::Rk4 { steps }` integrates at inference.
+//! (the authors use torchdiffeq's adjoint, docs/ode-solvers.md §1; backpropagating through a
+//! fixed-step solver gives exact gradients of the discretised flow without one). The scheme
+//! is Kutta's 3/8 rule with the same step sizes as [`crate::ode`]'s `rk4` (torchdiffeq
+//! `method='rk4'`), so the flow a model is trained on is the flow `Solver::Rk4 { steps }`
+//! integrates at inference.
 use candle_core::{Result, Tensor};
 
 /// Integrate `dx/dt = field(x)` from t = 0 to `time` in `steps` equal steps.

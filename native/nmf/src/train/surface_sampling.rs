@@ -1,5 +1,5 @@
 //! Area-weighted points on a deformed mesh, differentiable in its vertices
-//! (`pytorch3d.ops.sample_points_from_meshes`, official-nmf-code.md §4).
+//! (`pytorch3d.ops.sample_points_from_meshes`, docs/nmf-training.md §2).
 //!
 //! The face draw is a discrete choice (proportional to the current face areas, read from the
 //! vertex values and not differentiated, as in pytorch3d); each point is then

@@ -1,4 +1,4 @@
-//! The training loop (official-nmf-code.md §4, issue 4): loss (1·L_v + 2·L_p1 + 7·L_p2)/10,
+//! The training loop (the authors' losses: docs/nmf-training.md): loss (1·L_v + 2·L_p1 + 7·L_p2)/10,
 //! Adam, step-decay learning rate, validation Chamfer on a fixed val subset, CSV logs, and
 //! checkpoints that a restarted process resumes from exactly.
 //!
@@ -150,7 +150,7 @@ impl TrainConfig {
 pub struct TrainState {
     /// Adam steps taken.
     pub step: u64,
-    /// Seconds spent training (over all sessions).
+    /// Seconds spent training, summed over every process that ran or resumed this run.
     pub train_seconds: f64,
     pub best_val: Option<f64>,
     pub best_step: Option<u64>,
