@@ -648,8 +648,8 @@ property uchar flags\nend_header\n"
             (SQUARE_ASCII.replace("end_header", "end_headr"), "unknown header keyword"),
             (SQUARE_ASCII.replace("end_header\n", ""), "unknown header keyword"),
             (SQUARE_ASCII.replace("ply\n", "plx\n"), "not a PLY file"),
-            // Found by fuzzing: a property-less first vertex element used to be skipped,
-            // leaving faces that named vertices never read.
+            // A fuzzing find: a property-less vertex element before the real one; skipping it
+            // would leave faces that name vertices never read.
             (SQUARE_ASCII.replace("comment a square and a pentagon", "element vertex 4"), "vertex element twice"),
             (SQUARE_ASCII.replace("element face 2", "element face 2\nelement face 0"), "face element twice"),
             (SQUARE_ASCII.replace("property float x\nproperty float y\nproperty float z\n", ""), "no x property"),
