@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{NmfError, Result};
 
-/// Flow time of each NODE block (official `--toi`, official-nmf-code.md §2).
+/// Flow time of each NODE block (official `--toi`, docs/ode-solvers.md §1).
 pub const PAPER_TIME: f64 = 0.2;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,7 +34,7 @@ fn paper_time() -> f64 {
 pub const NODE_BLOCKS: [&str; 6] = ["db1.l1", "db1.l2", "db2.l1", "db2.l2", "db3.l1", "db3.l2"];
 
 impl NmfConfig {
-    /// The paper's network (official-nmf-code.md §1): hidden 512, latent 1000, encoder
+    /// The paper's network (docs/nmf-architecture.md §1): hidden 512, latent 1000, encoder
     /// 128-128-256-1000 with head 256-128, InstanceNorm MLP 256.
     pub fn paper() -> Self {
         NmfConfig {

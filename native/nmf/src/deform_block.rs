@@ -1,4 +1,4 @@
-//! `DeformBlock` (official-nmf-code.md §1.5): two NODE blocks in sequence, `l1` then `l2`,
+//! `DeformBlock` (docs/nmf-architecture.md §1.5): two NODE blocks in sequence, `l1` then `l2`,
 //! each integrated over [0, time] with its own dynamics.
 use candle_nn::VarBuilder;
 

@@ -1,4 +1,4 @@
-//! The NMF dynamics network (official `ODEFunc`, see `official-nmf-code.md` §1.3) as one fused,
+//! The NMF dynamics network (official `ODEFunc`, docs/nmf-architecture.md §1.3) as one fused,
 //! allocation-free CPU kernel:
 //!
 //! ```text

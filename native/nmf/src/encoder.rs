@@ -1,4 +1,4 @@
-//! PointNet encoder (official-nmf-code.md §1.2): shared per-point MLP as 1×1 Conv1d layers
+//! PointNet encoder (docs/nmf-architecture.md §1.2): shared per-point MLP as 1×1 Conv1d layers
 //! with BatchNorm, max-pool over points, then a small fully connected head to the code z.
 //!
 //! Points are rows here ([N, C]), so a 1×1 convolution is a linear layer over the rows and

@@ -1,4 +1,4 @@
-//! NMF's InstanceNorm (official-nmf-code.md §1.6): centre the vertices on their plain mean
+//! NMF's InstanceNorm (docs/nmf-architecture.md §1.6): centre the vertices on their plain mean
 //! and scale each axis by `1 − sigmoid(MLP(z))` ∈ (0, 1). No learned shift, so every output
 //! is zero-mean. Keys: `norm.0` (Linear latent→hidden), ReLU, `norm.2` (Linear hidden→3), Sigmoid.
 use candle_core::{Result, Tensor};

@@ -1,4 +1,4 @@
-//! `NeuralMeshFlow` (official-nmf-code.md §1.1): encoder → z; template → norm0; then
+//! `NeuralMeshFlow` (docs/nmf-architecture.md §1.1): encoder → z; template → norm0; then
 //! three deform blocks, each followed by its InstanceNorm. The three normalised outputs are
 //! the paper's stages M_p0, M_p1, M_p2 (one main flow and two refinement flows).
 use std::collections::HashMap;
@@ -26,7 +26,7 @@ pub const PAPER_TOLERANCE: f64 = 1e-5;
 #[derive(Clone, Debug, PartialEq)]
 pub enum Solver {
     /// torchdiffeq dopri5. `official_norm` reproduces the official run's error norm over the
-    /// [x | z] state (1000 zero-error latent channels dilute it, official-nmf-code.md §2);
+    /// [x | z] state (1000 zero-error latent channels dilute it, docs/ode-solvers.md §2);
     /// without it the norm runs over the 3-D positions only, which is ~18× stricter.
     Dopri5 { rtol: f64, atol: f64, official_norm: bool },
     /// torchdiffeq `rk4` (3/8 rule) with a fixed number of steps per solve.

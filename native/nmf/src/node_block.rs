@@ -1,4 +1,4 @@
-//! `NODEBlock` (official-nmf-code.md §1.4): integrates its dynamics over t ∈ [0, time].
+//! `NODEBlock` (docs/nmf-architecture.md §1.4): integrates its dynamics over t ∈ [0, time].
 //! Two evaluators of the same field: the fused CPU kernel (inference) and candle
 //! (the reference, and what a differentiable path builds on).
 use candle_core::{Device, Module, Tensor};

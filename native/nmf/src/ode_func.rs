@@ -1,4 +1,4 @@
-//! The NMF dynamics `ODEFunc` (official-nmf-code.md §1.3), autonomous:
+//! The NMF dynamics `ODEFunc` (docs/nmf-architecture.md §1.3), autonomous:
 //! `p = relu(l1 x)`, `s = tanh(cond z)`, `h = p ⊙ s`, `h = relu(l2 h) + h`,
 //! `h = relu(l3 h) + h`, `v = tanh(l4 h)`.
 //!
