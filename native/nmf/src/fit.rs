@@ -29,10 +29,10 @@ use meshflow_mesh::progress::Progress;
 use meshflow_mesh::sample::sample_surface as sample_mesh_surface;
 use meshflow_mesh::{Mesh, PointCloud};
 
-use crate::checkpoint::LoadedCheckpoint;
-use crate::config::NmfConfig;
+use crate::network::checkpoint::LoadedCheckpoint;
+use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
-use crate::model::{NeuralMeshFlow, ProgressSpan};
+use crate::network::model::{NeuralMeshFlow, ProgressSpan};
 use crate::reconstruct::{certified_reconstruction, prepare_input, resample, PreparedInput, Reconstruction, ReconstructOptions};
 use crate::template::Template;
 use crate::train::adam::Adam;
@@ -387,7 +387,7 @@ mod tests {
     }
 
     fn shipped() -> LoadedCheckpoint {
-        crate::checkpoint::load(&repo_path("models/nmf-small.safetensors")).expect("the shipped model loads")
+        crate::network::checkpoint::load(&repo_path("models/nmf-small.safetensors")).expect("the shipped model loads")
     }
 
     /// The bundled test-split vase (a real shape, never trained on).

@@ -14,8 +14,8 @@ use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{Mesh, PointCloud, Vec3};
 
 use crate::error::{NmfError, Result};
-use crate::model::{NeuralMeshFlow, ProgressSpan, Solver};
-use crate::node_block::Dynamics;
+use crate::network::model::{NeuralMeshFlow, ProgressSpan, Solver};
+use crate::network::node_block::Dynamics;
 use crate::template::Template;
 
 /// The encoder's input size at the paper's test settings (2562 points).

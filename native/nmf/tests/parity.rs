@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
 use meshflow_mesh::progress::Progress;
-use meshflow_nmf::checkpoint::{self, CheckpointFormat};
-use meshflow_nmf::model::ProgressSpan;
+use meshflow_nmf::network::checkpoint::{self, CheckpointFormat};
+use meshflow_nmf::network::model::ProgressSpan;
 use meshflow_nmf::{Dynamics, NeuralMeshFlow, NmfConfig, NmfError, Solver};
 
 const TOLERANCE: f32 = 1e-3;

@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{PointCloud, Vec3};
-use meshflow_nmf::checkpoint;
-use meshflow_nmf::model::ProgressSpan;
+use meshflow_nmf::network::checkpoint;
+use meshflow_nmf::network::model::ProgressSpan;
 use meshflow_nmf::reconstruct::{resample, unit_sphere_normalisation};
 use meshflow_nmf::{reconstruct, Dynamics, NeuralMeshFlow, NmfError, ReconstructOptions, Solver, Template};
 

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use meshflow_mesh::PointCloud;
-use meshflow_nmf::checkpoint::{self, LoadedCheckpoint};
+use meshflow_nmf::network::checkpoint::{self, LoadedCheckpoint};
 use meshflow_nmf::fit::{fit as fit_points, FitOptions, DEFAULT_TIME_BUDGET};
 use meshflow_nmf::reconstruct::{reconstruct as reconstruct_points, ReconstructOptions, Reconstruction};
 use meshflow_nmf::{NeuralMeshFlow, Solver, Template};

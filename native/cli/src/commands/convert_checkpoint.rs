@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use meshflow_nmf::checkpoint;
+use meshflow_nmf::network::checkpoint;
 
 #[derive(Args, Debug)]
 pub struct ConvertCheckpointArgs {

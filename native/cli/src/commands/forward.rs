@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use meshflow_mesh::io;
 use meshflow_mesh::progress::Progress;
-use meshflow_nmf::model::{ProgressSpan, PAPER_TOLERANCE};
+use meshflow_nmf::network::model::{ProgressSpan, PAPER_TOLERANCE};
 use meshflow_nmf::{Dynamics, NeuralMeshFlow, Solver};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]

@@ -16,7 +16,7 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{io, sample, PointCloud};
-use meshflow_nmf::checkpoint;
+use meshflow_nmf::network::checkpoint;
 use meshflow_nmf::fit::{fit_with_observer, FitIteration, FitOptions, FitStats, DEFAULT_TIME_BUDGET};
 use meshflow_nmf::reconstruct::{DEFAULT_ENCODER_POINTS, DEFAULT_TEMPLATE_LEVEL};
 use meshflow_nmf::{reconstruct, NeuralMeshFlow, NmfError, ReconstructOptions, Reconstruction, Solver, Template};

@@ -11,7 +11,7 @@ use super::config::{EncoderConfig, Preprocessing, SvrConfig};
 use super::image_encoder::{ResNet18, SmallEncoder};
 use super::point_decoder::PointDecoder;
 use super::INPUT_SIZE;
-use crate::checkpoint::{config_path, read_tensors, CheckpointFormat};
+use crate::network::checkpoint::{config_path, read_tensors, CheckpointFormat};
 use crate::error::{NmfError, Result};
 
 #[derive(Debug, Clone)]

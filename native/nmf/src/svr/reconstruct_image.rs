@@ -12,7 +12,7 @@ use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{PointCloud, Vec3};
 
 use crate::error::{NmfError, Result};
-use crate::model::NeuralMeshFlow;
+use crate::network::model::NeuralMeshFlow;
 use crate::reconstruct::{reconstruct, ReconstructOptions, Reconstruction};
 use crate::svr::config::Preprocessing;
 use crate::svr::image_input::{self, Framing, ImageInputOptions, InputImage, DEFAULT_OBJECT_FILL};

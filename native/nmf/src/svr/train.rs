@@ -282,7 +282,7 @@ pub fn save_weights(path: &Path, config: &SvrConfig, tensors: &HashMap<String, T
         .collect::<Result<HashMap<_, _>>>()?;
     candle_core::safetensors::save(&converted, path)
         .map_err(|e| NmfError::Checkpoint { path: path.to_path_buf(), message: format!("cannot write: {e}") })?;
-    let json = crate::checkpoint::config_path(path);
+    let json = crate::network::checkpoint::config_path(path);
     std::fs::write(&json, config.to_json() + "\n").map_err(|e| io_error(&json, e))
 }
 
@@ -544,7 +544,7 @@ pub fn export(run_dir: &Path, output: &Path, half: bool) -> Result<PathBuf> {
         run_dir.join(name.trim()).join("weights.safetensors")
     };
     let model = SvrModel::load(&source)?;
-    let (tensors, _) = crate::checkpoint::read_tensors(&source)?;
+    let (tensors, _) = crate::network::checkpoint::read_tensors(&source)?;
     save_weights(output, model.config(), &tensors, dtype)?;
     SvrModel::load(output)?;
     Ok(source)

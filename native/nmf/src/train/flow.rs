@@ -8,9 +8,9 @@
 //! training and inference compute exactly the same function.
 use candle_core::{Module, Result, Tensor};
 
-use crate::instance_norm::InstanceNorm;
-use crate::model::NeuralMeshFlow;
-use crate::node_block::NodeBlock;
+use crate::network::instance_norm::InstanceNorm;
+use crate::network::model::NeuralMeshFlow;
+use crate::network::node_block::NodeBlock;
 use crate::train::rk4;
 
 /// How each of the six deformation blocks moves the vertices.
@@ -141,7 +141,7 @@ pub fn deform(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::NmfConfig;
+    use crate::network::config::NmfConfig;
     use crate::train::chamfer::chamfer_loss;
     use crate::train::rng::SplitMix64;
     use crate::train::trainer::initial_varmap;
@@ -160,7 +160,7 @@ mod tests {
             encoder_conv: [16, 16, 16, 16],
             encoder_fc: [16, 16],
             norm_hidden: 16,
-            time: crate::config::PAPER_TIME,
+            time: crate::network::config::PAPER_TIME,
         };
         let mut rng = SplitMix64::new(2);
         let varmap = initial_varmap(&config, &mut rng).unwrap();

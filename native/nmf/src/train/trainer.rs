@@ -23,9 +23,9 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
-use crate::config::NmfConfig;
+use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
-use crate::model::NeuralMeshFlow;
+use crate::network::model::NeuralMeshFlow;
 use crate::template::Template;
 use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
@@ -355,7 +355,7 @@ impl Trainer {
             .iter()
             .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
             .collect();
-        crate::checkpoint::save_safetensors(path, &self.config.model, &tensors)
+        crate::network::checkpoint::save_safetensors(path, &self.config.model, &tensors)
     }
 
     /// A complete checkpoint in a new folder, then `latest` is pointed at it.
@@ -613,8 +613,8 @@ pub fn export(run_dir: &Path, output: &Path) -> Result<PathBuf> {
         run_dir.join(name.trim()).join("weights.safetensors")
     };
     // Load through the inference loader first, so only a checkpoint it accepts is exported.
-    let loaded = crate::checkpoint::load(&source)?;
-    crate::checkpoint::save_safetensors(output, &loaded.config, &loaded.tensors)?;
+    let loaded = crate::network::checkpoint::load(&source)?;
+    crate::network::checkpoint::save_safetensors(output, &loaded.config, &loaded.tensors)?;
     Ok(source)
 }
 
@@ -670,7 +670,7 @@ mod tests {
                 encoder_conv: [16, 16, 16, 16],
                 encoder_fc: [16, 16],
                 norm_hidden: 8,
-                time: crate::config::PAPER_TIME,
+                time: crate::network::config::PAPER_TIME,
             },
             batch: 2,
             input_points: 200,

@@ -3,7 +3,7 @@
 use candle_nn::VarBuilder;
 
 use crate::error::Result;
-use crate::node_block::{Dynamics, NodeBlock};
+use crate::network::node_block::{Dynamics, NodeBlock};
 use crate::ode::{Method, SolveStats};
 
 #[derive(Debug, Clone)]

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use candle_core::pickle::{Object, PthTensors, Stack, TensorInfo};
 use candle_core::{DType, Device, Tensor};
 
-use crate::config::NmfConfig;
+use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 
 /// DataParallel's key prefix in the authors' checkpoints.

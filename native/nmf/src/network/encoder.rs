@@ -6,7 +6,7 @@
 use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::{batch_norm, linear, BatchNorm, BatchNormConfig, Linear, VarBuilder};
 
-use crate::config::NmfConfig;
+use crate::network::config::NmfConfig;
 
 /// torch's BatchNorm1d defaults; only eps matters in eval mode.
 fn bn_config() -> BatchNormConfig {

@@ -9,13 +9,13 @@ use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::VarBuilder;
 use meshflow_mesh::progress::Progress;
 
-use crate::checkpoint;
-use crate::config::NmfConfig;
-use crate::deform_block::DeformBlock;
-use crate::encoder::Encoder;
+use crate::network::checkpoint;
+use crate::network::config::NmfConfig;
+use crate::network::deform_block::DeformBlock;
+use crate::network::encoder::Encoder;
 use crate::error::{NmfError, Result};
-use crate::instance_norm::InstanceNorm;
-use crate::node_block::{Dynamics, NodeBlock};
+use crate::network::instance_norm::InstanceNorm;
+use crate::network::node_block::{Dynamics, NodeBlock};
 use crate::ode::{ErrorNorm, Method, SolveStats};
 
 /// The paper's solver tolerance (`--tolerance`, rtol = atol).

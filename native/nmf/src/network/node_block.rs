@@ -7,7 +7,7 @@ use candle_nn::VarBuilder;
 use crate::dynamics_kernel::{FusedDynamics, OdeFuncWeights};
 use crate::error::{NmfError, Result};
 use crate::ode::{self, Method, SolveStats, VectorField};
-use crate::ode_func::{ConditionedOdeFunc, OdeFunc};
+use crate::network::ode_func::{ConditionedOdeFunc, OdeFunc};
 
 /// Which implementation evaluates the dynamics during a solve.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

@@ -136,7 +136,7 @@ impl NmfConfig {
 
     /// Read the sizes back from tensor shapes (the authors' checkpoints carry no config).
     /// Only the tensors that determine a size are consulted here; the full key and shape
-    /// check is [`crate::checkpoint`]'s job. `lookup` returns a tensor's shape by key.
+    /// check is [`crate::network::checkpoint`]'s job. `lookup` returns a tensor's shape by key.
     pub fn infer(lookup: impl Fn(&str) -> Option<Vec<usize>>) -> std::result::Result<Self, (String, String)> {
         let dim = |key: &str, axis: usize| -> std::result::Result<usize, (String, String)> {
             let shape = lookup(key).ok_or_else(|| (key.to_string(), "is missing".to_string()))?;
