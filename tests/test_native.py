@@ -37,6 +37,24 @@ def test_clean_icosphere_is_soft_body_ready(native):
         assert len(indices) == 0, key
 
 
+
+def test_triangle_quality_counts_slivers(native):
+    sphere = native.icosphere(3)
+    even = native.check(sphere["vertices"], sphere["faces"])["triangle_quality"]
+    assert even["under_10_deg"] == 0 and even["min_angle_deg"] > 45.0
+    assert sum(even["min_angle_histogram"]) == 1280 and len(even["min_angle_histogram"]) == 12
+    # Split one face at a point very near one of its edges: the new face on that edge is a sliver.
+    vertices = sphere["vertices"].copy()
+    a, b, c = (vertices[i] for i in sphere["faces"][0])
+    near_edge = (0.499 * a + 0.499 * b + 0.002 * c).astype(np.float32)
+    vertices = np.vstack([vertices, near_edge[None]])
+    n = len(vertices) - 1
+    ia, ib, ic = (int(i) for i in sphere["faces"][0])
+    faces = np.vstack([sphere["faces"][1:], [[ia, ib, n], [ib, ic, n], [ic, ia, n]]]).astype(np.uint32)
+    slivered = native.check(vertices, faces)["triangle_quality"]
+    assert slivered["under_10_deg"] == 1 and slivered["min_angle_deg"] < 1.0
+    assert abs(slivered["under_10_deg_percent"] - 100 / 1282) < 1e-9
+
 def test_hole_is_reported_with_its_edges(native):
     vertices, faces, removed = open_icosphere(native)
     report = native.check(vertices, faces)

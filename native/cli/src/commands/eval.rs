@@ -93,6 +93,7 @@ struct ShapeInfo {
     category: String,
     closed: bool,
     genus: Option<i64>,
+    shells: Option<i64>,
 }
 
 fn read_manifest(data: &Path) -> anyhow::Result<BTreeMap<String, ShapeInfo>> {
@@ -107,6 +108,8 @@ fn read_manifest(data: &Path) -> anyhow::Result<BTreeMap<String, ShapeInfo>> {
             .with_context(|| format!("{}: no `{name}` column", path.display()))
     };
     let (id, category, closed, genus) = (column("id")?, column("category")?, column("closed")?, column("genus")?);
+    // Older manifests have no shell count; right topology is then not judged.
+    let shells = header.iter().position(|h| *h == "shells");
     let mut shapes = BTreeMap::new();
     for line in lines.filter(|l| !l.trim().is_empty()) {
         let f: Vec<&str> = line.split(',').collect();
@@ -117,6 +120,7 @@ fn read_manifest(data: &Path) -> anyhow::Result<BTreeMap<String, ShapeInfo>> {
                 category: get(category).to_string(),
                 closed: get(closed).eq_ignore_ascii_case("true"),
                 genus: get(genus).trim().parse().ok(),
+                shells: shells.and_then(|i| get(i).trim().parse().ok()),
             },
         );
     }
@@ -128,6 +132,17 @@ fn genus_class(genus: Option<i64>) -> &'static str {
         Some(0) => "genus 0",
         Some(_) => "genus > 0",
         None => "genus unknown",
+    }
+}
+
+/// Whether the output has the ground truth's topology: one closed manifold shell of the ground
+/// truth's genus. Judged only where that genus is the genus of one closed shell (a closed,
+/// one-shell source mesh); None elsewhere (open sources, several shells whose genus is summed
+/// over overlapping parts, unions of convex parts).
+fn right_topology(info: &ShapeInfo, single_closed_shell: bool, genus: Option<i64>) -> Option<bool> {
+    match (info.closed, info.shells, info.genus) {
+        (true, Some(1), Some(g)) => Some(single_closed_shell && genus == Some(g)),
+        _ => None,
     }
 }
 
@@ -221,6 +236,7 @@ fn evaluate_shape(args: &EvalArgs, runner: &Runner, id: &str, info: &ShapeInfo, 
         "category": info.category,
         "gt_closed": info.closed,
         "gt_genus": info.genus,
+        "gt_shells": info.shells,
         "genus_class": genus_class(info.genus),
     });
     let result = (|| -> anyhow::Result<Value> {
@@ -236,6 +252,7 @@ fn evaluate_shape(args: &EvalArgs, runner: &Runner, id: &str, info: &ShapeInfo, 
         let report = check(&prediction.mesh, &CheckOptions { collect_indices: false, ..CheckOptions::default() })?;
         let single_closed_shell =
             report.shells == 1 && report.watertight && report.non_manifold_vertices == 0 && report.non_manifold_edges == 0;
+        let q = &report.triangle_quality;
         Ok(json!({
             "chamfer_l2": g.chamfer_l2,
             "chamfer_x1e3": g.chamfer_l2 * 1e3,
@@ -258,6 +275,14 @@ fn evaluate_shape(args: &EvalArgs, runner: &Runner, id: &str, info: &ShapeInfo, 
             "watertight": report.watertight,
             "genus": report.genus,
             "single_closed_shell": single_closed_shell,
+            "right_topology": right_topology(info, single_closed_shell, report.genus),
+            "min_angle_deg": q.min_angle_deg,
+            "min_angle_p5_deg": q.min_angle_p5_deg,
+            "min_angle_median_deg": q.min_angle_median_deg,
+            "under_10_deg_percent": q.under_10_deg_percent,
+            "edge_ratio_median": q.edge_ratio_median,
+            "edge_ratio_p95": q.edge_ratio_p95,
+            "longest_over_shortest_edge": q.longest_over_shortest_edge,
             "certified": prediction.certified,
             "seconds": prediction.seconds,
         }))
@@ -285,6 +310,8 @@ fn summarise(rows: &[Value]) -> Value {
         "nm_faces_percent",
         "self_intersection_percent",
         "shells",
+        "under_10_deg_percent",
+        "min_angle_median_deg",
         "seconds",
     ];
     let group = |rows: Vec<&Value>| -> Value {
@@ -302,6 +329,17 @@ fn summarise(rows: &[Value]) -> Value {
         out.insert("single_closed_shell_percent".into(), json!(percent(closed)));
         let certified = ok.iter().filter(|r| r["certified"].as_bool() == Some(true)).count();
         out.insert("certified_percent".into(), json!(percent(certified)));
+        // Over the rows where the ground truth's topology is known; a failed row counts as wrong.
+        let judged = rows
+            .iter()
+            .filter(|r| r["gt_closed"] == true && r["gt_shells"] == 1 && !r["gt_genus"].is_null())
+            .count();
+        let right = ok.iter().filter(|r| r["right_topology"].as_bool() == Some(true)).count();
+        out.insert("right_topology_judged".into(), json!(judged));
+        out.insert(
+            "right_topology_percent".into(),
+            json!(if judged == 0 { None } else { Some(100.0 * right as f64 / judged as f64) }),
+        );
         let with_nm = ok.iter().filter(|r| r["nm_vertices"].as_u64().unwrap_or(0) + r["nm_edges_open3d"].as_u64().unwrap_or(0) > 0).count();
         out.insert("shapes_with_nm_vertices_or_edges".into(), json!(with_nm));
         let with_si = ok.iter().filter(|r| r["self_intersecting_pairs"].as_u64().unwrap_or(0) > 0).count();
@@ -431,5 +469,27 @@ mod tests {
         assert_eq!(s["genus 0"]["single_closed_shell_percent"], 50.0);
         assert_eq!(s["genus > 0"]["chamfer_x1e3"], 4.0);
         assert_eq!(s["genus unknown"]["shapes"], 0);
+    }
+
+    #[test]
+    fn right_topology_needs_one_closed_shell_of_the_truths_genus() {
+        let torus = ShapeInfo { category: "t".into(), closed: true, genus: Some(1), shells: Some(1) };
+        assert_eq!(right_topology(&torus, true, Some(1)), Some(true));
+        assert_eq!(right_topology(&torus, true, Some(0)), Some(false));
+        assert_eq!(right_topology(&torus, false, Some(1)), Some(false));
+        assert_eq!(right_topology(&torus, true, None), Some(false));
+        let parts = ShapeInfo { shells: Some(3), ..torus.clone() };
+        assert_eq!(right_topology(&parts, true, Some(1)), None);
+        let open = ShapeInfo { closed: false, genus: None, ..torus };
+        assert_eq!(right_topology(&open, true, Some(0)), None);
+        let rows = vec![
+            json!({"id": "a", "genus_class": "genus > 0", "right_topology": true, "gt_closed": true, "gt_shells": 1, "gt_genus": 2}),
+            json!({"id": "b", "genus_class": "genus > 0", "right_topology": false, "gt_closed": true, "gt_shells": 1, "gt_genus": 1}),
+            json!({"id": "c", "genus_class": "genus > 0", "error": "no mesh", "gt_closed": true, "gt_shells": 1, "gt_genus": 1}),
+            json!({"id": "d", "genus_class": "genus > 0", "right_topology": null, "gt_closed": true, "gt_shells": 4, "gt_genus": 3}),
+        ];
+        let s = summarise(&rows);
+        assert_eq!(s["genus > 0"]["right_topology_judged"], 3);
+        assert!((s["genus > 0"]["right_topology_percent"].as_f64().unwrap() - 100.0 / 3.0).abs() < 1e-9);
     }
 }

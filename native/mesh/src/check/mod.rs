@@ -6,7 +6,7 @@
 //! Each family of checks is its own module with its own public functions:
 //! [`topology`] (edges, vertices, shells, genus), [`geometry`] (volume, area,
 //! degenerate / duplicate faces, unwelded vertices), [`nm_faces`],
-//! [`self_intersection`], [`readiness`] and [`paper`].
+//! [`self_intersection`], [`triangle_quality`], [`readiness`] and [`paper`].
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -22,10 +22,12 @@ pub mod paper;
 pub mod readiness;
 pub mod self_intersection;
 pub mod topology;
+pub mod triangle_quality;
 mod union_find;
 
 pub use geometry::EdgeLengthStats;
 pub use paper::PaperMetrics;
+pub use triangle_quality::TriangleQuality;
 
 #[derive(Clone, Debug)]
 pub struct CheckOptions {
@@ -99,6 +101,8 @@ pub struct Report {
     pub volume: f64,
     pub area: f64,
     pub edge_length: EdgeLengthStats,
+    /// Minimum-angle distribution, slivers under 10°, edge ratios.
+    pub triangle_quality: TriangleQuality,
     pub soft_body_ready: bool,
     pub reasons: Vec<String>,
     /// Estimated Blender soft body cost per frame (scales with the vertex count).
@@ -156,6 +160,9 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
     let t = Instant::now();
     let edge_length = geometry::edge_length_stats(mesh, &edges);
     timed("edge_lengths", t);
+    let t = Instant::now();
+    let triangle_quality = triangle_quality::measure(mesh, &edge_length);
+    timed("triangle_quality", t);
     let edge_count = edges.len();
     drop(edges);
     let t = Instant::now();
@@ -213,6 +220,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
         volume,
         area,
         edge_length,
+        triangle_quality,
         soft_body_ready: false,
         reasons: Vec::new(),
         simulation_ms_per_frame: readiness::simulation_ms_per_frame(mesh.positions.len()),
@@ -276,6 +284,30 @@ impl Report {
             s,
             "edge length min {:.6}  mean {:.6}  max {:.6}",
             self.edge_length.min, self.edge_length.mean, self.edge_length.max
+        );
+        let q = &self.triangle_quality;
+        let _ = writeln!(
+            s,
+            "min angle (deg) min {:.2}  p1 {:.2}  p5 {:.2}  p10 {:.2}  median {:.2}  mean {:.2}",
+            q.min_angle_deg, q.min_angle_p1_deg, q.min_angle_p5_deg, q.min_angle_p10_deg, q.min_angle_median_deg, q.mean_min_angle_deg
+        );
+        let histogram: Vec<String> = q.min_angle_histogram.iter().map(|n| n.to_string()).collect();
+        let _ = writeln!(
+            s,
+            "min angle histogram ({:.0} deg bins from 0) {}",
+            triangle_quality::HISTOGRAM_BIN_DEG,
+            histogram.join(" ")
+        );
+        let _ = writeln!(
+            s,
+            "faces under {:.0} deg  {} ({:.2}%)  edge ratio per face median {:.2}  p95 {:.2}  max {:.2}  longest/shortest edge {:.2}",
+            triangle_quality::SLIVER_ANGLE_DEG,
+            q.under_10_deg,
+            q.under_10_deg_percent,
+            q.edge_ratio_median,
+            q.edge_ratio_p95,
+            q.edge_ratio_max,
+            q.longest_over_shortest_edge
         );
         let _ = writeln!(s, "boundary edges          {}", self.boundary_edges);
         let _ = writeln!(s, "non-manifold edges      {} (Open3D, boundary included: {})", self.non_manifold_edges, self.non_manifold_edges_open3d);
