@@ -20,7 +20,10 @@ import csv
 import hashlib
 import json
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 import zlib
 from collections import Counter, defaultdict
@@ -29,6 +32,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import genus_shapes  # noqa: E402
 import procedural  # noqa: E402
 import sources  # noqa: E402
 from geometry import (GeometryError, TriangleSoup, convex_parts_keep_outer, normalise,  # noqa: E402
@@ -148,6 +152,83 @@ def procedural_shapes(per_kind: int) -> list[sources.ShapeSource]:
     return shapes
 
 
+# Attempts per genus shape: a draw whose mesh fails the checks below is replaced by the next.
+GENUS_ATTEMPTS = 8
+
+
+def meshflow_checker() -> str | None:
+    """The `meshflow` binary that verifies the genus shapes (MESHFLOW, else this checkout's
+    release build, else one on PATH); None when there is none."""
+    for candidate in (os.environ.get("MESHFLOW"), os.path.join(HERE, "..", "target", "release", "meshflow"),
+                      shutil.which("meshflow")):
+        if candidate and os.path.isfile(candidate) and os.access(candidate, os.X_OK):
+            return candidate
+    return None
+
+
+def verify_genus_shape(soup: TriangleSoup, genus: int, checker: str | None) -> str | None:
+    """Why `soup` is not one closed shell of genus `genus` without self-intersections (None when it is).
+
+    The data set's own topology (welded, as every shape's record) always; with `checker`,
+    also `meshflow check` on the mesh as written: closed, manifold, one shell, that genus and
+    no self-intersecting faces by its exact predicates.
+    """
+    topo = topology(soup)
+    if not topo.closed or topo.shells != 1 or topo.genus != genus:
+        return f"topology: closed {topo.closed}, shells {topo.shells}, genus {topo.genus} (want 1 shell of genus {genus})"
+    if checker is None:
+        return None
+    with tempfile.TemporaryDirectory(prefix="meshflow-genus-") as tmp:
+        path = os.path.join(tmp, "shape.obj")
+        with open(path, "w") as handle:
+            handle.write("".join(f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in soup.vertices))
+            handle.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in soup.triangles))
+        run = subprocess.run([checker, "check", "--json", path], capture_output=True, text=True)
+    if run.returncode != 0:
+        return f"meshflow check failed: {run.stderr.strip()[-200:]}"
+    report = json.loads(run.stdout.strip().splitlines()[-1])
+    problems = [name for name, bad in [
+        ("not watertight", not report["watertight"]), ("non-manifold vertices", report["non_manifold_vertices"]),
+        ("non-manifold edges", report["non_manifold_edges"]), ("inconsistent edges", report["inconsistent_edges"]),
+        ("shells", report["shells"] != 1), ("genus", report["genus"] != genus),
+        ("self-intersecting faces", report["self_intersecting_faces"]),
+    ] if bad]
+    return f"meshflow check: {', '.join(problems)}" if problems else None
+
+
+def genus_shape(kind: str, seed: int, checker: str | None) -> tuple[TriangleSoup, dict]:
+    """The first draw (attempt 0, 1, ...) of `kind` and `seed` that passes `verify_genus_shape`."""
+    failures = []
+    for attempt in range(GENUS_ATTEMPTS):
+        soup, params = genus_shapes.generate_attempt(kind, seed, attempt)
+        problem = verify_genus_shape(soup, params["genus"], checker)
+        if problem is None:
+            verified = "data topology + meshflow check" if checker else "data topology only (no meshflow binary)"
+            return soup, dict(params, verified_by=verified, rejected_attempts=failures)
+        failures.append(problem)
+    raise GeometryError(f"{kind} seed {seed}: no valid draw in {GENUS_ATTEMPTS} attempts: {failures}")
+
+
+def genus_procedural_shapes(per_kind: int) -> list[sources.ShapeSource]:
+    """The known-genus procedural families (genus_shapes.py): one group per shape, so they
+    are split by object like every other shape; they form new categories, which leaves the
+    split of every existing shape unchanged."""
+    checker = meshflow_checker()
+    shapes = []
+    for kind in genus_shapes.KINDS:
+        for seed in range(per_kind):
+            shape_id = f"proc-{kind}-{seed:04d}"
+
+            def load(kind=kind, seed=seed):
+                soup, params = genus_shape(kind, seed, checker)
+                return sources.LoadedShape(soup, extra={"params": params})
+
+            shapes.append(sources.ShapeSource(
+                shape_id=shape_id, source="procedural", licence="GPL-3.0-or-later", category=f"proc_{kind}",
+                up_axis="Y", original_file=f"data/genus_shapes.py:{kind}(seed={seed})", group=shape_id, load=load))
+    return shapes
+
+
 def assign_splits(records: list[dict]) -> None:
     """Split whole groups, stratified by category, deterministically (hash order, fixed salt).
 
@@ -221,6 +302,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=os.path.join(HERE, "..", ".cache", "data"), help="data cache folder")
     parser.add_argument("--procedural-per-kind", type=int, default=200,
                         help="procedural shapes per family (superquadric, blob, swept)")
+    parser.add_argument("--genus-per-kind", type=int, default=30,
+                        help="known-genus procedural shapes per family (torus, knot, plate, mug, frame, pretzel)")
     parser.add_argument("--summary-to", default=os.path.join(HERE, "summary.json"),
                         help="where to copy summary.json (committed); '' to skip")
     parser.add_argument("--limit", type=int, default=0, help="debug: at most this many shapes per source")
@@ -244,7 +327,7 @@ def main(argv=None) -> int:
         "flightgear-data-ai": sources.flightgear_shapes(extracted["fgai"], assimp_root,
                                                         os.path.join(out, "converted", "fgai")),
         "pybullet": sources.pybullet_shapes(pybullet_archive),
-        "procedural": procedural_shapes(args.procedural_per_kind),
+        "procedural": procedural_shapes(args.procedural_per_kind) + genus_procedural_shapes(args.genus_per_kind),
     }
     records, skipped = [], []
     seen_fingerprints = {}

@@ -15,6 +15,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import build_dataset  # noqa: E402
+import genus_shapes  # noqa: E402
 import load  # noqa: E402
 import procedural  # noqa: E402
 import sources  # noqa: E402
@@ -160,6 +161,28 @@ def test_procedural_shapes_are_closed_genus_zero_and_deterministic(kind):
         assert np.array_equal(soup.vertices, again.vertices)
     other, _ = procedural.generate(kind, 99)
     assert not np.array_equal(soup.vertices, other.vertices)
+
+
+@pytest.mark.parametrize("kind", genus_shapes.KINDS)
+def test_genus_shapes_have_their_stated_genus_and_are_deterministic(kind):
+    """Each family's first shape passes the build's verification (with `meshflow check` when a
+    binary is there), has genus 1-5, winds outward, and is the same mesh when drawn again."""
+    checker = build_dataset.meshflow_checker()
+    soup, params = build_dataset.genus_shape(kind, 0, checker)
+    top = topology(soup)
+    assert (top.closed, top.shells, top.genus) == (True, 1, params["genus"]), (kind, top, params)
+    assert 1 <= params["genus"] <= 5
+    assert procedural._signed_volume(soup) > 0
+    again, _ = genus_shapes.generate_attempt(kind, 0, params["attempt"])
+    assert np.array_equal(soup.vertices, again.vertices)
+
+
+def test_genus_verification_rejects_a_wrong_genus():
+    soup = torus()
+    assert build_dataset.verify_genus_shape(soup, 1, None) is None
+    assert "genus 1" in build_dataset.verify_genus_shape(soup, 2, None)
+    open_soup = TriangleSoup(soup.vertices, soup.triangles[1:])
+    assert "closed False" in build_dataset.verify_genus_shape(open_soup, 1, None)
 
 
 def test_splits_keep_groups_together_and_stratify():

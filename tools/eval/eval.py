@@ -3,6 +3,8 @@
   noisy    write the noisy sparse inputs: per test shape 2,500 of its points (without
            replacement) plus Gaussian noise of sigma = 0.5% of its radius, seeded by the id
   poisson  screened Poisson (Open3D) per shape, resumable, with the seconds per shape
+  alpha-wrap  CGAL 3D Alpha Wrapping per shape (tools/eval/alpha_wrap/, built into .cache/ by its
+           build.sh), resumable, with the seconds per shape (spacing + wrap, as the driver reports)
   fit      `meshflow reconstruct --mode fit --json` per shape (the whole split, or --ids), resumable;
            several workers may share one output folder; per-shape statistics in fit.jsonl
   subset   a stratified subset of the split (first shapes of each category), for a quick fit run
@@ -100,6 +102,46 @@ def cmd_poisson(args):
         tmp.write_text(json.dumps(times))
         os.replace(tmp, times_path)
         print(f"poisson [{k + 1}/{len(ids)}] {sid}: {len(mesh.triangles)} faces {seconds:.2f}s", file=sys.stderr)
+
+
+def cmd_alpha_wrap(args):
+    """The CGAL 3D Alpha Wrapping driver per shape: alpha = A x d, offset = O x d, d the cloud's
+    mean spacing over K neighbours (driver defaults: K = 6, A = 6, O = 0.5). The driver's JSON
+    (setting, faces, seconds) is kept per shape in wraps.jsonl; times.json holds the seconds."""
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    times_path = out / "times.json"
+    times = json.loads(times_path.read_text()) if times_path.is_file() else {}
+    ids = split_ids(args.data, args.split)
+    if args.ids:
+        wanted = {l.strip() for l in open(args.ids) if l.strip()}
+        ids = [s for s in ids if s in wanted]
+    if args.limit:
+        ids = ids[: args.limit]
+    if not Path(args.binary).is_file():
+        sys.exit(f"eval.py alpha-wrap: {args.binary} missing (build it: tools/eval/alpha_wrap/build.sh)")
+    setting = ["--k", str(args.k), "--alpha-factor", str(args.alpha_factor), "--offset-factor", str(args.offset_factor)]
+    for k, sid in enumerate(ids):
+        if (out / f"{sid}.obj").is_file() and sid in times:
+            continue
+        xyz = np.load(Path(args.inputs) / f"{sid}.npy")[:, :3] if args.inputs else load_points(args.data, sid)[0]
+        tmp_in = out / f"{sid}.input.xyz"
+        np.savetxt(tmp_in, xyz.astype(np.float32), fmt="%.9g")
+        tmp_out = out / f"{sid}.tmp.obj"
+        run = subprocess.run([args.binary, str(tmp_in), str(tmp_out), *setting], capture_output=True, text=True)
+        tmp_in.unlink(missing_ok=True)
+        if run.returncode != 0:
+            print(f"alpha-wrap {sid}: exit {run.returncode}: {run.stderr.strip()[-300:]}", file=sys.stderr)
+            continue
+        report = json.loads(run.stdout.strip().splitlines()[-1])
+        os.replace(tmp_out, out / f"{sid}.obj")
+        with open(out / "wraps.jsonl", "a") as f:
+            f.write(json.dumps({"id": sid, **report}) + "\n")
+        times[sid] = report["seconds"]
+        tmp = out / "times.json.tmp"
+        tmp.write_text(json.dumps(times))
+        os.replace(tmp, times_path)
+        print(f"alpha-wrap [{k + 1}/{len(ids)}] {sid}: {report['faces']} faces {report['seconds']:.2f}s", file=sys.stderr)
 
 
 def cmd_calibrate(args):
@@ -446,6 +488,8 @@ def cmd_tables(args):
     for group in ["genus 0", "genus > 0", "genus unknown"]:
         lines += ["", f"### {group} (ground truth {group})", ""]
         table(lines, entries, group)
+    lines += ["", "## Fidelity, topology and triangle quality against Poisson and Alpha Wrap", ""]
+    lines += fidelity_tables(root, all_ids)
     lines += ["", "### Per-shape fitting on the test split", ""]
     lines += fit_table(root)
     lines += ["", "### Goals (issue 4, held-out shapes)", ""]
@@ -535,6 +579,117 @@ def fit_table(root):
                 f"({100 * np.mean((after - before) / before):+.1f}%) | {int(np.sum(after < before))}/{len(rs)} | "
                 f"{np.mean((before - after) / cpu):.3f} | {ev} |"
             )
+    return out
+
+
+# The methods of the fidelity tables: (label, results name). The default path's rows are read
+# from DEFAULT_PATH_ROWS (its `meshflow eval` label); a method without rows is left out.
+PEERS = [("Poisson depth 5", "poisson-d5"), ("Alpha Wrap (α = 6d, offset d/2)", "alpha-wrap")]
+DEFAULT_PATH_ROWS = os.environ.get("DEFAULT_PATH_ROWS", "reconstruct")
+FIDELITY_METHODS = [
+    ("NMF pretrained (preview)", "nmf"),
+    ("NMF fit (40 steps)", "nmf-fit"),
+    ("default path (template + certified flow)", DEFAULT_PATH_ROWS),
+    *PEERS,
+]
+GROUPS = ["genus 0", "genus > 0", "genus unknown"]
+
+
+def valid_output(r):
+    """What the project certifies: one closed manifold shell without self-intersections."""
+    return bool(r.get("single_closed_shell")) and not r.get("self_intersecting_pairs")
+
+
+def fidelity_cells(rows):
+    """The fidelity table's cells for one method and group (failed rows count against it)."""
+    ok = [r for r in rows if "error" not in r]
+    judged = [r for r in rows if r.get("gt_closed") and r.get("gt_shells") == 1 and r.get("gt_genus") is not None]
+    right = sum(1 for r in judged if r.get("right_topology"))
+    fmt = lambda v, f: f.format(v) if v is not None else "–"
+    med = lambda key: float(np.median([r[key] for r in ok if isinstance(r.get(key), (int, float))])) if any(
+        isinstance(r.get(key), (int, float)) for r in ok) else None
+    has_quality = [r for r in ok if "under_10_deg_percent" in r]
+    return [
+        f"{len(ok)}/{len(rows)}",
+        fmt(mean(ok, "chamfer_x1e3"), "{:.2f}"),
+        fmt(med("chamfer_x1e3"), "{:.2f}"),
+        fmt(mean(ok, "fscore"), "{:.3f}"),
+        fmt(mean(ok, "faces"), "{:.0f}"),
+        f"{100 * right / len(judged):.1f} ({right}/{len(judged)})" if judged else "–",
+        f"{100 * sum(1 for r in ok if valid_output(r)) / len(rows):.1f}" if rows else "–",
+        fmt(mean(has_quality, "under_10_deg_percent"), "{:.2f}"),
+        fmt(mean(has_quality, "min_angle_median_deg"), "{:.1f}"),
+        fmt(med("seconds"), "{:.2f}"),
+    ]
+
+
+FIDELITY_HEADER = ["method", "input", "group", "shapes", "CD×10³ mean", "CD×10³ median", "F@1%", "faces",
+                   "right topology % (judged)", "closed, 1 shell, no SI %", "faces < 10° %", "median min angle °",
+                   "s/shape (median)"]
+
+
+def fidelity_tables(root, all_ids):
+    """Every method on the same shapes, per genus group: Chamfer, topology, validity, triangle
+    quality and time; then each method's Chamfer as a ratio to the better peer on the same shapes."""
+    ids = set(all_ids)
+    data = {}
+    for cond in ["clean", "noisy"]:
+        for label, name in FIDELITY_METHODS:
+            rows = [r for r in read_rows(root / cond / f"{name}.jsonl") if r["id"] in ids]
+            if rows:
+                data[(cond, name)] = (label, rows)
+    out = [
+        "Rows from `meshflow eval` (the columns below). **Right topology**: the output is one closed "
+        "manifold shell of the ground truth's genus, judged where the ground truth is one closed shell "
+        "(its genus is then known; several closed shells have a summed genus and open sources none). "
+        "**closed, 1 shell, no SI**: what the project certifies (one closed manifold shell, no "
+        "self-intersecting faces), over all shapes. **faces < 10°**: share of a mesh's triangles with an "
+        "angle under 10°, mean over shapes; **median min angle**: each mesh's median of its faces' minimum "
+        "angles, mean over shapes. s/shape: median seconds of the method (1 thread, niced, shared machine).",
+        "",
+        "| " + " | ".join(FIDELITY_HEADER) + " |",
+        "|" + "---|" * len(FIDELITY_HEADER),
+    ]
+    for cond in ["clean", "noisy"]:
+        for _, name in FIDELITY_METHODS:
+            if (cond, name) not in data:
+                continue
+            label, rows = data[(cond, name)]
+            for group in ["all", *GROUPS]:
+                sel = rows if group == "all" else [r for r in rows if r.get("genus_class") == group]
+                if sel:
+                    out.append("| " + " | ".join([label, cond, group, *fidelity_cells(sel)]) + " |")
+    out += [
+        "",
+        "Same-shape ratios: each method's mean Chamfer over the shapes that it and both peers scored, "
+        "divided by the better peer's mean on those shapes (the peer with the lower mean in that group), "
+        "and its mean face count over the larger of the two peers' means (goal: Chamfer ratio ≤ 1 at a "
+        "face ratio ≤ 1.2).",
+        "",
+        "| method | input | group | shapes | CD×10³ | better peer | its CD×10³ | CD ratio | face ratio to the larger peer |",
+        "|---|---|---|---:|---:|---|---:|---:|---:|",
+    ]
+    for cond in ["clean", "noisy"]:
+        peer_rows = {name: {r["id"]: r for r in data.get((cond, name), ("", []))[1] if "error" not in r}
+                     for _, name in PEERS}
+        if not all(peer_rows.values()):
+            continue
+        for _, name in FIDELITY_METHODS:
+            if (cond, name) not in data:
+                continue
+            label, rows = data[(cond, name)]
+            for group in ["all", *GROUPS]:
+                sel = [r for r in rows if "error" not in r and (group == "all" or r.get("genus_class") == group)
+                       and all(r["id"] in p for p in peer_rows.values())]
+                if not sel:
+                    continue
+                cd = float(np.mean([r["chamfer_x1e3"] for r in sel]))
+                peer_cd = {n: float(np.mean([peer_rows[n][r["id"]]["chamfer_x1e3"] for r in sel])) for _, n in PEERS}
+                peer_faces = {n: float(np.mean([peer_rows[n][r["id"]]["faces"] for r in sel])) for _, n in PEERS}
+                best = min(peer_cd, key=peer_cd.get)
+                faces = float(np.mean([r["faces"] for r in sel]))
+                out.append(f"| {label} | {cond} | {group} | {len(sel)} | {cd:.2f} | {best} | {peer_cd[best]:.2f} | "
+                           f"{cd / peer_cd[best]:.2f} | {faces / max(peer_faces.values()):.2f} |")
     return out
 
 
@@ -650,6 +805,15 @@ def main():
     s.add_argument("--inputs")
     s.add_argument("--depth", type=int, default=6)
     s.add_argument("--limit", type=int)
+    s = sub.add_parser("alpha-wrap")
+    s.add_argument("--out", required=True)
+    s.add_argument("--inputs")
+    s.add_argument("--ids", help="only these shape ids (one a line)")
+    s.add_argument("--limit", type=int)
+    s.add_argument("--binary", default=".cache/alpha-wrap/alpha_wrap")
+    s.add_argument("--k", type=int, default=6, help="neighbours of the mean spacing d")
+    s.add_argument("--alpha-factor", type=float, default=6.0, help="alpha = this x d")
+    s.add_argument("--offset-factor", type=float, default=0.5, help="offset = this x d")
     s = sub.add_parser("calibrate")
     s.add_argument("--depths", type=int, nargs="+", default=[5, 6, 7])
     s.add_argument("--limit", type=int, default=12)
@@ -685,7 +849,7 @@ def main():
     s.add_argument("--card", default="models/MODEL_CARD.md")
     s.add_argument("--preface", help="Markdown put before the tables (notes on this run)")
     args = p.parse_args()
-    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "save": cmd_save, "tables": cmd_tables, "card": cmd_card}[
+    {"noisy": cmd_noisy, "poisson": cmd_poisson, "alpha-wrap": cmd_alpha_wrap, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "save": cmd_save, "tables": cmd_tables, "card": cmd_card}[
         args.cmd
     ](args)
 

@@ -6,19 +6,22 @@
 #   tools/eval/run.sh                 # everything that is not done yet (resumes per shape)
 #   STAGES="nmf poisson" tools/eval/run.sh
 #
-# Stages: inputs nmf laplace mlp poisson fit save tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
+# Stages: inputs nmf laplace mlp poisson alpha-wrap fit save tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
 # (one line per shape; shapes already there are skipped, so an interrupted run resumes).
 # The committed copies of the per-shape results are in tools/eval/results/ (copy them back into
 # .cache/eval/ to regenerate the tables without rerunning).
 # Needs: target/release/meshflow (make build), the data set (make data), .cache/venv-bench
-# (Open3D 0.20) and, for the MLP rows, the baseline's weights (MLP_MODEL; rebuild: see
+# (python3 -m venv .cache/venv-bench && .cache/venv-bench/bin/pip install open3d-cpu==0.20.0
+# matplotlib; Open3D needs Debian's libusb-1.0-0 and libgomp1), for the alpha-wrap stage the CGAL
+# driver (tools/eval/alpha_wrap/build.sh builds it into .cache/alpha-wrap/, installing Debian's
+# libcgal-dev when missing) and, for the MLP rows, the baseline's weights (MLP_MODEL; rebuild: see
 # models/MODEL_CARD.md "MLP-deformation baseline").
 set -eu
 cd "$(dirname "$0")/../.."
 MESHFLOW="${MESHFLOW:-target/release/meshflow}"
 PY="${PY:-.cache/venv-bench/bin/python}"
 ROOT="${EVAL_ROOT:-.cache/eval}"
-STAGES="${STAGES:-inputs nmf laplace mlp poisson fit save tables}"
+STAGES="${STAGES:-inputs nmf laplace mlp poisson alpha-wrap fit save tables}"
 MLP_MODEL="${MLP_MODEL:-tools/eval/baselines/mlp-small.safetensors}"
 # The binary that runs `reconstruct --mode fit` (any meshflow build that has it).
 FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
@@ -79,6 +82,15 @@ for cond in clean noisy; do
             $NICE "$MESHFLOW" eval --method meshes --meshes "$out/$name-meshes" --times "$out/$name-meshes/times.json" \
                 --label "$name" "${inputs[@]}" --out "$out/$name.jsonl" > /dev/null
         done
+    fi
+    if has alpha-wrap; then
+        # CGAL 3D Alpha Wrapping at one setting from the cloud's own spacing (alpha = 6 d,
+        # offset = d / 2, d = mean distance to the 6 nearest neighbours; ALPHA_WRAP_ARGS changes it).
+        [ -x .cache/alpha-wrap/alpha_wrap ] || bash tools/eval/alpha_wrap/build.sh
+        # shellcheck disable=SC2086
+        $NICE "$PY" tools/eval/eval.py alpha-wrap "${inputs[@]}" --out "$out/alpha-wrap-meshes" ${ALPHA_WRAP_ARGS:-}
+        $NICE "$MESHFLOW" eval --method meshes --meshes "$out/alpha-wrap-meshes" --times "$out/alpha-wrap-meshes/times.json" \
+            --label alpha-wrap "${inputs[@]}" --out "$out/alpha-wrap.jsonl" > /dev/null
     fi
     if has fit; then
         if "$FIT_MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then
