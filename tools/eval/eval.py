@@ -693,6 +693,53 @@ def fidelity_tables(root, all_ids):
     return out
 
 
+def cmd_plot(args):
+    """Time to quality: mean Chamfer against median seconds per shape, one panel per input, one
+    marker per method (a line through a method's settings where it has several, e.g. Poisson
+    depths), over the shapes every plotted method of that panel scored."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    root = Path(args.root)
+    series = [
+        ("NMF pretrained (preview)", ["nmf"], "o", "tab:blue"),
+        ("NMF fit, 40 steps", ["nmf-fit"], "s", "tab:cyan"),
+        ("default path", [DEFAULT_PATH_ROWS], "*", "tab:red"),
+        ("Screened Poisson depth 5, 6", ["poisson-d5", "poisson-d6"], "^", "tab:green"),
+        ("CGAL Alpha Wrap", ["alpha-wrap"], "D", "tab:purple"),
+    ]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
+    for ax, cond in zip(axes, ["clean", "noisy"]):
+        rows = {n: {r["id"]: r for r in read_rows(root / cond / f"{n}.jsonl") if "error" not in r}
+                for _, names, _, _ in series for n in names}
+        rows = {n: r for n, r in rows.items() if r}
+        if not rows:
+            continue
+        # The shapes every method with rows scored (NMF fit may cover fewer: then it sets the set).
+        common = set.intersection(*(set(r) for r in rows.values()))
+        for label, names, marker, colour in series:
+            pts = [(float(np.median([rows[n][s]["seconds"] for s in common])),
+                    float(np.mean([rows[n][s]["chamfer_x1e3"] for s in common]))) for n in names if n in rows]
+            if not pts:
+                continue
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, marker=marker, color=colour, label=label, markersize=10 if marker == "*" else 7,
+                    linestyle="-" if len(pts) > 1 else "none")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("seconds per shape (median, 1 thread)")
+        ax.set_ylabel("Chamfer-L2 ×10³ (mean; lower is better)")
+        ax.set_title(f"{cond} input, {len(common)} test shapes")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(args.title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    print(f"plot: wrote {args.out}", file=sys.stderr)
+
+
 def fit_records_for(by, cond):
     root = by.get("root")
     return list(fit_records(Path(root) / cond / "fit-meshes").values()) if root else []
@@ -844,12 +891,16 @@ def main():
     s.add_argument("--root", default=".cache/eval")
     s.add_argument("--out", required=True)
     s.add_argument("--notes", help="Markdown with a {{TABLES}} line: the tables are put there")
+    s = sub.add_parser("plot")
+    s.add_argument("--root", default="tools/eval/results")
+    s.add_argument("--out", default="docs/images/time-to-quality.png")
+    s.add_argument("--title", default="Time to quality on the test split (this machine, 1 thread per method)")
     s = sub.add_parser("card")
     s.add_argument("--results", default="tools/eval/RESULTS.md")
     s.add_argument("--card", default="models/MODEL_CARD.md")
     s.add_argument("--preface", help="Markdown put before the tables (notes on this run)")
     args = p.parse_args()
-    {"noisy": cmd_noisy, "poisson": cmd_poisson, "alpha-wrap": cmd_alpha_wrap, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "save": cmd_save, "tables": cmd_tables, "card": cmd_card}[
+    {"noisy": cmd_noisy, "poisson": cmd_poisson, "alpha-wrap": cmd_alpha_wrap, "plot": cmd_plot, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "save": cmd_save, "tables": cmd_tables, "card": cmd_card}[
         args.cmd
     ](args)
 
