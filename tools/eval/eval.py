@@ -688,7 +688,7 @@ def fidelity_tables(root, all_ids):
                 peer_faces = {n: float(np.mean([peer_rows[n][r["id"]]["faces"] for r in sel])) for _, n in PEERS}
                 best = min(peer_cd, key=peer_cd.get)
                 faces = float(np.mean([r["faces"] for r in sel]))
-                out.append(f"| {label} | {cond} | {group} | {len(sel)} | {cd:.2f} | {best} | {peer_cd[best]:.2f} | "
+                out.append(f"| {label} | {cond} | {group} | {len(sel)} | {cd:.2f} | {dict((n, l) for l, n in PEERS)[best]} | {peer_cd[best]:.2f} | "
                            f"{cd / peer_cd[best]:.2f} | {faces / max(peer_faces.values()):.2f} |")
     return out
 
@@ -708,7 +708,8 @@ def cmd_plot(args):
         ("NMF fit, 40 steps", ["nmf-fit"], "s", "tab:cyan"),
         ("default path", [DEFAULT_PATH_ROWS], "*", "tab:red"),
         ("Screened Poisson depth 5, 6", ["poisson-d5", "poisson-d6"], "^", "tab:green"),
-        ("CGAL Alpha Wrap", ["alpha-wrap"], "D", "tab:purple"),
+        # alpha = 12 d, 6 d (the tables' setting), 3 d: coarse to fine.
+        ("CGAL Alpha Wrap α = 12d, 6d, 3d", ["alpha-wrap-a12", "alpha-wrap", "alpha-wrap-a3"], "D", "tab:purple"),
     ]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
     for ax, cond in zip(axes, ["clean", "noisy"]):
@@ -717,8 +718,11 @@ def cmd_plot(args):
         rows = {n: r for n, r in rows.items() if r}
         if not rows:
             continue
-        # The shapes every method with rows scored (NMF fit may cover fewer: then it sets the set).
+        # The shapes every method with rows scored (NMF fit or the default path may cover fewer:
+        # then they set the set).
         common = set.intersection(*(set(r) for r in rows.values()))
+        if not common:
+            continue
         for label, names, marker, colour in series:
             pts = [(float(np.median([rows[n][s]["seconds"] for s in common])),
                     float(np.mean([rows[n][s]["chamfer_x1e3"] for s in common]))) for n in names if n in rows]

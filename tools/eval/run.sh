@@ -78,7 +78,12 @@ for cond in clean noisy; do
         # 6 (≈ 4× that) is the depth the calibration on the first shapes suggested, kept as a row.
         for depth in ${POISSON_DEPTHS:-5 6}; do
             name=poisson-d$depth
-            $NICE "$PY" tools/eval/eval.py poisson --depth "$depth" "${inputs[@]}" --out "$out/$name-meshes"
+            # Open3D 0.20 now and then dies with a segmentation fault between shapes (not on a
+            # given shape: the same shape then runs fine); the stage resumes, so try again.
+            for try in 1 2 3; do
+                $NICE "$PY" tools/eval/eval.py poisson --depth "$depth" "${inputs[@]}" --out "$out/$name-meshes" && break
+                echo "run.sh: poisson exited with $? (try $try); resuming" >&2
+            done
             $NICE "$MESHFLOW" eval --method meshes --meshes "$out/$name-meshes" --times "$out/$name-meshes/times.json" \
                 --label "$name" "${inputs[@]}" --out "$out/$name.jsonl" > /dev/null
         done
