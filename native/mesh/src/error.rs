@@ -13,6 +13,9 @@ pub enum MeshError {
     UnsupportedFormat(String),
     #[error("invalid mesh: {0}")]
     Invalid(String),
+    /// A long job saw `Progress::cancel` and stopped; nothing was produced.
+    #[error("cancelled by the user")]
+    Cancelled,
 }
 
 impl MeshError {

@@ -12,6 +12,8 @@ pub mod mesh;
 pub mod metrics;
 pub mod predicates;
 pub mod progress;
+pub mod refine;
+pub mod rings;
 pub mod rng;
 pub mod sample;
 pub mod smooth;

@@ -6,47 +6,12 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use crate::mesh::Mesh;
-
-/// Vertex neighbours (unique, from the triangles' edges) in compressed rows.
-struct Neighbours {
-    offsets: Vec<usize>,
-    indices: Vec<u32>,
-}
-
-impl Neighbours {
-    /// Triangles naming a vertex out of range are skipped.
-    fn of(mesh: &Mesh) -> Neighbours {
-        let n = mesh.vertex_count();
-        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(mesh.face_count() * 6);
-        for t in mesh.triangles.iter().filter(|t| t.iter().all(|&v| (v as usize) < n)) {
-            for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
-                if a != b {
-                    pairs.push((a, b));
-                    pairs.push((b, a));
-                }
-            }
-        }
-        pairs.par_sort_unstable();
-        pairs.dedup();
-        let mut offsets = vec![0usize; n + 1];
-        for &(a, _) in &pairs {
-            offsets[a as usize + 1] += 1;
-        }
-        for v in 0..n {
-            offsets[v + 1] += offsets[v];
-        }
-        Neighbours { offsets, indices: pairs.into_iter().map(|(_, b)| b).collect() }
-    }
-
-    fn of_vertex(&self, v: usize) -> &[u32] {
-        &self.indices[self.offsets[v]..self.offsets[v + 1]]
-    }
-}
+use crate::rings::VertexRings;
 
 /// `iterations` steps of `p += lambda · (mean(neighbours) - p)`. Vertices without
 /// neighbours stay put. Normals, which smoothing invalidates, are dropped.
 pub fn laplacian(mesh: &Mesh, iterations: u32, lambda: f32) -> Mesh {
-    let neighbours = Neighbours::of(mesh);
+    let neighbours = VertexRings::of(mesh);
     let mut current = mesh.positions.clone();
     let mut next = current.clone();
     for _ in 0..iterations {

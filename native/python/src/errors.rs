@@ -34,6 +34,7 @@ pub fn mesh_error(err: MeshError) -> PyErr {
         // A file that exists but is not a mesh we can read: still "cannot read this file".
         MeshError::Parse { .. } | MeshError::UnsupportedFormat(_) => PyOSError::new_err(err.to_string()),
         MeshError::Invalid(message) => PyValueError::new_err(message),
+        MeshError::Cancelled => Cancelled::new_err("cancelled"),
     }
 }
 

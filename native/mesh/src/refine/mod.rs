@@ -1,0 +1,223 @@
+//! Certified refinement: a closed template carried onto a point cloud by a flow.
+//!
+//! Each step moves every vertex by `h · d(x)`, where `d` is the field of [`field`]
+//! (attraction to the cloud both ways, smoothed over the surface, plus tangential
+//! relaxation). The step length respects `h · Lip(d) ≤ κ < 1` over the mesh edges: then
+//! `x ↦ x + h·d` shrinks no edge by more than a factor `1 − κ` and cannot turn a triangle
+//! over, which is what makes a flow of space a diffeomorphism. The field lives on the
+//! vertices, not on all of space, so two distant parts of the surface could still be moved
+//! into each other; that is why every iterate goes through the exact checker
+//! ([`CertifiedFlow::try_step`]) and a rejected step is retried at half the length, then
+//! given up. The answer is the certified iterate with the lowest fit energy, never an
+//! uncertified one.
+use std::time::Instant;
+
+use glam::Vec3;
+use serde::Serialize;
+
+use crate::check::Report;
+use crate::error::{MeshError, Result};
+use crate::mesh::Mesh;
+use crate::progress::Progress;
+use crate::rings::VertexRings;
+
+pub mod certificate;
+pub mod field;
+pub mod flow;
+pub mod target;
+#[cfg(test)]
+mod tests;
+
+pub use certificate::{certify, Topology};
+pub use field::FieldParams;
+pub use flow::{CertifiedFlow, StepOutcome};
+pub use target::TargetCloud;
+
+#[derive(Debug, Clone)]
+pub struct RefineOptions {
+    /// Steps tried at most.
+    pub iterations: usize,
+    pub field: FieldParams,
+    /// κ: each step satisfies `h · Lip(d) ≤ κ`; must be in (0, 1).
+    pub contraction: f32,
+    /// Longest step `h` (a fraction of the field), for damping.
+    pub max_step: f32,
+    /// Halvings of `h` tried after a rejected step before the refinement stops.
+    pub retries: u32,
+    /// Stop after this many steps without a 0.5% gain in fit energy.
+    pub patience: usize,
+    /// Stop after this many seconds (checked between steps).
+    pub time_budget: Option<f64>,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            iterations: 40,
+            field: FieldParams { smoothing_passes: 2, relaxation: 0.3 },
+            contraction: 0.5,
+            max_step: 0.8,
+            retries: 3,
+            patience: 6,
+            time_budget: None,
+        }
+    }
+}
+
+/// Why a refinement stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    Iterations,
+    Converged,
+    TimeBudget,
+    /// Every retry of a step failed the certificate.
+    Rejected,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RefineReport {
+    pub steps_accepted: usize,
+    /// Tried iterates that failed the certificate (each retry counts).
+    pub steps_rejected: usize,
+    /// Reasons of the last rejection, if any.
+    pub last_rejection: Vec<String>,
+    /// Fit energy (vertex-based Chamfer-L2, squared world units) of the start and the answer.
+    pub energy_start: f64,
+    pub energy_end: f64,
+    pub stopped_by: StopReason,
+    pub seconds: f64,
+}
+
+/// A fraction `[from, to]` of a caller's progress bar.
+#[derive(Clone, Copy)]
+pub struct ProgressSpan<'a> {
+    pub progress: &'a Progress,
+    pub from: f32,
+    pub to: f32,
+}
+
+impl<'a> ProgressSpan<'a> {
+    pub fn whole(progress: &'a Progress) -> Self {
+        ProgressSpan { progress, from: 0.0, to: 1.0 }
+    }
+
+    pub fn set(&self, fraction: f32) {
+        self.progress.set(self.from + (self.to - self.from) * fraction.clamp(0.0, 1.0));
+    }
+
+    pub fn part(&self, from: f32, to: f32) -> ProgressSpan<'a> {
+        let width = self.to - self.from;
+        ProgressSpan { progress: self.progress, from: self.from + width * from, to: self.from + width * to }
+    }
+
+    pub fn checkpoint(&self) -> Result<()> {
+        self.progress.checkpoint().map_err(|_| MeshError::Cancelled)
+    }
+}
+
+/// Runs up to `options.iterations` certified steps of the flow toward `cloud`, leaving in
+/// `flow` the certified iterate with the lowest fit energy. Progress advances over `span`
+/// each step; a cancel request ends it with `MeshError::Cancelled` (the flow then holds a
+/// certified iterate still). Errors: options out of range, named.
+pub fn refine_flow(
+    flow: &mut CertifiedFlow,
+    cloud: &TargetCloud,
+    options: &RefineOptions,
+    span: ProgressSpan<'_>,
+) -> Result<RefineReport> {
+    if !(options.contraction > 0.0 && options.contraction < 1.0) {
+        return Err(MeshError::Invalid(format!("contraction must be in (0, 1), got {}", options.contraction)));
+    }
+    if !(options.max_step > 0.0 && options.max_step <= 1.0) {
+        return Err(MeshError::Invalid(format!("max_step must be in (0, 1], got {}", options.max_step)));
+    }
+    let start = Instant::now();
+    let rings = VertexRings::of(flow.mesh());
+    let mut best: Option<(f64, Vec<Vec3>, Report)> = None;
+    let mut energy_start = f64::NAN;
+    let (mut accepted, mut rejected, mut last_rejection) = (0usize, 0usize, Vec::new());
+    let mut since_gain = 0usize;
+    let mut stopped_by = StopReason::Iterations;
+    for iteration in 0..=options.iterations {
+        span.checkpoint()?;
+        span.set(iteration as f32 / (options.iterations + 1) as f32);
+        let field = field::evaluate(flow.mesh(), &rings, cloud, options.field);
+        if iteration == 0 {
+            energy_start = field.energy;
+        }
+        match &best {
+            Some((e, _, _)) if field.energy >= *e * 0.995 => since_gain += 1,
+            _ => since_gain = 0,
+        }
+        if best.as_ref().is_none_or(|(e, _, _)| field.energy < *e) {
+            best = Some((field.energy, flow.mesh().positions.clone(), flow.report().clone()));
+        }
+        if iteration == options.iterations {
+            break;
+        }
+        if since_gain >= options.patience {
+            stopped_by = StopReason::Converged;
+            break;
+        }
+        if options.time_budget.is_some_and(|t| start.elapsed().as_secs_f64() >= t) {
+            stopped_by = StopReason::TimeBudget;
+            break;
+        }
+        let mut h = if field.lipschitz > 0.0 {
+            options.max_step.min(options.contraction / field.lipschitz)
+        } else {
+            options.max_step
+        };
+        let mut moved = false;
+        for _ in 0..=options.retries {
+            match flow.try_step(&field.displacement, h)? {
+                StepOutcome::Accepted => {
+                    accepted += 1;
+                    moved = true;
+                    break;
+                }
+                StepOutcome::Rejected(why) => {
+                    rejected += 1;
+                    last_rejection = why;
+                    h *= 0.5;
+                }
+            }
+        }
+        if !moved {
+            stopped_by = StopReason::Rejected;
+            break;
+        }
+    }
+    span.set(1.0);
+    let (energy_end, positions, report) = best.expect("the loop evaluates the start");
+    flow.restore(positions, report);
+    Ok(RefineReport {
+        steps_accepted: accepted,
+        steps_rejected: rejected,
+        last_rejection,
+        energy_start,
+        energy_end,
+        stopped_by,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// A refined mesh: certified, with the template's vertex order, faces and topology.
+#[derive(Debug, Clone)]
+pub struct Refined {
+    pub mesh: Mesh,
+    pub check: Report,
+    pub report: RefineReport,
+}
+
+/// Carries `template` (certified first: an `Invalid` error says why not) onto `points`
+/// with one [`refine_flow`] run. The result always passes the certificate with the
+/// template's genus and shell count.
+pub fn refine(template: Mesh, points: &[Vec3], options: &RefineOptions, progress: &Progress) -> Result<Refined> {
+    let cloud = TargetCloud::new(points, 0)?;
+    let mut flow = CertifiedFlow::new(template)?;
+    let report = refine_flow(&mut flow, &cloud, options, ProgressSpan::whole(progress))?;
+    let (mesh, check) = flow.into_parts();
+    Ok(Refined { mesh, check, report })
+}
