@@ -1,8 +1,8 @@
 //! The velocity field of one refinement step, defined at the mesh vertices.
 //!
 //! It has three parts, each for a reason:
-//! - **attraction to the cloud, both ways.** Each vertex is pulled to its nearest cloud
-//!   point (mesh → cloud) and, where cloud points have that vertex as their nearest, to the
+//! - **attraction to the cloud, both ways.** Each vertex is pulled onto the local plane of
+//!   its nearest cloud point ([`TargetCloud::target`], mesh → cloud) and, where cloud points have that vertex as their nearest, to the
 //!   mean of those points (cloud → mesh). The first alone lets a surface stay bridged over a
 //!   hollow it never sees; the second alone leaves vertices that own no points adrift. The
 //!   mean over many points also averages scan noise away.
@@ -15,7 +15,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use crate::mesh::Mesh;
-use crate::metrics::KdTree;
+use crate::kdtree::KdTree;
 use crate::rings::VertexRings;
 
 use super::target::TargetCloud;
@@ -59,11 +59,11 @@ pub fn evaluate(mesh: &Mesh, rings: &VertexRings, cloud: &TargetCloud, params: F
     let n = x.len();
     // Mesh → cloud.
     let forward: Vec<(Vec3, f32)> = x.par_iter().map(|&p| {
-        let (q, d2) = cloud.nearest(p);
+        let (q, d2) = cloud.target(p);
         (q - p, d2)
     }).collect();
     // Cloud → mesh: each point votes for its nearest vertex.
-    let vertex_tree = KdTree::new(x);
+    let vertex_tree = KdTree::new(x).expect("the refinement's positions are finite and fit u32 indices");
     let votes: Vec<(u32, f32)> = cloud
         .points()
         .par_iter()
