@@ -87,7 +87,7 @@ DEMO_DROP_FRAMES := 36
 
 demo: build addon
 	@mkdir -p out/droptest
-	$(MESHFLOW) reconstruct $(DEMO_INPUT) -o out/vase_meshflow.obj --json > out/vase_meshflow.json
+	$(MESHFLOW) reconstruct $(DEMO_INPUT) -o out/vase_meshflow.obj --faces 5000 --json > out/vase_meshflow.json
 	$(MESHFLOW) check out/vase_meshflow.obj --json > out/vase_meshflow.check.json
 	$(DEMO_BLENDER) --install $(ADDON_ZIP) render $(DEMO_INPUT) out/vase_meshflow.obj -o out/vase_side_by_side.png
 	$(DEMO_BLENDER) droptest out/vase_meshflow.obj --reference $(DEMO_GT) --frames $(DEMO_DROP_FRAMES) \

@@ -70,7 +70,7 @@ def main():
             pts = np.load(f"{args.data}/points/{shape_id}.npy").astype(np.float64)[:, :3]
             npy, obj = os.path.join(tmp, "in.npy"), os.path.join(tmp, "out.obj")
             np.save(npy, pts.astype(np.float32))
-            out = subprocess.run([args.meshflow, "reconstruct", npy, "-o", obj, "--model", args.model, "--json"],
+            out = subprocess.run([args.meshflow, "reconstruct", npy, "-o", obj, "--mode", "preview", "--model", args.model, "--json"],
                                  capture_output=True, text=True)
             if out.returncode != 0:
                 print(f"{shape_id}: reconstruct failed: {out.stderr.strip()}", file=sys.stderr)

@@ -19,7 +19,7 @@ enum Command {
     Check(commands::check::CheckArgs),
     /// Run the raw NMF network on an N×3 .npy and a template; write the vertices as .npy.
     Forward(commands::forward::ForwardArgs),
-    /// Reconstruct a certified manifold mesh from a point cloud or a mesh.
+    /// Reconstruct a certified manifold mesh of a point cloud or a mesh (default: the fitted surface).
     Reconstruct(commands::reconstruct::ReconstructArgs),
     /// Reconstruct a certified manifold mesh from one image (PNG or JPEG; alpha is the mask).
     Image(commands::image::ImageArgs),

@@ -1,4 +1,4 @@
-//! `meshflow reconstruct --mode fit`, run as its own process on the bundled test-split vase
+//! `meshflow reconstruct --mode network-fit`, run as its own process on the bundled test-split vase
 //! with the shipped model: budgets, the JSON `fit` object, bad options, and Ctrl-C.
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
@@ -21,7 +21,7 @@ fn fit_command(output: &PathBuf, extra: &[&str]) -> Command {
     command
         .args(["reconstruct", &repo("blend-scenes/samples/vase.ply"), "-o"])
         .arg(output)
-        .args(["--model", &repo("models/nmf-small.safetensors"), "--template-level", "3", "--mode", "fit"])
+        .args(["--model", &repo("models/nmf-small.safetensors"), "--template-level", "3", "--mode", "network-fit"])
         .args(extra);
     command
 }
@@ -38,7 +38,7 @@ fn three_iterations_report_the_fit_and_write_a_certified_mesh() {
     assert!(run.status.success(), "stderr: {}", String::from_utf8_lossy(&run.stderr));
     assert!(run.stderr.is_empty(), "--json is quiet on stderr: {}", String::from_utf8_lossy(&run.stderr));
     let json: serde_json::Value = serde_json::from_slice(&run.stdout).expect("one JSON object");
-    assert_eq!(json["mode"], "fit");
+    assert_eq!(json["mode"], "network-fit");
     assert_eq!(json["certified"], true, "{}", json["defects"]);
     let fit = &json["fit"];
     assert_eq!(fit["iterations"], 3);
@@ -59,15 +59,15 @@ fn three_iterations_report_the_fit_and_write_a_certified_mesh() {
     assert!(stdout.contains("fit: 1 iterations") && stdout.contains("Chamfer-L2"), "{stdout}");
     assert!(String::from_utf8_lossy(&human.stderr).contains("meshflow fit: iteration 1/1"));
 
-    // Infer mode has no fit object.
+    // Preview mode (the network alone; `infer` is its old name) has no fit object.
     let infer = Command::new(env!("CARGO_BIN_EXE_meshflow"))
         .args(["reconstruct", &repo("blend-scenes/samples/vase.ply"), "-o"])
         .arg(&out)
-        .args(["--template-level", "3", "--json", "--model", &repo("models/nmf-small.safetensors")])
+        .args(["--template-level", "3", "--json", "--mode", "infer", "--model", &repo("models/nmf-small.safetensors")])
         .output()
         .unwrap();
     let json: serde_json::Value = serde_json::from_slice(&infer.stdout).unwrap();
-    assert_eq!(json["mode"], "infer");
+    assert_eq!(json["mode"], "preview");
     assert!(json["fit"].is_null());
 }
 

@@ -18,6 +18,7 @@ pub mod rings;
 pub mod rng;
 pub mod sample;
 pub mod smooth;
+pub mod surface;
 pub mod triangle_intersection;
 pub mod weld;
 

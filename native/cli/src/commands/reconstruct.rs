@@ -1,12 +1,17 @@
-//! `meshflow reconstruct INPUT -o OUT.(obj|ply|stl) --model PATH`: the user-facing path.
+//! `meshflow reconstruct INPUT -o OUT.(obj|ply|stl)`: the user-facing path.
 //! The input is a point cloud (.ply, .obj `v` lines, .xyz, .npy) or a mesh to re-mesh
-//! (its surface is sampled). The result keeps the template's faces; an .obj output also
-//! carries the template's sphere UVs. The checker's report and the certification verdict
-//! are printed; an uncertified result is always announced on stderr.
+//! (its surface is sampled).
 //!
-//! `--mode fit` first fits the flow to this one cloud (`meshflow_nmf::fit`) within
-//! `--time-budget` seconds and `--iterations` steps, printing progress on stderr, then
-//! certifies the fitted network's output the same way. Ctrl-C cancels either mode cleanly:
+//! `--mode surface` (the default, [`super::surface`]): the fitted surface, with
+//! `--topology auto|sphere` or `--template PATH` (a closed mesh of any genus), `--faces N`
+//! and `--close-gaps X`; always certified, or nothing is written.
+//!
+//! `--mode preview`: the pretrained network alone (`--model`), instant; the result keeps
+//! the icosphere template's faces and an .obj carries its sphere UVs. The checker's report
+//! and the certification verdict are printed; an uncertified result is always announced on
+//! stderr. `--mode network-fit` first fits the network's flow to this one cloud
+//! (`meshflow_nmf::fit`) within `--time-budget` seconds and `--iterations` steps, then
+//! certifies the fitted network's output the same way. Ctrl-C cancels every mode cleanly:
 //! exit status 130 and no output file.
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, Once};
@@ -30,10 +35,33 @@ pub const EXIT_CANCELLED: i32 = 130;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Mode {
-    /// The pretrained network as it is
-    Infer,
-    /// Fit the flow to this cloud first (per-shape optimisation), then reconstruct
-    Fit,
+    /// The fitted surface: a template with the chosen topology flowed onto the points, certified
+    Surface,
+    /// The pretrained network alone: an instant, rough preview (genus 0)
+    #[value(alias = "infer")]
+    Preview,
+    /// Fit the network's flow to this cloud first (per-shape optimisation), then reconstruct
+    #[value(alias = "fit")]
+    NetworkFit,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Surface => "surface",
+            Mode::Preview => "preview",
+            Mode::NetworkFit => "network-fit",
+        }
+    }
+}
+
+/// `--topology` of the surface mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TopologyArg {
+    /// The genus and shells the points support (a template built from the cloud)
+    Auto,
+    /// Genus 0 from the icosphere: one vertex order, sphere UVs, morph targets
+    Sphere,
 }
 
 #[derive(Args, Debug)]
@@ -43,16 +71,27 @@ pub struct ReconstructArgs {
     /// Output mesh (.obj with UVs, .ply or .stl)
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Weights: .safetensors (+ .json config) or an official torch checkpoint.
-    /// Default: $MESHFLOW_MODEL, else the shipped models/nmf-small.safetensors
+    /// Preview / network-fit: weights, .safetensors (+ .json config) or an official torch
+    /// checkpoint. Default: $MESHFLOW_MODEL, else the shipped models/nmf-small.safetensors
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Icosphere template level (4: 2562 vertices, the paper's test template)
+    /// Preview / network-fit: icosphere template level (4: 2562 vertices, the paper's test template)
     #[arg(long, default_value_t = DEFAULT_TEMPLATE_LEVEL)]
     pub template_level: u32,
-    /// A genus-0 template mesh instead of the icosphere
-    #[arg(long, conflicts_with = "template_level")]
+    /// A closed template mesh instead of the icosphere: any genus in surface mode, genus 0
+    /// for the network
+    #[arg(long, conflicts_with_all = ["template_level", "topology"])]
     pub template: Option<PathBuf>,
+    /// Surface mode: auto (the cloud's genus and shells) or sphere (genus 0, sphere UVs)
+    #[arg(long, value_enum, default_value = "auto")]
+    pub topology: TopologyArg,
+    /// Surface mode: face budget of the result
+    #[arg(long, default_value_t = meshflow_mesh::surface::DEFAULT_FACES, value_name = "N")]
+    pub faces: usize,
+    /// Surface mode, auto topology: close gaps and holes up to this width (input units;
+    /// default: derived from the point spacing)
+    #[arg(long, value_name = "WIDTH")]
+    pub close_gaps: Option<f32>,
     /// Points fed to the encoder (the input is resampled to this count)
     #[arg(long, default_value_t = DEFAULT_ENCODER_POINTS)]
     pub encoder_points: usize,
@@ -70,23 +109,24 @@ pub struct ReconstructArgs {
     /// Print one JSON object instead of the human-readable report
     #[arg(long)]
     pub json: bool,
-    /// infer: the pretrained network; fit: optimise the flow on this cloud first
-    #[arg(long, value_enum, default_value = "infer")]
+    /// surface: the fitted surface; preview: the pretrained network alone; network-fit:
+    /// optimise the network's flow on this cloud first
+    #[arg(long, value_enum, default_value = "surface")]
     pub mode: Mode,
-    /// Fit mode: seconds of optimisation allowed
-    #[arg(long, default_value_t = DEFAULT_TIME_BUDGET, value_name = "SECONDS")]
-    pub time_budget: f64,
-    /// Fit mode: optimisation steps allowed (default: no limit; whichever budget ends first stops the fit)
+    /// Seconds of fitting allowed (surface: 8, network-fit: 30)
+    #[arg(long, value_name = "SECONDS")]
+    pub time_budget: Option<f64>,
+    /// Network-fit: optimisation steps allowed (default: no limit; whichever budget ends first stops the fit)
     #[arg(long, value_name = "N")]
     pub iterations: Option<usize>,
-    /// Fit mode: Adam learning rate
+    /// Network-fit: Adam learning rate
     #[arg(long)]
     pub learning_rate: Option<f64>,
 }
 
 /// The progress of the run in flight, cancelled by Ctrl-C. The handler is installed once
 /// per process; a second Ctrl-C exits at once.
-fn cancel_on_ctrl_c(progress: &Arc<Progress>) {
+pub fn cancel_on_ctrl_c(progress: &Arc<Progress>) {
     static CURRENT: Mutex<Option<Arc<Progress>>> = Mutex::new(None);
     static INSTALL: Once = Once::new();
     *CURRENT.lock().unwrap_or_else(|p| p.into_inner()) = Some(progress.clone());
@@ -158,11 +198,14 @@ pub fn resolve_model(given: Option<&Path>, candidates: &[PathBuf]) -> anyhow::Re
 }
 
 pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
-    let model_path = &resolve_model(args.model.as_deref(), &default_model_candidates())?;
     let (points, kind) = read_input(&args.input, args.seed)?;
     if points.is_empty() {
         bail!("{} holds no points", args.input.display());
     }
+    if args.mode == Mode::Surface {
+        return super::surface::run(&args, &points, kind);
+    }
+    let model_path = &resolve_model(args.model.as_deref(), &default_model_candidates())?;
     let loaded = checkpoint::load(model_path)?;
     let template = match &args.template {
         Some(path) => Template::from_file(path)?,
@@ -181,14 +224,16 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     let progress = Arc::new(Progress::new());
     cancel_on_ctrl_c(&progress);
     let outcome = match args.mode {
-        Mode::Infer => {
+        Mode::Surface => unreachable!("handled above"),
+        Mode::Preview => {
             let model = NeuralMeshFlow::from_tensors(&loaded.config, loaded.tensors)?;
             reconstruct(&model, &points, &options, &progress).map(|r| (r, None))
         }
-        Mode::Fit => {
+        Mode::NetworkFit => {
+            let time_budget = args.time_budget.unwrap_or(DEFAULT_TIME_BUDGET);
             let mut fit_options = FitOptions {
                 reconstruct: options,
-                time_budget: args.time_budget,
+                time_budget,
                 max_iterations: args.iterations.unwrap_or(usize::MAX),
                 seed: args.seed,
                 ..FitOptions::default()
@@ -212,7 +257,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
                     it.iteration,
                     it.loss * 1e3,
                     it.seconds,
-                    args.time_budget
+                    time_budget
                 );
             };
             if !quiet {
@@ -271,7 +316,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
                 "total": result.timings.total_ms,
             },
             "report": result.report.to_json(),
-            "mode": match args.mode { Mode::Infer => "infer", Mode::Fit => "fit" },
+            "mode": args.mode.name(),
             "fit": fit_stats.as_ref().map(fit_json),
         });
         println!("{summary}");
@@ -363,14 +408,17 @@ mod tests {
             model,
             template_level: 3,
             template: None,
+            topology: TopologyArg::Auto,
+            faces: meshflow_mesh::surface::DEFAULT_FACES,
+            close_gaps: None,
             encoder_points: 500,
             seed: 0,
             max_rounds: 1,
             solver: paper_solver(),
             require_certified: false,
             json: true,
-            mode: Mode::Infer,
-            time_budget: DEFAULT_TIME_BUDGET,
+            mode: Mode::Preview,
+            time_budget: None,
             iterations: None,
             learning_rate: None,
         }

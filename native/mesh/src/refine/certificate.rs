@@ -14,10 +14,20 @@ pub struct Topology {
     pub shells: usize,
 }
 
-/// The checker's options for certification: every check, no index lists (not needed to
-/// decide, and they cost memory at every step).
+/// The checker's options for certification: every check, with the offending indices (a
+/// refinement damps the step around them).
 pub fn certification_options() -> CheckOptions {
-    CheckOptions { degenerate_relative_area: 0.0, self_intersections: true, collect_indices: false }
+    CheckOptions { degenerate_relative_area: 0.0, self_intersections: true, collect_indices: true }
+}
+
+/// Faces the report blames: self-intersecting, folded onto a neighbour, or degenerate.
+pub fn offending_faces(report: &Report) -> Vec<u32> {
+    let d = &report.defects;
+    let mut faces: Vec<u32> =
+        d.self_intersecting_faces.iter().chain(&d.nm_faces).chain(&d.degenerate_faces).copied().collect();
+    faces.sort_unstable();
+    faces.dedup();
+    faces
 }
 
 /// Why `report` does not certify a mesh (empty when it does). With `expected`, the genus
@@ -34,6 +44,7 @@ pub fn failures(report: &Report, expected: Option<Topology>) -> Vec<String> {
     count(report.non_manifold_vertices, "non-manifold vertices");
     count(report.inconsistent_edges, "inconsistently oriented edges");
     count(report.self_intersecting_faces, "self-intersecting faces");
+    count(report.nm_faces, "folded adjacent face pairs");
     count(report.degenerate_faces, "degenerate faces");
     count(report.duplicate_faces, "duplicate faces");
     count(report.unwelded_vertices, "unwelded vertices");
@@ -57,9 +68,22 @@ pub fn failures(report: &Report, expected: Option<Topology>) -> Vec<String> {
 /// Checks `mesh`; `Ok(Ok(report))` when it is certified, `Ok(Err(reasons))` when it is
 /// not, `Err` only when the mesh is invalid (index out of range, non-finite coordinate).
 pub fn certify(mesh: &Mesh, expected: Option<Topology>) -> Result<std::result::Result<Report, Vec<String>>> {
-    let report = check(mesh, &certification_options())?;
+    Ok(certify_or_blame(mesh, expected)?.map_err(|(why, _)| why))
+}
+
+/// [`certify`], and on failure also the faces to blame ([`offending_faces`]).
+pub fn certify_or_blame(
+    mesh: &Mesh,
+    expected: Option<Topology>,
+) -> Result<std::result::Result<Report, (Vec<String>, Vec<u32>)>> {
+    let mut report = check(mesh, &certification_options())?;
     let why = failures(&report, expected);
-    Ok(if why.is_empty() { Ok(report) } else { Err(why) })
+    if why.is_empty() {
+        report.defects = Default::default();
+        Ok(Ok(report))
+    } else {
+        Ok(Err((why, offending_faces(&report))))
+    }
 }
 
 /// The topology a certified report describes.

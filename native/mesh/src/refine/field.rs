@@ -35,8 +35,6 @@ pub struct Field {
     /// Mean squared mesh → cloud distance plus mean squared cloud → vertex distance: a
     /// vertex-based Chamfer-L2 of the current iterate (before the step).
     pub energy: f64,
-    /// Largest |d_i − d_j| / |x_i − x_j| over the edges: the field's Lipschitz constant.
-    pub lipschitz: f32,
 }
 
 /// Area-weighted vertex normals (unit, zero for a vertex no face uses).
@@ -113,8 +111,7 @@ pub fn evaluate(mesh: &Mesh, rings: &VertexRings, cloud: &TargetCloud, params: F
             d
         })
         .collect();
-    let lipschitz = lipschitz(x, &displacement, rings);
-    Field { displacement, energy, lipschitz }
+    Field { displacement, energy }
 }
 
 /// Largest |d_i − d_j| / |x_i − x_j| over the mesh edges (0 for a mesh without edges).

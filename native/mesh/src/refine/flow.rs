@@ -7,7 +7,7 @@ use crate::check::Report;
 use crate::error::{MeshError, Result};
 use crate::mesh::Mesh;
 
-use super::certificate::{certify, topology_of, Topology};
+use super::certificate::{certify, certify_or_blame, topology_of, Topology};
 
 #[derive(Debug, Clone)]
 pub struct CertifiedFlow {
@@ -22,8 +22,9 @@ pub struct CertifiedFlow {
 #[derive(Debug, Clone, PartialEq)]
 pub enum StepOutcome {
     Accepted,
-    /// The iterate failed the certificate; the flow kept its previous mesh.
-    Rejected(Vec<String>),
+    /// The iterate failed the certificate; the flow kept its previous mesh. `faces` are the
+    /// faces the checker blamed (self-intersecting, folded, degenerate).
+    Rejected { reasons: Vec<String>, faces: Vec<u32> },
 }
 
 impl CertifiedFlow {
@@ -80,15 +81,15 @@ impl CertifiedFlow {
             return Err(MeshError::Invalid(format!("the step moves vertex {i} to a non-finite position")));
         }
         std::mem::swap(&mut self.mesh.positions, &mut self.trial);
-        match certify(&self.mesh, Some(self.topology))? {
+        match certify_or_blame(&self.mesh, Some(self.topology))? {
             Ok(report) => {
                 self.report = report;
                 self.mesh.normals = None;
                 Ok(StepOutcome::Accepted)
             }
-            Err(why) => {
+            Err((reasons, faces)) => {
                 std::mem::swap(&mut self.mesh.positions, &mut self.trial);
-                Ok(StepOutcome::Rejected(why))
+                Ok(StepOutcome::Rejected { reasons, faces })
             }
         }
     }

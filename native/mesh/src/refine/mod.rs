@@ -7,8 +7,9 @@
 //! over, which is what makes a flow of space a diffeomorphism. The field lives on the
 //! vertices, not on all of space, so two distant parts of the surface could still be moved
 //! into each other; that is why every iterate goes through the exact checker
-//! ([`CertifiedFlow::try_step`]) and a rejected step is retried at half the length, then
-//! given up. The answer is the certified iterate with the lowest fit energy, never an
+//! ([`CertifiedFlow::try_step`]). A rejected step is retried with the field damped around
+//! the faces the checker blamed (so the rest of the surface keeps moving while the parts
+//! about to collide wait), and the refinement stops when every retry fails. The answer is the certified iterate with the lowest fit energy, never an
 //! uncertified one.
 use std::time::Instant;
 
@@ -26,7 +27,7 @@ pub mod field;
 pub mod flow;
 pub mod target;
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 pub use certificate::{certify, Topology};
 pub use field::FieldParams;
@@ -42,7 +43,8 @@ pub struct RefineOptions {
     pub contraction: f32,
     /// Longest step `h` (a fraction of the field), for damping.
     pub max_step: f32,
-    /// Halvings of `h` tried after a rejected step before the refinement stops.
+    /// Retries, with the field damped around the blamed faces, after a rejected step
+    /// before the refinement stops.
     pub retries: u32,
     /// Stop after this many steps without a 0.5% gain in fit energy.
     pub patience: usize,
@@ -139,6 +141,9 @@ pub fn refine_flow(
     let (mut accepted, mut rejected, mut last_rejection) = (0usize, 0usize, Vec::new());
     let mut since_gain = 0usize;
     let mut stopped_by = StopReason::Iterations;
+    // Per-vertex factor on the field: cut around the faces a rejected step blamed (so the
+    // rest of the surface keeps moving), regrown by each accepted step.
+    let mut damping = vec![1.0f32; flow.mesh().vertex_count()];
     for iteration in 0..=options.iterations {
         span.checkpoint()?;
         span.set(iteration as f32 / (options.iterations + 1) as f32);
@@ -164,23 +169,25 @@ pub fn refine_flow(
             stopped_by = StopReason::TimeBudget;
             break;
         }
-        let mut h = if field.lipschitz > 0.0 {
-            options.max_step.min(options.contraction / field.lipschitz)
-        } else {
-            options.max_step
-        };
+        // Damp the field where earlier steps were rejected, then bound the step by its
+        // Lipschitz constant.
+        let mut displacement: Vec<Vec3> = field.displacement.iter().zip(&damping).map(|(&d, &w)| d * w).collect();
         let mut moved = false;
         for _ in 0..=options.retries {
-            match flow.try_step(&field.displacement, h)? {
+            let lip = field::lipschitz(&flow.mesh().positions, &displacement, &rings);
+            let h = if lip > 0.0 { options.max_step.min(options.contraction / lip) } else { options.max_step };
+            match flow.try_step(&displacement, h)? {
                 StepOutcome::Accepted => {
                     accepted += 1;
                     moved = true;
+                    damping.iter_mut().for_each(|w| *w = (*w * 1.5).min(1.0));
                     break;
                 }
-                StepOutcome::Rejected(why) => {
+                StepOutcome::Rejected { reasons, faces } => {
                     rejected += 1;
-                    last_rejection = why;
-                    h *= 0.5;
+                    last_rejection = reasons;
+                    damp_around(&flow.mesh().triangles, &faces, &rings, &mut damping);
+                    displacement = field.displacement.iter().zip(&damping).map(|(&d, &w)| d * w).collect();
                 }
             }
         }
@@ -201,6 +208,18 @@ pub fn refine_flow(
         stopped_by,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Cuts the damping factor to a fifth on the corners of `faces` and their one-rings.
+fn damp_around(triangles: &[[u32; 3]], faces: &[u32], rings: &VertexRings, damping: &mut [f32]) {
+    for &f in faces {
+        for &v in &triangles[f as usize] {
+            damping[v as usize] *= 0.2;
+            for &u in rings.of_vertex(v as usize) {
+                damping[u as usize] *= 0.5;
+            }
+        }
+    }
 }
 
 /// A refined mesh: certified, with the template's vertex order, faces and topology.

@@ -113,7 +113,11 @@ fn a_folding_step_is_rejected_and_the_certified_iterate_kept() {
     let mut d = vec![Vec3::ZERO; before.len()];
     d[0] = -2.5 * before[0];
     match flow.try_step(&d, 1.0).unwrap() {
-        StepOutcome::Rejected(why) => assert!(why.iter().any(|w| w.contains("self-intersecting")), "{why:?}"),
+        StepOutcome::Rejected { reasons, faces } => {
+            assert!(reasons.iter().any(|w| w.contains("self-intersecting")), "{reasons:?}");
+            let m = flow.mesh();
+            assert!(faces.iter().any(|&f| m.triangles[f as usize].contains(&0)), "vertex 0's fan is blamed: {faces:?}");
+        }
         StepOutcome::Accepted => panic!("a folding step was accepted"),
     }
     assert_eq!(flow.mesh().positions, before);

@@ -1,0 +1,85 @@
+use glam::Vec3;
+
+use super::*;
+use crate::rng::SplitMix64;
+
+fn ellipsoid_points(axes: Vec3, n: usize, seed: u64) -> Vec<Vec3> {
+    let mut rng = SplitMix64::new(seed);
+    (0..n)
+        .map(|_| loop {
+            let p = Vec3::new(rng.symmetric(1.0), rng.symmetric(1.0), rng.symmetric(1.0));
+            if p.length() > 0.1 && p.length() <= 1.0 {
+                break p.normalize() * axes + Vec3::new(3.0, -1.0, 0.5);
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn sphere_topology_keeps_the_icosphere_order_and_uvs() {
+    let points = ellipsoid_points(Vec3::new(2.0, 1.0, 0.6), 10_000, 1);
+    let options = SurfaceOptions { topology: TopologyChoice::Sphere, faces: 5000, ..SurfaceOptions::default() };
+    let s = reconstruct_surface(&points, &options, &Progress::new()).unwrap();
+    let sphere = icosphere(4).unwrap();
+    assert_eq!(s.mesh.triangles, sphere.triangles);
+    assert_eq!(s.uvs.as_ref().unwrap().len(), sphere.vertex_count());
+    assert_eq!((s.report.genus, s.report.shells, s.report.certified), (0, 1, true));
+    assert_eq!(s.report.stages.len(), 3, "levels 2, 3, 4");
+    assert!(s.report.quality.share_under_10_deg < 0.02, "{:?}", s.report.quality);
+    // Every vertex ends close to the ellipsoid.
+    let worst = s
+        .mesh
+        .positions
+        .iter()
+        .map(|p| (((*p - Vec3::new(3.0, -1.0, 0.5)) / Vec3::new(2.0, 1.0, 0.6)).length() - 1.0).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 0.05, "worst relative gap {worst}");
+}
+
+#[test]
+fn a_user_template_of_genus_one_keeps_its_genus() {
+    let template = crate::refine::tests::torus(1.0, 0.4, 24, 12);
+    let mut rng = SplitMix64::new(4);
+    let points: Vec<Vec3> = (0..6000)
+        .map(|_| {
+            let (u, v) = (rng.next_f32() * std::f32::consts::TAU, rng.next_f32() * std::f32::consts::TAU);
+            let r = 2.0 + 0.5 * v.cos();
+            Vec3::new(r * u.cos(), 0.5 * v.sin(), r * u.sin())
+        })
+        .collect();
+    let options = SurfaceOptions { topology: TopologyChoice::Template(template), faces: 2400, ..SurfaceOptions::default() };
+    let s = reconstruct_surface(&points, &options, &Progress::new()).unwrap();
+    assert_eq!((s.report.genus, s.report.shells), (1, 1));
+    assert_eq!(s.mesh.face_count(), 576 * 4, "one subdivision is nearest the budget");
+    assert!(s.report.genus_reason.contains("genus 1"), "{}", s.report.genus_reason);
+    assert_eq!(s.check.self_intersecting_faces, 0);
+}
+
+#[test]
+fn bad_requests_are_named_errors() {
+    let points = ellipsoid_points(Vec3::ONE, 500, 2);
+    let sphere = |faces| SurfaceOptions { topology: TopologyChoice::Sphere, faces, ..SurfaceOptions::default() };
+    let err = reconstruct_surface(&points, &sphere(10), &Progress::new()).unwrap_err().to_string();
+    assert!(err.contains("face budget"), "{err}");
+    let err = reconstruct_surface(&[Vec3::ONE; 20], &sphere(1000), &Progress::new()).unwrap_err().to_string();
+    assert!(err.contains("coincide"), "{err}");
+    let err = reconstruct_surface(&[], &sphere(1000), &Progress::new()).unwrap_err().to_string();
+    assert!(err.contains("empty"), "{err}");
+    let mut open = icosphere(2).unwrap();
+    open.triangles.truncate(10);
+    let options = SurfaceOptions { topology: TopologyChoice::Template(open), ..SurfaceOptions::default() };
+    let err = reconstruct_surface(&points, &options, &Progress::new()).unwrap_err().to_string();
+    assert!(err.contains("template mesh is not closed") && err.contains("boundary edges"), "{err}");
+    let progress = Progress::new();
+    progress.cancel();
+    assert!(matches!(reconstruct_surface(&points, &sphere(1000), &progress), Err(MeshError::Cancelled)));
+}
+
+#[test]
+fn sphere_levels_follow_the_budget() {
+    assert_eq!(sphere_level(5000), 4);
+    assert_eq!(sphere_level(10_000), 4);
+    assert_eq!(sphere_level(20_000), 5);
+    assert_eq!(sphere_level(1), 1);
+    assert_eq!(sphere_level(10_000_000), MAX_LEVEL);
+}
