@@ -1,6 +1,8 @@
 //! `meshflow eval`: the paper's evaluation table for one method on one split (issue 4).
 //!
-//! A method is either run here (`--method nmf`: the certified NMF reconstruction, optionally
+//! A method is either run here (`--method surface`: the default fitted surface, with
+//! `--topology`, `--faces`, `--close-gaps`, `--time-budget` as `meshflow reconstruct` takes
+//! them; `--method nmf`: the certified NMF reconstruction, optionally
 //! followed by `--smooth N` Laplacian iterations; `--method mlp`: the MLP-deformation
 //! baseline, uncertified) or given as a folder of meshes named `<shape id>.{obj,ply,stl}`
 //! (`--method meshes`, e.g. Poisson or fitted NMF, with `--times` giving seconds per shape).
@@ -21,6 +23,7 @@ use clap::{Args, ValueEnum};
 use meshflow_mesh::check::{check, CheckOptions};
 use meshflow_mesh::metrics::{geometric_metrics, PAPER_SAMPLES};
 use meshflow_mesh::progress::Progress;
+use meshflow_mesh::surface::{reconstruct_surface, SurfaceOptions, TopologyChoice};
 use meshflow_mesh::{io, smooth, Mesh, PointCloud, Vec3};
 use meshflow_nmf::reconstruct::{prepare_input, reconstruct, ReconstructOptions};
 use meshflow_nmf::train::dataset::{load_points, load_points_with_normals, split_ids};
@@ -28,8 +31,12 @@ use meshflow_nmf::train::flow::{deform, Arch};
 use meshflow_nmf::NeuralMeshFlow;
 use serde_json::{json, Value};
 
+use super::reconstruct::TopologyArg;
+
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 pub enum Method {
+    /// The default path: a template flowed onto the points, certified (--topology, --faces)
+    Surface,
     /// Certified NMF reconstruction with --model (default: the shipped model)
     Nmf,
     /// The MLP-deformation baseline with --model (no ODE, not certified)
@@ -68,6 +75,18 @@ pub struct EvalArgs {
     /// Folder of input clouds <id>.npy (N×3 or N×6 float32); default the data set's points
     #[arg(long)]
     pub inputs: Option<PathBuf>,
+    /// Surface method: auto (the cloud's genus) or sphere (genus 0 from the icosphere)
+    #[arg(long, value_enum, default_value = "auto")]
+    pub topology: TopologyArg,
+    /// Surface method: face budget
+    #[arg(long, default_value_t = meshflow_mesh::surface::DEFAULT_FACES)]
+    pub faces: usize,
+    /// Surface method, auto topology: close gaps up to this width (unit-sphere units)
+    #[arg(long)]
+    pub close_gaps: Option<f32>,
+    /// Surface method: seconds of fitting allowed per shape
+    #[arg(long)]
+    pub time_budget: Option<f64>,
     /// Laplacian smoothing iterations applied to the method's meshes (λ = 0.5)
     #[arg(long, default_value_t = 0)]
     pub smooth: u32,
@@ -150,6 +169,7 @@ struct Runner {
     method: Method,
     model: Option<NeuralMeshFlow>,
     options: ReconstructOptions,
+    surface: SurfaceOptions,
     times: BTreeMap<String, f64>,
 }
 
@@ -157,6 +177,10 @@ impl Runner {
     fn predict(&self, args: &EvalArgs, id: &str, input: &PointCloud) -> anyhow::Result<Prediction> {
         let start = Instant::now();
         let mut prediction = match self.method {
+            Method::Surface => {
+                let s = reconstruct_surface(&input.positions, &self.surface, &Progress::new())?;
+                Prediction { mesh: s.mesh, seconds: 0.0, certified: Some(s.report.certified) }
+            }
             Method::Nmf => {
                 let model = self.model.as_ref().expect("loaded for nmf");
                 let r = reconstruct(model, input, &self.options, &Progress::new())?;
@@ -347,7 +371,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             let path = args.model.clone().context("--method mlp needs --model (e.g. .cache/models/mlp-small.safetensors)")?;
             Some(NeuralMeshFlow::load(&path).with_context(|| format!("loading {}", path.display()))?)
         }
-        Method::Meshes => None,
+        Method::Meshes | Method::Surface => None,
     };
     let times = match &args.times {
         Some(path) => {
@@ -356,7 +380,17 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         }
         None => BTreeMap::new(),
     };
-    let runner = Runner { method: args.method, model, options: ReconstructOptions::default(), times };
+    let surface = SurfaceOptions {
+        topology: match args.topology {
+            TopologyArg::Auto => TopologyChoice::Auto,
+            TopologyArg::Sphere => TopologyChoice::Sphere,
+        },
+        faces: args.faces,
+        close_gaps: args.close_gaps,
+        time_budget: args.time_budget.unwrap_or(meshflow_mesh::surface::DEFAULT_TIME_BUDGET),
+        seed: args.seed,
+    };
+    let runner = Runner { method: args.method, model, options: ReconstructOptions::default(), surface, times };
     if let Some(dir) = &args.save_meshes {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
