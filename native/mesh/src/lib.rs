@@ -8,13 +8,17 @@ pub mod check;
 pub mod error;
 pub mod icosphere;
 pub mod io;
+pub mod kdtree;
 pub mod mesh;
 pub mod metrics;
 pub mod predicates;
 pub mod progress;
+pub mod refine;
+pub mod rings;
 pub mod rng;
 pub mod sample;
 pub mod smooth;
+pub mod surface;
 pub mod triangle_intersection;
 pub mod weld;
 
