@@ -17,6 +17,7 @@ pub enum MeshError {
     /// patch): there is no closed surface to build, so no mesh is returned.
     #[error("the points support no closed surface: {0}")]
     NoClosedSurface(String),
+    /// A long job saw `Progress::cancel` and stopped; nothing was produced.
     #[error("cancelled by the user")]
     Cancelled,
 }

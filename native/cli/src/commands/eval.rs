@@ -1,7 +1,9 @@
 //! `meshflow eval`: the paper's evaluation table for one method on one split
 //! (definitions and quirks: docs/metrics.md).
 //!
-//! A method is either run here (`--method nmf`: the certified NMF reconstruction, optionally
+//! A method is either run here (`--method surface`: the default fitted surface, with
+//! `--topology`, `--faces`, `--close-gaps`, `--time-budget` as `meshflow reconstruct` takes
+//! them; `--method nmf`: the certified NMF reconstruction, optionally
 //! followed by `--smooth N` Laplacian iterations; `--method mlp`: the MLP-deformation
 //! baseline, uncertified) or given as a folder of meshes named `<shape id>.{obj,ply,stl}`
 //! (`--method meshes`, e.g. Poisson or fitted NMF, with `--times` giving seconds per shape).
@@ -22,6 +24,7 @@ use clap::{Args, ValueEnum};
 use meshflow_mesh::check::{check, CheckOptions};
 use meshflow_mesh::metrics::{geometric_metrics, PAPER_SAMPLES};
 use meshflow_mesh::progress::Progress;
+use meshflow_mesh::surface::{reconstruct_surface, SurfaceOptions, TopologyChoice};
 use meshflow_mesh::{io, smooth, Mesh, PointCloud, Vec3};
 use meshflow_nmf::reconstruct::{prepare_input, reconstruct, ReconstructOptions};
 use meshflow_nmf::train::dataset::{load_points, load_points_with_normals, split_ids};
@@ -29,8 +32,12 @@ use meshflow_nmf::train::flow::{deform, Arch};
 use meshflow_nmf::NeuralMeshFlow;
 use serde_json::{json, Value};
 
+use super::reconstruct::TopologyArg;
+
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 pub enum Method {
+    /// The default path: a template flowed onto the points, certified (--topology, --faces)
+    Surface,
     /// Certified NMF reconstruction with --model (default: the shipped model)
     Nmf,
     /// The MLP-deformation baseline with --model (no ODE, not certified)
@@ -69,6 +76,18 @@ pub struct EvalArgs {
     /// Folder of input clouds <id>.npy (N×3 or N×6 float32); default the data set's points
     #[arg(long)]
     pub inputs: Option<PathBuf>,
+    /// Surface method: auto (the cloud's genus) or sphere (genus 0 from the icosphere)
+    #[arg(long, value_enum, default_value = "auto")]
+    pub topology: TopologyArg,
+    /// Surface method: face budget
+    #[arg(long, default_value_t = meshflow_mesh::surface::DEFAULT_FACES)]
+    pub faces: usize,
+    /// Surface method, auto topology: close gaps up to this width (unit-sphere units)
+    #[arg(long)]
+    pub close_gaps: Option<f32>,
+    /// Surface method: seconds of fitting allowed per shape
+    #[arg(long)]
+    pub time_budget: Option<f64>,
     /// Laplacian smoothing iterations applied to the method's meshes (λ = 0.5)
     #[arg(long, default_value_t = 0)]
     pub smooth: u32,
@@ -94,6 +113,7 @@ struct ShapeInfo {
     category: String,
     closed: bool,
     genus: Option<i64>,
+    shells: Option<i64>,
 }
 
 fn read_manifest(data: &Path) -> anyhow::Result<BTreeMap<String, ShapeInfo>> {
@@ -108,6 +128,8 @@ fn read_manifest(data: &Path) -> anyhow::Result<BTreeMap<String, ShapeInfo>> {
             .with_context(|| format!("{}: no `{name}` column", path.display()))
     };
     let (id, category, closed, genus) = (column("id")?, column("category")?, column("closed")?, column("genus")?);
+    // Older manifests have no shell count; right topology is then not judged.
+    let shells = header.iter().position(|h| *h == "shells");
     let mut shapes = BTreeMap::new();
     for line in lines.filter(|l| !l.trim().is_empty()) {
         let f: Vec<&str> = line.split(',').collect();
@@ -118,6 +140,7 @@ fn read_manifest(data: &Path) -> anyhow::Result<BTreeMap<String, ShapeInfo>> {
                 category: get(category).to_string(),
                 closed: get(closed).eq_ignore_ascii_case("true"),
                 genus: get(genus).trim().parse().ok(),
+                shells: shells.and_then(|i| get(i).trim().parse().ok()),
             },
         );
     }
@@ -129,6 +152,17 @@ fn genus_class(genus: Option<i64>) -> &'static str {
         Some(0) => "genus 0",
         Some(_) => "genus > 0",
         None => "genus unknown",
+    }
+}
+
+/// Whether the output has the ground truth's topology: one closed manifold shell of the ground
+/// truth's genus. Judged only where that genus is the genus of one closed shell (a closed,
+/// one-shell source mesh); None elsewhere (open sources, several shells whose genus is summed
+/// over overlapping parts, unions of convex parts).
+fn right_topology(info: &ShapeInfo, single_closed_shell: bool, genus: Option<i64>) -> Option<bool> {
+    match (info.closed, info.shells, info.genus) {
+        (true, Some(1), Some(g)) => Some(single_closed_shell && genus == Some(g)),
+        _ => None,
     }
 }
 
@@ -151,6 +185,7 @@ struct Runner {
     method: Method,
     model: Option<NeuralMeshFlow>,
     options: ReconstructOptions,
+    surface: SurfaceOptions,
     times: BTreeMap<String, f64>,
 }
 
@@ -158,6 +193,10 @@ impl Runner {
     fn predict(&self, args: &EvalArgs, id: &str, input: &PointCloud) -> anyhow::Result<Prediction> {
         let start = Instant::now();
         let mut prediction = match self.method {
+            Method::Surface => {
+                let s = reconstruct_surface(&input.positions, &self.surface, &Progress::new())?;
+                Prediction { mesh: s.mesh, seconds: 0.0, certified: Some(s.report.certified) }
+            }
             Method::Nmf => {
                 let model = self.model.as_ref().expect("loaded for nmf");
                 let r = reconstruct(model, input, &self.options, &Progress::new())?;
@@ -222,6 +261,7 @@ fn evaluate_shape(args: &EvalArgs, runner: &Runner, id: &str, info: &ShapeInfo, 
         "category": info.category,
         "gt_closed": info.closed,
         "gt_genus": info.genus,
+        "gt_shells": info.shells,
         "genus_class": genus_class(info.genus),
     });
     let result = (|| -> anyhow::Result<Value> {
@@ -237,6 +277,7 @@ fn evaluate_shape(args: &EvalArgs, runner: &Runner, id: &str, info: &ShapeInfo, 
         let report = check(&prediction.mesh, &CheckOptions { collect_indices: false, ..CheckOptions::default() })?;
         let single_closed_shell =
             report.shells == 1 && report.watertight && report.non_manifold_vertices == 0 && report.non_manifold_edges == 0;
+        let q = &report.triangle_quality;
         Ok(json!({
             "chamfer_l2": g.chamfer_l2,
             "chamfer_x1e3": g.chamfer_l2 * 1e3,
@@ -259,6 +300,14 @@ fn evaluate_shape(args: &EvalArgs, runner: &Runner, id: &str, info: &ShapeInfo, 
             "watertight": report.watertight,
             "genus": report.genus,
             "single_closed_shell": single_closed_shell,
+            "right_topology": right_topology(info, single_closed_shell, report.genus),
+            "min_angle_deg": q.min_angle_deg,
+            "min_angle_p5_deg": q.min_angle_p5_deg,
+            "min_angle_median_deg": q.min_angle_median_deg,
+            "under_10_deg_percent": q.under_10_deg_percent,
+            "edge_ratio_median": q.edge_ratio_median,
+            "edge_ratio_p95": q.edge_ratio_p95,
+            "longest_over_shortest_edge": q.longest_over_shortest_edge,
             "certified": prediction.certified,
             "seconds": prediction.seconds,
         }))
@@ -286,6 +335,8 @@ fn summarise(rows: &[Value]) -> Value {
         "nm_faces_percent",
         "self_intersection_percent",
         "shells",
+        "under_10_deg_percent",
+        "min_angle_median_deg",
         "seconds",
     ];
     let group = |rows: Vec<&Value>| -> Value {
@@ -303,6 +354,17 @@ fn summarise(rows: &[Value]) -> Value {
         out.insert("single_closed_shell_percent".into(), json!(percent(closed)));
         let certified = ok.iter().filter(|r| r["certified"].as_bool() == Some(true)).count();
         out.insert("certified_percent".into(), json!(percent(certified)));
+        // Over the rows where the ground truth's topology is known; a failed row counts as wrong.
+        let judged = rows
+            .iter()
+            .filter(|r| r["gt_closed"] == true && r["gt_shells"] == 1 && !r["gt_genus"].is_null())
+            .count();
+        let right = ok.iter().filter(|r| r["right_topology"].as_bool() == Some(true)).count();
+        out.insert("right_topology_judged".into(), json!(judged));
+        out.insert(
+            "right_topology_percent".into(),
+            json!(if judged == 0 { None } else { Some(100.0 * right as f64 / judged as f64) }),
+        );
         let with_nm = ok.iter().filter(|r| r["nm_vertices"].as_u64().unwrap_or(0) + r["nm_edges_open3d"].as_u64().unwrap_or(0) > 0).count();
         out.insert("shapes_with_nm_vertices_or_edges".into(), json!(with_nm));
         let with_si = ok.iter().filter(|r| r["self_intersecting_pairs"].as_u64().unwrap_or(0) > 0).count();
@@ -348,7 +410,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             let path = args.model.clone().context("--method mlp needs --model (e.g. .cache/models/mlp-small.safetensors)")?;
             Some(NeuralMeshFlow::load(&path).with_context(|| format!("loading {}", path.display()))?)
         }
-        Method::Meshes => None,
+        Method::Meshes | Method::Surface => None,
     };
     let times = match &args.times {
         Some(path) => {
@@ -357,7 +419,17 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         }
         None => BTreeMap::new(),
     };
-    let runner = Runner { method: args.method, model, options: ReconstructOptions::default(), times };
+    let surface = SurfaceOptions {
+        topology: match args.topology {
+            TopologyArg::Auto => TopologyChoice::Auto,
+            TopologyArg::Sphere => TopologyChoice::Sphere,
+        },
+        faces: args.faces,
+        close_gaps: args.close_gaps,
+        time_budget: args.time_budget.unwrap_or(meshflow_mesh::surface::DEFAULT_TIME_BUDGET),
+        seed: args.seed,
+    };
+    let runner = Runner { method: args.method, model, options: ReconstructOptions::default(), surface, times };
     if let Some(dir) = &args.save_meshes {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -432,5 +504,27 @@ mod tests {
         assert_eq!(s["genus 0"]["single_closed_shell_percent"], 50.0);
         assert_eq!(s["genus > 0"]["chamfer_x1e3"], 4.0);
         assert_eq!(s["genus unknown"]["shapes"], 0);
+    }
+
+    #[test]
+    fn right_topology_needs_one_closed_shell_of_the_truths_genus() {
+        let torus = ShapeInfo { category: "t".into(), closed: true, genus: Some(1), shells: Some(1) };
+        assert_eq!(right_topology(&torus, true, Some(1)), Some(true));
+        assert_eq!(right_topology(&torus, true, Some(0)), Some(false));
+        assert_eq!(right_topology(&torus, false, Some(1)), Some(false));
+        assert_eq!(right_topology(&torus, true, None), Some(false));
+        let parts = ShapeInfo { shells: Some(3), ..torus.clone() };
+        assert_eq!(right_topology(&parts, true, Some(1)), None);
+        let open = ShapeInfo { closed: false, genus: None, ..torus };
+        assert_eq!(right_topology(&open, true, Some(0)), None);
+        let rows = vec![
+            json!({"id": "a", "genus_class": "genus > 0", "right_topology": true, "gt_closed": true, "gt_shells": 1, "gt_genus": 2}),
+            json!({"id": "b", "genus_class": "genus > 0", "right_topology": false, "gt_closed": true, "gt_shells": 1, "gt_genus": 1}),
+            json!({"id": "c", "genus_class": "genus > 0", "error": "no mesh", "gt_closed": true, "gt_shells": 1, "gt_genus": 1}),
+            json!({"id": "d", "genus_class": "genus > 0", "right_topology": null, "gt_closed": true, "gt_shells": 4, "gt_genus": 3}),
+        ];
+        let s = summarise(&rows);
+        assert_eq!(s["genus > 0"]["right_topology_judged"], 3);
+        assert!((s["genus > 0"]["right_topology_percent"].as_f64().unwrap() - 100.0 / 3.0).abs() < 1e-9);
     }
 }
