@@ -1,4 +1,4 @@
-//! `NODEBlock` (official-nmf-code.md §1.4): integrates its dynamics over t ∈ [0, time].
+//! `NODEBlock` (docs/nmf-architecture.md §1.4): integrates its dynamics over t ∈ [0, time].
 //! Two evaluators of the same field: the fused CPU kernel (inference) and candle
 //! (the reference, and what a differentiable path builds on).
 use candle_core::{Device, Module, Tensor};
@@ -7,7 +7,7 @@ use candle_nn::VarBuilder;
 use crate::dynamics_kernel::{FusedDynamics, OdeFuncWeights};
 use crate::error::{NmfError, Result};
 use crate::ode::{self, Method, SolveStats, VectorField};
-use crate::ode_func::{ConditionedOdeFunc, OdeFunc};
+use crate::network::ode_func::{ConditionedOdeFunc, OdeFunc};
 
 /// Which implementation evaluates the dynamics during a solve.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
