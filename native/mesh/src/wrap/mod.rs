@@ -11,7 +11,8 @@
 //! 3. [`grid`] with voxel `r / 2` (capped node count), [`distance`] to the points near
 //!    them, [`closing`]: dilate by `r`, flood the outside, erode by an exact distance
 //!    transform ([`edt`]): a field positive inside the closed shape;
-//! 4. [`tetra`]: its zero surface by marching tetrahedra, closed and manifold and
+//! 4. [`thicken`]: the erosion stops 3/4 voxel short so that thin parts survive, and pieces with no real volume are removed;
+//!    [`tetra`]: the zero surface by marching tetrahedra, closed and manifold and
 //!    intersection-free by construction; [`shells`] drops flat slivers and specks;
 //! 5. [`remesh`]: isotropic remeshing to the face budget, each pass certified by the
 //!    checker; a pass that breaks the promise is undone and redone with the failing
@@ -40,6 +41,7 @@ pub mod quality;
 pub mod remesh;
 pub mod shells;
 pub mod tetra;
+pub mod thicken;
 
 #[cfg(test)]
 mod tests;
@@ -203,8 +205,16 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     timer.lap(&mut report, "closing");
     progress.set(0.3);
 
-    let iso = tetra::extract(&grid, &field.values);
+    let thick = thicken::thicken(&grid, &field.values, grid.h);
     drop(field);
+    if thick.pieces_without_volume > 0 {
+        report.dropped_shells.push(format!(
+            "{} pieces without volume (thinner than a voxel everywhere: flat or open patches)",
+            thick.pieces_without_volume
+        ));
+    }
+    let iso = tetra::extract(&grid, &thick.values);
+    drop(thick);
     timer.lap(&mut report, "iso_surface");
     let (labels, measures) = shells::measure(&iso);
     let largest = measures.iter().map(|s| s.area).fold(0.0, f64::max);

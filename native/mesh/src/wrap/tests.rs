@@ -228,3 +228,18 @@ fn cancel_stops_the_job() {
     progress.cancel();
     assert!(matches!(cloud_template(&points, &TemplateOptions::default(), &progress), Err(MeshError::Cancelled)));
 }
+
+#[test]
+fn a_thin_sheet_attached_to_a_body_is_kept() {
+    // A ball with a sheet 0.01 thick through its equator (a wing, a laptop's lid):
+    // far thinner than a voxel, still part of the template.
+    let ball_and_sheet = |p: Vec3| {
+        let d = p.abs() - Vec3::new(1.2, 0.005, 1.2);
+        let sheet = d.max(Vec3::ZERO).length() + d.x.max(d.y).max(d.z).min(0.0);
+        sphere_sdf(Vec3::ZERO, 0.5)(p).min(sheet)
+    };
+    let points = implicit_cloud(ball_and_sheet, 1.4, 10_000, 16);
+    let t = build(&points);
+    assert_eq!((t.report.shells, t.report.genus), (1, 0), "{:?}", t.report);
+    assert_hugs(&t, &points, 0.05);
+}
