@@ -24,6 +24,15 @@ fn peak_rss_mib() -> f64 {
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
+/// CPU time of the whole process (all threads), from /proc, in milliseconds: robust to
+/// other load on a shared machine, where wall time is not.
+fn cpu_ms() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else { return f64::NAN };
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (ticks(11) + ticks(12)) * 10.0
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 2 {
@@ -57,13 +66,14 @@ fn main() {
     let mut last = None;
     for run in 0..repeat {
         let t = Instant::now();
+        let cpu = cpu_ms();
         match cloud_template(&points, &options, &Progress::new()) {
             Ok(template) => {
                 let wall = t.elapsed().as_secs_f64() * 1e3;
                 walls.push(wall);
                 let stages: Vec<String> =
                     template.report.timings_ms.iter().map(|(k, v)| format!("{k} {v:.0}")).collect();
-                println!("run {run}: {wall:.0} ms ({})", stages.join(", "));
+                println!("run {run}: {wall:.0} ms wall, {:.0} ms CPU ({})", cpu_ms() - cpu, stages.join(", "));
                 last = Some(template);
             }
             Err(e) => {

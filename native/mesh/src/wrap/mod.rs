@@ -62,8 +62,11 @@ pub const AUTO_GROWTH: f32 = 1.25;
 /// thickness t about t / 4h (so 0.25 at one voxel); the grid-scale pockets a leaking
 /// closing leaves inside its layer are far below.
 pub const LEAK_RATIO: f64 = 0.05;
-/// Default grid node cap: 2^24 nodes, about 170 MB of fields at peak.
-pub const MAX_GRID_NODES: usize = 1 << 24;
+/// Default grid node cap: 2^22 nodes (about 160 across a cube), about 60 MB of fields
+/// at peak. A finer grid gives the iso-surface millions of faces that the remeshing to
+/// a few thousand must then undo: 2^24 nodes made a 2,000,000-point cloud's template
+/// take 56 s (33 s of it remeshing), at a load of 15 on this 2-core machine.
+pub const MAX_GRID_NODES: usize = 1 << 22;
 /// Default face budget of the whole template.
 pub const TARGET_FACES: usize = 5_000;
 
@@ -238,7 +241,7 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     progress.checkpoint()?;
 
     let target_length = remesh::target_edge_length(&iso, options.target_faces);
-    let outcome = remesh::remesh(&iso, target_length, progress)?;
+    let outcome = remesh::remesh(&iso, target_length, options.target_faces, progress)?;
     report.notes.extend(outcome.notes);
     report.stage = outcome.stage;
     let mesh = outcome.mesh;

@@ -14,8 +14,10 @@
 //! 4. move every vertex towards the mean of its neighbours within its tangent plane,
 //!    then onto the closest point of the iso-surface (projection keeps the shape), undone
 //!    per vertex if a face around it would turn too far.
-//! After each pass the mesh is certified ([`super::certify`]). A pass that fails is
-//! undone and redone with the region around the faces that failed frozen (no edit
+//! After each pass the mesh is certified ([`super::certify`]), except passes still more
+//! than [`CERTIFY_ABOVE`] times over the budget (checking a 1M-face intermediate costs
+//! more than redoing it). A pass that fails is undone back to the last certified mesh
+//! and redone with the region around the faces that failed frozen (no edit
 //! touches a vertex within `2L` of them), up to [`RETRIES`] times in all; thin parts,
 //! where the two sides are closer than `L`, then keep their finer iso-surface
 //! triangles. When retries run out, remeshing stops at the last certified mesh. The
@@ -28,6 +30,9 @@ use crate::Vec3;
 
 /// Passes of split, collapse, flip, smooth.
 pub const PASSES: usize = 8;
+/// Passes whose mesh has more than this many times the face budget are not certified
+/// on their own (see [`remesh`]).
+pub const CERTIFY_ABOVE: usize = 4;
 /// Redone passes, over all passes, before remeshing gives up.
 pub const RETRIES: usize = 6;
 /// Iso-surface vertices whose triangles are searched when projecting.
@@ -52,7 +57,7 @@ pub fn target_edge_length(mesh: &Mesh, faces: usize) -> f32 {
 
 /// Remeshes the certified closed manifold `iso` towards edge length `target` (see the
 /// module documentation). The returned mesh is `iso` itself (`is_iso`) or a certified pass.
-pub fn remesh(iso: &Mesh, target: f32, progress: &Progress) -> Result<Remeshed> {
+pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, progress: &Progress) -> Result<Remeshed> {
     let reference = Reference::new(iso)?;
     let mut certified = iso.clone();
     let mut stage = "iso-surface".to_string();
@@ -60,19 +65,30 @@ pub fn remesh(iso: &Mesh, target: f32, progress: &Progress) -> Result<Remeshed> 
     let cos_turn = MAX_TURN_DEG.to_radians().cos();
     let mut frozen_at: Vec<Vec3> = Vec::new();
     let mut retries = 0;
+    // The mesh the next pass starts from: the last certified one, or a later pass not
+    // yet checked (see CERTIFY_ABOVE).
+    let mut current = iso.clone();
     let mut pass = 1;
     while pass <= PASSES {
         progress.checkpoint()?;
-        let mut editable = Editable::new(&certified, &frozen_at, 2.0 * target)?;
+        let mut editable = Editable::new(&current, &frozen_at, 2.0 * target)?;
         editable.split_long(target * 4.0 / 3.0);
         editable.collapse_short(target * 4.0 / 5.0, target * 4.0 / 3.0, cos_turn);
         editable.flip_to_valence_6(cos_turn);
         editable.smooth_and_project(&reference, cos_turn);
         let mesh = editable.to_mesh();
+        if pass < PASSES && mesh.triangles.len() > CERTIFY_ABOVE * target_faces {
+            // Still far above the budget: certifying this big intermediate would cost more
+            // than redoing it from the last certified mesh if a later check fails.
+            current = mesh;
+            pass += 1;
+            continue;
+        }
         match super::certify(&mesh) {
             Ok(()) => {
                 certified = mesh;
-                stage = format!("remeshed ({pass} passes)");
+                current = certified.clone();
+                    stage = format!("remeshed ({pass} passes)");
                 pass += 1;
                 progress.set(0.5 + 0.5 * pass as f32 / PASSES as f32);
             }
@@ -84,15 +100,23 @@ pub fn remesh(iso: &Mesh, target: f32, progress: &Progress) -> Result<Remeshed> 
                     break;
                 }
                 notes.push(format!(
-                    "remeshing pass {pass} failed certification ({why}); redone with {} faces' surroundings frozen",
+                    "remeshing pass {pass} failed certification ({why}); redone from {stage} with {} faces' surroundings frozen",
                     failing.len()
                 ));
                 frozen_at.extend(failing.iter().map(|&f| mesh.corners(f as usize).iter().sum::<Vec3>() / 3.0));
+                // Back to the last certified mesh; passes since then are redone.
+                current = certified.clone();
+                pass = stage_pass(&stage) + 1;
             }
         }
     }
     let is_iso = stage == "iso-surface";
     Ok(Remeshed { mesh: certified, is_iso, stage, notes })
+}
+
+/// The pass number of a stage name ("iso-surface" is pass 0).
+fn stage_pass(stage: &str) -> usize {
+    stage.strip_prefix("remeshed (").and_then(|s| s.split(' ').next()).and_then(|n| n.parse().ok()).unwrap_or(0)
 }
 
 /// Faces that make `mesh` fail certification: those in a self-intersecting pair, or
