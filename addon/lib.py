@@ -2,6 +2,7 @@
 point clouds (always through `foreach_get`/`foreach_set`, never per-element Python loops),
 fingerprints for staleness, and new objects from arrays."""
 import hashlib
+import os
 
 import bpy
 import numpy as np
@@ -129,6 +130,13 @@ class EvaluatedMesh:
 
 # --- point clouds -> arrays ---------------------------------------------------------------
 
+def kind_of(obj):
+    """'an empty object', 'a camera object', 'a point cloud object': an object's type in words,
+    with the right article."""
+    words = obj.type.lower().replace("_", " ")
+    return f"{'an' if words[0] in 'aeiou' else 'a'} {words} object"
+
+
 class InputError(Exception):
     """Input an operator cannot use; the message is shown to the artist as it is."""
 
@@ -146,7 +154,7 @@ def point_array(obj, depsgraph):
     if obj.type == "MESH":
         with EvaluatedMesh(obj, depsgraph) as mesh:
             return positions(mesh)
-    raise InputError(f'"{obj.name}" is a {obj.type.lower()} object; use a mesh or a point cloud')
+    raise InputError(f'"{obj.name}" is {kind_of(obj)}; use a mesh or a point cloud')
 
 
 def validated_points(points):
@@ -221,3 +229,67 @@ def unique_name(base):
     while f"{base}.{index:03d}" in bpy.data.objects:
         index += 1
     return f"{base}.{index:03d}"
+
+
+# --- far from the origin -------------------------------------------------------------------
+# A georeferenced scan sits 1e6-1e7 units from its origin, where float32 (Blender's storage)
+# resolves 0.06-1 unit: a mesh built and stored there is quantised into zero-area and
+# self-intersecting faces. Work in a frame centred on the cloud instead, and carry the centre
+# in the new object's transform (float32 too, but a transform only moves the mesh rigidly).
+
+def centred(points):
+    """(points float32 [N,3] relative to their bounding-box centre, the centre float64 [3]).
+
+    Contract: the subtraction runs in float64, so the local points are the stored float32
+    coordinates minus the centre with one rounding; the centre of an empty array is 0."""
+    if len(points) == 0:
+        return np.ascontiguousarray(points, dtype=np.float32), np.zeros(3)
+    wide = np.asarray(points, dtype=np.float64)
+    # Rounded to float32 first: the object's transform stores it so, and then the transform
+    # adds back exactly what was subtracted.
+    centre = ((wide.min(axis=0) + wide.max(axis=0)) / 2.0).astype(np.float32).astype(np.float64)
+    return np.ascontiguousarray(wide - centre, dtype=np.float32), centre
+
+
+def place_like(new_obj, source, matrix_world):
+    """Give `new_obj` the parent (and parent inverse) of `source`, then `matrix_world`, so it
+    sits in the outliner where its source does and moves with the same parent."""
+    if source is not None and source.parent is not None:
+        new_obj.parent = source.parent
+        new_obj.parent_type = source.parent_type
+        if source.parent_type == "BONE":
+            new_obj.parent_bone = source.parent_bone
+        new_obj.matrix_parent_inverse = source.matrix_parent_inverse.copy()
+    if matrix_world is not None:
+        new_obj.matrix_world = matrix_world
+
+
+# --- what a result was made from -------------------------------------------------------------
+# Recorded on every reconstruction so that Fit to Points, pressed next with the result active,
+# fits the cloud the result came from rather than re-meshing the result itself.
+SOURCE_OBJECT_KEY = "meshflow_source_object"
+SOURCE_FILE_KEY = "meshflow_source_file"
+
+
+def record_source(new_obj, source, filepath):
+    """Record the source object (an ID reference: it follows renames) or the point file."""
+    if source is not None:
+        new_obj[SOURCE_OBJECT_KEY] = source
+    elif filepath:
+        new_obj[SOURCE_FILE_KEY] = filepath
+
+
+def recorded_source(obj):
+    """('OBJECT', object) / ('FILE', path) a reconstruction was made from, ('MISSING', what)
+    when that is gone, or (None, None) when `obj` is not a reconstruction."""
+    if obj is None:
+        return None, None
+    if SOURCE_OBJECT_KEY in obj.keys():
+        source = obj[SOURCE_OBJECT_KEY]
+        if isinstance(source, bpy.types.Object) and source.name in bpy.data.objects and source.users:
+            return "OBJECT", source
+        return "MISSING", f'the object it was reconstructed from ("{obj.get("meshflow_source", "?")}")'
+    if SOURCE_FILE_KEY in obj.keys():
+        path = obj[SOURCE_FILE_KEY]
+        return ("FILE", path) if os.path.isfile(path) else ("MISSING", f"the point file {path}")
+    return None, None

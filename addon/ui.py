@@ -4,6 +4,7 @@ import os
 import bpy
 
 from . import preferences, report
+from .droptest import cost
 from .operators import droptest
 
 
@@ -11,14 +12,18 @@ def _draw_reconstruct(layout, context):
     box = layout.box()
     box.label(text="Reconstruct", icon="MESH_ICOSPHERE")
     model = preferences.model_path(context)
-    if model:
+    if model and os.path.isfile(model):
         box.label(text=f"Model: {os.path.basename(model)}")
+    elif model:
+        box.label(text=f"Model file not found: {model}", icon="ERROR")
+        box.label(text="Set the model file in Preferences > Add-ons > Mesh Flow")
     else:
         box.label(text="No model file: set it in Preferences", icon="ERROR")
     box.operator("meshflow.reconstruct", icon="OUTLINER_OB_POINTCLOUD")
     box.operator("meshflow.reconstruct_image", icon="IMAGE_DATA")
     # Fit to Points: the fitting mode; its budgets default to the preferences.
     box.operator("meshflow.fit", icon="MOD_SHRINKWRAP")
+    box.operator("meshflow.make_simulation_ready", icon="MOD_SOFT")
 
 
 def _draw_check(layout, context):
@@ -62,13 +67,16 @@ def _draw_check(layout, context):
         box.label(text="Enter Edit Mode and click a row to select", icon="INFO")
 
     col = box.column(align=True)
+    polygons = data.get("polygons")
+    col.label(text=f"Vertices: {data.get('vertices', 0):,}   Polygons: "
+              + (f"{polygons:,}" if polygons is not None else "-") + f" ({data.get('faces', 0):,} triangles)")
     col.label(text=f"Shells: {data.get('shells')}   Watertight: {'yes' if data.get('watertight') else 'no'}")
     genus = data.get("genus")
     col.label(text=f"Euler: {data.get('euler_characteristic')}   Genus: {'-' if genus is None else genus}")
     col.label(text=f"Volume: {data.get('volume', 0.0):.6g}")
-    cost = data.get("simulation_ms_per_frame")
-    if cost is not None:
-        col.label(text=f"Soft body: ~{cost:.1f} ms per frame")
+    if data.get("vertices"):
+        # This machine's measured solver cost when a drop test ran, else the default figure.
+        col.label(text="Soft body, 72 frames: " + cost.CALIBRATION.describe(data["vertices"], 72, True))
 
 
 def _draw_edit(layout, context):

@@ -222,7 +222,11 @@ def test_reconstruct_point_cloud_mesh(factory_scene, native, tmp_path):
     result = bpy.context.active_object
     assert result is not source and result.name == "Scan_meshflow"
     assert len(result.data.vertices) == 642 and len(result.data.polygons) == 1280
-    assert np.allclose(np.array(result.matrix_world), matrix, atol=1e-6)
+    # Stored in a frame centred on the cloud: the source's transform, then the centre.
+    centre = (points.min(axis=0).astype(np.float64) + points.max(axis=0)) / 2.0
+    result_matrix = np.array(result.matrix_world)
+    assert np.allclose(result_matrix[:3, :3], matrix[:3, :3], atol=1e-6)
+    assert np.allclose(result_matrix[:3, 3], matrix[:3, :3] @ centre + matrix[:3, 3], atol=1e-5)
     assert "SphereUV" in result.data.uv_layers and len(result.data.uv_layers["SphereUV"].data) == 3 * 1280
     assert result.get("meshflow_certified") is True
     # The source is untouched.
@@ -234,8 +238,8 @@ def test_reconstruct_point_cloud_mesh(factory_scene, native, tmp_path):
     assert report["boundary_edges"] == 0 and report["non_manifold_edges"] == 0
     assert report["non_manifold_vertices"] == 0 and report["inconsistent_edges"] == 0
     assert report["self_intersecting_faces"] == 0 and report["volume"] > 0
-    # The output sits on the input: its bounds match the points' (object space).
-    out = vertex_buffer(result.data)
+    # The output sits on the input: its bounds match the points' (the source's object space).
+    out = vertex_buffer(result.data) + centre
     scale = np.abs(points).max()
     assert np.abs(out.mean(axis=0) - points.mean(axis=0)).max() < 0.5 * scale
 
@@ -356,7 +360,10 @@ def test_morph_adds_the_second_reconstruction_as_a_shape_key(factory_scene, nati
     assert bpy.ops.meshflow.morph_add() == {"FINISHED"}
     keys = first.data.shape_keys.key_blocks
     assert [k.name for k in keys] == ["Basis", second.name]
-    target = vertex_buffer(second.data) + np.array([5.0, 0.0, 0.0], np.float32)
+    # The second shape where it stands in the world, in the first's object space (each result
+    # is stored in a frame centred on its cloud; the transforms carry the centres).
+    to_first = np.linalg.inv(np.array(first.matrix_world, np.float64)) @ np.array(second.matrix_world, np.float64)
+    target = vertex_buffer(second.data) @ to_first[:3, :3].T + to_first[:3, 3]
     morph = np.empty(len(keys[1].data) * 3, np.float32)
     keys[1].data.foreach_get("co", morph)
     assert np.allclose(morph.reshape(-1, 3), target, atol=1e-5)
@@ -435,7 +442,11 @@ def test_fit_to_points_headless(factory_scene, native, tmp_path):
     assert result is not source and result.name == "Scan_meshflow_fit"
     assert len(result.data.vertices) == 642 and len(result.data.polygons) == 1280
     assert "SphereUV" in result.data.uv_layers
-    assert np.allclose(np.array(result.matrix_world), np.array(source.matrix_world), atol=1e-6)
+    # The source's transform, then the cloud's centre (the local frame the mesh is stored in).
+    centre = (points.min(axis=0).astype(np.float64) + points.max(axis=0)) / 2.0
+    expected = np.array(source.matrix_world) @ np.append(centre, 1.0)
+    assert np.allclose(np.array(result.matrix_world)[:3, :3], np.eye(3), atol=1e-6)
+    assert np.allclose(np.array(result.matrix_world)[:3, 3], expected[:3], atol=1e-5)
     assert result.get("meshflow_certified") is True and result["meshflow_fit_iterations"] == 2
     assert result["meshflow_fit_chamfer_before"] > 0 and result["meshflow_fit_chamfer_after"] > 0
     np.testing.assert_array_equal(vertex_buffer(source.data), before)

@@ -65,7 +65,8 @@ def test_reconstruct_without_a_model_is_a_clear_error(blender, native, tmp_path)
     np.save(points_path, native.icosphere(2)["vertices"])
     run = run_cli("reconstruct", points_path, "-o", str(tmp_path / "out.obj"),
                   "--model", str(tmp_path / "none.pt"))
-    assert run.returncode == 1 and "does not exist" in run.stderr
+    # A model file that is not there is an unusable argument (exit code 2), named.
+    assert run.returncode == 2 and "none.pt: no such file" in run.stderr
 
 
 def test_droptest_writes_its_report(blender, native, tmp_path):
@@ -76,9 +77,10 @@ def test_droptest_writes_its_report(blender, native, tmp_path):
     run = run_cli("droptest", path, "--frames", "12", "--report", report_path)
     with open(report_path, encoding="utf-8") as report_file:
         report = json.load(report_file)
-    # The exit status carries the verdict: 0 passed, 1 failed.
-    assert run.returncode == (0 if report["passed"] else 1), run.stderr
-    assert ("passed" if report["passed"] else "FAILED") in run.stdout
+    # 12 frames end before the body lands (frame ~22): not a PASS, and the exit status says so.
+    assert report["status"] == "INCONCLUSIVE" and not report["passed"]
+    assert run.returncode == 1, run.stderr
+    assert "TOO SHORT TO JUDGE" in run.stdout and "no floor contact in 12 frames" in run.stderr
 
 
 def test_droptest_failed_verdict_exits_1(blender, native, tmp_path):

@@ -106,6 +106,10 @@ def test_welded_sphere_passes(factory_scene, tmp_path):
     assert not summary["exploded"]
     assert 0.0 < summary["max_penetration"] <= 0.10  # it does land on the floor
     assert summary["first_contact_frame_index"] is not None
+    # A PASS covers the landing and the settling, and the report says when they happened.
+    assert report["status"] == "PASS" and tested["verdict"]["status"] == "PASS"
+    assert 15 <= summary["contact_frame"] <= 30 and summary["settle_frame"] > summary["contact_frame"]
+    assert summary["settled"] and summary["bounce_count"] >= 1
     assert summary["min_volume_ratio"] > 0.9 and abs(summary["final_volume_ratio"] - 1.0) < 0.05
     assert summary["max_edge_stretch"] < 1.5
     assert len(tested["series"]["volume_ratio"]) == FRAMES
@@ -126,9 +130,14 @@ def test_welded_sphere_passes(factory_scene, tmp_path):
     assert report["settings"]["material"]["pull"] == 0.9 and report["settings"]["material"]["bend"] == 10.0
     width, height, pixels = read_png(report["plot"])
     assert (width, height) == (800, 600)
-    # The centroid curve (blue) and the lowest-point curve (orange) are drawn.
+    # The centroid curve (blue) and the lowest-point curve (orange) are drawn, and the contact
+    # (purple) and settling (cyan) frames are marked.
     for color in ((31, 119, 180), (255, 127, 14)):
         assert (pixels == color).all(axis=2).sum() > 500
+    for color in ((148, 103, 189), (23, 190, 207)):
+        assert (pixels == color).all(axis=2).sum() > 100
+    # The cost was estimated before the run and measured during it.
+    assert report["cost"]["estimated_before_s"] > 0 and report["cost"]["measured_s_per_frame"] > 0
 
 
 def test_triangle_soup_collapses_and_fails(factory_scene, tmp_path):
@@ -181,7 +190,7 @@ def test_vertex_budget_runs_on_a_remeshed_copy(factory_scene, tmp_path):
     before = vertex_buffer(source)
     report = drop(source, tmp_path, frame_count=6, resolution="VERTEX_BUDGET", vertex_budget=400)
     resolution = report["tested"]["resolution"]
-    assert resolution["mode"] == "VERTEX_BUDGET" and resolution["method"] == "voxel remesh"
+    assert resolution["mode"] == "VERTEX_BUDGET" and resolution["method"] == "voxel remesh, tangentially relaxed"
     assert abs(resolution["vertex_count"] - 400) <= 0.15 * 400
     assert report["tested"]["vertex_count"] == resolution["vertex_count"]
     assert np.array_equal(vertex_buffer(source), before)
@@ -241,3 +250,108 @@ def test_missing_reference_is_a_clear_error(factory_scene, tmp_path):
     make_object("alone", sphere)
     with pytest.raises(RuntimeError, match="reference object 'nowhere' not found"):
         bpy.ops.meshflow.drop_test(report_path=str(tmp_path / "r.json"), frame_count=4, reference_object="nowhere")
+
+
+def strict_json(path):
+    """The report parsed by a strict reader: NaN and Infinity are not JSON."""
+    def refuse(constant):
+        raise AssertionError(f"non-finite value {constant} in the report")
+    with open(path, encoding="utf-8") as handle:
+        return json.load(handle, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("frames", [2, 10, 15])
+def test_a_run_too_short_to_judge_is_not_a_pass(factory_scene, tmp_path, frames, capfd):
+    # The body falls for ~21 frames before it lands: these runs end in the air.
+    source = make_object("short", sphere)
+    report = drop(source, tmp_path, frame_count=frames)
+    summary = report["tested"]["summary"]
+    assert not report["passed"] and report["status"] == "INCONCLUSIVE"
+    assert summary["contact_frame"] is None and summary["settle_frame"] is None
+    assert f"no floor contact in {frames} frames" in report["reason"]
+    assert report["tested"]["verdict"]["failed"] == []  # nothing failed: it cannot be judged yet
+    strict_json(tmp_path / "short.json")
+    # The plot does not say PASS (its title is grey, not green).
+    _, _, pixels = read_png(report["plot"])
+    assert not (pixels[:40] == (44, 160, 44)).all(axis=2).any()
+    assert ((pixels[:40] == (110, 110, 110)).all(axis=2)).sum() > 50
+    # Headless, the estimate comes first and progress follows frame by frame.
+    err = capfd.readouterr().err
+    assert "estimated" in err and f"frame {frames}/{frames}" in err
+
+
+def test_landing_without_settling_is_not_a_pass(factory_scene, tmp_path):
+    # 28 frames: it lands at ~22 and is still rebounding at the end.
+    report = drop(make_object("bouncing", sphere), tmp_path, frame_count=28)
+    summary = report["tested"]["summary"]
+    assert report["status"] == "INCONCLUSIVE" and not report["passed"]
+    assert summary["contact_frame"] is not None and summary["settle_frame"] is None
+    assert "has not settled" in report["reason"]
+
+
+def _sliver_remesh(bm):
+    """A UV sphere voxel-remeshed by Blender at 980 vertices, as the remesher leaves it: edges
+    down to 1/1000 of the median where the surface passes near a voxel corner."""
+    bmesh.ops.create_uvsphere(bm, u_segments=32, v_segments=16, radius=1.0)
+
+
+def test_a_solver_blow_up_is_reported_as_such_with_finite_values(factory_scene, tmp_path):
+    obj = make_object("slivers", _sliver_remesh)
+    remesh = obj.modifiers.new("Remesh", "REMESH")
+    remesh.mode, remesh.voxel_size, remesh.adaptivity = "VOXEL", 0.0695, 0.0
+    report = drop(obj, tmp_path, frame_count=8, self_collision=False)
+    summary = report["tested"]["summary"]
+    assert report["status"] == "FAIL" and summary["exploded"]
+    assert "stable" in failed_checks(report)
+    stable = next(c for c in report["tested"]["verdict"]["checks"] if c["name"] == "stable")
+    assert "solver blew up at frame" in stable["message"]
+    assert summary["first_invalid_frame"] is not None and summary["first_invalid_frame"] <= 6
+    # Only frames before the blow-up are measured: no bounce "height" of 1e11 sizes.
+    assert all(abs(h) < 10 for h in summary["bounce_heights"])
+    strict_json(tmp_path / "slivers.json")
+
+
+@pytest.mark.parametrize("budget", [400, 1000, 2000])
+def test_the_budget_path_relaxes_the_remesh_and_simulates(factory_scene, tmp_path, budget):
+    """The same UV sphere at a vertex budget: the remesh is relaxed (no sliver springs) and the
+    body falls without blowing up (until it lands at 400 and 1,000; the blow-up came within
+    3 frames, so 2,000 runs 6 frames to keep the test short)."""
+    obj = make_object("uv", _sliver_remesh)
+    frames = {400: 24, 1000: 24, 2000: 6}[budget]
+    report = drop(obj, tmp_path, frame_count=frames, resolution="VERTEX_BUDGET", vertex_budget=budget,
+                  self_collision=False)
+    tested = report["tested"]
+    resolution = tested["resolution"]
+    assert abs(resolution["vertex_count"] - budget) <= 0.15 * budget
+    assert resolution["shortest_edge_over_median_remeshed"] < 0.05 < 0.3 < resolution["shortest_edge_over_median"]
+    assert tested["precheck"]["soft_body_ready"], tested["precheck"]
+    assert not tested["summary"]["exploded"] and "stable" not in failed_checks(report)
+    if frames >= 24:
+        assert tested["summary"]["contact_frame"] is not None
+    strict_json(tmp_path / "uv.json")
+
+
+def test_a_uv_sphere_at_a_vertex_budget_passes(factory_scene, tmp_path):
+    report = drop(make_object("uv", _sliver_remesh), tmp_path, resolution="VERTEX_BUDGET", vertex_budget=400)
+    assert report["status"] == "PASS", report["reason"]
+
+
+def test_the_addons_own_reconstruction_simulates_at_vertex_budgets(factory_scene, tmp_path):
+    """The shipped sample scan (a vase from the data set's test split) reconstructed with the
+    shipped model, then dropped at 400 and 1,000 vertices: it falls and lands intact."""
+    import os
+
+    from conftest import ADDON_MODULE, ROOT
+
+    bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = ""
+    scan = os.path.join(ROOT, "blend-scenes", "samples", "vase.ply")
+    assert bpy.ops.meshflow.reconstruct(filepath=scan, template_level=3) == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result.get("meshflow_certified") is True
+    for budget in (400, 1000):
+        report = drop(result, tmp_path, frame_count=24, resolution="VERTEX_BUDGET", vertex_budget=budget,
+                      self_collision=False)
+        tested = report["tested"]
+        assert tested["precheck"]["soft_body_ready"], (budget, tested["precheck"])
+        assert not tested["summary"]["exploded"], (budget, tested["summary"])
+        assert tested["summary"]["contact_frame"] is not None, budget

@@ -17,8 +17,12 @@ from .settings import DropTestSettings, FloorMaterial, Resolution, SoftBodyMater
 
 __all__ = [
     "DropTest", "DropTestSettings", "FloorMaterial", "Resolution", "SoftBodyMaterial", "Thresholds",
-    "REPORT_FORMAT", "write_report", "summary_lines",
+    "REPORT_FORMAT", "STATUS_WORDS", "write_report", "summary_lines",
 ]
+
+
+# How each verdict status reads in the panel, the operator's message and the plot.
+STATUS_WORDS = {"PASS": "PASS", "FAIL": "FAIL", "INCONCLUSIVE": "TOO SHORT TO JUDGE"}
 
 
 def write_report(report, json_path):
@@ -46,18 +50,20 @@ def summary_lines(report):
     tested = report["tested"]
     summary = tested["summary"]
     verdict = tested["verdict"]
-    lines = [("PASS" if verdict["passed"] else "FAIL") + f" ({tested['vertex_count']} vertices, {tested['resolution']['mode'].lower().replace('_', ' ')})"]
+    status = verdict["status"]
+    lines = [f"{STATUS_WORDS[status]} ({tested['vertex_count']} vertices, {tested['resolution']['mode'].lower().replace('_', ' ')})"]
+    if status != "PASS":
+        lines.append(verdict["reason"])
 
     def fmt(value, pattern="{:.2f}"):
         return "n/a" if value is None else pattern.format(value)
 
     lines.append(f"penetration {fmt(summary['max_penetration'], '{:.1%}')} of size, squash min {fmt(summary['min_squash_ratio'])}")
     lines.append(f"volume min {fmt(summary['min_volume_ratio'])}, final {fmt(summary['final_volume_ratio'])}")
+    lines.append(f"contact at frame {fmt(summary['contact_frame'], '{}')}, settled from frame "
+                 f"{fmt(summary['settle_frame'], '{}')}")
     lines.append(f"bounces {summary['bounce_count']}, highest {summary['max_bounce_ratio']:.0%} of drop, "
                  + ("at rest" if summary["comes_to_rest"] else "still moving"))
-    for check in verdict["checks"]:
-        if check["required"] and not check["passed"]:
-            lines.append("failed: " + check["message"])
     comparison = report.get("comparison")
     if comparison:
         lines.append(f"vs reference: height RMS {fmt(comparison['rms_centroid_height'], '{:.3f}')}, volume RMS {fmt(comparison['rms_volume_ratio'], '{:.3f}')}")

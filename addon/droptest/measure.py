@@ -159,52 +159,94 @@ def _finite_or_none(value):
     return value if np.isfinite(value) else None
 
 
+def settle_index(bottom, first_contact, contact_height, min_bounce_height, window):
+    """Index of the frame from which the lowest point stays on the floor to the end of the
+    run (never rising `min_bounce_height` above `contact_height` again), or None when the
+    body is still airborne or bouncing, or has been down for fewer than `window` frames."""
+    if first_contact is None:
+        return None
+    airborne = np.flatnonzero(bottom[first_contact:] > contact_height + min_bounce_height)
+    start = first_contact if len(airborne) == 0 else first_contact + int(airborne[-1]) + 1
+    return start if len(bottom) - start >= window else None
+
+
 def summarize(series, rest, thresholds):
-    """Scalar results of one run, in sizes and ratios; None where a value is undefined."""
+    """Scalar results of one run, in sizes and ratios; None where a value is undefined.
+
+    Contract: every number returned is finite (None otherwise). Only the frames before the
+    solver blew up (the first NaN, or a bounding box past `explosion_extent_factor`) are
+    measured: after a blow-up positions mean nothing, and a bounce "height" of 1e11 sizes is
+    the blow-up, not a bounce.
+    """
     finite = series["finite"] > 0.5
-    exploded = (not finite.all()) or bool(np.nanmax(series["extent_ratio"]) > thresholds.explosion_extent_factor)
-    first_bad = None
-    if exploded:
-        bad = (~finite) | (np.nan_to_num(series["extent_ratio"], nan=np.inf) > thresholds.explosion_extent_factor)
-        first_bad = int(np.argmax(bad))
-    valid = finite.copy()
+    runaway = np.nan_to_num(series["extent_ratio"], nan=np.inf) > thresholds.explosion_extent_factor
+    bad = (~finite) | runaway
+    exploded = bool(bad.any())
+    first_bad = int(np.argmax(bad)) if exploded else None
+    count = len(finite)
+    measured = count if first_bad is None else first_bad
+    valid = np.zeros(count, dtype=bool)
+    valid[:measured] = True
     drop = rest.drop_height / rest.size
-    bounces = find_bounces(np.where(valid, series["bottom"], np.inf), thresholds.contact_height, thresholds.min_bounce_height)
-    window = min(thresholds.rest_window_frames, len(series["max_speed"]))
-    tail_speed = series["max_speed"][-window:]
-    at_rest = bool(finite[-window:].all() and (tail_speed < thresholds.rest_speed).all())
+    bottom = series["bottom"][:measured]
+    t = thresholds
+    bounces = find_bounces(bottom, t.contact_height, t.min_bounce_height)
+    contact = np.flatnonzero(bottom <= t.contact_height)
+    first_contact = int(contact[0]) if len(contact) else None
+    settle = None if exploded else settle_index(bottom, first_contact, t.contact_height, t.min_bounce_height,
+                                                t.rest_window_frames)
+    # Comes to rest (motion stopped, not only on the floor): every vertex slower than
+    # `rest_speed` over the last window, after the settling frame.
+    at_rest = False
     rest_frame = None
-    if at_rest:
-        moving = ~(np.nan_to_num(series["max_speed"], nan=np.inf) < thresholds.rest_speed)
-        rest_frame = int(len(moving) - np.argmax(moving[::-1])) if moving.any() else 0
+    if settle is not None:
+        speed = series["max_speed"][settle:]
+        moving = ~(speed < t.rest_speed)
+        tail = moving[-t.rest_window_frames:]
+        at_rest = bool(len(tail) == t.rest_window_frames and not tail.any())
+        if at_rest:
+            rest_frame = settle + (int(len(moving) - np.argmax(moving[::-1])) if moving.any() else 0)
 
     def over_valid(fn, name):
         values = series[name][valid]
         return _finite_or_none(fn(values)) if len(values) else None
 
-    contact = np.flatnonzero(valid & (series["bottom"] <= thresholds.contact_height))
+    def last_valid(name):
+        return _finite_or_none(series[name][measured - 1]) if measured else None
+
+    def frame(index):  # scene frame of a series index (the first measured frame is frame 1)
+        return None if index is None else index + 1
+
     return {
-        "frames": int(len(finite)),
+        "frames": int(count),
+        "frames_measured": int(measured),
         "exploded": exploded,
         "first_invalid_frame_index": first_bad,
+        "first_invalid_frame": frame(first_bad),
         "max_penetration": over_valid(np.max, "penetration"),
         "lowest_bottom": over_valid(np.min, "bottom"),
         "lowest_top": over_valid(np.min, "top"),
         "lowest_centroid_height": over_valid(np.min, "centroid_height"),
+        "final_bottom": last_valid("bottom"),
         "min_squash_ratio": over_valid(np.min, "squash_ratio"),
-        "final_squash_ratio": _finite_or_none(series["squash_ratio"][-1]),
+        "final_squash_ratio": None if exploded else last_valid("squash_ratio"),
         "min_volume_ratio": over_valid(np.min, "volume_ratio"),
         "max_volume_ratio": over_valid(np.max, "volume_ratio"),
-        "final_volume_ratio": _finite_or_none(series["volume_ratio"][-1]),
+        "final_volume_ratio": None if exploded else last_valid("volume_ratio"),
         "max_edge_stretch": over_valid(np.max, "max_edge_stretch"),
-        "first_contact_frame_index": int(contact[0]) if len(contact) else None,
+        "first_contact_frame_index": first_contact,
+        "contact_frame": frame(first_contact),
+        "settle_frame_index": settle,
+        "settle_frame": frame(settle),
+        "settled": settle is not None,
         "bounce_count": len(bounces),
         "bounce_heights": [height for _, height in bounces],
-        "bounce_frame_indices": [frame for frame, _ in bounces],
+        "bounce_frame_indices": [index for index, _ in bounces],
+        "bounce_frames": [index + 1 for index, _ in bounces],
         "max_bounce_ratio": (max(h for _, h in bounces) / drop) if bounces and drop > 0 else 0.0,
         "comes_to_rest": at_rest,
         "rest_frame_index": rest_frame,
-        "final_max_speed": _finite_or_none(series["max_speed"][-1]),
+        "final_max_speed": None if exploded else last_valid("max_speed"),
         "drop_height": drop,
     }
 

@@ -42,6 +42,11 @@ BLUE = (31, 119, 180)
 ORANGE = (255, 127, 14)
 GREEN = (44, 160, 44)
 RED = (214, 39, 40)
+GREY_TEXT = (110, 110, 110)
+# Event lines: floor contact, bounce peaks, settling.
+CONTACT = (148, 103, 189)
+BOUNCE = (188, 189, 34)
+SETTLED = (23, 190, 207)
 
 
 def encode_png(rgb):
@@ -106,8 +111,9 @@ def _format(value):
     return f"{value:.2f}"
 
 
-def _panel(canvas, box, times, curves, title, guides=(), min_span=0.2):
-    """Axes in `box` = (x0, y0, x1, y1) with `curves` = [(values, color, dash)]."""
+def _panel(canvas, box, times, curves, title, guides=(), min_span=0.2, events=()):
+    """Axes in `box` = (x0, y0, x1, y1) with `curves` = [(values, color, dash)] and `events`
+    = [(time, color, label)] drawn as labelled vertical lines."""
     x0, y0, x1, y1 = box
     finite = [v for values, _, _ in curves for v in values if v is not None and np.isfinite(v)]
     finite += [g for g, _ in guides]
@@ -127,6 +133,11 @@ def _panel(canvas, box, times, curves, title, guides=(), min_span=0.2):
     for value, color in guides:
         _, gy = to_px(0.0, value)
         canvas.polyline([x0, x1], [gy, gy], color, width=1, dash=6)
+    for index, (time, color, label) in enumerate(events):
+        gx, _ = to_px(time, 0.0)
+        canvas.polyline([gx, gx], [y0, y1], color, width=2, dash=4)
+        if label:
+            canvas.text(int(gx) + 4, y0 + 4 + 16 * index, label, color)
     for values, color, dash in curves:
         px, py = to_px(times, [float("nan") if v is None else v for v in values])
         canvas.polyline(px, py, color, width=2, dash=dash)
@@ -139,14 +150,34 @@ def _panel(canvas, box, times, curves, title, guides=(), min_span=0.2):
     canvas.text(x1 - 60, y1 + 8, f"{t_end:.1f} S")
 
 
+def _events(report):
+    """The tested body's contact, bounce peaks, settling and blow-up, as (time, color, label)."""
+    summary = report["tested"]["summary"]
+    fps = report["settings"]["fps"]
+    events = []
+
+    def at(index, color, label):
+        if index is not None:
+            events.append((index / fps, color, label))
+
+    at(summary.get("first_contact_frame_index"), CONTACT, f"CONTACT {summary.get('contact_frame')}")
+    for index in summary.get("bounce_frame_indices", [])[:3]:
+        at(index, BOUNCE, "")
+    at(summary.get("settle_frame_index"), SETTLED, f"SETTLED {summary.get('settle_frame')}")
+    at(summary.get("first_invalid_frame_index"), RED, f"BLOW-UP {summary.get('first_invalid_frame')}")
+    return events
+
+
 def plot_report(report, path, width=800, height=600):
     """Write the report's height and volume curves as a PNG at `path`."""
     canvas = Canvas(width, height)
     times = report["frame_times_s"]
     tested = report["tested"]["series"]
     reference = report.get("reference", {}).get("series")
-    verdict = "PASS" if report["passed"] else "FAIL"
-    canvas.text(20, 12, f"DROP TEST {report['object'][:24]}: {verdict}", GREEN if report["passed"] else RED, scale=3)
+    status = report.get("status", "PASS" if report["passed"] else "FAIL")
+    words = {"PASS": "PASS", "FAIL": "FAIL", "INCONCLUSIVE": "TOO SHORT"}[status]
+    color = {"PASS": GREEN, "FAIL": RED, "INCONCLUSIVE": GREY_TEXT}[status]
+    canvas.text(20, 12, f"DROP TEST {report['object'][:20]}: {words}", color, scale=3)
     label_y = 50
     canvas.rect(20, label_y + 5, 40, label_y + 8, BLUE)
     canvas.text(46, label_y, "CENTROID, VOLUME", scale=2)
@@ -160,8 +191,10 @@ def plot_report(report, path, width=800, height=600):
     if reference is not None:
         heights += [(reference["centroid_height"], BLUE, 8), (reference["bottom"], ORANGE, 8)]
         volumes += [(reference["volume_ratio"], BLUE, 8)]
-    _panel(canvas, (90, 100, width - 20, 320), times, heights, "HEIGHT / SIZE", guides=[(0.0, GREY)])
-    _panel(canvas, (90, 380, width - 20, height - 40), times, volumes, "VOLUME / REST VOLUME", guides=[(1.0, GREY)], min_span=0.5)
+    events = _events(report)
+    _panel(canvas, (90, 100, width - 20, 320), times, heights, "HEIGHT / SIZE", guides=[(0.0, GREY)], events=events)
+    _panel(canvas, (90, 380, width - 20, height - 40), times, volumes, "VOLUME / REST VOLUME", guides=[(1.0, GREY)],
+           min_span=0.5, events=[(t, c, "") for t, c, _ in events])
     with open(path, "wb") as handle:
         handle.write(encode_png(canvas.pixels))
     return path

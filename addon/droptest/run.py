@@ -9,13 +9,27 @@ import time
 import bpy
 import numpy as np
 
-from . import measure, precheck, scene as drop_scene
-from .settings import BODY_SIZE_M, SOLVER_SECONDS_PER_VERTEX_FRAME
+from . import cost, measure, precheck, scene as drop_scene
+from .settings import BODY_SIZE_M
 from .verdict import judge
 
 REPORT_FORMAT = "meshflow-drop-test/1"
 # Custom property marking a scene as a drop-test scene, holding the tested object's name.
 SCENE_TAG = "meshflow_drop_test"
+
+
+def finite_only(value):
+    """`value` with every non-finite float replaced by None (the report's contract: JSON
+    without NaN or Infinity, which strict parsers reject)."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: finite_only(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_only(item) for item in value]
+    if isinstance(value, np.generic):
+        return finite_only(value.item())
+    return value
 
 
 class Body:
@@ -85,6 +99,10 @@ class DropTest:
         # Frame after which every body was NaN and stepping stopped; None if it ran through.
         self.stopped_at_frame = None
         self.timing = {"setup_s": 0.0, "solver_s": 0.0, "read_s": 0.0, "measure_s": 0.0, "report_s": 0.0}
+        # Solver seconds of every simulated frame, for the running estimate and calibration.
+        self.frame_seconds = []
+        # The estimate shown before the first frame (from this machine's calibration).
+        self.estimate_before_s = None
         self._window = None
         self._previous_scene = None
 
@@ -136,14 +154,37 @@ class DropTest:
                     bpy.data.meshes.remove(mesh)
             self.discard()
             raise
+        self.estimate_before_s = cost.CALIBRATION.estimate_s(
+            self.vertex_count, self.settings.frame_count, self.settings.material.use_self_collision)
         self.timing["setup_s"] += time.perf_counter() - start
+
+    @property
+    def vertex_count(self):
+        """Vertices the solver moves: every dropped body's."""
+        return sum(body.vertex_count for body in self.bodies)
+
+    def estimate(self):
+        """(seconds per frame, seconds left): measured from the recent frames once the
+        warm-up frames ran, else from this machine's calibration."""
+        running = cost.running_estimate(self.frame_seconds, self.settings.frame_count - self.frame)
+        if running is not None:
+            return running
+        per_vertex_frame = cost.CALIBRATION.seconds_per_vertex_frame[bool(self.settings.material.use_self_collision)]
+        per_frame = per_vertex_frame * self.vertex_count
+        return per_frame, per_frame * (self.settings.frame_count - self.frame)
+
+    def progress_line(self):
+        per_frame, left = self.estimate()
+        return (f"frame {self.frame}/{self.settings.frame_count}, {per_frame:.2g} s/frame, "
+                f"~{cost.format_duration(left)} left")
 
     def _refuse_too_large(self, source, vertex_count):
         limit = self.settings.max_body_vertices
         if vertex_count > limit:
-            minutes = vertex_count * self.settings.frame_count * SOLVER_SECONDS_PER_VERTEX_FRAME / 60.0
+            seconds = cost.CALIBRATION.estimate_s(vertex_count, self.settings.frame_count,
+                                                  self.settings.material.use_self_collision)
             raise ValueError(f"'{source.name}' has {vertex_count:,} vertices (limit {limit:,}): its soft body would take "
-                             f"about {minutes:.0f} minutes; drop it at a vertex budget instead")
+                             f"about {cost.format_duration(seconds)}; drop it at a vertex budget instead")
 
     def _show(self):
         window = self.context.window or (self.context.window_manager.windows[0] if self.context.window_manager.windows else None)
@@ -178,6 +219,7 @@ class DropTest:
         depsgraph = context.evaluated_depsgraph_get()
         solved = time.perf_counter()
         self.timing["solver_s"] += solved - start
+        self.frame_seconds.append(solved - start)
         for body in self.bodies:
             positions = body.read_world_positions(depsgraph)
             read = time.perf_counter()
@@ -197,10 +239,11 @@ class DropTest:
         return self.frame / self.settings.frame_count
 
     def run(self, progress=None):
-        """All frames; `progress(fraction)` may return False to cancel (returns False then)."""
+        """All frames; `progress(test)` is called after every frame and may return False to
+        cancel (run returns False then)."""
         while not self.done:
-            fraction = self.step()
-            if progress is not None and progress(fraction) is False:
+            self.step()
+            if progress is not None and progress(self) is False:
                 return False
         return True
 
@@ -224,6 +267,9 @@ class DropTest:
             "stopped_at_frame": self.stopped_at_frame,
             "tested": results[0],
             "passed": results[0]["verdict"]["passed"],
+            "status": results[0]["verdict"]["status"],
+            "reason": results[0]["verdict"]["reason"],
+            "cost": self._cost(),
         }
         if len(results) > 1:
             comparison = measure.compare_trajectories(series[0], series[1])
@@ -232,7 +278,28 @@ class DropTest:
             report["comparison"] = comparison
         self.timing["report_s"] += time.perf_counter() - start
         report["timing"] = dict(self.timing)
-        return report
+        return finite_only(report)
+
+    def _cost(self):
+        """Estimated against measured solver time, and this run recorded as the calibration."""
+        simulated = len(self.frame_seconds)
+        measured_per_frame = sum(self.frame_seconds) / simulated if simulated else None
+        warm = cost.running_estimate(self.frame_seconds[:cost.WARMUP_FRAMES], 0)
+        self_collision = self.settings.material.use_self_collision
+        result = {
+            "vertices": self.vertex_count,
+            "frames_simulated": simulated,
+            "estimated_before_s": self.estimate_before_s,
+            "estimated_after_warmup_s_per_frame": warm[0] if warm else None,
+            "measured_s_per_frame": measured_per_frame,
+            "measured_s": sum(self.frame_seconds),
+            "measured_s_per_vertex_frame": (measured_per_frame / self.vertex_count
+                                            if simulated and self.vertex_count else None),
+        }
+        # A run cut short by a blow-up costs nothing per frame: it would calibrate nothing.
+        if self.stopped_at_frame is None:
+            cost.CALIBRATION.record(self.vertex_count, self.frame_seconds, self_collision)
+        return result
 
     def discard(self):
         """Remove the drop-test scene (after a cancel or a failure)."""

@@ -7,7 +7,12 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
+from . import relax
 from .settings import BODY_SIZE_M
+
+# Tangential relaxation steps after the voxel remesh (relax.py says why): 20 steps of 0.5
+# take a 400-vertex UV-sphere remesh's shortest edge from 0.001 to about 0.5 of the median.
+RELAX_ITERATIONS = 20
 
 
 def mesh_arrays(mesh):
@@ -115,9 +120,16 @@ def remesh_to_budget(context, scene, mesh, budget, attempts=6, tolerance=0.05):
     finally:
         bpy.data.objects.remove(probe)
     remeshed.name = mesh.name
-    info = {"mode": "VERTEX_BUDGET", "method": "voxel remesh", "vertex_budget": budget,
+    positions, triangles, edges = mesh_arrays(remeshed)
+    ratio_before = relax.edge_length_ratio(positions, edges)
+    relaxed = relax.relax(positions, triangles, edges, iterations=RELAX_ITERATIONS)
+    remeshed.vertices.foreach_set("co", relaxed.ravel())
+    remeshed.update()
+    info = {"mode": "VERTEX_BUDGET", "method": "voxel remesh, tangentially relaxed", "vertex_budget": budget,
             "vertex_count": len(remeshed.vertices), "original_vertex_count": len(mesh.vertices),
-            "voxel_size": best[0] / BODY_SIZE_M}
+            "voxel_size": best[0] / BODY_SIZE_M, "relax_iterations": RELAX_ITERATIONS,
+            "shortest_edge_over_median_remeshed": ratio_before,
+            "shortest_edge_over_median": relax.edge_length_ratio(relaxed, edges)}
     bpy.data.meshes.remove(mesh)
     return remeshed, info
 

@@ -19,7 +19,7 @@ def checkable_object(context):
     if obj.type == "POINTCLOUD":
         return None, f'"{obj.name}" is a point cloud and has no surface to check; reconstruct it first'
     if obj.type not in SURFACE_TYPES:
-        return None, f'"{obj.name}" is a {obj.type.lower()} object; Check needs a mesh'
+        return None, f'"{obj.name}" is {lib.kind_of(obj)}; Check needs a mesh'
     return obj, None
 
 
@@ -42,6 +42,13 @@ class MESHFLOW_OT_check(bpy.types.Operator):
         name="Report File", subtype="FILE_PATH", default="",
         description="Also write the report as JSON to this file (for pipelines)")
 
+    @classmethod
+    def poll(cls, context):
+        _, problem = checkable_object(context)
+        if problem:
+            cls.poll_message_set(problem)
+        return problem is None
+
     def execute(self, context):
         obj, problem = checkable_object(context)
         if problem:
@@ -62,11 +69,13 @@ class MESHFLOW_OT_check(bpy.types.Operator):
         if in_edit_mode:
             mesh = obj.data
             vertices, triangles, polygon_of_triangle = lib.triangle_arrays(mesh)
+            polygons = len(mesh.polygons)
             checked_fingerprint = base_fingerprint
             indices_match_base = True
         else:
             with lib.EvaluatedMesh(obj, depsgraph) as mesh:
                 vertices, triangles, polygon_of_triangle = lib.triangle_arrays(mesh)
+                polygons = len(mesh.polygons)
                 # Without modifiers or shape keys the evaluated mesh is the base mesh.
                 undeformed = obj.type == "MESH" and not obj.modifiers and obj.data.shape_keys is None
                 checked_fingerprint = base_fingerprint if undeformed else lib.mesh_fingerprint(mesh)
@@ -89,6 +98,10 @@ class MESHFLOW_OT_check(bpy.types.Operator):
             self.report({"ERROR"}, f'Check failed on "{obj.name}": {error}')
             return {"CANCELLED"}
         defects = result.pop("defects")
+        # The checker sees triangles (Blender's own triangulation of n-gons); Blender counts
+        # polygons. Both, named, so the numbers match the viewport's statistics.
+        result["polygons"] = polygons
+        result["triangles"] = result["faces"]
         entry = report.StoredCheck(
             object_name=obj.name,
             report=result,
@@ -113,11 +126,12 @@ class MESHFLOW_OT_check(bpy.types.Operator):
 
         problems = [f"{entry.count(key)} {label.lower()}" for key, label, _ in report.ROWS if entry.count(key)]
         where = "base mesh" if in_edit_mode else "with modifiers"
+        counts = f"{result['vertices']:,} vertices, {polygons:,} polygons ({result['faces']:,} triangles)"
         if result.get("soft_body_ready"):
-            self.report({"INFO"}, f'"{obj.name}" ({where}): manifold and soft-body ready')
+            self.report({"INFO"}, f'"{obj.name}" ({where}, {counts}): manifold and soft-body ready')
         else:
             reasons = result.get("reasons") or problems
-            self.report({"WARNING"}, f'"{obj.name}" ({where}) is not soft-body ready: '
+            self.report({"WARNING"}, f'"{obj.name}" ({where}, {counts}) is not soft-body ready: '
                         + "; ".join(str(r) for r in reasons))
         return {"FINISHED"}
 

@@ -4,6 +4,7 @@
 runs the same frames from a timer so the UI stays live, shows progress, and Esc cancels.
 """
 import os
+import sys
 import tempfile
 import time
 
@@ -11,9 +12,12 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from .. import droptest
+from ..droptest import cost
 
 # Latest result per tested object name, for the panel: passed, lines, report, plot, scene.
 RESULTS = {}
+# The run in progress per tested object name, for the panel: its progress line.
+RUNNING = {}
 
 # Longest stretch of frames one timer tick may simulate before giving the UI back.
 _TICK_BUDGET_S = 0.05
@@ -55,6 +59,20 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
                                  description="Soft-body self collision (the paper's setup); off is faster")
     keep_scene: BoolProperty(name="Keep Scene", default=True,
                              description="Keep the drop-test scene (with its cached simulation) to inspect it")
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if context.mode != "OBJECT":
+            cls.poll_message_set("the drop test runs in Object Mode")
+            return False
+        if obj is None:
+            cls.poll_message_set("no active object: select the mesh to drop")
+            return False
+        if obj.type != "MESH":
+            cls.poll_message_set(f"'{obj.name}' is not a mesh (its type is {obj.type.lower()}): select the mesh to drop")
+            return False
+        return True
 
     def _settings(self):
         return droptest.DropTestSettings(
@@ -100,20 +118,37 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
             test.discard()
             scene_name = None
         lines = droptest.summary_lines(report)
-        RESULTS[test.source.name] = {"passed": report["passed"], "lines": lines, "report": json_path,
-                                     "plot": png_path, "scene": scene_name}
+        RESULTS[test.source.name] = {"passed": report["passed"], "status": report["status"], "lines": lines,
+                                     "report": json_path, "plot": png_path, "scene": scene_name}
         level = {"INFO"} if report["passed"] else {"WARNING"}
-        self.report(level, f"Drop test {lines[0]}; report {json_path}")
+        detail = "" if report["passed"] else f": {report['reason']}"
+        self.report(level, f"Drop test {lines[0]}{detail}; report {json_path}")
         return {"FINISHED"}
+
+    def _announce(self, test):
+        """The estimate, before the first frame (status bar and, headless, stderr)."""
+        message = (f"Drop test of '{test.source.name}': {test.vertex_count:,} vertices x {test.frame_count} frames, "
+                   f"estimated {cost.format_duration(test.estimate_before_s)} "
+                   f"({'measured' if cost.CALIBRATION.measured[self.self_collision] else 'not yet measured'} on this machine)")
+        self.report({"INFO"}, message)
+        if bpy.app.background:
+            print(f"meshflow: {message}", file=sys.stderr, flush=True)
 
     def execute(self, context):
         test = self._start(context)
         if test is None:
             return {"CANCELLED"}
         wm = context.window_manager
+        self._announce(test)
+
+        def progress(test):
+            wm.progress_update(int(100 * test.frame / test.frame_count))
+            if bpy.app.background:
+                print(f"meshflow: drop test {test.progress_line()}", file=sys.stderr, flush=True)
+
         wm.progress_begin(0, 100)
         try:
-            test.run(progress=lambda fraction: wm.progress_update(int(100 * fraction)))
+            test.run(progress=progress)
         except RuntimeError as error:
             test.discard()
             self.report({"ERROR"}, f"drop test failed: {error}")
@@ -127,6 +162,8 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         if self._test is None:
             return {"CANCELLED"}
         wm = context.window_manager
+        self._announce(self._test)
+        RUNNING[self._test.source.name] = f"estimated {cost.format_duration(self._test.estimate_before_s)} (Esc stops)"
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(0.01, window=context.window)
         wm.modal_handler_add(self)
@@ -136,13 +173,17 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
         wm.progress_end()
+        RUNNING.pop(self._test.source.name, None)
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        _redraw_sidebars(context)
 
     def modal(self, context, event):
         test = self._test
         if event.type == "ESC":
             self._stop(context)
             test.discard()
-            self.report({"INFO"}, "drop test cancelled")
+            self.report({"INFO"}, f"drop test stopped at frame {test.frame} of {test.frame_count}; nothing was kept")
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
@@ -156,10 +197,22 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
             self.report({"ERROR"}, f"drop test failed: {error}")
             return {"CANCELLED"}
         context.window_manager.progress_update(int(100 * test.frame / test.frame_count))
+        line = test.progress_line()
+        RUNNING[test.source.name] = line + " (Esc stops)"
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"Drop test: {line}; Esc stops")
+        _redraw_sidebars(context)
         if not test.done:
             return {"RUNNING_MODAL"}
         self._stop(context)
         return self._finish(context, test)
+
+
+def _redraw_sidebars(context):
+    screen = context.screen
+    for area in (screen.areas if screen is not None else ()):
+        if area.type == "VIEW_3D":
+            area.tag_redraw()
 
 
 class MESHFLOW_OT_drop_test_show_scene(bpy.types.Operator):
@@ -170,6 +223,13 @@ class MESHFLOW_OT_drop_test_show_scene(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     scene_name: StringProperty(name="Scene", default="")
+
+    @classmethod
+    def poll(cls, context):
+        if context.window is None:
+            cls.poll_message_set("Showing a scene needs a Blender window")
+            return False
+        return True
 
     def execute(self, context):
         scene = bpy.data.scenes.get(self.scene_name)
@@ -193,12 +253,19 @@ def draw_panel(layout, context):
     budget = row.operator(MESHFLOW_OT_drop_test.bl_idname, text="At Vertex Budget")
     budget.resolution = "VERTEX_BUDGET"
     obj = context.active_object
+    if obj is not None and obj.name in RUNNING:
+        box.label(text=f"Running: {RUNNING[obj.name]}", icon="TIME")
+    elif obj is not None and obj.type == "MESH":
+        frames = droptest.DropTestSettings.frame_count
+        box.label(text=f"{len(obj.data.vertices):,} vertices x {frames} frames: "
+                  + cost.CALIBRATION.describe(len(obj.data.vertices), frames, True), icon="TIME")
     result = RESULTS.get(obj.name) if obj is not None else None
     if result is None:
         box.label(text="No result for the active object yet")
         return
+    icons = {"PASS": "CHECKMARK", "FAIL": "ERROR", "INCONCLUSIVE": "QUESTION"}
     column = box.column(align=True)
-    column.label(text=result["lines"][0], icon="CHECKMARK" if result["passed"] else "ERROR")
+    column.label(text=result["lines"][0], icon=icons[result["status"]])
     for line in result["lines"][1:]:
         column.label(text=line)
     column.label(text=f"Report: {bpy.path.basename(result['report'])}", icon="FILE")

@@ -14,7 +14,7 @@ thread with a progress bar that Esc cancels. The model itself is never changed."
 import bpy
 from bpy.props import FloatProperty, IntProperty
 
-from .. import lib, preferences, report
+from .. import lib, preferences
 from . import native_job, reconstruct
 
 _Reconstruct = reconstruct.MESHFLOW_OT_reconstruct
@@ -56,12 +56,33 @@ class MESHFLOW_OT_fit(native_job.NativeJobOperator, bpy.types.Operator):
         description="Most optimisation steps; 0: no limit, the time budget alone stops the fit "
                     "(default: the add-on preference)")
 
+    _result_suffix = "_meshflow_fit"
+
+    @classmethod
+    def poll(cls, context):
+        return reconstruct.input_poll(cls, context, "fit")
+
+    def _input_object(self, context):
+        """The cloud to fit: with a reconstruction active, the cloud it was made from (fitting
+        the reconstruction itself would fit the blob, not the scan); else the active object."""
+        active = self._batch_object or context.active_object
+        kind, source = lib.recorded_source(active)
+        if kind == "OBJECT":
+            return source
+        if kind == "MISSING":
+            raise lib.InputError(f'"{active.name}" is a reconstruction, and {source} is gone: select the '
+                                 "point cloud to fit (or give a point file)")
+        return active
+
     def _gather(self, context):
         prefs = preferences.get(context)
         if not self.properties.is_property_set("time_budget"):
             self.time_budget = prefs.fit_time_budget
         if not self.properties.is_property_set("iterations"):
             self.iterations = prefs.fit_iterations
+        kind, path = lib.recorded_source(context.active_object)
+        if kind == "FILE" and not self.filepath:
+            self.filepath = path  # the reconstruction came from this point file: fit that
         job = _Reconstruct._gather(self, context)
         return FitJob(job, self.time_budget, self.iterations or None)
 
@@ -73,13 +94,9 @@ class MESHFLOW_OT_fit(native_job.NativeJobOperator, bpy.types.Operator):
         if job.error is not None:
             self.report({"ERROR"}, f"Fit failed ({type(job.error).__name__}): {job.error}")
             return {"CANCELLED"}
+        before = set(bpy.data.objects)
         status = _Reconstruct._finish(self, context, job)
-        obj = context.view_layer.objects.active
-        # Named as a fit; the certified report Reconstruct stored follows the new name.
-        report.forget(obj.name)
-        obj.name = lib.unique_name(job.name + "_meshflow_fit")
-        obj.data.name = obj.name
-        self._store_report(obj, obj.data, job.result)
+        obj = next(o for o in bpy.data.objects if o not in before)
         stats = job.result["fit"]
         for key in ("iterations", "seconds", "chamfer_before", "chamfer_after", "improvement_per_second"):
             obj["meshflow_fit_" + key] = stats[key]

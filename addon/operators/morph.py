@@ -16,6 +16,20 @@ class MESHFLOW_OT_morph_add(bpy.types.Operator):
     bl_label = "Add Morph Target"
     bl_options = {"REGISTER", "UNDO"}
 
+    @classmethod
+    def poll(cls, context):
+        target = context.active_object
+        if target is None or target.type != "MESH":
+            cls.poll_message_set("The active object must be a mesh (the reconstruction that receives the shape key)")
+            return False
+        if target.mode != "OBJECT":
+            cls.poll_message_set("Add Morph Target works in Object Mode")
+            return False
+        if not any(o is not target and o.type == "MESH" for o in context.selected_objects):
+            cls.poll_message_set("Select a second reconstruction besides the active one")
+            return False
+        return True
+
     def execute(self, context):
         target = context.active_object
         if target is None or target.type != "MESH":

@@ -6,7 +6,10 @@ starts the call on a worker thread (the native module releases the GIL), a timer
 A mixin, not a base operator: subclassing a *registered* operator breaks Blender's class
 lookup for the parent, a plain mixin does not. The operator provides `_gather(context)`,
 which reads the input and returns a job with `run()`, `progress` and the result, or raises
-`lib.InputError`, and `_finish(context, job)`, which creates the result on the main thread."""
+`lib.InputError`, and `_finish(context, job)`, which creates the result on the main thread.
+With several suitable objects selected, one run gathers a job for each (`_input_object`
+names the one being gathered), runs them one after another on the worker under one
+progress bar, finishes each, and reports a summary."""
 import os
 import threading
 import time
@@ -53,12 +56,108 @@ class NativeJob:
         self.seconds = time.perf_counter() - start
 
 
+class BatchProgress:
+    """One progress bar over jobs run one after another; cancelling stops the one running
+    and skips the rest."""
+
+    def __init__(self, jobs):
+        self.jobs = jobs
+        self.index = 0
+        self.cancelled = False
+
+    @property
+    def fraction(self):
+        count = len(self.jobs)
+        if self.index >= count:
+            return 1.0
+        return (self.index + self.jobs[self.index].progress.fraction) / count
+
+    def cancel(self):
+        self.cancelled = True
+        for job in self.jobs:
+            job.progress.cancel()
+
+
+class Batch:
+    """Several jobs (one per selected object) run by one operator call, on one worker."""
+
+    def __init__(self, jobs):
+        self.jobs = jobs
+        self.progress = BatchProgress(jobs)
+        self.seconds = 0.0
+
+    def run(self):
+        start = time.perf_counter()
+        for index, job in enumerate(self.jobs):
+            self.progress.index = index
+            if self.progress.cancelled:
+                break
+            job.run()
+        self.progress.index = len(self.jobs)
+        self.seconds = time.perf_counter() - start
+
+
 class NativeJobOperator:
     # Set per operator: the worker thread's name and what the status bar says meanwhile.
     _thread_name = "meshflow-job"
     _job = None
     _thread = None
     _timer = None
+    # While a batch is gathered: the object whose job is being gathered (see _input_object).
+    _batch_object = None
+    # Object types that, when several are selected, are each processed in one run.
+    _batch_types = frozenset({"MESH", "POINTCLOUD"})
+
+    def _batch_objects(self, context):
+        """The selected objects to process, when there are several and no file is given."""
+        if getattr(self, "filepath", ""):
+            return []
+        selected = [obj for obj in context.selected_objects if obj.type in self._batch_types]
+        return selected if len(selected) > 1 else []
+
+    def _gather_all(self, context):
+        """One job for the active object, or a Batch of one job per selected object."""
+        objects = self._batch_objects(context)
+        if not objects:
+            return self._gather(context)
+        jobs = []
+        for obj in objects:
+            self._batch_object = obj
+            try:
+                jobs.append(self._gather(context))
+            except lib.InputError as error:
+                raise lib.InputError(f'"{obj.name}": {error} (nothing was processed; deselect it to go on)') from error
+            finally:
+                self._batch_object = None
+        return Batch(jobs)
+
+    def _finish_all(self, context, job):
+        if not isinstance(job, Batch):
+            return self._finish(context, job)
+        made, failed, skipped = [], [], 0
+        for single in job.jobs:
+            if single.result is None and single.error is None:
+                skipped += 1  # cancelled before it started
+                continue
+            before = set(bpy.data.objects)
+            status = self._finish(context, single)
+            new = [obj for obj in bpy.data.objects if obj not in before]
+            (made if "FINISHED" in status and new else failed).append(new[0].name if new else single.name)
+        for obj in context.view_layer.objects.selected:
+            obj.select_set(False)
+        for name in made:
+            bpy.data.objects[name].select_set(True)
+        if made:
+            context.view_layer.objects.active = bpy.data.objects[made[-1]]
+        certified = sum(1 for name in made if bpy.data.objects[name].get("meshflow_certified"))
+        summary = (f"{len(made)} of {len(job.jobs)} selected objects done in {job.seconds:.1f} s "
+                   f"({certified} certified): {', '.join(made) or 'none'}")
+        if failed:
+            summary += f"; failed: {', '.join(failed)}"
+        if skipped:
+            summary += f"; {skipped} not started (cancelled)"
+        self.report({"INFO"} if made and not failed else {"WARNING"}, summary)
+        return {"FINISHED"} if made else {"CANCELLED"}
 
     def running_message(self):
         return "Working... (Esc cancels)"
@@ -66,7 +165,7 @@ class NativeJobOperator:
     # --- headless: everything in execute() ----------------------------------------------
     def execute(self, context):
         try:
-            job = self._gather(context)
+            job = self._gather_all(context)
         except lib.InputError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
@@ -76,14 +175,14 @@ class NativeJobOperator:
             job.run()
         finally:
             wm.progress_end()
-        return self._finish(context, job)
+        return self._finish_all(context, job)
 
     # --- UI: worker thread + timer, Esc cancels ------------------------------------------
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
-            self._job = self._gather(context)
+            self._job = self._gather_all(context)
         except lib.InputError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
@@ -109,4 +208,4 @@ class NativeJobOperator:
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
         wm.progress_end()
-        return self._finish(context, self._job)
+        return self._finish_all(context, self._job)

@@ -9,6 +9,7 @@ import os
 import bpy
 import numpy as np
 from bpy.props import IntProperty, StringProperty
+from mathutils import Matrix, Vector
 
 from .. import lib, preferences, report
 from . import native_job
@@ -17,12 +18,32 @@ def load_model(path):
     return native_job.cached_model("Model", path)
 
 
+def input_poll(cls, context, verb):
+    """Poll of the operators that read a point cloud or a mesh: the active object must be
+    one. Headless, with no active object, scripts may still pass `filepath`."""
+    obj = context.active_object
+    if obj is None:
+        if bpy.app.background:
+            return True
+        cls.poll_message_set(f"No active object: select a point cloud or a mesh to {verb}")
+        return False
+    if obj.type not in {"MESH", "POINTCLOUD"}:
+        cls.poll_message_set(f'"{obj.name}" is {lib.kind_of(obj)}; select a point cloud or a mesh')
+        return False
+    return True
+
+
 class Job(native_job.NativeJob):
     """Everything a reconstruction needs, gathered on the main thread."""
 
-    def __init__(self, points, source, name, matrix, note, model_path, rtol, threads, template_level):
+    def __init__(self, points, source, name, matrix, note, model_path, rtol, threads, template_level,
+                 centre=(0.0, 0.0, 0.0), filepath=""):
         super().__init__()
         self.points = points
+        # The points are relative to `centre` (source object space); the result's transform
+        # adds it back (lib.centred says why).
+        self.centre = centre
+        self.filepath = filepath
         self.source_name = source.name if source is not None else None
         self.name = name
         self.matrix = matrix
@@ -57,6 +78,17 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         description="Points sampled from a mesh's surface when a mesh with faces is re-meshed")
 
     _thread_name = "meshflow-reconstruct"
+    # The new object is named <source><suffix>.
+    _result_suffix = "_meshflow"
+
+    @classmethod
+    def poll(cls, context):
+        return input_poll(cls, context, "reconstruct")
+
+    def _input_object(self, context):
+        """The object to reconstruct: the one a batch is at (native_job.NativeJobOperator
+        runs every selected cloud), else the active one."""
+        return self._batch_object or context.active_object
 
     def running_message(self):
         return "Reconstructing... (Esc cancels)"
@@ -64,6 +96,7 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
     # --- input ------------------------------------------------------------------------
     def _gather(self, context):
         """A Job, or raises lib.InputError with the reason."""
+        offset = np.zeros(3)  # where the points' frame sits in the source's object space
         prefs = preferences.get(context)
         model_path = preferences.model_path(context)
         if not model_path:
@@ -81,11 +114,11 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
                 raise lib.InputError(f"Cannot read points from {path}: {error}") from error
             source, name, matrix = None, os.path.splitext(os.path.basename(path))[0], None
         else:
-            source = context.active_object
+            source = self._input_object(context)
             if source is None:
                 raise lib.InputError("No active object: select a point cloud or a mesh, or give a point file")
             if source.type not in {"MESH", "POINTCLOUD"}:
-                raise lib.InputError(f'"{source.name}" is a {source.type.lower()} object; '
+                raise lib.InputError(f'"{source.name}" is {lib.kind_of(source)}; '
                                      "Reconstruct needs a point cloud or a mesh")
             if source.mode == "EDIT":
                 source.update_from_editmode()
@@ -93,6 +126,8 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
             if source.type == "MESH" and len(source.data.polygons) > 0:
                 with lib.EvaluatedMesh(source, depsgraph) as mesh:
                     vertices, triangles, _ = lib.triangle_arrays(mesh)
+                # Sampled in the local frame, so samples far from the origin keep their precision.
+                vertices, offset = lib.centred(vertices)
                 try:
                     points = native.sample_surface(vertices, triangles, self.surface_samples, seed=0)
                 except ValueError as error:
@@ -101,8 +136,11 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
                 points = lib.point_array(source, depsgraph)
             name, matrix = source.name, source.matrix_world.copy()
         points, note = lib.validated_points(points)
+        points, centre = lib.centred(points)
+        centre = centre + offset
         return Job(points, source, name, matrix, note, model_path,
-                   prefs.solver_tolerance, prefs.threads, self.template_level)
+                   prefs.solver_tolerance, prefs.threads, self.template_level, centre=centre,
+                   filepath=bpy.path.abspath(self.filepath) if self.filepath else "")
 
     # --- output -----------------------------------------------------------------------
     def _finish(self, context, job):
@@ -117,19 +155,25 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
             self.report({"ERROR"}, f"Reconstruction failed ({type(job.error).__name__}): {job.error}")
             return {"CANCELLED"}
         result = job.result
-        mesh = lib.new_mesh(job.name + "_meshflow", result["vertices"], result["faces"], uvs=result["uvs"])
-        obj = bpy.data.objects.new(lib.unique_name(job.name + "_meshflow"), mesh)
+        base = job.name + self._result_suffix
+        mesh = lib.new_mesh(lib.unique_name(base), result["vertices"], result["faces"], uvs=result["uvs"])
+        obj = bpy.data.objects.new(lib.unique_name(base), mesh)
         source = bpy.data.objects.get(job.source_name) if job.source_name else None
         lib.link_like(obj, source, context)
-        if job.matrix is not None:
-            obj.matrix_world = job.matrix
+        matrix = job.matrix if job.matrix is not None else Matrix.Identity(4)
+        lib.place_like(obj, source, matrix @ Matrix.Translation(Vector(job.centre)))
         obj["meshflow_source"] = job.name
+        lib.record_source(obj, source, job.filepath)
         obj["meshflow_template_level"] = job.template_level
         obj["meshflow_certified"] = bool(result["certified"])
-        for other in context.view_layer.objects.selected:
-            other.select_set(False)
-        obj.select_set(True)
-        context.view_layer.objects.active = obj
+        if source is not None and source.mode == "EDIT":
+            # The source stays active in Edit Mode, as the artist left it; the result is beside it.
+            obj.select_set(False)
+        else:
+            for other in context.view_layer.objects.selected:
+                other.select_set(False)
+            obj.select_set(True)
+            context.view_layer.objects.active = obj
         self._store_report(obj, mesh, result)
 
         summary = (f'"{obj.name}" from {len(job.points):,} points: {len(result["vertices"])} vertices, '
@@ -148,6 +192,8 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
     def _store_report(obj, mesh, result):
         checked = dict(result["report"])
         defects = checked.pop("defects")
+        checked["polygons"] = len(mesh.polygons)
+        checked["triangles"] = checked.get("faces")
         fingerprint = lib.mesh_fingerprint(mesh)
         report.store(report.StoredCheck(
             object_name=obj.name, report=checked, defects=defects, source="BASE",

@@ -82,6 +82,17 @@ class MESHFLOW_OT_reconstruct_image(native_job.NativeJobOperator, bpy.types.Oper
         description="Icosphere subdivision of the template: 4 gives 2562 vertices, as in the paper")
 
     _thread_name = "meshflow-reconstruct-image"
+    _batch_types = frozenset()  # one image per run; selected objects are not its input
+
+    @classmethod
+    def poll(cls, context):
+        if not os.path.isfile(SHIPPED_SVR_MODEL) and not bpy.app.background:
+            cls.poll_message_set("This build of the extension has no single-view model (models/svr-small.safetensors)")
+            return False
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Reconstruct from Image works in Object Mode")
+            return False
+        return True
 
     def running_message(self):
         return "Reconstructing from the image... (Esc cancels)"

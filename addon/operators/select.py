@@ -26,7 +26,10 @@ class MESHFLOW_OT_select_report_row(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = context.active_object
-        return obj is not None and obj.type == "MESH" and obj.mode == "EDIT"
+        if obj is None or obj.type != "MESH" or obj.mode != "EDIT":
+            cls.poll_message_set("Selecting report rows needs a checked mesh in Edit Mode")
+            return False
+        return True
 
     def execute(self, context):
         obj = context.active_object

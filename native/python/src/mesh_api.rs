@@ -110,16 +110,20 @@ pub fn weld<'py>(py: Python<'py>, vertices: &Bound<'py, PyAny>, faces: &Bound<'p
     Ok(dict)
 }
 
-/// smooth(vertices, faces, iterations, lam=0.5) -> float32 [V,3]: Laplacian smoothing,
-/// `iterations` steps of p += lam * (mean of neighbours - p).
+/// smooth(vertices, faces, iterations, lam=0.5, mu=None) -> float32 [V,3]: Laplacian
+/// smoothing, `iterations` steps of p += lam * (mean of neighbours - p). With `mu` (negative,
+/// |mu| slightly above lam, e.g. -0.53 for lam 0.5) every step is followed by one with factor
+/// mu: Taubin's lambda|mu smoothing, which removes noise without the shrinkage of the plain
+/// Laplacian (that one loses volume every step on a closed surface).
 #[pyfunction]
-#[pyo3(signature = (vertices, faces, iterations, lam = 0.5))]
+#[pyo3(signature = (vertices, faces, iterations, lam = 0.5, mu = None))]
 pub fn smooth<'py>(
     py: Python<'py>,
     vertices: &Bound<'py, PyAny>,
     faces: &Bound<'py, PyAny>,
     iterations: i64,
     lam: f64,
+    mu: Option<f64>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     let iterations = u32::try_from(iterations)
         .ok()
@@ -128,8 +132,23 @@ pub fn smooth<'py>(
     if !(lam.is_finite() && lam > 0.0 && lam <= 1.0) {
         return Err(value_error(format!("lam must be in (0, 1], got {lam}")));
     }
+    if let Some(mu) = mu {
+        if !(mu.is_finite() && mu < -lam && mu >= -1.0) {
+            return Err(value_error(format!("mu must be in [-1, -lam) = [-1, {}), got {mu}", -lam)));
+        }
+    }
     let mesh = convert::mesh(vertices, faces)?;
-    let smoothed = run_detached(py, || Ok(smoothing::laplacian(&mesh, iterations, lam as f32)))?;
+    let smoothed = run_detached(py, || {
+        Ok(match mu {
+            None => smoothing::laplacian(&mesh, iterations, lam as f32),
+            // One lam step then one mu step, `iterations` times (the same vertex rings each
+            // step: `laplacian` only reads positions and triangles).
+            Some(mu) => (0..iterations).fold(mesh.clone(), |current, _| {
+                let shrunk = smoothing::laplacian(&current, 1, lam as f32);
+                smoothing::laplacian(&shrunk, 1, mu as f32)
+            }),
+        })
+    })?;
     convert::vec3_array(py, &smoothed.positions)
 }
 

@@ -1,0 +1,221 @@
+"""The add-on as an artist chains it: Reconstruct then Fit, georeferenced scans, parented
+and edit-mode sources, several objects at once, smoothing that keeps the volume, one-click
+simulation setup, and operators that grey out with a reason. Real bpy, the installed
+extension, `bpy.ops.meshflow.*` only."""
+import numpy as np
+import pytest
+
+from conftest import ADDON_MODULE
+from test_addon import TEST_MODEL, make_object, sampled_ellipsoid_points, set_model, vertex_buffer
+
+
+def world_vertices(obj):
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    return vertex_buffer(obj.data).astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+# --- 4. no trap between Reconstruct and Fit -------------------------------------------------
+
+def test_fit_after_reconstruct_fits_the_cloud_the_result_came_from(factory_scene, native, capfd):
+    bpy = factory_scene
+    set_model(bpy)
+    points = sampled_ellipsoid_points(native, 1500)
+    cloud = make_object(bpy, "Scan", points)
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    blob = bpy.context.active_object
+    assert blob.name == "Scan_meshflow" and blob["meshflow_source_object"] == cloud
+    capfd.readouterr()
+    # The obvious next click, with the reconstruction active.
+    assert bpy.ops.meshflow.fit(template_level=2, iterations=1, time_budget=600) == {"FINISHED"}
+    fitted = bpy.context.active_object
+    out = capfd.readouterr().out
+    # It fitted the cloud (1,500 points), not a re-mesh of the blob, and is named after it;
+    # the first message already names the object that exists.
+    assert fitted.name == "Scan_meshflow_fit" and fitted["meshflow_source_object"] == cloud
+    assert 'Info: "Scan_meshflow_fit" from 1,500 points' in out, out
+    assert "Scan_meshflow_meshflow" not in out and '"Scan_meshflow"' not in out.split("Fitted")[0]
+
+    # With the cloud gone, Fit refuses and says what to select.
+    bpy.data.objects.remove(cloud)
+    bpy.context.view_layer.objects.active = blob
+    with pytest.raises(RuntimeError, match="is a reconstruction.*select the point cloud"):
+        bpy.ops.meshflow.fit(template_level=2, iterations=1)
+
+
+# --- 6. far from the origin -----------------------------------------------------------------
+
+@pytest.mark.parametrize("offset", [1e6, 1e7])
+def test_a_georeferenced_cloud_is_reconstructed_in_a_local_frame(factory_scene, native, offset):
+    bpy = factory_scene
+    set_model(bpy)
+    # A 100-unit scan (a building) in map coordinates, as LiDAR stores it (float32).
+    local = sampled_ellipsoid_points(native) * np.float32(100.0)
+    shift = np.array([offset, -offset / 2, 25.0])
+    cloud = make_object(bpy, "Lidar", (local + shift).astype(np.float32))
+    assert bpy.ops.meshflow.reconstruct(template_level=3) == {"FINISHED"}
+    result = bpy.context.active_object
+    # Certified in the coordinates it is stored in: small ones, with the offset in the transform.
+    assert result.get("meshflow_certified") is True
+    stored = vertex_buffer(result.data)
+    assert np.abs(stored).max() < 200.0
+    report = native.check(stored, _faces(result))
+    assert report["soft_body_ready"] and report["self_intersecting_faces"] == 0 and report["degenerate_faces"] == 0
+    centre = np.array(result.matrix_world.translation)
+    stored_cloud = vertex_buffer(cloud.data).astype(np.float64)
+    assert np.allclose(centre, (stored_cloud.min(axis=0) + stored_cloud.max(axis=0)) / 2, rtol=0, atol=1.0)
+    # It sits on the scan in the world.
+    assert np.abs(world_vertices(result).mean(axis=0) - stored_cloud.mean(axis=0)).max() < 50.0
+
+
+def _faces(obj):
+    corners = np.empty(len(obj.data.loops), dtype=np.int32)
+    obj.data.loops.foreach_get("vertex_index", corners)
+    return corners.reshape(-1, 3)
+
+
+# --- 7. Blender conventions -------------------------------------------------------------------
+
+def test_the_result_is_parented_like_its_source(factory_scene, native):
+    bpy = factory_scene
+    set_model(bpy)
+    rig = bpy.data.objects.new("Rig", None)
+    bpy.context.scene.collection.objects.link(rig)
+    rig.location = (3.0, 0.0, 1.0)
+    rig.rotation_euler = (0.0, 0.0, 0.7)
+    cloud = make_object(bpy, "Scan", sampled_ellipsoid_points(native))
+    cloud.parent = rig
+    bpy.context.view_layer.update()
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result.parent == rig
+    # Moving the parent moves both alike.
+    bpy.context.view_layer.update()
+    before = world_vertices(result).mean(axis=0)
+    rig.location.x += 2.0
+    bpy.context.view_layer.update()
+    assert np.allclose(world_vertices(result).mean(axis=0) - before, [2.0, 0.0, 0.0], atol=1e-4)
+
+
+def test_a_source_in_edit_mode_is_left_in_edit_mode(factory_scene):
+    bpy = factory_scene
+    set_model(bpy)
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=3)
+    source = bpy.context.active_object
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert source.mode == "EDIT" and bpy.context.active_object == source
+    assert bpy.context.mode == "EDIT_MESH"
+    assert f"{source.name}_meshflow" in bpy.data.objects
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_check_counts_polygons_beside_triangles(factory_scene, tmp_path):
+    from test_addon import check_report
+
+    bpy = factory_scene
+    bpy.ops.mesh.primitive_cube_add()
+    report = check_report(bpy, tmp_path)
+    assert report["polygons"] == 6 and report["triangles"] == 12 and report["faces"] == 12
+
+
+def _volume(obj):
+    v = vertex_buffer(obj.data).astype(np.float64)
+    f = _faces(obj)
+    return float(np.linalg.det(v[f]).sum() / 6.0)
+
+
+def test_smooth_keeps_the_volume_by_default(factory_scene):
+    bpy = factory_scene
+    volumes = {}
+    for method in ("TAUBIN", "LAPLACIAN"):
+        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=4)
+        obj = bpy.context.active_object
+        bpy.ops.object.modifier_add(type="TRIANGULATE")
+        bpy.ops.object.modifier_apply(modifier=obj.modifiers[0].name)
+        rng = np.random.default_rng(3)
+        co = vertex_buffer(obj.data)
+        co *= (1.0 + 0.02 * rng.standard_normal(len(co)))[:, None].astype(np.float32)
+        obj.data.vertices.foreach_set("co", co.ravel())
+        obj.data.update()
+        before = _volume(obj)
+        props = {} if method == "TAUBIN" else {"method": "LAPLACIAN"}
+        assert bpy.ops.meshflow.smooth(iterations=10, **props) == {"FINISHED"}
+        volumes[method] = _volume(obj) / before
+    assert abs(volumes["TAUBIN"] - 1.0) < 0.01, volumes  # the default keeps it
+    assert volumes["LAPLACIAN"] < 0.95, volumes  # plain Laplacian shrinks
+
+
+def test_every_operator_greys_out_with_a_reason(factory_scene):
+    bpy = factory_scene
+    bpy.ops.object.camera_add()
+    camera_bound = {
+        "check": "camera object", "smooth": "camera object", "reconstruct": "camera object",
+        "fit": "camera object", "make_simulation_ready": "camera object", "drop_test": "not a mesh",
+        "morph_add": "must be a mesh", "select_report_row": "Edit Mode",
+    }
+    for name, reason in camera_bound.items():
+        operator = getattr(bpy.ops.meshflow, name)
+        assert not operator.poll(), name
+        with pytest.raises(RuntimeError, match=reason):
+            operator()
+    # An empty object reads as one.
+    empty = bpy.data.objects.new("Nothing", None)
+    bpy.context.scene.collection.objects.link(empty)
+    bpy.context.view_layer.objects.active = empty
+    with pytest.raises(RuntimeError, match='"Nothing" is an empty object'):
+        bpy.ops.meshflow.check()
+    # Every registered operator of the extension has a poll.
+    for cls in bpy.types.Operator.__subclasses__():
+        if cls.bl_idname.startswith("meshflow."):
+            assert "poll" in vars(cls), cls.bl_idname
+
+
+# --- 8. many objects at once ----------------------------------------------------------------
+
+def test_every_selected_cloud_is_reconstructed_in_one_run(factory_scene, native, capfd):
+    bpy = factory_scene
+    set_model(bpy)
+    clouds = []
+    for index in range(3):
+        clouds.append(make_object(bpy, f"Scan{index}", sampled_ellipsoid_points(native, 800) + np.float32(3 * index)))
+    for cloud in clouds:
+        cloud.select_set(True)
+    capfd.readouterr()
+    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    out = capfd.readouterr().out
+    results = [bpy.data.objects.get(f"Scan{index}_meshflow") for index in range(3)]
+    assert all(r is not None and r.get("meshflow_certified") for r in results)
+    assert set(bpy.context.selected_objects) == set(results)
+    assert "3 of 3 selected objects done" in out and "(3 certified)" in out, out
+
+
+# --- 9. make simulation ready ---------------------------------------------------------------
+
+def test_make_simulation_ready_gives_the_papers_rubber_body_and_a_ground(factory_scene, native):
+    bpy = factory_scene
+    set_model(bpy)
+    cloud = make_object(bpy, "Scan", sampled_ellipsoid_points(native))
+    before = vertex_buffer(cloud.data).copy()
+    assert bpy.ops.meshflow.make_simulation_ready(vertex_count="3") == {"FINISHED"}
+    body = bpy.context.active_object
+    assert body.name == "Scan_softbody" and len(body.data.vertices) == 642
+    assert body.get("meshflow_certified") is True
+    soft = body.soft_body
+    assert [m.type for m in body.modifiers] == ["SOFT_BODY"]
+    assert (round(soft.pull, 3), round(soft.push, 3), soft.bend) == (0.9, 0.9, 10.0) and not soft.use_goal
+    grounds = [o for o in bpy.context.scene.objects if any(m.type == "COLLISION" for m in o.modifiers)]
+    assert len(grounds) == 1
+    assert np.array_equal(vertex_buffer(cloud.data), before)
+    # Pressing Play: it falls.
+    low = world_vertices(body)[:, 2].min()
+    for frame in range(1, 6):
+        bpy.context.scene.frame_set(frame)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = body.evaluated_get(depsgraph).data
+    co = np.empty(len(evaluated.vertices) * 3, np.float32)
+    evaluated.vertices.foreach_get("co", co)
+    assert co.reshape(-1, 3)[:, 2].min() + body.matrix_world.translation.z < low - 1e-3
+    # A second body in the same scene reuses the ground.
+    make_object(bpy, "Scan2", sampled_ellipsoid_points(native) + np.float32(5.0))
+    assert bpy.ops.meshflow.make_simulation_ready(vertex_count="2") == {"FINISHED"}
+    assert len([o for o in bpy.context.scene.objects if any(m.type == "COLLISION" for m in o.modifiers)]) == 1
