@@ -79,11 +79,13 @@ DEMO_BLENDER := BLENDER_USER_RESOURCES=$(DEMO_PROFILE)/resources BLENDER_USER_CO
 
 # The demo's sample is a test-split shape (never trained on) with its ground truth, written by
 # blend-scenes/samples/make_demo_sample.py. The drop test runs DEMO_DROP_FRAMES frames instead of
-# the default 60 (the 2562-vertex reconstruction's 60 frames took ~5 minutes of Blender's
-# soft-body solver on a busy 2-core machine; the vase lands at frame ~21, 36 frames took ~3).
+# the default 72 (the 2562-vertex reconstruction's 60 frames took ~5 minutes of Blender's
+# soft-body solver on a busy 2-core machine). A verdict needs the landing (frame ~21), the
+# rebound and 6 frames settled on the floor (a 162-vertex sphere settles from frame ~36), so
+# fewer frames than 48 would end the demo with "too short to judge".
 DEMO_INPUT := blend-scenes/samples/vase.ply
 DEMO_GT := blend-scenes/samples/vase_gt.obj
-DEMO_DROP_FRAMES := 36
+DEMO_DROP_FRAMES := 48
 
 demo: build addon
 	@mkdir -p out/droptest

@@ -159,3 +159,89 @@ def test_image_writes_a_certified_mesh(blender, native, tmp_path):
     assert native.check(mesh["vertices"], mesh["faces"])["watertight"]
     missing = run_cli("image", str(tmp_path / "missing.png"), "-o", out, "--svr-model", svr_model)
     assert missing.returncode in (1, 2) and "missing.png" in missing.stderr
+
+
+# --- the headless contract ---------------------------------------------------------------
+
+def no_traceback(run):
+    assert "Traceback" not in run.stderr and "Traceback" not in run.stdout, run.stderr
+
+
+def test_json_stdout_is_only_json_for_every_command(blender, native, tmp_path):
+    sphere = native.icosphere(2)
+    mesh = str(tmp_path / "sphere.obj")
+    native.write_mesh(mesh, sphere["vertices"], sphere["faces"])
+    points = str(tmp_path / "scan.npy")
+    np.save(points, native.sample_surface(sphere["vertices"], sphere["faces"], 1000, seed=0))
+    runs = {
+        "check": run_cli("check", mesh, "--json"),
+        "reconstruct": run_cli("reconstruct", points, "-o", str(tmp_path / "out.obj"), "--model", TEST_MODEL,
+                               "--template-level", "2", "--json"),
+        "render": run_cli("render", mesh, "-o", str(tmp_path / "r.png"), "--size", "64x32", "--json"),
+        "droptest": run_cli("droptest", mesh, "--frames", "3", "--json"),
+        "error": run_cli("check", str(tmp_path / "missing.obj"), "--json"),
+    }
+    for name, run in runs.items():
+        data = json.loads(run.stdout)  # the whole of stdout: nothing before or after it
+        no_traceback(run)
+        assert isinstance(data, dict), name
+    assert runs["check"].returncode == 0 and json.loads(runs["check"].stdout)["vertices"] == 162
+    assert json.loads(runs["reconstruct"].stdout)["certified"] is True
+    assert json.loads(runs["render"].stdout)["width"] == 64
+    drop = json.loads(runs["droptest"].stdout)
+    assert runs["droptest"].returncode == 1 and drop["ok"] is False and drop["results"][0]["status"] == "INCONCLUSIVE"
+    error = json.loads(runs["error"].stdout)
+    assert runs["error"].returncode == 2 and error == {**error, "ok": False, "exit_code": 2}
+
+
+def test_exit_codes_follow_the_readme_per_command(blender, native, tmp_path):
+    corrupt = tmp_path / "corrupt.ply"
+    corrupt.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\nend_header\n\x01\x02")
+    garbage_png = tmp_path / "garbage.png"
+    garbage_png.write_bytes(b"not a png at all")
+    missing = str(tmp_path / "missing.npy")
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    unwritable = str(a_file / "out.obj")  # a path under a file: no folder can be made there
+    sphere = native.icosphere(2)
+    mesh = str(tmp_path / "sphere.obj")
+    native.write_mesh(mesh, sphere["vertices"], sphere["faces"])
+    points = str(tmp_path / "scan.npy")
+    np.save(points, sphere["vertices"])
+    cases = [
+        (("reconstruct", missing, "-o", str(tmp_path / "o.obj")), "no such file"),
+        (("reconstruct", str(corrupt), "-o", str(tmp_path / "o.obj")), "cannot read"),
+        (("reconstruct", points, "-o", unwritable), "cannot write"),
+        (("reconstruct", points, "-o", str(tmp_path / "o.obj"), "--template-level", "9"), "valid values are 2 to 6"),
+        (("image", str(garbage_png), "-o", str(tmp_path / "o.obj")), "cannot read"),
+        (("image", str(tmp_path / "none.png"), "-o", str(tmp_path / "o.obj")), "no such file"),
+        (("check", str(tmp_path / "none.stl")), "no such file"),
+        (("check", mesh, "--report", str(a_file / "r.json")), "cannot write"),
+        (("droptest", mesh, "--frames", "1"), "valid values are 2 to 2000"),
+        (("droptest", mesh, "--vertex-budget", "10"), "valid values are 50 to 50000"),
+        (("droptest", mesh, "--report", str(a_file / "d.json")), "cannot write"),
+        (("render", mesh, "-o", unwritable.replace(".obj", ".png")), "cannot write"),
+        (("reconstruct",), "the following arguments are required"),
+    ]
+    for args, message in cases:
+        run = run_cli(*args)
+        assert run.returncode == 2, (args, run.returncode, run.stderr)
+        assert message in run.stderr, (args, run.stderr)
+        no_traceback(run)
+
+
+def test_reconstruct_takes_several_inputs_or_a_folder(blender, native, tmp_path):
+    folder = tmp_path / "scans"
+    folder.mkdir()
+    sphere = native.icosphere(3)
+    for index in range(2):
+        np.save(str(folder / f"scan{index}.npy"),
+                native.sample_surface(sphere["vertices"] * np.float32(1 + index), sphere["faces"], 1000, seed=index))
+    out = tmp_path / "out"
+    run = run_cli("reconstruct", str(folder), "-o", str(out), "--model", TEST_MODEL, "--template-level", "2", "--json")
+    assert run.returncode == 0, run.stderr
+    data = json.loads(run.stdout)
+    assert [r["output"] for r in data["results"]] == [str(out / "scan0_meshflow.obj"), str(out / "scan1_meshflow.obj")]
+    assert all(r["certified"] for r in data["results"])
+    for index in range(2):
+        assert native.read_mesh(str(out / f"scan{index}_meshflow.obj"))["faces"].shape == (320, 3)

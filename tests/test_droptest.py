@@ -289,16 +289,24 @@ def test_landing_without_settling_is_not_a_pass(factory_scene, tmp_path):
     assert "has not settled" in report["reason"]
 
 
-def _sliver_remesh(bm):
-    """A UV sphere voxel-remeshed by Blender at 980 vertices, as the remesher leaves it: edges
-    down to 1/1000 of the median where the surface passes near a voxel corner."""
+def uv_sphere(bm):
+    """Blender's default UV sphere (482 vertices): a vertex budget remeshes it, and Blender's
+    voxel remesh of it leaves edges down to 1/1000 of the median at 400 and 1,000 vertices."""
     bmesh.ops.create_uvsphere(bm, u_segments=32, v_segments=16, radius=1.0)
 
 
+def sliver_sphere(bm):
+    """The 642-vertex icosphere with one vertex moved to 1/1000 of its edge from a neighbour:
+    one spring 1,000 times shorter than the rest, as Blender's voxel remesher leaves them."""
+    sphere(bm, subdivisions=4)
+    bm.verts.ensure_lookup_table()
+    vertex = bm.verts[0]
+    neighbour = vertex.link_edges[0].other_vert(vertex)
+    vertex.co = neighbour.co + (vertex.co - neighbour.co) * 0.001
+
+
 def test_a_solver_blow_up_is_reported_as_such_with_finite_values(factory_scene, tmp_path):
-    obj = make_object("slivers", _sliver_remesh)
-    remesh = obj.modifiers.new("Remesh", "REMESH")
-    remesh.mode, remesh.voxel_size, remesh.adaptivity = "VOXEL", 0.0695, 0.0
+    obj = make_object("slivers", sliver_sphere)
     report = drop(obj, tmp_path, frame_count=8, self_collision=False)
     summary = report["tested"]["summary"]
     assert report["status"] == "FAIL" and summary["exploded"]
@@ -316,14 +324,17 @@ def test_the_budget_path_relaxes_the_remesh_and_simulates(factory_scene, tmp_pat
     """The same UV sphere at a vertex budget: the remesh is relaxed (no sliver springs) and the
     body falls without blowing up (until it lands at 400 and 1,000; the blow-up came within
     3 frames, so 2,000 runs 6 frames to keep the test short)."""
-    obj = make_object("uv", _sliver_remesh)
+    obj = make_object("uv", uv_sphere)
     frames = {400: 24, 1000: 24, 2000: 6}[budget]
     report = drop(obj, tmp_path, frame_count=frames, resolution="VERTEX_BUDGET", vertex_budget=budget,
                   self_collision=False)
     tested = report["tested"]
     resolution = tested["resolution"]
     assert abs(resolution["vertex_count"] - budget) <= 0.15 * budget
-    assert resolution["shortest_edge_over_median_remeshed"] < 0.05 < 0.3 < resolution["shortest_edge_over_median"]
+    relaxed = resolution["shortest_edge_over_median"]
+    assert relaxed > 0.3 and relaxed > resolution["shortest_edge_over_median_remeshed"]
+    if budget in (400, 1000):  # where Blender's remesh leaves slivers on this sphere
+        assert resolution["shortest_edge_over_median_remeshed"] < 0.05
     assert tested["precheck"]["soft_body_ready"], tested["precheck"]
     assert not tested["summary"]["exploded"] and "stable" not in failed_checks(report)
     if frames >= 24:
@@ -332,7 +343,7 @@ def test_the_budget_path_relaxes_the_remesh_and_simulates(factory_scene, tmp_pat
 
 
 def test_a_uv_sphere_at_a_vertex_budget_passes(factory_scene, tmp_path):
-    report = drop(make_object("uv", _sliver_remesh), tmp_path, resolution="VERTEX_BUDGET", vertex_budget=400)
+    report = drop(make_object("uv", uv_sphere), tmp_path, resolution="VERTEX_BUDGET", vertex_budget=400)
     assert report["status"] == "PASS", report["reason"]
 
 

@@ -219,3 +219,19 @@ def test_make_simulation_ready_gives_the_papers_rubber_body_and_a_ground(factory
     make_object(bpy, "Scan2", sampled_ellipsoid_points(native) + np.float32(5.0))
     assert bpy.ops.meshflow.make_simulation_ready(vertex_count="2") == {"FINISHED"}
     assert len([o for o in bpy.context.scene.objects if any(m.type == "COLLISION" for m in o.modifiers)]) == 1
+
+
+def test_a_long_job_does_not_rerun_synchronously_from_redo(factory_scene, native, capfd):
+    from conftest import undo_context
+
+    bpy = factory_scene
+    set_model(bpy)
+    make_object(bpy, "Scan", sampled_ellipsoid_points(native, 800))
+    with undo_context(bpy):
+        bpy.ops.ed.undo_push(message="before reconstruct")
+        assert bpy.ops.meshflow.reconstruct("EXEC_DEFAULT", True, template_level=2) == {"FINISHED"}
+        objects = set(bpy.data.objects.keys())
+        # What Adjust Last Operation / Repeat Last do: run the last operator again, synchronously
+        # (it used to reconstruct the result itself, "Scan_meshflow_meshflow", freezing Blender).
+        bpy.ops.screen.repeat_last()
+    assert set(bpy.data.objects.keys()) == objects

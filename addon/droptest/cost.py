@@ -1,19 +1,23 @@
-"""What a drop test costs on this machine: seconds of Blender's soft-body solver per vertex
-and frame, measured, not assumed. No bpy.
+"""What a drop test costs on this machine: seconds of Blender's soft-body solver per frame,
+measured, not assumed. No bpy.
 
 Why measured: the solver's cost depends on the machine, its load, self collision and the
 body (its adaptive step takes more sub-steps as the body speeds up and touches the floor),
 so a fixed constant was 10x off (0.18 ms per vertex-frame assumed; 2.0 ms measured on a
-2,562-vertex body with self collision, 2-core AMD EPYC, bpy 5.0.1). Every finished run
-records its measured cost here, per self-collision setting, and the next estimate before a
-run uses it; during a run the estimate is the recent frames' cost times the frames left.
+2,562-vertex body with self collision). The cost per frame grows with the square of the
+vertex count, not linearly: 72-frame drops of icospheres with self collision took 17 ms,
+0.32 s and 5.1 s per frame at 162, 642 and 2,562 vertices (6.5e-7, 7.8e-7 and 7.8e-7 s per
+vertex squared; bpy 5.0.1, 2-core AMD EPYC). So the figure kept is seconds per frame per
+vertex squared. Every finished run records its measured figure here, per self-collision
+setting, and the next estimate before a run uses it; during a run the estimate is the recent
+frames' cost times the frames left.
 """
 from dataclasses import dataclass, field
 
-# Before anything was measured in this Blender process: the 2,562-vertex figure above (self
-# collision on) and a 980-vertex voxel remesh without it (about 2.5 s per frame once falling,
-# 2.6 ms per vertex-frame; same machine). Used only until a run on this machine replaces it.
-DEFAULT_SECONDS_PER_VERTEX_FRAME = {True: 2.0e-3, False: 2.6e-3}
+# Before anything was measured in this Blender process: the figure above (self collision on)
+# and a 980-vertex voxel remesh without it (about 2.5 s per frame once falling on a loaded
+# machine: 2.7e-6). Used only until a run on this machine replaces it.
+DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2 = {True: 7.8e-7, False: 2.7e-6}
 
 # Frames measured before a running estimate is given, and how many recent frames it averages:
 # the solver's cost per frame climbs as the body falls faster, then settles after contact.
@@ -23,19 +27,23 @@ RECENT_FRAMES = 4
 
 @dataclass
 class Calibration:
-    """Seconds per vertex-frame by self-collision setting, and whether each was measured."""
+    """Seconds per frame per vertex squared, by self-collision setting, and whether each was
+    measured on this machine."""
 
-    seconds_per_vertex_frame: dict = field(default_factory=lambda: dict(DEFAULT_SECONDS_PER_VERTEX_FRAME))
+    per_vertex2: dict = field(default_factory=lambda: dict(DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2))
     measured: dict = field(default_factory=lambda: {True: False, False: False})
 
+    def seconds_per_frame(self, vertices, self_collision):
+        return self.per_vertex2[bool(self_collision)] * float(vertices) ** 2
+
     def estimate_s(self, vertices, frames, self_collision):
-        return self.seconds_per_vertex_frame[bool(self_collision)] * vertices * frames
+        return self.seconds_per_frame(vertices, self_collision) * frames
 
     def record(self, vertices, frame_seconds, self_collision):
         """Take a finished run's measured cost as this machine's figure."""
         if vertices <= 0 or not frame_seconds:
             return
-        self.seconds_per_vertex_frame[bool(self_collision)] = sum(frame_seconds) / (len(frame_seconds) * vertices)
+        self.per_vertex2[bool(self_collision)] = sum(frame_seconds) / (len(frame_seconds) * float(vertices) ** 2)
         self.measured[bool(self_collision)] = True
 
     def describe(self, vertices, frames, self_collision):

@@ -169,8 +169,7 @@ class DropTest:
         running = cost.running_estimate(self.frame_seconds, self.settings.frame_count - self.frame)
         if running is not None:
             return running
-        per_vertex_frame = cost.CALIBRATION.seconds_per_vertex_frame[bool(self.settings.material.use_self_collision)]
-        per_frame = per_vertex_frame * self.vertex_count
+        per_frame = cost.CALIBRATION.seconds_per_frame(self.vertex_count, self.settings.material.use_self_collision)
         return per_frame, per_frame * (self.settings.frame_count - self.frame)
 
     def progress_line(self):
@@ -293,8 +292,10 @@ class DropTest:
             "estimated_after_warmup_s_per_frame": warm[0] if warm else None,
             "measured_s_per_frame": measured_per_frame,
             "measured_s": sum(self.frame_seconds),
-            "measured_s_per_vertex_frame": (measured_per_frame / self.vertex_count
-                                            if simulated and self.vertex_count else None),
+            "estimated_before_s_per_frame": (self.estimate_before_s / self.settings.frame_count
+                                             if self.estimate_before_s is not None else None),
+            "measured_s_per_frame_per_vertex2": (measured_per_frame / self.vertex_count ** 2
+                                                 if simulated and self.vertex_count else None),
         }
         # A run cut short by a blow-up costs nothing per frame: it would calibrate nothing.
         if self.stopped_at_frame is None:

@@ -104,9 +104,6 @@ class Resolution:
     vertex_budget: int = 2000
 
 
-# Measured cost of Blender's soft body, for the time estimate in the too-large message.
-SOLVER_SECONDS_PER_VERTEX_FRAME = 0.18e-3
-
 
 @dataclass(frozen=True)
 class DropTestSettings:
@@ -116,9 +113,9 @@ class DropTestSettings:
     # Height of the body's lowest point above the floor, in body sizes (the paper's videos
     # drop objects from roughly their own height).
     drop_height: float = 1.0
-    # Blender's soft body costs about 0.18 ms per vertex per frame (bpy 5.0.1, one core):
-    # above this many vertices a drop takes many minutes, so the test asks for a vertex
-    # budget instead of freezing Blender.
+    # Blender's soft body with self collision costs about 5 s per frame at 2,562 vertices and
+    # grows with the square of the count (cost.py): above this many vertices a drop takes
+    # hours, so the test asks for a vertex budget instead of freezing Blender.
     max_body_vertices: int = 50_000
     material: SoftBodyMaterial = field(default_factory=SoftBodyMaterial)
     floor: FloorMaterial = field(default_factory=FloorMaterial)

@@ -13,6 +13,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from .. import droptest
 from ..droptest import cost
+from . import native_job
 
 # Latest result per tested object name, for the panel: passed, lines, report, plot, scene.
 RESULTS = {}
@@ -135,6 +136,8 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
             print(f"meshflow: {message}", file=sys.stderr, flush=True)
 
     def execute(self, context):
+        if native_job.refuse_repeat(self):
+            return {"CANCELLED"}
         test = self._start(context)
         if test is None:
             return {"CANCELLED"}

@@ -56,6 +56,18 @@ class NativeJob:
         self.seconds = time.perf_counter() - start
 
 
+def refuse_repeat(operator):
+    """True (and says why) when Blender re-runs a long job from Adjust Last Operation
+    (`is_repeat`) or Repeat Last (`is_repeat_last`): that re-run is synchronous, so it would freeze Blender for the whole job
+    without progress or Esc. Pressing the button again runs it with progress."""
+    if not (operator.options.is_repeat or operator.options.is_repeat_last):
+        return False
+    label = operator.bl_label
+    operator.report({"WARNING"}, f"{label} does not re-run from Adjust Last Operation or Repeat Last (a long job would freeze "
+                    f"Blender without progress or Esc): press {label} again with the new settings")
+    return True
+
+
 class BatchProgress:
     """One progress bar over jobs run one after another; cancelling stops the one running
     and skips the rest."""
@@ -164,6 +176,8 @@ class NativeJobOperator:
 
     # --- headless: everything in execute() ----------------------------------------------
     def execute(self, context):
+        if refuse_repeat(self):
+            return {"CANCELLED"}
         try:
             job = self._gather_all(context)
         except lib.InputError as error:
