@@ -180,6 +180,7 @@ def test_json_stdout_is_only_json_for_every_command(blender, native, tmp_path):
         "render": run_cli("render", mesh, "-o", str(tmp_path / "r.png"), "--size", "64x32", "--json"),
         "droptest": run_cli("droptest", mesh, "--frames", "3", "--json"),
         "error": run_cli("check", str(tmp_path / "missing.obj"), "--json"),
+        "check two": run_cli("check", mesh, mesh, "--json"),
     }
     for name, run in runs.items():
         data = json.loads(run.stdout)  # the whole of stdout: nothing before or after it
@@ -190,6 +191,8 @@ def test_json_stdout_is_only_json_for_every_command(blender, native, tmp_path):
     assert json.loads(runs["render"].stdout)["width"] == 64
     drop = json.loads(runs["droptest"].stdout)
     assert runs["droptest"].returncode == 1 and drop["ok"] is False and drop["results"][0]["status"] == "INCONCLUSIVE"
+    two = json.loads(runs["check two"].stdout)["results"]
+    assert [r["input"] for r in two] == [mesh, mesh] and all(r["vertices"] == 162 for r in two)
     error = json.loads(runs["error"].stdout)
     assert runs["error"].returncode == 2 and error == {**error, "ok": False, "exit_code": 2}
 

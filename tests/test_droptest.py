@@ -312,7 +312,7 @@ def test_a_solver_blow_up_is_reported_as_such_with_finite_values(factory_scene, 
     assert report["status"] == "FAIL" and summary["exploded"]
     assert "stable" in failed_checks(report)
     stable = next(c for c in report["tested"]["verdict"]["checks"] if c["name"] == "stable")
-    assert "solver blew up at frame" in stable["message"]
+    assert "solver blew up at frame" in stable["message"] and "shortest edge is 0.00" in stable["message"]
     assert summary["first_invalid_frame"] is not None and summary["first_invalid_frame"] <= 6
     # Only frames before the blow-up are measured: no bounce "height" of 1e11 sizes.
     assert all(abs(h) < 10 for h in summary["bounce_heights"])

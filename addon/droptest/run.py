@@ -9,7 +9,7 @@ import time
 import bpy
 import numpy as np
 
-from . import cost, measure, precheck, scene as drop_scene
+from . import cost, measure, precheck, relax, scene as drop_scene
 from .settings import BODY_SIZE_M
 from .verdict import judge
 
@@ -47,6 +47,8 @@ class Body:
         self._buffer = np.empty(self.vertex_count * 3, dtype=np.float32)
         self.rest = measure.RestShape.from_mesh(positions, triangles, edges)
         self.precheck = precheck.run_precheck(positions, triangles)
+        # Sliver springs are what blows the solver up (relax.py); the verdict names them.
+        self.precheck["shortest_edge_over_median"] = relax.edge_length_ratio(positions, edges) if len(edges) else None
         self.measurer = measure.FrameMeasurer(self.rest, settings.fps)
 
     def read_world_positions(self, depsgraph):

@@ -41,6 +41,11 @@ _NEEDS_SETTLING = ("final_volume", "final_squash", "bounce")
 
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
 
+# Shortest edge over the median edge below which a blow-up is blamed on sliver springs: the
+# sliver that blows up a 642-vertex sphere at frame 2 is 0.001, a 100x shorter edge 0.01
+# still falls intact.
+SLIVER_EDGE_RATIO = 0.01
+
 
 def _too_short(summary):
     """Why the run cannot be judged yet, or None when it covers contact and settling."""
@@ -69,9 +74,14 @@ def judge(summary, thresholds, rest_volume_ok, precheck):
     checks.append(_check("closed_volume", rest_volume_ok, None, None,
                          "rest shape encloses a volume" if rest_volume_ok else "rest shape encloses no volume (open or inside-out)"))
     if summary["exploded"]:
+        ratio = precheck.get("shortest_edge_over_median")
+        hint = ""
+        if ratio is not None and ratio < SLIVER_EDGE_RATIO:
+            hint = (f"; its shortest edge is {ratio:.2g} of the median edge, a spring too stiff for the solver "
+                    "(drop it at a vertex budget, which relaxes the mesh)")
         checks.append(_check("stable", False, summary["first_invalid_frame"], None,
                              f"the soft-body solver blew up at frame {summary['first_invalid_frame']} "
-                             "(NaN or runaway coordinates); frames from there on are not measured"))
+                             f"(NaN or runaway coordinates); frames from there on are not measured{hint}"))
     else:
         checks.append(_check("stable", True, None, None, "no NaN or explosion"))
     checks.append(_at_most("penetration", summary["max_penetration"], t.max_penetration, "max floor penetration / size"))
