@@ -107,9 +107,9 @@ pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::R
         println!(
             "  triangles: smallest angle {:.1} deg, {:.2}% under 10 deg, edges {:.4}..{:.4}",
             q.min_angle_deg,
-            100.0 * q.share_under_10_deg,
-            q.edge_min,
-            q.edge_max
+            100.0 * q.share_under_10deg,
+            q.shortest_edge,
+            q.longest_edge
         );
         println!("{}", surface.check.summary());
         println!("certified: closed, manifold, outward-oriented, no self-intersections");

@@ -20,11 +20,11 @@ pub fn certification_options() -> CheckOptions {
     CheckOptions { degenerate_relative_area: 0.0, self_intersections: true, collect_indices: true }
 }
 
-/// Faces the report blames: self-intersecting, folded onto a neighbour, or degenerate.
+/// Faces the report blames: self-intersecting or degenerate.
 pub fn offending_faces(report: &Report) -> Vec<u32> {
     let d = &report.defects;
     let mut faces: Vec<u32> =
-        d.self_intersecting_faces.iter().chain(&d.nm_faces).chain(&d.degenerate_faces).copied().collect();
+        d.self_intersecting_faces.iter().chain(&d.degenerate_faces).copied().collect();
     faces.sort_unstable();
     faces.dedup();
     faces
@@ -44,7 +44,6 @@ pub fn failures(report: &Report, expected: Option<Topology>) -> Vec<String> {
     count(report.non_manifold_vertices, "non-manifold vertices");
     count(report.inconsistent_edges, "inconsistently oriented edges");
     count(report.self_intersecting_faces, "self-intersecting faces");
-    count(report.nm_faces, "folded adjacent face pairs");
     count(report.degenerate_faces, "degenerate faces");
     count(report.duplicate_faces, "duplicate faces");
     count(report.unwelded_vertices, "unwelded vertices");

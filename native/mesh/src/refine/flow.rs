@@ -23,7 +23,7 @@ pub struct CertifiedFlow {
 pub enum StepOutcome {
     Accepted,
     /// The iterate failed the certificate; the flow kept its previous mesh. `faces` are the
-    /// faces the checker blamed (self-intersecting, folded, degenerate).
+    /// faces the checker blamed (self-intersecting, degenerate).
     Rejected { reasons: Vec<String>, faces: Vec<u32> },
 }
 

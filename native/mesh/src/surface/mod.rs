@@ -16,21 +16,23 @@ use crate::error::{MeshError, Result};
 use crate::icosphere::{icosphere, sphere_uv, MAX_LEVEL};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
+use crate::wrap::{cloud_template, TemplateOptions};
 use crate::refine::{certify, refine_flow, CertifiedFlow, FieldParams, ProgressSpan, RefineOptions, RefineReport, TargetCloud};
 
 pub mod placement;
-pub mod quality;
 pub mod subdivide;
 #[cfg(test)]
 mod tests;
 
-pub use quality::{triangle_quality, TriangleQuality};
+pub use crate::wrap::quality::{triangle_quality, TriangleQuality};
 
 /// Default face budget of the result.
 pub const DEFAULT_FACES: usize = 10_000;
 /// Smallest and largest face budgets accepted.
 pub const MIN_FACES: usize = 80;
 pub const MAX_FACES: usize = 2_000_000;
+/// Auto topology: the coarse template has at least this many faces before it is subdivided.
+pub const AUTO_COARSEST: usize = 1500;
 /// Default wall-clock budget of all flow stages together, seconds.
 pub const DEFAULT_TIME_BUDGET: f64 = 8.0;
 
@@ -213,8 +215,25 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
             (mesh, levels, String::new(), None, None)
         }
         TopologyChoice::Auto => {
-            let _ = (&template_span, options.close_gaps);
-            return Err(MeshError::Invalid("the template from the cloud is not available in this build".into()));
+            // A coarse template and one subdivision when the budget allows a template of
+            // at least AUTO_COARSEST faces: the coarse flow moves far at little cost.
+            let (target_faces, levels) =
+                if options.faces >= 4 * AUTO_COARSEST { (options.faces / 4, 1) } else { (options.faces, 0) };
+            let template_options = TemplateOptions { close_gaps: options.close_gaps, target_faces, ..TemplateOptions::default() };
+            let built = cloud_template(points, &template_options, template_span.progress)?;
+            let r = &built.report;
+            let mut reason = format!(
+                "the cloud's own topology: {} shell(s) of total genus {} after closing gaps narrower than about {:.4} ({})",
+                r.shells,
+                r.genus,
+                2.0 * r.closing_radius,
+                r.closing_radius_rule
+            );
+            if !r.dropped_shells.is_empty() {
+                reason.push_str(&format!("; dropped: {}", r.dropped_shells.join("; ")));
+            }
+            let report = serde_json::to_value(r).ok();
+            (built.mesh, levels, reason, report, None)
         }
     };
     let template_ms = t.elapsed().as_secs_f64() * 1e3;

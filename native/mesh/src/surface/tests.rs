@@ -25,7 +25,7 @@ fn sphere_topology_keeps_the_icosphere_order_and_uvs() {
     assert_eq!(s.uvs.as_ref().unwrap().len(), sphere.vertex_count());
     assert_eq!((s.report.genus, s.report.shells, s.report.certified), (0, 1, true));
     assert_eq!(s.report.stages.len(), 3, "levels 2, 3, 4");
-    assert!(s.report.quality.share_under_10_deg < 0.02, "{:?}", s.report.quality);
+    assert!(s.report.quality.share_under_10deg < 0.02, "{:?}", s.report.quality);
     // Every vertex ends close to the ellipsoid.
     let worst = s
         .mesh
@@ -82,4 +82,34 @@ fn sphere_levels_follow_the_budget() {
     assert_eq!(sphere_level(20_000), 5);
     assert_eq!(sphere_level(1), 1);
     assert_eq!(sphere_level(10_000_000), MAX_LEVEL);
+}
+
+#[test]
+fn auto_topology_finds_a_torus_and_two_separate_balls() {
+    let mut rng = SplitMix64::new(9);
+    let torus: Vec<Vec3> = (0..10_000)
+        .map(|_| {
+            let (u, v) = (rng.next_f32() * std::f32::consts::TAU, rng.next_f32() * std::f32::consts::TAU);
+            let r = 1.0 + 0.35 * v.cos();
+            Vec3::new(r * u.cos(), 0.35 * v.sin(), r * u.sin())
+        })
+        .collect();
+    let s = reconstruct_surface(&torus, &SurfaceOptions { faces: 4000, ..SurfaceOptions::default() }, &Progress::new()).unwrap();
+    assert_eq!((s.report.genus, s.report.shells, s.report.topology), (1, 1, "auto"), "{}", s.report.genus_reason);
+    assert!(s.report.genus_reason.contains("genus 1"), "{}", s.report.genus_reason);
+    assert!(s.report.template.is_some());
+    assert_eq!(s.check.self_intersecting_faces, 0);
+    // Every vertex ends near the tube.
+    let worst = s
+        .mesh
+        .positions
+        .iter()
+        .map(|p| ((Vec3::new(p.x, 0.0, p.z).length() - 1.0).hypot(p.y) - 0.35).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 0.05, "worst distance to the tube {worst}");
+
+    let mut balls = ellipsoid_points(Vec3::ONE, 5000, 3);
+    balls.extend(ellipsoid_points(Vec3::ONE, 5000, 4).into_iter().map(|p| p + Vec3::new(3.0, 0.0, 0.0)));
+    let s = reconstruct_surface(&balls, &SurfaceOptions { faces: 4000, ..SurfaceOptions::default() }, &Progress::new()).unwrap();
+    assert_eq!((s.report.genus, s.report.shells), (0, 2), "{}", s.report.genus_reason);
 }
