@@ -85,7 +85,12 @@ def cmd_poisson(args):
     out.mkdir(parents=True, exist_ok=True)
     times_path = out / "times.json"
     times = json.loads(times_path.read_text()) if times_path.is_file() else {}
-    ids = split_ids(args.data, args.split)[: args.limit] if args.limit else split_ids(args.data, args.split)
+    ids = split_ids(args.data, args.split)
+    if args.ids:
+        wanted = {l.strip() for l in open(args.ids) if l.strip()}
+        ids = [s for s in ids if s in wanted]
+    if args.limit:
+        ids = ids[: args.limit]
     for k, sid in enumerate(ids):
         if (out / f"{sid}.ply").is_file() and sid in times:
             continue
@@ -855,6 +860,7 @@ def main():
     s.add_argument("--out", required=True)
     s.add_argument("--inputs")
     s.add_argument("--depth", type=int, default=6)
+    s.add_argument("--ids", help="only these shape ids (one a line)")
     s.add_argument("--limit", type=int)
     s = sub.add_parser("alpha-wrap")
     s.add_argument("--out", required=True)
