@@ -590,13 +590,15 @@ def fit_table(root):
 # The methods of the fidelity tables: (label, results name). The default path's rows are read
 # from DEFAULT_PATH_ROWS (its `meshflow eval` label); a method without rows is left out.
 PEERS = [("Poisson depth 5", "poisson-d5"), ("Alpha Wrap (α = 6d, offset d/2)", "alpha-wrap")]
-DEFAULT_PATH_ROWS = os.environ.get("DEFAULT_PATH_ROWS", "reconstruct")
-FIDELITY_METHODS = [
+PEER_SHORT = {"poisson-d5": "Poisson d5", "alpha-wrap": "Alpha Wrap"}
+DEFAULT_PATH_ROWS = os.environ.get("DEFAULT_PATH_ROWS", "surface")
+OURS = [
     ("NMF pretrained (preview)", "nmf"),
     ("NMF fit (40 steps)", "nmf-fit"),
-    ("default path (template + certified flow)", DEFAULT_PATH_ROWS),
-    *PEERS,
+    ("default path (topology auto)", DEFAULT_PATH_ROWS),
+    ("default path, topology sphere", "surface-sphere"),
 ]
+FIDELITY_METHODS = [*OURS, *PEERS]
 GROUPS = ["genus 0", "genus > 0", "genus unknown"]
 
 
@@ -679,7 +681,7 @@ def fidelity_tables(root, all_ids):
                      for _, name in PEERS}
         if not all(peer_rows.values()):
             continue
-        for _, name in FIDELITY_METHODS:
+        for _, name in OURS:
             if (cond, name) not in data:
                 continue
             label, rows = data[(cond, name)]
@@ -693,7 +695,7 @@ def fidelity_tables(root, all_ids):
                 peer_faces = {n: float(np.mean([peer_rows[n][r["id"]]["faces"] for r in sel])) for _, n in PEERS}
                 best = min(peer_cd, key=peer_cd.get)
                 faces = float(np.mean([r["faces"] for r in sel]))
-                out.append(f"| {label} | {cond} | {group} | {len(sel)} | {cd:.2f} | {dict((n, l) for l, n in PEERS)[best]} | {peer_cd[best]:.2f} | "
+                out.append(f"| {label} | {cond} | {group} | {len(sel)} | {cd:.2f} | {PEER_SHORT[best]} | {peer_cd[best]:.2f} | "
                            f"{cd / peer_cd[best]:.2f} | {faces / max(peer_faces.values()):.2f} |")
     return out
 
