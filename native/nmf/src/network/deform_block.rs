@@ -1,9 +1,9 @@
-//! `DeformBlock` (official-nmf-code.md §1.5): two NODE blocks in sequence, `l1` then `l2`,
+//! `DeformBlock` (docs/nmf-architecture.md §1.5): two NODE blocks in sequence, `l1` then `l2`,
 //! each integrated over [0, time] with its own dynamics.
 use candle_nn::VarBuilder;
 
 use crate::error::Result;
-use crate::node_block::{Dynamics, NodeBlock};
+use crate::network::node_block::{Dynamics, NodeBlock};
 use crate::ode::{Method, SolveStats};
 
 #[derive(Debug, Clone)]
