@@ -495,6 +495,8 @@ def cmd_tables(args):
         table(lines, entries, group)
     lines += ["", "## Fidelity, topology and triangle quality against Poisson and Alpha Wrap", ""]
     lines += fidelity_tables(root, all_ids)
+    lines += ["", "### Goals of the default path (same shapes, same run)", ""]
+    lines += fidelity_goals(root, all_ids)
     lines += ["", "### Per-shape fitting on the test split", ""]
     lines += fit_table(root)
     lines += ["", "### Goals (held-out shapes)", ""]
@@ -698,6 +700,68 @@ def fidelity_tables(root, all_ids):
                 out.append(f"| {label} | {cond} | {group} | {len(sel)} | {cd:.2f} | {PEER_SHORT[best]} | {peer_cd[best]:.2f} | "
                            f"{cd / peer_cd[best]:.2f} | {faces / max(peer_faces.values()):.2f} |")
     return out
+
+
+def fidelity_goals(root, all_ids, name=None):
+    """The default path's goals, each judged on the shapes it and both peers scored in this run:
+    a Markdown table (goal, input, group, ours, Poisson d5, Alpha Wrap, verdict)."""
+    name = name or DEFAULT_PATH_ROWS
+    ids = set(all_ids)
+    out = ["| goal | input | group | default path | Poisson d5 | Alpha Wrap | verdict |", "|---|---|---|---|---|---|---|"]
+    verdict = lambda ok: "**met**" if ok else "**missed**"
+    any_rows = False
+    for cond in ["clean", "noisy"]:
+        ours = {r["id"]: r for r in read_rows(root / cond / f"{name}.jsonl") if r["id"] in ids}
+        peers = {n: {r["id"]: r for r in read_rows(root / cond / f"{n}.jsonl") if "error" not in r} for _, n in PEERS}
+        if not ours or not all(peers.values()):
+            continue
+        any_rows = True
+        shapes = [s for s in ours if all(s in p for p in peers.values())]
+        failed = [s for s in shapes if "error" in ours[s]]
+        ok = [s for s in shapes if "error" not in ours[s]]
+        for group in ["genus 0", "genus > 0"]:
+            sel = [s for s in ok if ours[s].get("genus_class") == group]
+            if not sel:
+                continue
+            cd = float(np.mean([ours[s]["chamfer_x1e3"] for s in sel]))
+            pcd = {n: float(np.mean([peers[n][s]["chamfer_x1e3"] for s in sel])) for _, n in PEERS}
+            faces = float(np.mean([ours[s]["faces"] for s in sel]))
+            pf = {n: float(np.mean([peers[n][s]["faces"] for s in sel])) for _, n in PEERS}
+            best = min(pcd.values())
+            face_ok = faces <= 1.2 * max(pf.values())
+            out.append(f"| Chamfer ≤ better peer, faces ≤ 1.2× larger peer's | {cond} | {group} ({len(sel)} shapes) | "
+                       f"{cd:.2f} ({faces:.0f} faces) | {pcd['poisson-d5']:.2f} ({pf['poisson-d5']:.0f}) | "
+                       f"{pcd['alpha-wrap']:.2f} ({pf['alpha-wrap']:.0f}) | {verdict(cd <= best and face_ok)}: "
+                       f"{cd / best:.2f}× the better peer{'' if face_ok else ', too many faces'} |")
+        for group, need in [("genus 0", 98.0), ("genus > 0", 95.0)]:
+            judged = [s for s in shapes if ours[s].get("genus_class") == group and ours[s].get("gt_closed")
+                      and ours[s].get("gt_shells") == 1 and ours[s].get("gt_genus") is not None]
+            if not judged:
+                continue
+            pct = lambda rows: 100 * sum(1 for s in judged if rows.get(s, {}).get("right_topology")) / len(judged)
+            mine = pct(ours)
+            out.append(f"| right topology ≥ {need:.0f}% | {cond} | {group} ({len(judged)} judged) | {mine:.1f}% | "
+                       f"{pct(peers['poisson-d5']):.1f}% | {pct(peers['alpha-wrap']):.1f}% | {verdict(mine >= need)} |")
+        cert = [s for s in ok if ours[s].get("certified") and valid_output(ours[s])]
+        out.append(f"| 100% certified (1 closed shell, 0 NM, 0 SI) | {cond} | all ({len(shapes)} shapes) | "
+                   f"{len(cert)}/{len(ok)} outputs; {len(failed)} shapes with no output | "
+                   f"{100 * sum(1 for s in shapes if valid_output(peers['poisson-d5'][s])) / len(shapes):.1f}% valid | "
+                   f"{100 * sum(1 for s in shapes if valid_output(peers['alpha-wrap'][s])) / len(shapes):.1f}% valid | "
+                   f"{verdict(len(cert) == len(ok) and not failed)} |")
+        q = [s for s in ok if "under_10_deg_percent" in ours[s]]
+        if q:
+            mine = float(np.mean([ours[s]["under_10_deg_percent"] for s in q]))
+            aw = float(np.mean([peers["alpha-wrap"][s]["under_10_deg_percent"] for s in q]))
+            po = float(np.mean([peers["poisson-d5"][s]["under_10_deg_percent"] for s in q]))
+            out.append(f"| faces under 10° ≤ Alpha Wrap's | {cond} | all ({len(q)} shapes) | {mine:.2f}% | {po:.2f}% | "
+                       f"{aw:.2f}% | {verdict(mine <= aw)} |")
+        secs = [ours[s]["seconds"] for s in ok]
+        if secs:
+            med, top = float(np.median(secs)), float(np.max(secs))
+            out.append(f"| ≤ 10 s per shape | {cond} | all ({len(ok)} shapes) | median {med:.1f} s, max {top:.1f} s | "
+                       f"median {np.median([peers['poisson-d5'][s]['seconds'] for s in ok]):.2f} s | "
+                       f"median {np.median([peers['alpha-wrap'][s]['seconds'] for s in ok]):.2f} s | {verdict(top <= 10.0)} |")
+    return out if any_rows else ["The default path has no rows yet."]
 
 
 def cmd_plot(args):
