@@ -277,7 +277,7 @@ def test_a_run_too_short_to_judge_is_not_a_pass(factory_scene, tmp_path, frames,
     assert ((pixels[:40] == (110, 110, 110)).all(axis=2)).sum() > 50
     # Headless, the estimate comes first and progress follows frame by frame.
     err = capfd.readouterr().err
-    assert "estimated" in err and f"frame {frames}/{frames}" in err
+    assert "estimated" in err and "(measured on this machine)" in err and f"frame {frames}/{frames}" in err
 
 
 def test_landing_without_settling_is_not_a_pass(factory_scene, tmp_path):

@@ -9,8 +9,9 @@ vertex count, not linearly: 72-frame drops of icospheres with self collision too
 0.32 s and 5.1 s per frame at 162, 642 and 2,562 vertices (6.5e-7, 7.8e-7 and 7.8e-7 s per
 vertex squared; bpy 5.0.1, 2-core AMD EPYC). So the figure kept is seconds per frame per
 vertex squared. Every finished run records its measured figure here, per self-collision
-setting, and the next estimate before a run uses it; during a run the estimate is the recent
-frames' cost times the frames left.
+setting, and the next estimate before a run uses it; before the first run of a process a
+short warm-up (a 162-vertex sphere through its landing) measures it. During a run the
+estimate is the recent frames' cost times the frames left.
 """
 from dataclasses import dataclass, field
 
@@ -18,6 +19,10 @@ from dataclasses import dataclass, field
 # and a 980-vertex voxel remesh without it (about 2.5 s per frame once falling on a loaded
 # machine: 2.7e-6). Used only until a run on this machine replaces it.
 DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2 = {True: 7.8e-7, False: 2.7e-6}
+
+# The warm-up before a process's first estimate (run.DropTest.warm_up): a 162-vertex sphere
+# dropped this many frames, through its landing at frame ~22 (the dearest frames). About 1-3 s.
+WARMUP_DROP_FRAMES = 26
 
 # Frames measured before a running estimate is given, and how many recent frames it averages:
 # the solver's cost per frame climbs as the body falls faster, then settles after contact.

@@ -6,11 +6,12 @@ test's own overhead, timed separately so `bench/droptest` can compare the two.
 """
 import time
 
+import bmesh
 import bpy
 import numpy as np
 
 from . import cost, measure, precheck, relax, scene as drop_scene
-from .settings import BODY_SIZE_M
+from .settings import BODY_SIZE_M, DropTestSettings
 from .verdict import judge
 
 REPORT_FORMAT = "meshflow-drop-test/1"
@@ -133,6 +134,7 @@ class DropTest:
             for mesh in meshes:
                 bpy.data.meshes.remove(mesh)
             raise
+        self.warm_up()
         # A new run replaces the previous run's scene for the same object.
         for stale in [s for s in bpy.data.scenes if s.get(SCENE_TAG) == self.source.name and s != context.scene]:
             drop_scene.remove_drop_scene(stale)
@@ -158,7 +160,45 @@ class DropTest:
             raise
         self.estimate_before_s = cost.CALIBRATION.estimate_s(
             self.vertex_count, self.settings.frame_count, self.settings.material.use_self_collision)
-        self.timing["setup_s"] += time.perf_counter() - start
+        # The warm-up is the solver's time, not the test's own overhead.
+        self.timing["setup_s"] += time.perf_counter() - start - self.timing.get("warm_up_s", 0.0)
+
+    def warm_up(self):
+        """Measure this machine's solver once per Blender process and self-collision setting,
+        before the first estimate: a 162-vertex sphere dropped for `cost.WARMUP_DROP_FRAMES`
+        frames (through its landing, the dearest frames) in a scratch scene, then removed.
+        Returns the seconds it took (0 when already measured)."""
+        self_collision = self.settings.material.use_self_collision
+        if cost.CALIBRATION.measured[self_collision]:
+            return 0.0
+        window = self.context.window or (self.context.window_manager.windows[0] if self.context.window_manager.windows else None)
+        if window is None:
+            return 0.0
+        start = time.perf_counter()
+        settings = DropTestSettings(frame_count=cost.WARMUP_DROP_FRAMES, material=self.settings.material)
+        scratch = drop_scene.new_drop_scene("meshflow solver warm-up", settings)
+        previous = window.scene
+        try:
+            window.scene = scratch
+            drop_scene.add_floor(scratch, settings, "meshflow warm-up floor")
+            mesh = bpy.data.meshes.new("meshflow warm-up")
+            bm = bmesh.new()
+            bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)
+            bm.to_mesh(mesh)
+            bm.free()
+            body, _, _ = drop_scene.build_body(self.context, scratch, mesh, settings, "meshflow warm-up")
+            frame_seconds = []
+            for frame in range(1, settings.frame_count + 1):
+                tick = time.perf_counter()
+                scratch.frame_set(frame)
+                self.context.evaluated_depsgraph_get()
+                frame_seconds.append(time.perf_counter() - tick)
+            cost.CALIBRATION.record(len(body.data.vertices), frame_seconds, self_collision)
+        finally:
+            window.scene = previous
+            drop_scene.remove_drop_scene(scratch)
+        self.timing["warm_up_s"] = time.perf_counter() - start
+        return self.timing["warm_up_s"]
 
     @property
     def vertex_count(self):

@@ -5,9 +5,9 @@ run, from this machine's calibration) against the measured seconds per frame of 
 
 Runs the add-on's drop test (the `droptest` package loaded from the source tree, as
 bench_droptest.py does) on icospheres in the order given, self collision on (the paper's
-setup). The first run of a process estimates from the default figure in droptest/cost.py;
-every later one from the previous run's measured figure on this machine (what an artist's
-second drop test sees). Goal: the estimate within +-30% of the measured time per frame.
+setup). The first run of a process estimates from the solver warm-up (a 162-vertex sphere
+dropped through its landing, `DropTest.warm_up`); every later one from the previous run's
+measured figure on this machine (what an artist's second drop test sees). Goal: the estimate within +-30% of the measured time per frame.
 """
 import argparse
 import os
@@ -55,7 +55,7 @@ def main():
         report = test.finish()
         measured = report["cost"]["measured_s_per_frame"]
         test.discard()
-        rows.append((level, test_vertices(level), "previous run" if calibrated else "default figure",
+        rows.append((level, test_vertices(level), "previous run" if calibrated else "warm-up",
                      estimated, measured, estimated / measured, wall, os.getloadavg()[0]))
         print(rows[-1], file=sys.stderr, flush=True)
 
