@@ -127,7 +127,7 @@ layer (the first residual layer's epilogue writes the second layer's split input
 as max |error| / max |output|. Full inference: max |AMX − f32 kernel| = {np.abs(out_amx - out_rust).max():.2e},
 max |AMX − official PyTorch| = {np.abs(out_amx - out_off).max():.2e} (output magnitude {np.abs(out_off).max():.3f});
 the step counts are identical ({rust_full_amx[-1]['run']['nfe_total']} vs {rust_full[-1]['run']['nfe_total']} evaluations).
-The f32 AVX-512 kernel stays the default (see `native/nmf/src/dynamics_kernel.rs` for why).
+The f32 AVX-512 kernel stays the default (see `native/nmf/src/kernel/mod.rs` for why).
 """
 
 

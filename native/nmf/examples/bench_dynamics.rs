@@ -11,7 +11,7 @@
 
 use std::time::Instant;
 
-use meshflow_nmf::dynamics_kernel::{reference_eval, FusedDynamics, OdeFuncWeights};
+use meshflow_nmf::kernel::{reference_eval, FusedDynamics, OdeFuncWeights};
 use meshflow_nmf::ode::{solve, ErrorNorm, Method, VectorField};
 
 fn median(mut v: Vec<f64>) -> f64 {

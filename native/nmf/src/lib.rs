@@ -4,8 +4,8 @@
 //! to the official state_dict keys, tied together by [`NeuralMeshFlow`], and the checkpoint
 //! reader (the authors' torch checkpoints and this project's safetensors); [`reconstruct`] is the user-facing path
 //! (normalise, run, map back, certify with the mesh checker). [`ode`] holds the
-//! torchdiffeq-exact solvers and [`dynamics_kernel`] the fused CPU evaluator of the dynamics.
-pub mod dynamics_kernel;
+//! torchdiffeq-exact solvers and [`kernel`] the fused CPU evaluator of the dynamics.
+pub mod kernel;
 pub mod error;
 pub mod fit;
 pub mod network;

@@ -5,7 +5,7 @@
 //! torchdiffeq; this test needs no torch. Each case must reproduce torchdiffeq's output and
 //! its exact number of function evaluations, accepted and rejected steps.
 
-use meshflow_nmf::dynamics_kernel::{FusedDynamics, OdeFuncWeights};
+use meshflow_nmf::kernel::{FusedDynamics, OdeFuncWeights};
 use meshflow_nmf::ode::{solve, ErrorNorm, Method};
 use serde_json::Value;
 

@@ -4,7 +4,7 @@
 use candle_core::{Device, Module, Tensor};
 use candle_nn::VarBuilder;
 
-use crate::dynamics_kernel::{FusedDynamics, OdeFuncWeights};
+use crate::kernel::{FusedDynamics, OdeFuncWeights};
 use crate::error::{NmfError, Result};
 use crate::ode::{self, Method, SolveStats, VectorField};
 use crate::network::ode_func::{ConditionedOdeFunc, OdeFunc};

@@ -5,11 +5,11 @@
 //! z is constant during a solve, so `s` is computed once per shape ([`OdeFunc::condition`])
 //! and only the 3-D positions are integrated. The candle path here is the reference (and
 //! what training differentiates through); inference runs the fused kernel
-//! ([`crate::dynamics_kernel::FusedDynamics`]) on the weights from [`OdeFunc::weights`].
+//! ([`crate::kernel::FusedDynamics`]) on the weights from [`OdeFunc::weights`].
 use candle_core::{Module, Result, Tensor, D};
 use candle_nn::{linear, Linear, VarBuilder};
 
-use crate::dynamics_kernel::OdeFuncWeights;
+use crate::kernel::OdeFuncWeights;
 
 #[derive(Debug, Clone)]
 pub struct OdeFunc {
