@@ -6,16 +6,31 @@ test's own overhead, timed separately so `bench/droptest` can compare the two.
 """
 import time
 
+import bmesh
 import bpy
 import numpy as np
 
-from . import measure, precheck, scene as drop_scene
-from .settings import BODY_SIZE_M, SOLVER_SECONDS_PER_VERTEX_FRAME
+from . import cost, measure, precheck, relax, scene as drop_scene
+from .settings import BODY_SIZE_M, DropTestSettings
 from .verdict import judge
 
 REPORT_FORMAT = "meshflow-drop-test/1"
 # Custom property marking a scene as a drop-test scene, holding the tested object's name.
 SCENE_TAG = "meshflow_drop_test"
+
+
+def finite_only(value):
+    """`value` with every non-finite float replaced by None (the report's contract: JSON
+    without NaN or Infinity, which strict parsers reject)."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: finite_only(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_only(item) for item in value]
+    if isinstance(value, np.generic):
+        return finite_only(value.item())
+    return value
 
 
 class Body:
@@ -33,6 +48,8 @@ class Body:
         self._buffer = np.empty(self.vertex_count * 3, dtype=np.float32)
         self.rest = measure.RestShape.from_mesh(positions, triangles, edges)
         self.precheck = precheck.run_precheck(positions, triangles)
+        # Sliver springs are what blows the solver up (relax.py); the verdict names them.
+        self.precheck["shortest_edge_over_median"] = relax.edge_length_ratio(positions, edges) if len(edges) else None
         self.measurer = measure.FrameMeasurer(self.rest, settings.fps)
 
     def read_world_positions(self, depsgraph):
@@ -85,6 +102,10 @@ class DropTest:
         # Frame after which every body was NaN and stepping stopped; None if it ran through.
         self.stopped_at_frame = None
         self.timing = {"setup_s": 0.0, "solver_s": 0.0, "read_s": 0.0, "measure_s": 0.0, "report_s": 0.0}
+        # Solver seconds of every simulated frame, for the running estimate and calibration.
+        self.frame_seconds = []
+        # The estimate shown before the first frame (from this machine's calibration).
+        self.estimate_before_s = None
         self._window = None
         self._previous_scene = None
 
@@ -113,6 +134,7 @@ class DropTest:
             for mesh in meshes:
                 bpy.data.meshes.remove(mesh)
             raise
+        self.warm_up()
         # A new run replaces the previous run's scene for the same object.
         for stale in [s for s in bpy.data.scenes if s.get(SCENE_TAG) == self.source.name and s != context.scene]:
             drop_scene.remove_drop_scene(stale)
@@ -136,14 +158,74 @@ class DropTest:
                     bpy.data.meshes.remove(mesh)
             self.discard()
             raise
-        self.timing["setup_s"] += time.perf_counter() - start
+        self.estimate_before_s = cost.CALIBRATION.estimate_s(
+            self.vertex_count, self.settings.frame_count, self.settings.material.use_self_collision)
+        # The warm-up is the solver's time, not the test's own overhead.
+        self.timing["setup_s"] += time.perf_counter() - start - self.timing.get("warm_up_s", 0.0)
+
+    def warm_up(self):
+        """Measure this machine's solver once per Blender process and self-collision setting,
+        before the first estimate: a 162-vertex sphere dropped for `cost.WARMUP_DROP_FRAMES`
+        frames (through its landing, the dearest frames) in a scratch scene, then removed.
+        Returns the seconds it took (0 when already measured)."""
+        self_collision = self.settings.material.use_self_collision
+        if cost.CALIBRATION.measured[self_collision]:
+            return 0.0
+        window = self.context.window or (self.context.window_manager.windows[0] if self.context.window_manager.windows else None)
+        if window is None:
+            return 0.0
+        start = time.perf_counter()
+        settings = DropTestSettings(frame_count=cost.WARMUP_DROP_FRAMES, material=self.settings.material)
+        scratch = drop_scene.new_drop_scene("meshflow solver warm-up", settings)
+        previous = window.scene
+        try:
+            window.scene = scratch
+            drop_scene.add_floor(scratch, settings, "meshflow warm-up floor")
+            mesh = bpy.data.meshes.new("meshflow warm-up")
+            bm = bmesh.new()
+            bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)
+            bm.to_mesh(mesh)
+            bm.free()
+            body, _, _ = drop_scene.build_body(self.context, scratch, mesh, settings, "meshflow warm-up")
+            frame_seconds = []
+            for frame in range(1, settings.frame_count + 1):
+                tick = time.perf_counter()
+                scratch.frame_set(frame)
+                self.context.evaluated_depsgraph_get()
+                frame_seconds.append(time.perf_counter() - tick)
+            cost.CALIBRATION.record(len(body.data.vertices), frame_seconds, self_collision)
+        finally:
+            window.scene = previous
+            drop_scene.remove_drop_scene(scratch)
+        self.timing["warm_up_s"] = time.perf_counter() - start
+        return self.timing["warm_up_s"]
+
+    @property
+    def vertex_count(self):
+        """Vertices the solver moves: every dropped body's."""
+        return sum(body.vertex_count for body in self.bodies)
+
+    def estimate(self):
+        """(seconds per frame, seconds left): measured from the recent frames once the
+        warm-up frames ran, else from this machine's calibration."""
+        running = cost.running_estimate(self.frame_seconds, self.settings.frame_count - self.frame)
+        if running is not None:
+            return running
+        per_frame = cost.CALIBRATION.seconds_per_frame(self.vertex_count, self.settings.material.use_self_collision)
+        return per_frame, per_frame * (self.settings.frame_count - self.frame)
+
+    def progress_line(self):
+        per_frame, left = self.estimate()
+        return (f"frame {self.frame}/{self.settings.frame_count}, {per_frame:.2g} s/frame, "
+                f"~{cost.format_duration(left)} left")
 
     def _refuse_too_large(self, source, vertex_count):
         limit = self.settings.max_body_vertices
         if vertex_count > limit:
-            minutes = vertex_count * self.settings.frame_count * SOLVER_SECONDS_PER_VERTEX_FRAME / 60.0
+            seconds = cost.CALIBRATION.estimate_s(vertex_count, self.settings.frame_count,
+                                                  self.settings.material.use_self_collision)
             raise ValueError(f"'{source.name}' has {vertex_count:,} vertices (limit {limit:,}): its soft body would take "
-                             f"about {minutes:.0f} minutes; drop it at a vertex budget instead")
+                             f"about {cost.format_duration(seconds)}; drop it at a vertex budget instead")
 
     def _show(self):
         window = self.context.window or (self.context.window_manager.windows[0] if self.context.window_manager.windows else None)
@@ -178,6 +260,7 @@ class DropTest:
         depsgraph = context.evaluated_depsgraph_get()
         solved = time.perf_counter()
         self.timing["solver_s"] += solved - start
+        self.frame_seconds.append(solved - start)
         for body in self.bodies:
             positions = body.read_world_positions(depsgraph)
             read = time.perf_counter()
@@ -197,10 +280,11 @@ class DropTest:
         return self.frame / self.settings.frame_count
 
     def run(self, progress=None):
-        """All frames; `progress(fraction)` may return False to cancel (returns False then)."""
+        """All frames; `progress(test)` is called after every frame and may return False to
+        cancel (run returns False then)."""
         while not self.done:
-            fraction = self.step()
-            if progress is not None and progress(fraction) is False:
+            self.step()
+            if progress is not None and progress(self) is False:
                 return False
         return True
 
@@ -224,6 +308,9 @@ class DropTest:
             "stopped_at_frame": self.stopped_at_frame,
             "tested": results[0],
             "passed": results[0]["verdict"]["passed"],
+            "status": results[0]["verdict"]["status"],
+            "reason": results[0]["verdict"]["reason"],
+            "cost": self._cost(),
         }
         if len(results) > 1:
             comparison = measure.compare_trajectories(series[0], series[1])
@@ -232,7 +319,30 @@ class DropTest:
             report["comparison"] = comparison
         self.timing["report_s"] += time.perf_counter() - start
         report["timing"] = dict(self.timing)
-        return report
+        return finite_only(report)
+
+    def _cost(self):
+        """Estimated against measured solver time, and this run recorded as the calibration."""
+        simulated = len(self.frame_seconds)
+        measured_per_frame = sum(self.frame_seconds) / simulated if simulated else None
+        warm = cost.running_estimate(self.frame_seconds[:cost.WARMUP_FRAMES], 0)
+        self_collision = self.settings.material.use_self_collision
+        result = {
+            "vertices": self.vertex_count,
+            "frames_simulated": simulated,
+            "estimated_before_s": self.estimate_before_s,
+            "estimated_after_warmup_s_per_frame": warm[0] if warm else None,
+            "measured_s_per_frame": measured_per_frame,
+            "measured_s": sum(self.frame_seconds),
+            "estimated_before_s_per_frame": (self.estimate_before_s / self.settings.frame_count
+                                             if self.estimate_before_s is not None else None),
+            "measured_s_per_frame_per_vertex2": (measured_per_frame / self.vertex_count ** 2
+                                                 if simulated and self.vertex_count else None),
+        }
+        # A run cut short by a blow-up costs nothing per frame: it would calibrate nothing.
+        if self.stopped_at_frame is None:
+            cost.CALIBRATION.record(self.vertex_count, self.frame_seconds, self_collision)
+        return result
 
     def discard(self):
         """Remove the drop-test scene (after a cancel or a failure)."""
