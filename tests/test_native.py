@@ -165,6 +165,27 @@ def test_smooth_keeps_topology_and_shrinks_noise(native):
     assert roughness(smoothed) < 0.5 * roughness(noisy)
 
 
+def test_taubin_smooth_removes_noise_and_keeps_the_volume(native):
+    sphere = native.icosphere(3)
+    faces = sphere["faces"]
+    rng = np.random.default_rng(1)
+    noisy = sphere["vertices"] + rng.normal(0, 0.02, sphere["vertices"].shape).astype(np.float32)
+
+    def volume(v):
+        return float(np.linalg.det(v.astype(np.float64)[faces]).sum() / 6.0)
+
+    def roughness(v):
+        return np.linalg.norm(v[faces[:, 0]] - v[faces[:, 1]], axis=1).std()
+
+    plain = native.smooth(noisy, faces, 10, lam=0.5)
+    taubin = native.smooth(noisy, faces, 10, lam=0.5, mu=-0.53)
+    assert roughness(taubin) < 0.7 * roughness(noisy)
+    assert abs(volume(taubin) / volume(noisy) - 1.0) < 0.01 < 1.0 - volume(plain) / volume(noisy)
+    for mu in (-0.4, 0.2, -1.5, float("nan")):
+        with pytest.raises(ValueError, match="mu must be in"):
+            native.smooth(noisy, faces, 3, lam=0.5, mu=mu)
+
+
 def test_sample_surface_is_on_the_surface_and_deterministic(native):
     sphere = native.icosphere(4)
     points = native.sample_surface(sphere["vertices"], sphere["faces"], 5000, seed=3)
