@@ -792,14 +792,27 @@ def cmd_plot(args):
             continue
         # The shapes every method with rows scored (NMF fit or the default path may cover fewer:
         # then they set the set).
-        common = set.intersection(*(set(r) for r in rows.values()))
+        # Rows that cover fewer shapes (the 2026-12-17 fit, the sphere-topology subset) are drawn
+        # on their part of that set, and say how many shapes that is.
+        partial = {"nmf-fit", "surface-sphere"}
+        common = set.intersection(*(set(r) for n, r in rows.items() if n not in partial))
         if not common:
             continue
         for label, names, marker, colour in series:
-            pts = [(float(np.median([rows[n][s]["seconds"] for s in common])),
-                    float(np.mean([rows[n][s]["chamfer_x1e3"] for s in common]))) for n in names if n in rows]
+            pts, counts = [], set()
+            for n in names:
+                if n not in rows:
+                    continue
+                on = sorted(common & set(rows[n]))
+                if not on:
+                    continue
+                counts.add(len(on))
+                pts.append((float(np.median([rows[n][s]["seconds"] for s in on])),
+                            float(np.mean([rows[n][s]["chamfer_x1e3"] for s in on]))))
             if not pts:
                 continue
+            if counts != {len(common)}:
+                label += f" (on {'/'.join(map(str, sorted(counts)))} of them)"
             xs, ys = zip(*pts)
             ax.plot(xs, ys, marker=marker, color=colour, label=label, markersize=10 if marker == "*" else 7,
                     linestyle="-" if len(pts) > 1 else "none")
