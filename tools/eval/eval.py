@@ -779,7 +779,7 @@ def cmd_plot(args):
         ("NMF fit, 40 steps", ["nmf-fit"], "s", "tab:cyan"),
         ("default path (topology auto)", [DEFAULT_PATH_ROWS], "*", "tab:red"),
         ("default path, topology sphere", ["surface-sphere"], "P", "tab:orange"),
-        ("Screened Poisson depth 5, 6", ["poisson-d5", "poisson-d6"], "^", "tab:green"),
+        ("Screened Poisson depth 5 (and 6 where run)", ["poisson-d5", "poisson-d6"], "^", "tab:green"),
         # alpha = 12 d, 6 d (the tables' setting), 3 d: coarse to fine.
         ("CGAL Alpha Wrap α = 12d, 6d, 3d", ["alpha-wrap-a12", "alpha-wrap", "alpha-wrap-a3"], "D", "tab:purple"),
     ]
