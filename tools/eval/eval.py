@@ -777,8 +777,9 @@ def cmd_plot(args):
     series = [
         ("NMF pretrained (preview)", ["nmf"], "o", "tab:blue"),
         ("NMF fit, 40 steps", ["nmf-fit"], "s", "tab:cyan"),
-        ("default path", [DEFAULT_PATH_ROWS], "*", "tab:red"),
-        ("Screened Poisson depth 5, 6", ["poisson-d5", "poisson-d6"], "^", "tab:green"),
+        ("default path (topology auto)", [DEFAULT_PATH_ROWS], "*", "tab:red"),
+        ("default path, topology sphere", ["surface-sphere"], "P", "tab:orange"),
+        ("Screened Poisson depth 5 (and 6 where run)", ["poisson-d5", "poisson-d6"], "^", "tab:green"),
         # alpha = 12 d, 6 d (the tables' setting), 3 d: coarse to fine.
         ("CGAL Alpha Wrap α = 12d, 6d, 3d", ["alpha-wrap-a12", "alpha-wrap", "alpha-wrap-a3"], "D", "tab:purple"),
     ]
@@ -791,14 +792,27 @@ def cmd_plot(args):
             continue
         # The shapes every method with rows scored (NMF fit or the default path may cover fewer:
         # then they set the set).
-        common = set.intersection(*(set(r) for r in rows.values()))
+        # Rows that cover fewer shapes (the 2026-12-17 fit, the sphere-topology subset) are drawn
+        # on their part of that set, and say how many shapes that is.
+        partial = {"nmf-fit", "surface-sphere"}
+        common = set.intersection(*(set(r) for n, r in rows.items() if n not in partial))
         if not common:
             continue
         for label, names, marker, colour in series:
-            pts = [(float(np.median([rows[n][s]["seconds"] for s in common])),
-                    float(np.mean([rows[n][s]["chamfer_x1e3"] for s in common]))) for n in names if n in rows]
+            pts, counts = [], set()
+            for n in names:
+                if n not in rows:
+                    continue
+                on = sorted(common & set(rows[n]))
+                if not on:
+                    continue
+                counts.add(len(on))
+                pts.append((float(np.median([rows[n][s]["seconds"] for s in on])),
+                            float(np.mean([rows[n][s]["chamfer_x1e3"] for s in on]))))
             if not pts:
                 continue
+            if counts != {len(common)}:
+                label += f" (on {'/'.join(map(str, sorted(counts)))} of them)"
             xs, ys = zip(*pts)
             ax.plot(xs, ys, marker=marker, color=colour, label=label, markersize=10 if marker == "*" else 7,
                     linestyle="-" if len(pts) > 1 else "none")
