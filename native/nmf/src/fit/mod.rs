@@ -20,6 +20,14 @@
 //! Threads: the fit runs on the calling thread's rayon pool, exactly like inference (candle's
 //! matmuls and the Chamfer searches are parallel over it), so the CLI uses every core and the
 //! Python binding the pool of its `threads` argument.
+pub mod dynamics_grad;
+pub mod engine;
+pub mod loss_grad;
+pub mod params;
+#[cfg(test)]
+mod parity_tests;
+pub mod profile;
+
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -72,6 +80,21 @@ pub struct FitOptions {
     pub chamfer_samples: usize,
     /// Seed of the per-iteration draws and of the Chamfer samples.
     pub seed: u64,
+    /// Which implementation computes each step's gradient.
+    pub backend: FitBackend,
+}
+
+/// How a fit step's gradient is computed. Both give the same loss on the same draws (the
+/// backward agrees to float rounding, see the engine's parity tests).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FitBackend {
+    /// [`engine::FitEngine`]: hand-written backward, checkpointed RK4, KD-tree Chamfer,
+    /// points split over the rayon pool, buffers allocated once.
+    #[default]
+    Engine,
+    /// candle autograd over the training graph with all-pairs Chamfer: the reference the
+    /// engine replaced, kept for the benchmark and the parity test.
+    Autograd,
 }
 
 impl Default for FitOptions {
@@ -88,6 +111,7 @@ impl Default for FitOptions {
             loss_weights: [1.0, 2.0, 7.0],
             chamfer_samples: CHAMFER_SAMPLES,
             seed: 0,
+            backend: FitBackend::Engine,
         }
     }
 }
@@ -296,6 +320,21 @@ pub fn fit_tensors(
     let mut adam = Adam::new(params)?;
     let template = Template::icosphere(options.template_level)?;
     let faces = template.mesh().triangles.clone();
+    let mut engine = match options.backend {
+        FitBackend::Engine => {
+            let layout = params::FlowLayout::new(config);
+            Some(engine::FitEngine::new(
+                config,
+                layout.gather(tensors)?,
+                &code.flatten_all()?.to_vec1::<f32>()?,
+                &template.flat_vertices(),
+                &faces,
+                options.rk4_steps,
+                engine::LossSettings { surface_samples: options.surface_samples, weights: options.loss_weights },
+            )?)
+        }
+        FitBackend::Autograd => None,
+    };
     let template = Tensor::from_vec(template.flat_vertices(), (template.vertex_count(), 3), &Device::Cpu)?;
     let [w0, w1, w2] = options.loss_weights;
     let weight_sum = w0 + w1 + w2;
@@ -320,23 +359,27 @@ pub fn fit_tensors(
         progress.checkpoint()?;
         let step_start = Instant::now();
         let mut rng = SplitMix64::new(options.seed ^ 0xF17_0000_0000 ^ (iterations as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let target: Vec<f32> = resample(&input.unit_points, options.target_points, rng.next_u64())
-            .iter()
-            .flat_map(|p| p.to_array())
-            .collect();
-        let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
-        let [s0, s1, s2] = flow_stages(&model, &code, &template, options.rk4_steps)?;
-        let l_v = chamfer_loss(&s0.unsqueeze(0)?, &target)?;
-        let p1 = sample_surface(&s1.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
-        let l_p1 = chamfer_loss(&p1, &target)?;
-        let p2 = sample_surface(&s2.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
-        let l_p2 = chamfer_loss(&p2, &target)?;
-        let total = ((((&l_v * w0)? + (&l_p1 * w1)?)? + (&l_p2 * w2)?)? / weight_sum)?;
-        let loss = total.to_scalar::<f32>()? as f64;
-        if loss.is_finite() {
-            let grads = total.backward()?;
-            adam.step(&grads, options.learning_rate)?;
+        let target = resample(&input.unit_points, options.target_points, rng.next_u64());
+        let loss = if let Some(engine) = engine.as_mut() {
+            engine.step(&target, &mut rng, options.learning_rate)?
         } else {
+            let target: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
+            let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
+            let [s0, s1, s2] = flow_stages(&model, &code, &template, options.rk4_steps)?;
+            let l_v = chamfer_loss(&s0.unsqueeze(0)?, &target)?;
+            let p1 = sample_surface(&s1.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
+            let l_p1 = chamfer_loss(&p1, &target)?;
+            let p2 = sample_surface(&s2.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
+            let l_p2 = chamfer_loss(&p2, &target)?;
+            let total = ((((&l_v * w0)? + (&l_p1 * w1)?)? + (&l_p2 * w2)?)? / weight_sum)?;
+            let loss = total.to_scalar::<f32>()? as f64;
+            if loss.is_finite() {
+                let grads = total.backward()?;
+                adam.step(&grads, options.learning_rate)?;
+            }
+            loss
+        };
+        if !loss.is_finite() {
             skipped_steps += 1;
         }
         iterations += 1;
@@ -355,7 +398,10 @@ pub fn fit_tensors(
 
     // After: the fitted weights, rebuilt as an inference model (the fused kernel copies its
     // weights at construction), through the same certified path.
-    let fitted_tensors = varmap_tensors(&varmap);
+    let fitted_tensors = match &engine {
+        Some(engine) => engine.layout().scatter(engine.params(), tensors)?,
+        None => varmap_tensors(&varmap),
+    };
     let fitted_model = NeuralMeshFlow::from_tensors(config, fitted_tensors.clone())?;
     let reconstruction =
         certified_reconstruction(&fitted_model, &input, &options.reconstruct, ProgressSpan { progress, start: span_end, end: 0.99 })?;

@@ -1,0 +1,565 @@
+//! The fit engine: one Adam step of the fit loss ([`super`]'s module documentation) with a
+//! hand-written backward instead of candle autograd.
+//!
+//! - Forward: InstanceNorm 0, then for each deform block its two NODE blocks by RK4 (3/8
+//!   rule, as `train::rk4`) and its InstanceNorm. Only each RK4 step's start state is kept
+//!   (checkpointed integration); the backward recomputes a step's stages from it and runs
+//!   the dynamics' vector-Jacobian product ([`super::dynamics_grad`]) through each stage.
+//!   Memory is a fixed workspace sized at construction: it does not grow with RK4 steps
+//!   beyond one 3-float state per point per step, nor with fit iterations.
+//! - Threads: the dynamics act on each point alone, so the points are split into one
+//!   contiguous chunk per rayon worker and each chunk integrates (and back-propagates)
+//!   every NODE block by itself, with its own activations and gradient buffer; the chunk
+//!   gradients are summed once per block. Only the InstanceNorms (a mean over all points)
+//!   and the loss join the chunks.
+//! - Loss: surface samples and KD-tree Chamfer ([`super::loss_grad`]).
+use meshflow_mesh::kdtree::KdTree;
+use meshflow_mesh::Vec3;
+use rayon::prelude::*;
+
+use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView};
+use super::loss_grad::{ChamferGrad, SurfaceSamples};
+use super::params::{DynamicsRanges, FlowLayout};
+use crate::config::NmfConfig;
+use crate::error::{NmfError, Result};
+use crate::train::rng::SplitMix64;
+
+/// Fewest points a chunk gets (below this a thread's share costs more than it saves).
+const MIN_CHUNK_ROWS: usize = 64;
+
+/// What one step draws and weighs: points per surface sample and the loss weights.
+#[derive(Clone, Copy, Debug)]
+pub struct LossSettings {
+    pub surface_samples: usize,
+    /// Weights of L_v, L_p1, L_p2 (divided by their sum).
+    pub weights: [f64; 3],
+}
+
+/// Seconds of the phases of the last [`FitEngine::step`] (for the profile in bench/fit).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepTimes {
+    pub forward: f64,
+    /// Surface sampling, KD-trees and Chamfer with its gradient.
+    pub loss: f64,
+    pub backward: f64,
+    pub adam: f64,
+}
+
+/// One chunk of points: its share of every buffer the dynamics need.
+struct Chunk {
+    rows: usize,
+    /// Activations of the four RK4 stages of one step, so the backward reuses the
+    /// recomputed stages instead of evaluating them again.
+    act: [Activations; 4],
+    grad: DynamicsGrad,
+    /// Start state of every RK4 step of every NODE block: [block][step][rows × 3].
+    checkpoints: Vec<f32>,
+    stage: [Vec<f32>; 4],
+    k: [Vec<f32>; 4],
+    gk: [Vec<f32>; 4],
+    gtmp: Vec<f32>,
+}
+
+/// The engine; see the module documentation.
+pub struct FitEngine {
+    layout: FlowLayout,
+    /// The fitted parameters (layout [`FlowLayout`]); read them with [`FitEngine::params`].
+    params: Vec<f32>,
+    grad: Vec<f32>,
+    adam_m: Vec<f32>,
+    adam_v: Vec<f32>,
+    adam_steps: i32,
+    code: Vec<f32>,
+    template: Vec<f32>,
+    faces: Vec<[u32; 3]>,
+    n: usize,
+    dts: Vec<f32>,
+    chunk_rows: usize,
+    chunks: Vec<Chunk>,
+    /// Per NODE block: s = tanh(cond z).
+    conditions: Vec<Vec<f32>>,
+    /// Per InstanceNorm: relu(norm.0 z), sigmoid(norm.2 …), and the input it normalised.
+    norm_hidden: Vec<Vec<f32>>,
+    norm_sigmoid: Vec<[f32; 3]>,
+    norm_inputs: Vec<Vec<f32>>,
+    /// M_p0, M_p1, M_p2 of the last forward, and ∂loss/∂ each.
+    stages: [Vec<f32>; 3],
+    stage_grads: [Vec<f32>; 3],
+    state: Vec<f32>,
+    samples: SurfaceSamples,
+    chamfer: ChamferGrad,
+    vertex_points: Vec<Vec3>,
+    loss: LossSettings,
+    /// Phase times of the last step.
+    pub times: StepTimes,
+}
+
+impl FitEngine {
+    /// An engine for `config` starting from `params` (gathered by [`FlowLayout::gather`]),
+    /// the fixed code `code`, the template (flat V×3 and its faces), the flow time and RK4
+    /// steps. Splits the points over the current rayon pool's threads.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        config: &NmfConfig,
+        params: Vec<f32>,
+        code: &[f32],
+        template: &[f32],
+        faces: &[[u32; 3]],
+        rk4_steps: usize,
+        loss: LossSettings,
+    ) -> Result<Self> {
+        let layout = FlowLayout::new(config);
+        if params.len() != layout.len || code.len() != config.latent || template.len() % 3 != 0 || rk4_steps == 0 {
+            return Err(NmfError::Input(format!(
+                "fit engine: {} parameters (need {}), code of {} (need {}), {} template coordinates, {rk4_steps} RK4 steps",
+                params.len(),
+                layout.len,
+                code.len(),
+                config.latent,
+                template.len()
+            )));
+        }
+        let n = template.len() / 3;
+        if faces.is_empty() || faces.iter().flatten().any(|&i| i as usize >= n) {
+            return Err(NmfError::Input("fit engine: the template's faces must index its vertices".into()));
+        }
+        // The same f32 time grid as train::rk4.
+        let time = config.time as f32 as f64;
+        let h = time / rk4_steps as f64;
+        let grid = |i: usize| if i == rk4_steps { time } else { i as f64 * h };
+        let dts: Vec<f32> = (0..rk4_steps).map(|i| (grid(i + 1) - grid(i)) as f32).collect();
+        let threads = rayon::current_num_threads().max(1);
+        let chunk_count = threads.min(n / MIN_CHUNK_ROWS).max(1);
+        let chunk_rows = n.div_ceil(chunk_count);
+        let hidden = config.hidden;
+        let chunks = (0..n.div_ceil(chunk_rows))
+            .map(|c| {
+                let rows = chunk_rows.min(n - c * chunk_rows);
+                let small = || vec![0.0f32; rows * 3];
+                Chunk {
+                    rows,
+                    act: std::array::from_fn(|_| Activations::new(rows, hidden)),
+                    grad: DynamicsGrad::zeros(hidden),
+                    checkpoints: vec![0.0; 6 * rk4_steps * rows * 3],
+                    stage: [small(), small(), small(), small()],
+                    k: [small(), small(), small(), small()],
+                    gk: [small(), small(), small(), small()],
+                    gtmp: small(),
+                }
+            })
+            .collect();
+        let len = layout.len;
+        Ok(FitEngine {
+            params,
+            grad: vec![0.0; len],
+            adam_m: vec![0.0; len],
+            adam_v: vec![0.0; len],
+            adam_steps: 0,
+            code: code.to_vec(),
+            template: template.to_vec(),
+            faces: faces.to_vec(),
+            n,
+            dts,
+            chunk_rows,
+            chunks,
+            conditions: vec![vec![0.0; hidden]; 6],
+            norm_hidden: vec![vec![0.0; config.norm_hidden]; 4],
+            norm_sigmoid: vec![[0.0; 3]; 4],
+            norm_inputs: vec![vec![0.0; n * 3]; 4],
+            stages: [vec![0.0; n * 3], vec![0.0; n * 3], vec![0.0; n * 3]],
+            stage_grads: [vec![0.0; n * 3], vec![0.0; n * 3], vec![0.0; n * 3]],
+            state: vec![0.0; n * 3],
+            samples: SurfaceSamples::default(),
+            chamfer: ChamferGrad::default(),
+            vertex_points: Vec::with_capacity(n),
+            loss,
+            layout,
+            times: StepTimes::default(),
+        })
+    }
+
+    pub fn layout(&self) -> &FlowLayout {
+        &self.layout
+    }
+
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The gradient of the last [`FitEngine::loss_and_gradient`].
+    pub fn gradient(&self) -> &[f32] {
+        &self.grad
+    }
+
+    /// M_p0, M_p1, M_p2 (flat V×3) of the last forward pass.
+    pub fn stages(&self) -> &[Vec<f32>; 3] {
+        &self.stages
+    }
+
+    /// How many chunks (threads) the points are split into.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// The fit loss against `target` (in the unit sphere) with surface samples drawn from
+    /// `rng`, and its gradient (left in [`FitEngine::gradient`]). A non-finite loss (a
+    /// degenerate or exploded flow) returns NaN and leaves the gradient undefined.
+    pub fn loss_and_gradient(&mut self, target: &[Vec3], rng: &mut SplitMix64) -> Result<f64> {
+        let start = std::time::Instant::now();
+        self.forward();
+        let forward_done = std::time::Instant::now();
+        let loss = self.loss(target, rng)?;
+        let loss_done = std::time::Instant::now();
+        self.times.forward = (forward_done - start).as_secs_f64();
+        self.times.loss = (loss_done - forward_done).as_secs_f64();
+        let Some(loss) = loss else {
+            return Ok(f64::NAN);
+        };
+        self.backward();
+        self.times.backward = loss_done.elapsed().as_secs_f64();
+        Ok(loss)
+    }
+
+    /// One Adam step (the update of `train::adam::Adam`, β = 0.9 / 0.999, ε = 1e-8) at rate
+    /// `lr` on the loss of [`FitEngine::loss_and_gradient`]; returns the loss before the
+    /// update. A non-finite loss changes nothing.
+    pub fn step(&mut self, target: &[Vec3], rng: &mut SplitMix64, lr: f64) -> Result<f64> {
+        let loss = self.loss_and_gradient(target, rng)?;
+        if !loss.is_finite() || self.grad.iter().any(|g| !g.is_finite()) {
+            return Ok(f64::NAN);
+        }
+        let adam_start = std::time::Instant::now();
+        self.adam_steps += 1;
+        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8f32);
+        let c1 = 1.0 - b1.powi(self.adam_steps);
+        let c2 = 1.0 - b2.powi(self.adam_steps);
+        let (b1f, b2f, ob1, ob2) = (b1 as f32, b2 as f32, (1.0 - b1) as f32, (1.0 - b2) as f32);
+        let (c1, c2, lr) = (c1 as f32, c2 as f32, lr as f32);
+        let work = self.params.par_iter_mut().zip(self.adam_m.par_iter_mut()).zip(self.adam_v.par_iter_mut());
+        work.zip(self.grad.par_iter()).with_min_len(4096).for_each(|(((p, m), v), &g)| {
+            *m = *m * b1f + g * ob1;
+            *v = *v * b2f + g * g * ob2;
+            let update = (*m / c1) / ((*v / c2).sqrt() + eps);
+            *p -= update * lr;
+        });
+        self.times.adam = adam_start.elapsed().as_secs_f64();
+        Ok(loss)
+    }
+
+    /// `dst = tanh`-free affine `W x + b` for a `[out, in]` weight.
+    fn affine(params: &[f32], w: &std::ops::Range<usize>, b: &std::ops::Range<usize>, x: &[f32], out: &mut [f32]) {
+        let inp = x.len();
+        for ((o, row), &bias) in out.iter_mut().zip(params[w.clone()].chunks_exact(inp)).zip(&params[b.clone()]) {
+            *o = row.iter().zip(x).map(|(a, b)| a * b).sum::<f32>() + bias;
+        }
+    }
+
+    fn forward(&mut self) {
+        // Per-shape constants: s of each NODE block, the scale of each InstanceNorm.
+        for (d, s) in self.layout.dynamics.iter().zip(self.conditions.iter_mut()) {
+            Self::affine(&self.params, &d.cond_w, &d.cond_b, &self.code, s);
+            s.iter_mut().for_each(|v| *v = v.tanh());
+        }
+        for k in 0..4 {
+            let r = &self.layout.norms[k];
+            Self::affine(&self.params, &r.w0, &r.b0, &self.code, &mut self.norm_hidden[k]);
+            self.norm_hidden[k].iter_mut().for_each(|v| *v = v.max(0.0));
+            let mut u = [0.0f32; 3];
+            Self::affine(&self.params, &r.w2, &r.b2, &self.norm_hidden[k], &mut u);
+            self.norm_sigmoid[k] = u.map(|u| 1.0 / (1.0 + (-u).exp()));
+        }
+        self.state.copy_from_slice(&self.template);
+        self.norm_forward(0);
+        for block in 0..3 {
+            for node in [2 * block, 2 * block + 1] {
+                self.node_forward(node);
+            }
+            self.norm_forward(block + 1);
+            self.stages[block].copy_from_slice(&self.state);
+        }
+    }
+
+    fn view<'a>(params: &'a [f32], d: &DynamicsRanges, hidden: usize, s: &'a [f32]) -> DynamicsView<'a> {
+        DynamicsView {
+            hidden,
+            l1_w: &params[d.l1_w.clone()],
+            l1_b: &params[d.l1_b.clone()],
+            l2_w: &params[d.l2_w.clone()],
+            l2_b: &params[d.l2_b.clone()],
+            l3_w: &params[d.l3_w.clone()],
+            l3_b: &params[d.l3_b.clone()],
+            l4_w: &params[d.l4_w.clone()],
+            l4_b: &params[d.l4_b.clone()],
+            s,
+        }
+    }
+
+    fn node_forward(&mut self, node: usize) {
+        let view = Self::view(&self.params, &self.layout.dynamics[node], self.layout.hidden, &self.conditions[node]);
+        let dts = &self.dts;
+        self.chunks.par_iter_mut().zip(self.state.par_chunks_mut(self.chunk_rows * 3)).for_each(|(chunk, y)| {
+            chunk.integrate(&view, node, dts, y);
+        });
+    }
+
+    /// The backward of one NODE block: `self.state` holds ∂L/∂output on entry and ∂L/∂input
+    /// on return; the block's parameter gradients are added into `self.grad`.
+    fn node_backward(&mut self, node: usize) {
+        let hidden = self.layout.hidden;
+        let d = self.layout.dynamics[node].clone();
+        let view = Self::view(&self.params, &d, hidden, &self.conditions[node]);
+        let dts = &self.dts;
+        self.chunks.par_iter_mut().zip(self.state.par_chunks_mut(self.chunk_rows * 3)).for_each(|(chunk, g)| {
+            chunk.grad.clear();
+            chunk.backpropagate(&view, node, dts, g);
+        });
+        // Sum the chunks' gradients into the block's ranges.
+        let targets = [&d.l1_w, &d.l1_b, &d.l2_w, &d.l2_b, &d.l3_w, &d.l3_b, &d.l4_w, &d.l4_b];
+        let mut gs = vec![0.0f32; hidden];
+        for chunk in &mut self.chunks {
+            let parts = chunk.grad.parts_mut();
+            for (range, part) in targets.iter().zip(parts.iter()) {
+                for (g, &p) in self.grad[(*range).clone()].iter_mut().zip(part.iter()) {
+                    *g += p;
+                }
+            }
+            for (a, &b) in gs.iter_mut().zip(parts[8].iter()) {
+                *a += b;
+            }
+        }
+        // s = tanh(cond z + b).
+        let s = &self.conditions[node];
+        let latent = self.code.len();
+        for j in 0..hidden {
+            let pre = gs[j] * (1.0 - s[j] * s[j]);
+            self.grad[d.cond_b.start + j] += pre;
+            let row = &mut self.grad[d.cond_w.start + j * latent..d.cond_w.start + (j + 1) * latent];
+            for (g, &z) in row.iter_mut().zip(&self.code) {
+                *g += pre * z;
+            }
+        }
+    }
+
+    /// InstanceNorm `k` on `self.state`: centre on the mean, scale by 1 − sigmoid(…).
+    fn norm_forward(&mut self, k: usize) {
+        self.norm_inputs[k].copy_from_slice(&self.state);
+        let mean = mean3(&self.state);
+        let sig = self.norm_sigmoid[k];
+        for p in self.state.chunks_exact_mut(3) {
+            for c in 0..3 {
+                p[c] = (p[c] - mean[c]) * (1.0 - sig[c]);
+            }
+        }
+    }
+
+    /// The backward of InstanceNorm `k`: `self.state` goes from ∂L/∂output to ∂L/∂input.
+    fn norm_backward(&mut self, k: usize) {
+        let sig = self.norm_sigmoid[k];
+        let mean_in = mean3(&self.norm_inputs[k]);
+        let mean_g = mean3(&self.state);
+        let mut gscale = [0.0f64; 3];
+        for (g, x) in self.state.chunks_exact_mut(3).zip(self.norm_inputs[k].chunks_exact(3)) {
+            for c in 0..3 {
+                gscale[c] += ((x[c] - mean_in[c]) * g[c]) as f64;
+                g[c] = (g[c] - mean_g[c]) * (1.0 - sig[c]);
+            }
+        }
+        let r = self.layout.norms[k].clone();
+        let nh = self.layout.norm_hidden;
+        let gu: [f32; 3] = std::array::from_fn(|c| -(gscale[c] as f32) * sig[c] * (1.0 - sig[c]));
+        let hidden = &self.norm_hidden[k];
+        for c in 0..3 {
+            self.grad[r.b2.start + c] += gu[c];
+            for j in 0..nh {
+                self.grad[r.w2.start + c * nh + j] += gu[c] * hidden[j];
+            }
+        }
+        let latent = self.code.len();
+        for j in 0..nh {
+            if hidden[j] <= 0.0 {
+                continue;
+            }
+            let ga: f32 = (0..3).map(|c| self.params[r.w2.start + c * nh + j] * gu[c]).sum();
+            self.grad[r.b0.start + j] += ga;
+            let row = &mut self.grad[r.w0.start + j * latent..r.w0.start + (j + 1) * latent];
+            for (g, &z) in row.iter_mut().zip(&self.code) {
+                *g += ga * z;
+            }
+        }
+    }
+
+    /// The loss of the last forward and ∂loss/∂stage in `self.stage_grads`; `None` when a
+    /// stage is degenerate (not finite, or no area to sample).
+    fn loss(&mut self, target: &[Vec3], rng: &mut SplitMix64) -> Result<Option<f64>> {
+        if target.is_empty() {
+            return Err(NmfError::Input("fit engine: the target has no points".into()));
+        }
+        let Ok(target_tree) = KdTree::new(target) else {
+            return Err(NmfError::Input("fit engine: the target has a non-finite point".into()));
+        };
+        let wsum: f64 = self.loss.weights.iter().sum();
+        let mut total = 0.0f64;
+        for g in &mut self.stage_grads {
+            g.fill(0.0);
+        }
+        // L_v: the vertices of M_p0.
+        self.vertex_points.clear();
+        self.vertex_points.extend(self.stages[0].chunks_exact(3).map(Vec3::from_slice));
+        let Some(l_v) = self.chamfer.evaluate(&self.vertex_points, &target_tree, target) else {
+            return Ok(None);
+        };
+        let alpha = (self.loss.weights[0] / wsum) as f32;
+        for (g, d) in self.stage_grads[0].chunks_exact_mut(3).zip(&self.chamfer.grad) {
+            g.copy_from_slice(&(*d * alpha).to_array());
+        }
+        total += self.loss.weights[0] * l_v;
+        // L_p1, L_p2: points drawn on M_p1 and M_p2.
+        for stage in 1..3 {
+            if !self.samples.draw(&self.stages[stage], &self.faces, self.loss.surface_samples, rng) {
+                return Ok(None);
+            }
+            let Some(l) = self.chamfer.evaluate(&self.samples.points, &target_tree, target) else {
+                return Ok(None);
+            };
+            let alpha = (self.loss.weights[stage] / wsum) as f32;
+            self.chamfer.grad.iter_mut().for_each(|g| *g *= alpha);
+            self.samples.scatter(&self.chamfer.grad, &mut self.stage_grads[stage]);
+            total += self.loss.weights[stage] * l;
+        }
+        let loss = total / wsum;
+        Ok(loss.is_finite().then_some(loss))
+    }
+
+    fn backward(&mut self) {
+        self.grad.fill(0.0);
+        self.state.copy_from_slice(&self.stage_grads[2]);
+        for block in (0..3).rev() {
+            if block < 2 {
+                for (g, &s) in self.state.iter_mut().zip(&self.stage_grads[block]) {
+                    *g += s;
+                }
+            }
+            self.norm_backward(block + 1);
+            for node in [2 * block + 1, 2 * block] {
+                self.node_backward(node);
+            }
+        }
+        self.norm_backward(0);
+    }
+
+    /// Points in the template (its vertex count).
+    pub fn vertex_count(&self) -> usize {
+        self.n
+    }
+}
+
+fn mean3(points: &[f32]) -> [f32; 3] {
+    let mut sum = [0.0f64; 3];
+    for p in points.chunks_exact(3) {
+        for c in 0..3 {
+            sum[c] += p[c] as f64;
+        }
+    }
+    let n = (points.len() / 3).max(1) as f64;
+    sum.map(|s| (s / n) as f32)
+}
+
+impl Chunk {
+    fn eval(&mut self, view: &DynamicsView, input: usize, out: usize) {
+        let rows = self.rows;
+        let (stage, k) = (&self.stage[input][..rows * 3], &mut self.k[out][..rows * 3]);
+        dynamics_grad::forward(view, stage, &mut self.act[input], k);
+    }
+
+    /// The stage states of one RK4 (3/8 rule) step from `self.stage[0]`, with `k[0..3]`
+    /// (the expression order of `train::rk4`, so both give the same floats).
+    fn stages(&mut self, view: &DynamicsView, dt: f32) {
+        let third = (1.0f64 / 3.0) as f32;
+        self.eval(view, 0, 0);
+        let [y, y2, ..] = &mut self.stage;
+        for ((o, &y), &k1) in y2.iter_mut().zip(y.iter()).zip(&self.k[0]) {
+            *o = y + k1 * (dt * third);
+        }
+        self.eval(view, 1, 1);
+        let [y, _, y3b, _] = &mut self.stage;
+        for (((o, &y), &k1), &k2) in y3b.iter_mut().zip(y.iter()).zip(&self.k[0]).zip(&self.k[1]) {
+            *o = y + (k2 - k1 * third) * dt;
+        }
+        self.eval(view, 2, 2);
+        let [y, _, _, y4] = &mut self.stage;
+        for ((((o, &y), &k1), &k2), &k3) in y4.iter_mut().zip(y.iter()).zip(&self.k[0]).zip(&self.k[1]).zip(&self.k[2]) {
+            *o = y + ((k1 - k2) + k3) * dt;
+        }
+    }
+
+    /// Integrates NODE block `node` over the chunk's rows `y` in place, keeping each step's start.
+    fn integrate(&mut self, view: &DynamicsView, node: usize, dts: &[f32], y: &mut [f32]) {
+        let n = self.rows * 3;
+        for (step, &dt) in dts.iter().enumerate() {
+            let at = (node * dts.len() + step) * n;
+            self.checkpoints[at..at + n].copy_from_slice(y);
+            self.stage[0].copy_from_slice(y);
+            self.stages(view, dt);
+            self.eval(view, 3, 3);
+            let [k1, k2, k3, k4] = &self.k;
+            for i in 0..n {
+                y[i] += ((k2[i] + k3[i]) * 3.0 + (k1[i] + k4[i])) * (dt * 0.125);
+            }
+        }
+    }
+
+    /// The backward of [`Chunk::integrate`]: `g` goes from ∂L/∂(block output) to
+    /// ∂L/∂(block input) over the chunk's rows; parameter gradients go into `self.grad`.
+    fn backpropagate(&mut self, view: &DynamicsView, node: usize, dts: &[f32], g: &mut [f32]) {
+        let n = self.rows * 3;
+        let third = (1.0f64 / 3.0) as f32;
+        for (step, &dt) in dts.iter().enumerate().rev() {
+            let at = (node * dts.len() + step) * n;
+            self.stage[0].copy_from_slice(&self.checkpoints[at..at + n]);
+            self.stages(view, dt);
+            self.eval(view, 3, 3);
+            let c = dt * 0.125;
+            for i in 0..n {
+                self.gk[0][i] = g[i] * c;
+                self.gk[1][i] = g[i] * (3.0 * c);
+                self.gk[2][i] = g[i] * (3.0 * c);
+                self.gk[3][i] = g[i] * c;
+            }
+            // Stage 4: y4 = y + dt (k1 − k2 + k3).
+            self.vjp(view, 3);
+            for i in 0..n {
+                let d = self.gtmp[i];
+                g[i] += d;
+                self.gk[0][i] += dt * d;
+                self.gk[1][i] -= dt * d;
+                self.gk[2][i] += dt * d;
+            }
+            // Stage 3: y3 = y + dt (k2 − k1/3).
+            self.vjp(view, 2);
+            for i in 0..n {
+                let d = self.gtmp[i];
+                g[i] += d;
+                self.gk[1][i] += dt * d;
+                self.gk[0][i] -= dt * third * d;
+            }
+            // Stage 2: y2 = y + dt/3 k1.
+            self.vjp(view, 1);
+            for i in 0..n {
+                let d = self.gtmp[i];
+                g[i] += d;
+                self.gk[0][i] += dt * third * d;
+            }
+            self.vjp(view, 0);
+            for i in 0..n {
+                g[i] += self.gtmp[i];
+            }
+        }
+    }
+
+    /// `gtmp = (∂k_s/∂stage_s)ᵀ gk[s]`, adding the weight gradients; stage `s` was
+    /// evaluated last by [`Chunk::eval`] into `act[s]`.
+    fn vjp(&mut self, view: &DynamicsView, s: usize) {
+        let n = self.rows * 3;
+        dynamics_grad::backward(view, &self.stage[s][..n], &self.gk[s][..n], &mut self.act[s], &mut self.grad, &mut self.gtmp[..n]);
+    }
+}

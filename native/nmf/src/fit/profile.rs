@@ -1,0 +1,126 @@
+//! Per-phase timings of fit steps, for the benchmark in `bench/fit` (`meshflow-nmf`'s
+//! `fit_step` example). Both backends run the loop of [`super::fit_tensors`]: the same draws
+//! per iteration, the same Adam, from the same pretrained weights and code.
+use std::collections::HashMap;
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarBuilder;
+use meshflow_mesh::PointCloud;
+
+use super::engine::{FitEngine, LossSettings};
+use super::params::FlowLayout;
+use super::*;
+
+/// Seconds of one step, by phase. For the engine `sampling` is 0 (it is part of `chamfer`,
+/// the whole loss with its gradient).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PhaseTimes {
+    pub forward: f64,
+    pub sampling: f64,
+    pub chamfer: f64,
+    pub backward: f64,
+    pub adam: f64,
+    pub total: f64,
+    pub loss: f64,
+}
+
+/// Runs `steps` fit steps with `options.backend` and returns each one's phases.
+pub fn step_times(
+    config: &NmfConfig,
+    tensors: &HashMap<String, Tensor>,
+    points: &PointCloud,
+    options: &FitOptions,
+    steps: usize,
+) -> Result<Vec<PhaseTimes>> {
+    options.validate()?;
+    let input = prepare_input(points, &options.reconstruct)?;
+    let pretrained = NeuralMeshFlow::from_tensors(config, tensors.clone())?;
+    let code = pretrained.encode(&input.encoder_input)?;
+    let template = Template::icosphere(options.template_level)?;
+    let faces = template.mesh().triangles.clone();
+    let [w0, w1, w2] = options.loss_weights;
+    let weight_sum = w0 + w1 + w2;
+    let mut out = Vec::with_capacity(steps);
+    let draw = |i: usize| {
+        let mut rng = SplitMix64::new(options.seed ^ 0xF17_0000_0000 ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let target = resample(&input.unit_points, options.target_points, rng.next_u64());
+        (rng, target)
+    };
+    match options.backend {
+        FitBackend::Engine => {
+            let layout = FlowLayout::new(config);
+            let mut engine = FitEngine::new(
+                config,
+                layout.gather(tensors)?,
+                &code,
+                &template.flat_vertices(),
+                &faces,
+                options.rk4_steps,
+                LossSettings { surface_samples: options.surface_samples, weights: options.loss_weights },
+            )?;
+            for i in 0..steps {
+                let (mut rng, target) = draw(i);
+                let start = Instant::now();
+                let loss = engine.step(&target, &mut rng, options.learning_rate)?;
+                let total = start.elapsed().as_secs_f64();
+                let t = engine.times;
+                out.push(PhaseTimes {
+                    forward: t.forward,
+                    sampling: 0.0,
+                    chamfer: t.loss,
+                    backward: t.backward,
+                    adam: t.adam,
+                    total,
+                    loss,
+                });
+            }
+        }
+        FitBackend::Autograd => {
+            let varmap = copy_to_varmap(tensors)?;
+            let model = NeuralMeshFlow::new(config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
+            let params: Vec<(String, Var)> = varmap
+                .data()
+                .lock()
+                .expect("varmap lock")
+                .iter()
+                .filter(|(k, _)| is_fitted_parameter(k))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect();
+            let mut adam = Adam::new(params)?;
+            let code = Tensor::from_vec(code, (1, config.latent), &Device::Cpu)?;
+            let template = Tensor::from_vec(template.flat_vertices(), (template.vertex_count(), 3), &Device::Cpu)?;
+            for i in 0..steps {
+                let (mut rng, target) = draw(i);
+                let start = Instant::now();
+                let target: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
+                let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
+                let [s0, s1, s2] = flow_stages(&model, &code, &template, options.rk4_steps)?;
+                let t_forward = Instant::now();
+                let p1 = sample_surface(&s1.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
+                let p2 = sample_surface(&s2.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
+                let t_sampling = Instant::now();
+                let l_v = chamfer_loss(&s0.unsqueeze(0)?, &target)?;
+                let l_p1 = chamfer_loss(&p1, &target)?;
+                let l_p2 = chamfer_loss(&p2, &target)?;
+                let total = ((((&l_v * w0)? + (&l_p1 * w1)?)? + (&l_p2 * w2)?)? / weight_sum)?;
+                let loss = total.to_scalar::<f32>()? as f64;
+                let t_chamfer = Instant::now();
+                let grads = total.backward()?;
+                let t_backward = Instant::now();
+                adam.step(&grads, options.learning_rate)?;
+                let t_adam = Instant::now();
+                out.push(PhaseTimes {
+                    forward: (t_forward - start).as_secs_f64(),
+                    sampling: (t_sampling - t_forward).as_secs_f64(),
+                    chamfer: (t_chamfer - t_sampling).as_secs_f64(),
+                    backward: (t_backward - t_chamfer).as_secs_f64(),
+                    adam: (t_adam - t_backward).as_secs_f64(),
+                    total: (t_adam - start).as_secs_f64(),
+                    loss,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
