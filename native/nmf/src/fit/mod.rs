@@ -17,8 +17,14 @@
 //! draw of the input each iteration, on the level-3 template with RK4 backpropagation, and
 //! Adam. The model the caller passes is never changed: the fit runs on copies of its tensors.
 //!
-//! Threads: the fit runs on the calling thread's rayon pool, exactly like inference (candle's
-//! matmuls and the Chamfer searches are parallel over it), so the CLI uses every core and the
+//! How a step is computed ([`FitBackend`]): by default the [`engine::FitEngine`] (a
+//! hand-written backward of the same graph with checkpointed RK4 and KD-tree Chamfer, its
+//! buffers allocated once, so memory does not grow with the steps); candle autograd over
+//! the training graph is kept as the reference it is tested against (`parity_tests`) and
+//! benchmarked against (`bench/fit`).
+//!
+//! Threads: the fit runs on the calling thread's rayon pool, exactly like inference (the
+//! engine splits the points into one chunk per worker), so the CLI uses every core and the
 //! Python binding the pool of its `threads` argument.
 pub mod dynamics_grad;
 pub mod engine;
