@@ -11,7 +11,7 @@ fn main() {
         eprintln!("usage: fit_step CHECKPOINT CLOUD [ROUNDS] [STEPS_PER_ROUND] [BACKENDS]");
         std::process::exit(2);
     }
-    let checkpoint = meshflow_nmf::checkpoint::load(std::path::Path::new(&args[1])).expect("checkpoint");
+    let checkpoint = meshflow_nmf::network::checkpoint::load(std::path::Path::new(&args[1])).expect("checkpoint");
     let cloud = meshflow_mesh::io::read_points(std::path::Path::new(&args[2])).expect("cloud");
     let rounds: usize = args.get(3).map_or(3, |s| s.parse().expect("rounds"));
     let steps: usize = args.get(4).map_or(3, |s| s.parse().expect("steps"));

@@ -36,7 +36,7 @@ static ALLOCATOR: Counting = Counting;
 #[test]
 fn peak_memory_of_a_fit_is_flat_in_the_number_of_steps() {
     let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let model = meshflow_nmf::checkpoint::load(&root.join("models/nmf-small.safetensors")).unwrap();
+    let model = meshflow_nmf::network::checkpoint::load(&root.join("models/nmf-small.safetensors")).unwrap();
     let cloud = meshflow_mesh::io::read_points(&root.join("blend-scenes/samples/vase.ply")).unwrap();
     let options = FitOptions {
         reconstruct: ReconstructOptions {

@@ -1,4 +1,4 @@
-//! The NMF dynamics `v = f(x)` ([`crate::ode_func`]) and its vector-Jacobian product,
+//! The NMF dynamics `v = f(x)` ([`crate::network::ode_func`]) and its vector-Jacobian product,
 //! written out by hand for the fit engine: forward into a reusable activation workspace,
 //! then the backward through the same activations, with every large product a `gemm` call
 //! (the `gemm` crate picks its AVX-512 / AVX2+FMA / scalar kernels at run time from the CPU).

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView};
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
 use super::params::{DynamicsRanges, FlowLayout};
-use crate::config::NmfConfig;
+use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use crate::train::rng::SplitMix64;
 

@@ -6,7 +6,7 @@ use std::ops::Range;
 
 use candle_core::{DType, Device, Tensor};
 
-use crate::config::{NmfConfig, NODE_BLOCKS};
+use crate::network::config::{NmfConfig, NODE_BLOCKS};
 use crate::error::{NmfError, Result};
 
 /// The keys of one dynamics network, in the order [`FlowParams`] stores them, with their

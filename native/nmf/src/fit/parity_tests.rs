@@ -10,7 +10,7 @@ use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView};
 use super::engine::{FitEngine, LossSettings};
 use super::params::FlowLayout;
 use super::*;
-use crate::ode_func::OdeFunc;
+use crate::network::ode_func::OdeFunc;
 use crate::train::rng::SplitMix64;
 
 /// ‖a − b‖ / ‖b‖ (Euclidean): a scale-free error of a whole gradient. (A max-norm error is
@@ -106,7 +106,7 @@ fn the_dynamics_vjp_matches_candle_autograd() {
 #[test]
 fn the_fit_gradient_matches_candle_autograd() {
     let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/nmf-small.safetensors");
-    let checkpoint = crate::checkpoint::load(&path).unwrap();
+    let checkpoint = crate::network::checkpoint::load(&path).unwrap();
     let cloud_path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../blend-scenes/samples/vase.ply");
     let cloud = meshflow_mesh::io::read_points(&cloud_path).unwrap();
     let options = FitOptions { rk4_steps: 2, ..FitOptions::default() };

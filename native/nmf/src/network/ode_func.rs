@@ -1,15 +1,15 @@
-//! The NMF dynamics `ODEFunc` (official-nmf-code.md §1.3), autonomous:
+//! The NMF dynamics `ODEFunc` (docs/nmf-architecture.md §1.3), autonomous:
 //! `p = relu(l1 x)`, `s = tanh(cond z)`, `h = p ⊙ s`, `h = relu(l2 h) + h`,
 //! `h = relu(l3 h) + h`, `v = tanh(l4 h)`.
 //!
 //! z is constant during a solve, so `s` is computed once per shape ([`OdeFunc::condition`])
 //! and only the 3-D positions are integrated. The candle path here is the reference (and
 //! what training differentiates through); inference runs the fused kernel
-//! ([`crate::dynamics_kernel::FusedDynamics`]) on the weights from [`OdeFunc::weights`].
+//! ([`crate::kernel::FusedDynamics`]) on the weights from [`OdeFunc::weights`].
 use candle_core::{Module, Result, Tensor, D};
 use candle_nn::{linear, Linear, VarBuilder};
 
-use crate::dynamics_kernel::OdeFuncWeights;
+use crate::kernel::OdeFuncWeights;
 
 #[derive(Debug, Clone)]
 pub struct OdeFunc {
