@@ -11,7 +11,8 @@
 //! 3. [`grid`] with voxel `r / 2` (capped node count), [`distance`] to the points near
 //!    them, [`closing`]: dilate by `r`, flood the outside, erode by an exact distance
 //!    transform ([`edt`]): a field positive inside the closed shape;
-//! 4. [`tetra`]: its zero surface by marching tetrahedra, closed and manifold and
+//! 4. [`thicken`]: the erosion stops 3/4 voxel short so that thin parts survive, and pieces with no real volume are removed;
+//!    [`tetra`]: the zero surface by marching tetrahedra, closed and manifold and
 //!    intersection-free by construction; [`shells`] drops flat slivers and specks;
 //! 5. [`remesh`]: isotropic remeshing to the face budget, each pass certified by the
 //!    checker; a pass that breaks the promise is undone and redone with the failing
@@ -40,6 +41,7 @@ pub mod quality;
 pub mod remesh;
 pub mod shells;
 pub mod tetra;
+pub mod thicken;
 
 #[cfg(test)]
 mod tests;
@@ -60,8 +62,11 @@ pub const AUTO_GROWTH: f32 = 1.25;
 /// thickness t about t / 4h (so 0.25 at one voxel); the grid-scale pockets a leaking
 /// closing leaves inside its layer are far below.
 pub const LEAK_RATIO: f64 = 0.05;
-/// Default grid node cap: 2^24 nodes, about 170 MB of fields at peak.
-pub const MAX_GRID_NODES: usize = 1 << 24;
+/// Default grid node cap: 2^22 nodes (about 160 across a cube), about 60 MB of fields
+/// at peak. A finer grid gives the iso-surface millions of faces that the remeshing to
+/// a few thousand must then undo: 2^24 nodes made a 2,000,000-point cloud's template
+/// take 56 s (33 s of it remeshing), at a load of 15 on this 2-core machine.
+pub const MAX_GRID_NODES: usize = 1 << 22;
 /// Default face budget of the whole template.
 pub const TARGET_FACES: usize = 5_000;
 
@@ -203,8 +208,16 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     timer.lap(&mut report, "closing");
     progress.set(0.3);
 
-    let iso = tetra::extract(&grid, &field.values);
+    let thick = thicken::thicken(&grid, &field.values, grid.h);
     drop(field);
+    if thick.pieces_without_volume > 0 {
+        report.dropped_shells.push(format!(
+            "{} pieces without volume (thinner than a voxel everywhere: flat or open patches)",
+            thick.pieces_without_volume
+        ));
+    }
+    let iso = tetra::extract(&grid, &thick.values);
+    drop(thick);
     timer.lap(&mut report, "iso_surface");
     let (labels, measures) = shells::measure(&iso);
     let largest = measures.iter().map(|s| s.area).fold(0.0, f64::max);
@@ -228,7 +241,7 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     progress.checkpoint()?;
 
     let target_length = remesh::target_edge_length(&iso, options.target_faces);
-    let outcome = remesh::remesh(&iso, target_length, progress)?;
+    let outcome = remesh::remesh(&iso, target_length, options.target_faces, progress)?;
     report.notes.extend(outcome.notes);
     report.stage = outcome.stage;
     let mesh = outcome.mesh;
