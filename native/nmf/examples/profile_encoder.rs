@@ -2,7 +2,7 @@
 //! Run: cargo run --release -p meshflow-nmf --example profile_encoder -- CHECKPOINT
 use std::time::Instant;
 
-use candle_core::{Device, Module, Tensor};
+use candle_core::{Device, Tensor};
 use meshflow_nmf::NeuralMeshFlow;
 
 fn median_ms(mut f: impl FnMut()) -> f64 {
@@ -23,7 +23,7 @@ fn main() {
     let dev = Device::Cpu;
     let n = 2562;
     let x = Tensor::randn(0f32, 1.0, (n, 3), &dev).unwrap();
-    println!("encoder total: {:.1} ms", median_ms(|| { model.encoder.forward(&x).unwrap(); }));
+    println!("encoder total: {:.1} ms", median_ms(|| { model.encode_tensor(&x).unwrap(); }));
     let a = Tensor::randn(0f32, 1.0, (n, 256), &dev).unwrap();
     let w = Tensor::randn(0f32, 1.0, (1000, 256), &dev).unwrap();
     let b = Tensor::randn(0f32, 1.0, 1000, &dev).unwrap();

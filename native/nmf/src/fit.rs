@@ -38,7 +38,7 @@ use crate::template::Template;
 use crate::train::adam::Adam;
 use crate::train::chamfer::{chamfer_distance, chamfer_loss};
 use crate::train::rk4;
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 use crate::train::surface_sampling::sample_surface;
 
 /// The default time budget of a fit, in seconds.
@@ -227,19 +227,17 @@ fn varmap_tensors(varmap: &VarMap) -> HashMap<String, Tensor> {
 /// M_p0, M_p1, M_p2 ([V, 3] each) of `template` for the fixed code `code` ([1, latent]):
 /// the training forward pass of one shape, with z given instead of encoded.
 fn flow_stages(model: &NeuralMeshFlow, code: &Tensor, template: &Tensor, rk4_steps: usize) -> Result<[Tensor; 3]> {
-    // The same f32 end time as inference and training.
-    let time = model.config.time as f32 as f64;
-    let mut x = model.norm0.forward(template, code)?;
-    let mut stages = Vec::with_capacity(3);
-    for (block, norm) in [(&model.db1, &model.norm1), (&model.db2, &model.norm2), (&model.db3, &model.norm3)] {
-        for node in block.blocks() {
-            let s = node.odefunc.shape_condition(code)?;
-            x = rk4::integrate(|y| node.odefunc.velocity(y, &s), &x, time, rk4_steps)?;
-        }
-        x = norm.forward(&x, code)?;
-        stages.push(x.clone());
-    }
-    Ok(stages.try_into().expect("three deform blocks"))
+    let time = model.solve_time();
+    let stages = model.flow(
+        template.clone(),
+        |_, node, x| {
+            let dynamics = node.odefunc();
+            let s = dynamics.shape_condition(code)?;
+            rk4::integrate(|y| dynamics.velocity(y, &s), &x, time, rk4_steps)
+        },
+        |norm, x| norm.forward(&x, code),
+    )?;
+    Ok(stages)
 }
 
 /// Fit the network of `pretrained` to `points` and reconstruct with the result; see the

@@ -29,6 +29,7 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use meshflow_mesh::rng::SplitMix64;
 use rayon::prelude::*;
 
 use crate::ode::VectorField;
@@ -97,7 +98,7 @@ impl OdeFuncWeights {
     /// Seeded weights with torch's default `Linear` init range `U(−1/√fan_in, 1/√fan_in)`,
     /// for tests and benchmarks.
     pub fn random(hidden: usize, latent: usize, seed: u64) -> Self {
-        let mut rng = SplitMix64(seed);
+        let mut rng = SplitMix64::new(seed);
         let mut uniform = |len: usize, fan_in: usize| -> Vec<f32> {
             let bound = 1.0 / (fan_in as f64).sqrt();
             (0..len).map(|_| ((rng.next_f64() * 2.0 - 1.0) * bound) as f32).collect()
@@ -578,21 +579,6 @@ impl VectorField for FusedDynamics {
     }
 }
 
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// The official per-point formulation in f64 (cond applied to every point): the yardstick for
 /// the kernels' precision in tests and in `examples/bench_dynamics.rs --check`.
 pub fn reference_eval(w: &OdeFuncWeights, z: &[f32], state: &[f32]) -> Vec<f32> {
@@ -628,7 +614,7 @@ mod tests {
     const AMX_BF16X3_MAX_ERROR: f32 = 2e-4;
 
     fn points(n: usize, seed: u64) -> Vec<f32> {
-        let mut rng = SplitMix64(seed);
+        let mut rng = SplitMix64::new(seed);
         (0..n * 3).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect()
     }
 

@@ -2,14 +2,12 @@
 //! each integrated over [0, time] with its own dynamics.
 use candle_nn::VarBuilder;
 
-use crate::error::Result;
-use crate::network::node_block::{Dynamics, NodeBlock};
-use crate::ode::{Method, SolveStats};
+use crate::network::node_block::NodeBlock;
 
 #[derive(Debug, Clone)]
 pub struct DeformBlock {
-    pub l1: NodeBlock,
-    pub l2: NodeBlock,
+    l1: NodeBlock,
+    l2: NodeBlock,
 }
 
 impl DeformBlock {
@@ -17,21 +15,8 @@ impl DeformBlock {
         Ok(DeformBlock { l1: NodeBlock::new(hidden, latent, vb.pp("l1"))?, l2: NodeBlock::new(hidden, latent, vb.pp("l2"))? })
     }
 
+    /// The two node blocks in the order they run.
     pub fn blocks(&self) -> [&NodeBlock; 2] {
         [&self.l1, &self.l2]
-    }
-
-    /// Flow `points` (flat N×3) through both blocks; one [`SolveStats`] per block.
-    pub fn integrate(
-        &self,
-        points: &mut [f32],
-        code: &[f32],
-        time: f64,
-        method: &Method,
-        dynamics: Dynamics,
-    ) -> Result<[SolveStats; 2]> {
-        let first = self.l1.integrate(points, code, time, method, dynamics)?;
-        let second = self.l2.integrate(points, code, time, method, dynamics)?;
-        Ok([first, second])
     }
 }

@@ -132,15 +132,15 @@ impl FlowOutput {
 
 #[derive(Debug, Clone)]
 pub struct NeuralMeshFlow {
-    pub config: NmfConfig,
-    pub encoder: Encoder,
-    pub db1: DeformBlock,
-    pub db2: DeformBlock,
-    pub db3: DeformBlock,
-    pub norm0: InstanceNorm,
-    pub norm1: InstanceNorm,
-    pub norm2: InstanceNorm,
-    pub norm3: InstanceNorm,
+    config: NmfConfig,
+    encoder: Encoder,
+    db1: DeformBlock,
+    db2: DeformBlock,
+    db3: DeformBlock,
+    norm0: InstanceNorm,
+    norm1: InstanceNorm,
+    norm2: InstanceNorm,
+    norm3: InstanceNorm,
 }
 
 impl NeuralMeshFlow {
@@ -174,8 +174,50 @@ impl NeuralMeshFlow {
         Ok(Self::new(config, vb)?)
     }
 
-    pub fn node_blocks(&self) -> [&NodeBlock; 6] {
-        [&self.db1.l1, &self.db1.l2, &self.db2.l1, &self.db2.l2, &self.db3.l1, &self.db3.l2]
+    pub fn config(&self) -> &NmfConfig {
+        &self.config
+    }
+
+    /// The end time of every NODE solve. The official time grid is f32
+    /// (`torch.tensor([0, time]).type_as(x)`), so its end time is 0.2f32, not 0.2; every path
+    /// (inference, fitting, training) uses the same value for identical step sizes.
+    pub(crate) fn solve_time(&self) -> f64 {
+        self.config.time as f32 as f64
+    }
+
+    /// The encoder on one cloud as a tensor, [N, 3] → [1, latent] (differentiable).
+    pub fn encode_tensor(&self, points: &Tensor) -> candle_core::Result<Tensor> {
+        self.encoder.forward(points)
+    }
+
+    /// The stage loop, the one place the network's order is written: `start` (the template)
+    /// through norm0, then each deform block's two node blocks, `solve(k, block, state)` for
+    /// k = 0..6 in order, followed by the block's InstanceNorm, `normalise(norm, state)`. The
+    /// states after the three norms are the stages M_p0, M_p1, M_p2. The caller supplies the
+    /// arithmetic: adaptive numeric solves for inference, tensor RK4 for fitting and training,
+    /// one shape or a batch.
+    pub(crate) fn flow<S: Clone, E>(
+        &self,
+        start: S,
+        mut solve: impl FnMut(usize, &NodeBlock, S) -> std::result::Result<S, E>,
+        mut normalise: impl FnMut(&InstanceNorm, S) -> std::result::Result<S, E>,
+    ) -> std::result::Result<[S; 3], E> {
+        let mut x = normalise(&self.norm0, start)?;
+        let mut stages = Vec::with_capacity(3);
+        for (i, (db, norm)) in [(&self.db1, &self.norm1), (&self.db2, &self.norm2), (&self.db3, &self.norm3)]
+            .into_iter()
+            .enumerate()
+        {
+            for (j, block) in db.blocks().into_iter().enumerate() {
+                x = solve(2 * i + j, block, x)?;
+            }
+            x = normalise(norm, x)?;
+            stages.push(x.clone());
+        }
+        match <[S; 3]>::try_from(stages) {
+            Ok(stages) => Ok(stages),
+            Err(_) => unreachable!("three deform blocks give three stages"),
+        }
     }
 
     /// The shape code z for points (flat N×3), fed to the encoder as given.
@@ -206,38 +248,30 @@ impl NeuralMeshFlow {
         }
         let code_t = Tensor::from_slice(&code, (1, code.len()), &Device::Cpu)?;
         let method = solver.method(&code);
-        // The official time grid is f32 (`torch.tensor([0, time]).type_as(x)`), so its end time
-        // is 0.2f32, not 0.2; use the same value for identical step sizes.
-        let time = self.config.time as f32 as f64;
+        let time = self.solve_time();
 
-        let normalise = |norm: &InstanceNorm, x: &[f32]| -> Result<Vec<f32>> {
-            let t = Tensor::from_slice(x, (v, 3), &Device::Cpu)?;
-            Ok(norm.forward(&t, &code_t)?.flatten_all()?.to_vec1::<f32>()?)
-        };
-        let clock = Instant::now();
-        let mut x = normalise(&self.norm0, template)?;
-        let mut norm_ms = elapsed_ms(clock);
-        let mut stages: Vec<Vec<f32>> = Vec::with_capacity(3);
+        let mut norm_ms = 0.0;
         let mut solves = Vec::with_capacity(6);
         let mut solve_ms = Vec::with_capacity(6);
-        for (i, (db, norm)) in [(&self.db1, &self.norm1), (&self.db2, &self.norm2), (&self.db3, &self.norm3)]
-            .into_iter()
-            .enumerate()
-        {
-            for (j, block) in db.blocks().into_iter().enumerate() {
-                span.at((2 * i + j) as f32 / 6.0)?;
+        let stages = self.flow(
+            template.to_vec(),
+            |k, block, mut x| -> Result<Vec<f32>> {
+                span.at(k as f32 / 6.0)?;
                 let clock = Instant::now();
                 solves.push(block.integrate(&mut x, &code, time, &method, dynamics)?);
                 solve_ms.push(elapsed_ms(clock));
-            }
-            let clock = Instant::now();
-            x = normalise(norm, &x)?;
-            norm_ms += elapsed_ms(clock);
-            stages.push(x.clone());
-        }
+                Ok(x)
+            },
+            |norm, x| -> Result<Vec<f32>> {
+                let clock = Instant::now();
+                let t = Tensor::from_slice(&x, (v, 3), &Device::Cpu)?;
+                let normalised = norm.forward(&t, &code_t)?.flatten_all()?.to_vec1::<f32>()?;
+                norm_ms += elapsed_ms(clock);
+                Ok(normalised)
+            },
+        )?;
         span.at(1.0)?;
-        let [s0, s1, s2]: [Vec<f32>; 3] = stages.try_into().expect("three deform blocks");
-        Ok(FlowOutput { code, stages: [s0, s1, s2], solves, encode_ms, solve_ms, norm_ms })
+        Ok(FlowOutput { code, stages, solves, encode_ms, solve_ms, norm_ms })
     }
 }
 

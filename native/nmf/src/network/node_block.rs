@@ -21,7 +21,7 @@ pub enum Dynamics {
 
 #[derive(Debug, Clone)]
 pub struct NodeBlock {
-    pub odefunc: OdeFunc,
+    odefunc: OdeFunc,
     /// The same weights in the fused kernel's layout, copied once at load.
     fused_weights: OdeFuncWeights,
 }
@@ -31,6 +31,11 @@ impl NodeBlock {
         let odefunc = OdeFunc::new(hidden, latent, vb.pp("odefunc"))?;
         let fused_weights = odefunc.weights()?;
         Ok(NodeBlock { odefunc, fused_weights })
+    }
+
+    /// The block's dynamics, for the tensor (differentiable) solves of fitting and training.
+    pub(crate) fn odefunc(&self) -> &OdeFunc {
+        &self.odefunc
     }
 
     /// Flow `points` (flat N×3, row-major) in place from t = 0 to `time` for the shape

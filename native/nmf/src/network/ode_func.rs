@@ -35,10 +35,6 @@ impl OdeFunc {
         })
     }
 
-    pub fn hidden(&self) -> usize {
-        self.hidden
-    }
-
     pub fn latent(&self) -> usize {
         self.latent
     }

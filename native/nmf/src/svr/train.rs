@@ -29,7 +29,7 @@ use crate::error::{NmfError, Result};
 use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::load_points;
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 use crate::train::run_dir::{io_error, publish_best, publish_checkpoint, read_json, write_json, EpochOrder};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -129,7 +129,7 @@ mod tests {
 
     #[test]
     fn loss_matches_the_definition_and_its_gradient_matches_finite_differences() {
-        let mut rng = crate::train::rng::SplitMix64::new(3);
+        let mut rng = meshflow_mesh::rng::SplitMix64::new(3);
         let a: Vec<f32> = (0..3 * 40).map(|_| rng.symmetric(1.0)).collect();
         let b: Vec<f32> = (0..3 * 25).map(|_| rng.symmetric(1.0)).collect();
         let expected = brute_chamfer(&a, &b);

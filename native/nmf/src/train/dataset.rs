@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device, Tensor};
 
 use crate::error::{NmfError, Result};
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 
 pub struct ShapeSet {
     pub ids: Vec<String>,

@@ -6,7 +6,7 @@
 //! learned per-channel affine map). Reason: a batch of B codes is too small for stable batch
 //! statistics in the encoder head (`fc_bn1/2` see one vector per shape), and eval-mode BN makes
 //! training and inference compute exactly the same function.
-use candle_core::{Module, Result, Tensor};
+use candle_core::{Result, Tensor};
 
 use crate::network::instance_norm::InstanceNorm;
 use crate::network::model::NeuralMeshFlow;
@@ -50,7 +50,7 @@ fn solve(
     arch: Arch,
 ) -> Result<Tensor> {
     let (b, v, _) = x.dims3()?;
-    let func = &block.odefunc;
+    let func = block.odefunc();
     // cond(z) once per shape, repeated over that shape's vertices, so every matmul is one
     // [B·V, H] × [H, H] product.
     let s = func.shape_condition(code)?;
@@ -89,36 +89,17 @@ pub fn forward_arch(
     let (b, _, _) = points.dims3()?;
     let (v, _) = template.dims2()?;
     let codes = (0..b)
-        .map(|i| model.encoder.forward(&points.get(i)?))
+        .map(|i| model.encode_tensor(&points.get(i)?))
         .collect::<Result<Vec<_>>>()?;
     let code = Tensor::cat(&codes, 0)?;
-    // The same f32 end time as inference (`model.rs`).
-    let time = model.config.time as f32 as f64;
-    let mut x = normalise(
-        &model.norm0,
-        &template
-            .unsqueeze(0)?
-            .broadcast_as((b, v, 3))?
-            .contiguous()?,
-        &code,
+    let time = model.solve_time();
+    let start = template.unsqueeze(0)?.broadcast_as((b, v, 3))?.contiguous()?;
+    let stages = model.flow(
+        start,
+        |_, block, x| solve(block, &x, &code, time, rk4_steps, arch),
+        |norm, x| normalise(norm, &x, &code),
     )?;
-    let mut stages = Vec::with_capacity(3);
-    for (db, norm) in [
-        (&model.db1, &model.norm1),
-        (&model.db2, &model.norm2),
-        (&model.db3, &model.norm3),
-    ] {
-        for block in db.blocks() {
-            x = solve(block, &x, &code, time, rk4_steps, arch)?;
-        }
-        x = normalise(norm, &x, &code)?;
-        stages.push(x.clone());
-    }
-    let [s0, s1, s2]: [Tensor; 3] = stages.try_into().expect("three deform blocks");
-    Ok(Stages {
-        code,
-        stages: [s0, s1, s2],
-    })
+    Ok(Stages { code, stages })
 }
 
 /// Inference through the training forward pass for one cloud: `points` flat N×3 (unit
@@ -143,7 +124,7 @@ mod tests {
     use super::*;
     use crate::network::config::NmfConfig;
     use crate::train::chamfer::chamfer_loss;
-    use crate::train::rng::SplitMix64;
+    use meshflow_mesh::rng::SplitMix64;
     use crate::train::trainer::initial_varmap;
     use candle_core::{DType, Device};
     use candle_nn::VarBuilder;

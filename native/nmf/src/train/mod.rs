@@ -8,8 +8,8 @@
 //!   inference under `Solver::Rk4 { steps }`; gradients are exact for the discretised flow.
 //! - [`surface_sampling`]: area-weighted points on a deformed mesh, differentiable in the vertices.
 //! - [`chamfer`]: the paper's Chamfer loss (squared L2, mean per direction, summed).
-//! - [`adam`]: Adam whose moments can be checkpointed; [`rng`]: a seedable RNG whose state
-//!   is saved too, so an interrupted run resumes exactly.
+//! - [`adam`]: Adam whose moments can be checkpointed; the seedable RNG
+//!   ([`meshflow_mesh::rng::SplitMix64`]) has its state saved too, so an interrupted run resumes exactly.
 //! - [`run_dir`]: checkpoints with an atomic `latest`, `best/`, JSON, the seeded epoch order
 //!   (shared with the single-view trainer).
 //! - [`trainer`]: the loop: loss 1·L_v + 2·L_p1 + 7·L_p2 over 10, step-decay learning rate,
@@ -19,7 +19,6 @@ pub mod chamfer;
 pub mod dataset;
 pub mod flow;
 pub mod rk4;
-pub mod rng;
 pub(crate) mod run_dir;
 pub mod surface_sampling;
 pub mod trainer;

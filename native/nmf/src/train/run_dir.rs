@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NmfError, Result};
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 
 pub(crate) fn io_error(path: &Path, source: std::io::Error) -> NmfError {
     NmfError::Write { path: path.to_path_buf(), source }

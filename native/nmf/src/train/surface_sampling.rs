@@ -7,7 +7,7 @@
 //! (`r = √u`, `w = (1−r, r(1−v), r·v)`), so gradients flow to the vertices.
 use candle_core::{Result, Tensor};
 
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 
 /// `count` points on each of the B meshes `vertices` [B, V, 3] sharing `faces`; [B, count, 3].
 pub fn sample_surface(

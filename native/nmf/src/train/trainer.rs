@@ -32,7 +32,7 @@ use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::ShapeSet;
 use crate::train::flow;
 use crate::train::flow::Arch;
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 use crate::train::run_dir::{io_error, publish_best, publish_checkpoint, read_json, write_json, EpochOrder};
 use crate::train::surface_sampling::sample_surface;
 
@@ -729,7 +729,7 @@ mod tests {
         let exported = root.join("model.safetensors");
         export(&run, &exported).unwrap();
         let model = NeuralMeshFlow::load(&exported).unwrap();
-        assert_eq!(model.config, tiny_config(40).model);
+        assert_eq!(model.config(), &tiny_config(40).model);
         std::fs::remove_dir_all(&root).ok();
     }
 
