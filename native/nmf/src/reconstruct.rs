@@ -9,6 +9,8 @@
 //! is still not clean is returned with `certified == false` and the reasons — never silently.
 use std::time::Instant;
 
+use serde::{Serialize, Serializer};
+
 use meshflow_mesh::check::{check, CheckOptions, Report};
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{Mesh, PointCloud, Vec3};
@@ -54,8 +56,10 @@ impl Default for ReconstructOptions {
 }
 
 /// One solve of the whole network and what the checker said about it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize)]
 pub struct Attempt {
+    /// Serialised as its `Debug` form, e.g. `Dopri5 { rtol: 1e-5, atol: 1e-5, official_norm: true }`.
+    #[serde(serialize_with = "debug_string")]
     pub solver: Solver,
     /// Function evaluations of the six NODE solves.
     pub nfe: Vec<usize>,
@@ -65,12 +69,21 @@ pub struct Attempt {
     pub check_ms: f64,
 }
 
-#[derive(Debug, Clone, Default)]
+/// Milliseconds per step; serialised without the `_ms` suffix, inside `timings_ms`.
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct Timings {
+    #[serde(rename = "prepare")]
     pub prepare_ms: f64,
+    #[serde(rename = "forward")]
     pub forward_ms: f64,
+    #[serde(rename = "check")]
     pub check_ms: f64,
+    #[serde(rename = "total")]
     pub total_ms: f64,
+}
+
+fn debug_string<T: std::fmt::Debug, S: Serializer>(value: &T, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+    serializer.collect_str(&format_args!("{value:?}"))
 }
 
 #[derive(Debug, Clone)]
@@ -93,7 +106,45 @@ pub struct Reconstruction {
     pub timings: Timings,
 }
 
+/// What a reconstruction is serialised as (the CLI's `--json`, the Python binding's dict):
+/// everything but the mesh and the UVs, which each caller writes in its own form (a file,
+/// numpy arrays).
+#[derive(Serialize)]
+struct Summary<'a> {
+    certified: bool,
+    certification_rounds: usize,
+    defects: &'a [String],
+    attempts: &'a [Attempt],
+    nfe: Vec<Vec<usize>>,
+    centre: [f32; 3],
+    scale: f32,
+    timings_ms: &'a Timings,
+    report: &'a Report,
+}
+
+impl Serialize for Reconstruction {
+    fn serialize<S: Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        Summary {
+            certified: self.certified,
+            certification_rounds: self.certification_rounds,
+            defects: self.defects(),
+            attempts: &self.attempts,
+            nfe: self.nfe(),
+            centre: self.centre.to_array(),
+            scale: self.scale,
+            timings_ms: &self.timings,
+            report: &self.report,
+        }
+        .serialize(serializer)
+    }
+}
+
 impl Reconstruction {
+    /// The reconstruction as one JSON object: everything but the mesh and the UVs.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() }))
+    }
+
     /// The reasons certification failed, from the last attempt (empty when certified).
     pub fn defects(&self) -> &[String] {
         self.attempts.last().map(|a| a.defects.as_slice()).unwrap_or(&[])

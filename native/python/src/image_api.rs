@@ -13,8 +13,7 @@ use pyo3::types::PyDict;
 
 use crate::convert;
 use crate::errors::{nmf_error, run_detached, value_error};
-use crate::mesh_api::report_dict;
-use crate::nmf_api::PyModel;
+use crate::nmf_api::{reconstruction_dict, PyModel};
 use crate::progress::PyProgress;
 use crate::threads;
 
@@ -167,23 +166,12 @@ pub fn reconstruct_image<'py>(
     })?;
 
     let r = &result.reconstruction;
-    let dict = convert::mesh_dict(py, &r.mesh)?;
-    dict.set_item("uvs", convert::pairs_array(py, &r.uvs)?)?;
-    dict.set_item("certified", r.certified)?;
-    dict.set_item("certification_rounds", r.certification_rounds)?;
-    dict.set_item("defects", r.defects().to_vec())?;
-    dict.set_item("report", report_dict(py, &r.report)?)?;
-    dict.set_item("nfe", r.nfe())?;
-    let timings = PyDict::new(py);
+    let dict = reconstruction_dict(py, r)?;
+    // The image's own steps, and a total that covers them too.
+    let timings = dict.get_item("timings_ms")?.ok_or_else(|| value_error("the summary has no timings"))?;
     timings.set_item("image", result.image_ms)?;
     timings.set_item("predict", result.predict_ms)?;
-    timings.set_item("prepare", r.timings.prepare_ms)?;
-    timings.set_item("forward", r.timings.forward_ms)?;
-    timings.set_item("check", r.timings.check_ms)?;
     timings.set_item("total", result.image_ms + result.predict_ms + r.timings.total_ms)?;
-    dict.set_item("timings_ms", timings)?;
-    dict.set_item("centre", r.centre.to_array().to_vec())?;
-    dict.set_item("scale", r.scale)?;
     dict.set_item("points", convert::vec3_array(py, &result.predicted_points)?)?;
     dict.set_item("masked", result.framing.masked)?;
     dict.set_item("crop", (result.framing.crop_left, result.framing.crop_top, result.framing.crop_side))?;

@@ -88,22 +88,17 @@ fn common_arguments(
     Ok(Common { cloud, options, progress, threads })
 }
 
-fn reconstruction_dict<'py>(py: Python<'py>, result: &Reconstruction) -> PyResult<Bound<'py, PyDict>> {
+/// The reconstruction's serialised summary (the CLI's `--json` fields) as a dict, with the
+/// mesh as numpy arrays, the UVs, and the report's defect index arrays.
+pub(crate) fn reconstruction_dict<'py>(py: Python<'py>, result: &Reconstruction) -> PyResult<Bound<'py, PyDict>> {
     let dict = convert::mesh_dict(py, &result.mesh)?;
+    let summary = convert::json_to_py(py, &result.to_json())?;
+    let summary = summary.cast_into::<PyDict>().map_err(|_| value_error("the reconstruction summary is not a JSON object"))?;
+    for (key, value) in summary.iter() {
+        dict.set_item(key, value)?;
+    }
     dict.set_item("uvs", convert::pairs_array(py, &result.uvs)?)?;
-    dict.set_item("certified", result.certified)?;
-    dict.set_item("certification_rounds", result.certification_rounds)?;
-    dict.set_item("defects", result.defects().to_vec())?;
     dict.set_item("report", report_dict(py, &result.report)?)?;
-    dict.set_item("nfe", result.nfe())?;
-    let timings = PyDict::new(py);
-    timings.set_item("prepare", result.timings.prepare_ms)?;
-    timings.set_item("forward", result.timings.forward_ms)?;
-    timings.set_item("check", result.timings.check_ms)?;
-    timings.set_item("total", result.timings.total_ms)?;
-    dict.set_item("timings_ms", timings)?;
-    dict.set_item("centre", result.centre.to_array().to_vec())?;
-    dict.set_item("scale", result.scale)?;
     Ok(dict)
 }
 

@@ -15,7 +15,7 @@ use meshflow_nmf::svr::reconstruct_image::{reconstruct_image, ImageReconstructOp
 use meshflow_nmf::svr::{Preprocessing, SvrModel};
 use meshflow_nmf::{NeuralMeshFlow, ReconstructOptions, Template};
 
-use super::forward::SolverArgs;
+use super::solver_args::SolverArgs;
 use super::reconstruct::{self, default_model_candidates, resolve_model};
 
 /// File name of the single-view model this project trains and ships, beside the NMF model.
@@ -124,20 +124,8 @@ pub fn run(args: ImageArgs) -> anyhow::Result<()> {
         Preprocessing::AuthorsQuirks => "authors_quirks",
     };
     if args.json {
-        let attempts: Vec<_> = mesh
-            .attempts
-            .iter()
-            .map(|a| {
-                serde_json::json!({
-                    "solver": format!("{:?}", a.solver),
-                    "nfe": a.nfe,
-                    "defects": a.defects,
-                    "forward_ms": a.forward_ms,
-                    "check_ms": a.check_ms,
-                })
-            })
-            .collect();
-        let summary = serde_json::json!({
+        let mut summary = mesh.to_json();
+        let extra = serde_json::json!({
             "input": args.input,
             "image_size": [image.width(), image.height()],
             "masked": framing.masked,
@@ -149,22 +137,13 @@ pub fn run(args: ImageArgs) -> anyhow::Result<()> {
             "output": args.output,
             "vertices": mesh.mesh.vertex_count(),
             "faces": mesh.mesh.face_count(),
-            "certified": mesh.certified,
-            "certification_rounds": mesh.certification_rounds,
-            "defects": mesh.defects(),
-            "attempts": attempts,
-            "centre": mesh.centre.to_array(),
-            "scale": mesh.scale,
-            "timings_ms": {
-                "image": result.image_ms,
-                "predict": result.predict_ms,
-                "prepare": mesh.timings.prepare_ms,
-                "forward": mesh.timings.forward_ms,
-                "check": mesh.timings.check_ms,
-                "total": result.image_ms + result.predict_ms + mesh.timings.total_ms,
-            },
-            "report": mesh.report.to_json(),
         });
+        reconstruct::merge(&mut summary, extra);
+        // The image's own steps come first, and the total covers them too.
+        let timings = &mut summary["timings_ms"];
+        timings["image"] = result.image_ms.into();
+        timings["predict"] = result.predict_ms.into();
+        timings["total"] = (result.image_ms + result.predict_ms + mesh.timings.total_ms).into();
         println!("{summary}");
     } else {
         println!(

@@ -4,5 +4,6 @@ pub mod eval;
 pub mod forward;
 pub mod image;
 pub mod reconstruct;
+pub mod solver_args;
 pub mod train;
 pub mod train_svr;

@@ -21,7 +21,7 @@ use meshflow_nmf::fit::{fit_with_observer, FitIteration, FitOptions, FitStats, D
 use meshflow_nmf::reconstruct::{DEFAULT_ENCODER_POINTS, DEFAULT_TEMPLATE_LEVEL};
 use meshflow_nmf::{reconstruct, NeuralMeshFlow, NmfError, ReconstructOptions, Reconstruction, Solver, Template};
 
-use super::forward::SolverArgs;
+use super::solver_args::SolverArgs;
 
 /// Surface samples taken from a mesh input before the encoder's resampling.
 const MESH_INPUT_SAMPLES: usize = 10_000;
@@ -237,43 +237,19 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
         io::write_mesh(&args.output, &result.mesh)?;
     }
 
-    let attempts: Vec<_> = result
-        .attempts
-        .iter()
-        .map(|a| {
-            serde_json::json!({
-                "solver": format!("{:?}", a.solver),
-                "nfe": a.nfe,
-                "defects": a.defects,
-                "forward_ms": a.forward_ms,
-                "check_ms": a.check_ms,
-            })
-        })
-        .collect();
     if args.json {
-        let summary = serde_json::json!({
+        let mut summary = result.to_json();
+        let extra = serde_json::json!({
             "input": args.input,
             "input_kind": kind,
             "input_points": points.len(),
             "output": args.output,
             "vertices": result.mesh.vertex_count(),
             "faces": result.mesh.face_count(),
-            "certified": result.certified,
-            "certification_rounds": result.certification_rounds,
-            "defects": result.defects(),
-            "attempts": attempts,
-            "centre": result.centre.to_array(),
-            "scale": result.scale,
-            "timings_ms": {
-                "prepare": result.timings.prepare_ms,
-                "forward": result.timings.forward_ms,
-                "check": result.timings.check_ms,
-                "total": result.timings.total_ms,
-            },
-            "report": result.report.to_json(),
             "mode": match args.mode { Mode::Infer => "infer", Mode::Fit => "fit" },
             "fit": fit_stats.as_ref().map(fit_json),
         });
+        merge(&mut summary, extra);
         println!("{summary}");
     } else {
         println!(
@@ -323,6 +299,13 @@ pub fn announce_certification(result: &Reconstruction, json: bool, require_certi
 }
 
 /// The fit statistics in the JSON report (Chamfer-L2 in the input's unit sphere).
+/// Adds the fields of `extra` (a JSON object) to `summary` (another), replacing equal keys.
+pub fn merge(summary: &mut serde_json::Value, extra: serde_json::Value) {
+    if let (Some(summary), serde_json::Value::Object(extra)) = (summary.as_object_mut(), extra) {
+        summary.extend(extra);
+    }
+}
+
 fn fit_json(stats: &FitStats) -> serde_json::Value {
     serde_json::json!({
         "iterations": stats.iterations,
