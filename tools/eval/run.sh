@@ -1,24 +1,27 @@
 #!/usr/bin/env bash
-# The issue-4 evaluation: every method on the test split, clean and noisy sparse inputs,
+# The paper's evaluation: every method on the test split, clean and noisy sparse inputs,
 # then tools/eval/RESULTS.md (tools/eval/notes.md with the tables put in; copied into
 # models/MODEL_CARD.md "Evaluation").
 #
 #   tools/eval/run.sh                 # everything that is not done yet (resumes per shape)
 #   STAGES="nmf poisson" tools/eval/run.sh
 #
-# Stages: inputs nmf laplace mlp poisson fit save tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
+# Stages: inputs nmf laplace mlp poisson alpha-wrap fit save tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
 # (one line per shape; shapes already there are skipped, so an interrupted run resumes).
 # The committed copies of the per-shape results are in tools/eval/results/ (copy them back into
 # .cache/eval/ to regenerate the tables without rerunning).
 # Needs: target/release/meshflow (make build), the data set (make data), .cache/venv-bench
-# (Open3D 0.20) and, for the MLP rows, the baseline's weights (MLP_MODEL; rebuild: see
+# (python3 -m venv .cache/venv-bench && .cache/venv-bench/bin/pip install open3d-cpu==0.20.0
+# matplotlib; Open3D needs Debian's libusb-1.0-0 and libgomp1), for the alpha-wrap stage the CGAL
+# driver (tools/eval/alpha_wrap/build.sh builds it into .cache/alpha-wrap/, installing Debian's
+# libcgal-dev when missing) and, for the MLP rows, the baseline's weights (MLP_MODEL; rebuild: see
 # models/MODEL_CARD.md "MLP-deformation baseline").
 set -eu
 cd "$(dirname "$0")/../.."
 MESHFLOW="${MESHFLOW:-target/release/meshflow}"
 PY="${PY:-.cache/venv-bench/bin/python}"
 ROOT="${EVAL_ROOT:-.cache/eval}"
-STAGES="${STAGES:-inputs nmf laplace mlp poisson fit save tables}"
+STAGES="${STAGES:-inputs nmf laplace mlp poisson alpha-wrap fit save tables}"
 MLP_MODEL="${MLP_MODEL:-tools/eval/baselines/mlp-small.safetensors}"
 # The binary that runs `reconstruct --mode fit` (any meshflow build that has it).
 FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
@@ -26,7 +29,7 @@ FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
 # (or on the process being paused); the time budget is set out of reach. 40 steps are about 14 s
 # of fitting (15 s for the whole fit process) on a free core (tools/eval/notes.md, "NMF fit"). All test shapes by default;
 # FIT_SUBSET="--per-category 1 --total 26" fits only a stratified subset (first shape of each
-# category, as session 2 did). FIT_JOBS shapes are fitted at once (1 thread each).
+# category, as the run of 2026-12-14 did). FIT_JOBS shapes are fitted at once (1 thread each).
 FIT_ITERATIONS="${FIT_ITERATIONS:-40}"
 FIT_ARGS="${FIT_ARGS:---model models/nmf-small.safetensors --iterations $FIT_ITERATIONS --time-budget 100000}"
 FIT_SUBSET="${FIT_SUBSET:-}"
@@ -75,10 +78,24 @@ for cond in clean noisy; do
         # 6 (≈ 4× that) is the depth the calibration on the first shapes suggested, kept as a row.
         for depth in ${POISSON_DEPTHS:-5 6}; do
             name=poisson-d$depth
-            $NICE "$PY" tools/eval/eval.py poisson --depth "$depth" "${inputs[@]}" --out "$out/$name-meshes"
+            # Open3D 0.20 now and then dies with a segmentation fault between shapes (not on a
+            # given shape: the same shape then runs fine); the stage resumes, so try again.
+            for try in 1 2 3; do
+                $NICE "$PY" tools/eval/eval.py poisson --depth "$depth" "${inputs[@]}" --out "$out/$name-meshes" && break
+                echo "run.sh: poisson exited with $? (try $try); resuming" >&2
+            done
             $NICE "$MESHFLOW" eval --method meshes --meshes "$out/$name-meshes" --times "$out/$name-meshes/times.json" \
                 --label "$name" "${inputs[@]}" --out "$out/$name.jsonl" > /dev/null
         done
+    fi
+    if has alpha-wrap; then
+        # CGAL 3D Alpha Wrapping at one setting from the cloud's own spacing (alpha = 6 d,
+        # offset = d / 2, d = mean distance to the 6 nearest neighbours; ALPHA_WRAP_ARGS changes it).
+        [ -x .cache/alpha-wrap/alpha_wrap ] || bash tools/eval/alpha_wrap/build.sh
+        # shellcheck disable=SC2086
+        $NICE "$PY" tools/eval/eval.py alpha-wrap "${inputs[@]}" --out "$out/alpha-wrap-meshes" ${ALPHA_WRAP_ARGS:-}
+        $NICE "$MESHFLOW" eval --method meshes --meshes "$out/alpha-wrap-meshes" --times "$out/alpha-wrap-meshes/times.json" \
+            --label alpha-wrap "${inputs[@]}" --out "$out/alpha-wrap.jsonl" > /dev/null
     fi
     if has fit; then
         if "$FIT_MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then

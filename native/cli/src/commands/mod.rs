@@ -5,5 +5,6 @@ pub mod forward;
 pub mod image;
 pub mod reconstruct;
 pub mod solver_args;
+pub mod surface;
 pub mod train;
 pub mod train_svr;
