@@ -13,7 +13,6 @@
 //! seeded by (seed, e) and each step's views and point draws by (seed, step), so the step
 //! number is the whole RNG state and a resumed run makes the draws an uninterrupted one would.
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -30,7 +29,7 @@ use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::load_points;
 use meshflow_mesh::rng::SplitMix64;
-use crate::train::run_dir::{io_error, publish_best, publish_checkpoint, read_json, write_json, EpochOrder};
+use crate::train::run_dir::{self, io_error, EpochOrder, RunConfig, TrainState};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SvrTrainConfig {
@@ -101,13 +100,16 @@ impl SvrTrainConfig {
     }
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-pub struct SvrTrainState {
-    pub step: u64,
-    pub train_seconds: f64,
-    pub best_val: Option<f64>,
-    pub best_step: Option<u64>,
-    pub skipped_steps: u64,
+impl RunConfig for SvrTrainConfig {
+    fn max_steps(&self) -> u64 {
+        self.max_steps
+    }
+    fn set_max_steps(&mut self, steps: u64) {
+        self.max_steps = steps;
+    }
+    fn validate(&self) -> Result<()> {
+        SvrTrainConfig::validate(self)
+    }
 }
 
 /// Rendered views of one split and the points of their shapes.
@@ -288,7 +290,7 @@ pub fn save_weights(path: &Path, config: &SvrConfig, tensors: &HashMap<String, T
 
 pub struct SvrTrainer {
     pub config: SvrTrainConfig,
-    pub state: SvrTrainState,
+    pub state: TrainState,
     run_dir: Option<PathBuf>,
     varmap: VarMap,
     model: SvrModel,
@@ -304,25 +306,12 @@ impl SvrTrainer {
     /// Open `run_dir`: resume from its latest checkpoint when there is one (its saved settings
     /// win, except `max_steps`), else start fresh with `config`.
     pub fn open(run_dir: &Path, data_dir: &Path, config: SvrTrainConfig) -> Result<Self> {
-        std::fs::create_dir_all(run_dir).map_err(|e| io_error(run_dir, e))?;
-        let config_file = run_dir.join("train_config.json");
-        let config = if config_file.is_file() {
-            let mut saved: SvrTrainConfig = read_json(&config_file)?;
-            if saved != (SvrTrainConfig { max_steps: saved.max_steps, ..config.clone() }) {
-                eprintln!("meshflow train-svr: {} has its own settings; using them", config_file.display());
-            }
-            saved.max_steps = config.max_steps;
-            saved
-        } else {
-            config
-        };
-        config.validate()?;
-        write_json(&config_file, &config)?;
+        let config = run_dir::open_config(run_dir, config, "train-svr")?;
         let train = RenderSet::load(data_dir, "train")?;
         let val = RenderSet::load(data_dir, "val")?;
         let mut trainer = SvrTrainer::new(config, train, val, Some(run_dir.to_path_buf()))?;
-        if run_dir.join("latest").is_file() {
-            trainer.resume()?;
+        if run_dir::has_checkpoint(run_dir) {
+            trainer.state = run_dir::resume(run_dir, &mut trainer.varmap, &mut trainer.adam, "train-svr")?;
         }
         Ok(trainer)
     }
@@ -341,7 +330,7 @@ impl SvrTrainer {
         let adam = Adam::new(params)?;
         let count = config.val_images.min(val.len());
         let val_rows = (0..count).map(|i| i * val.len() / count).map(|s| (s, val.views[s][0])).collect();
-        Ok(SvrTrainer { config, state: SvrTrainState::default(), run_dir, varmap, model, adam, train, val, val_rows, epoch_order: EpochOrder::new(0x5F20_0000) })
+        Ok(SvrTrainer { config, state: TrainState::default(), run_dir, varmap, model, adam, train, val, val_rows, epoch_order: EpochOrder::new(0x5F20_0000) })
     }
 
     pub fn train_shapes(&self) -> usize {
@@ -350,23 +339,6 @@ impl SvrTrainer {
 
     pub fn model(&self) -> &SvrModel {
         &self.model
-    }
-
-    fn resume(&mut self) -> Result<()> {
-        let run_dir = self.run_dir.clone().expect("resume needs a run dir");
-        let latest = run_dir.join("latest");
-        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io { path: latest.clone(), source })?;
-        let ckpt = run_dir.join(name.trim());
-        let state: SvrTrainState = read_json(&ckpt.join("state.json"))?;
-        let weights = ckpt.join("weights.safetensors");
-        self.varmap.load(&weights).map_err(|e| NmfError::Checkpoint {
-            path: weights.clone(),
-            message: format!("cannot resume from it: {e}"),
-        })?;
-        self.adam.load(&ckpt.join("adam.safetensors"), state.step)?;
-        eprintln!("meshflow train-svr: resumed from {} at step {}", ckpt.display(), state.step);
-        self.state = state;
-        Ok(())
     }
 
     fn tensors(&self) -> HashMap<String, Tensor> {
@@ -380,20 +352,11 @@ impl SvrTrainer {
 
     /// A complete checkpoint in a new folder, then `latest` is renamed onto it.
     pub fn checkpoint(&self) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else { return Ok(()) };
-        publish_checkpoint(run_dir, self.state.step, |dir| {
-            self.save_weights(&dir.join("weights.safetensors"))?;
-            self.adam.save(&dir.join("adam.safetensors"))?;
-            write_json(&dir.join("state.json"), &self.state)
-        })
+        run_dir::checkpoint(self.run_dir.as_deref(), &self.state, &self.adam, |path| self.save_weights(path))
     }
 
     fn save_best(&self) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else { return Ok(()) };
-        publish_best(run_dir, |dir| {
-            self.save_weights(&dir.join("weights.safetensors"))?;
-            write_json(&dir.join("state.json"), &self.state)
-        })
+        run_dir::save_best(self.run_dir.as_deref(), &self.state, |path| self.save_weights(path))
     }
 
     fn batch_shapes(&mut self, step: u64) -> Vec<usize> {
@@ -450,14 +413,7 @@ impl SvrTrainer {
     }
 
     fn append(&self, file: &str, header: &str, row: String) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else { return Ok(()) };
-        let path = run_dir.join(file);
-        let new = !path.is_file();
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| io_error(&path, e))?;
-        if new {
-            writeln!(f, "{header}").map_err(|e| io_error(&path, e))?;
-        }
-        writeln!(f, "{row}").map_err(|e| io_error(&path, e))
+        run_dir::append_csv(self.run_dir.as_deref(), file, header, row)
     }
 
     fn run_validation(&mut self) -> Result<f64> {
@@ -535,14 +491,7 @@ impl SvrTrainer {
 /// file ships.
 pub fn export(run_dir: &Path, output: &Path, half: bool) -> Result<PathBuf> {
     let dtype = if half { DType::F16 } else { DType::F32 };
-    let best = run_dir.join("best").join("weights.safetensors");
-    let source = if best.is_file() {
-        best
-    } else {
-        let latest = run_dir.join("latest");
-        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io { path: latest.clone(), source })?;
-        run_dir.join(name.trim()).join("weights.safetensors")
-    };
+    let source = run_dir::exported_weights(run_dir)?;
     let model = SvrModel::load(&source)?;
     let (tensors, _) = crate::network::checkpoint::read_tensors(&source)?;
     save_weights(output, model.config(), &tensors, dtype)?;

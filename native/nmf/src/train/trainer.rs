@@ -15,7 +15,6 @@
 //! step's point and surface draws by (seed, step), so the step number is the whole RNG state
 //! and a resumed run continues with the draws an uninterrupted one would make.
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -33,7 +32,8 @@ use crate::train::dataset::ShapeSet;
 use crate::train::flow;
 use crate::train::flow::Arch;
 use meshflow_mesh::rng::SplitMix64;
-use crate::train::run_dir::{io_error, publish_best, publish_checkpoint, read_json, write_json, EpochOrder};
+use crate::train::run_dir::{self, EpochOrder, RunConfig};
+pub use crate::train::run_dir::TrainState;
 use crate::train::surface_sampling::sample_surface;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -146,16 +146,16 @@ impl TrainConfig {
     }
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-pub struct TrainState {
-    /// Adam steps taken.
-    pub step: u64,
-    /// Seconds spent training, summed over every process that ran or resumed this run.
-    pub train_seconds: f64,
-    pub best_val: Option<f64>,
-    pub best_step: Option<u64>,
-    /// Steps skipped because the loss was not finite.
-    pub skipped_steps: u64,
+impl RunConfig for TrainConfig {
+    fn max_steps(&self) -> u64 {
+        self.max_steps
+    }
+    fn set_max_steps(&mut self, steps: u64) {
+        self.max_steps = steps;
+    }
+    fn validate(&self) -> Result<()> {
+        TrainConfig::validate(self)
+    }
 }
 
 /// One step's losses.
@@ -225,32 +225,10 @@ impl Trainer {
     /// Open `run_dir`: resume from its latest checkpoint if there is one (keeping its saved
     /// config, except `max_steps`, which `config` may raise), else start fresh with `config`.
     pub fn open(run_dir: &Path, data_dir: &Path, config: TrainConfig) -> Result<Self> {
-        std::fs::create_dir_all(run_dir).map_err(|e| io_error(run_dir, e))?;
-        let config_file = run_dir.join("train_config.json");
-        let resuming = run_dir.join("latest").is_file();
-        let config = if config_file.is_file() {
-            let mut saved: TrainConfig = read_json(&config_file)?;
-            if saved
-                != (TrainConfig {
-                    max_steps: saved.max_steps,
-                    ..config.clone()
-                })
-            {
-                eprintln!(
-                    "meshflow train: {} has its own settings; using them",
-                    config_file.display()
-                );
-            }
-            saved.max_steps = config.max_steps;
-            saved
-        } else {
-            config
-        };
-        config.validate()?;
-        write_json(&config_file, &config)?;
+        let config = run_dir::open_config(run_dir, config, "train")?;
         let mut trainer = Self::build(config, data_dir, Some(run_dir.to_path_buf()))?;
-        if resuming {
-            trainer.resume()?;
+        if run_dir::has_checkpoint(run_dir) {
+            trainer.state = run_dir::resume(run_dir, &mut trainer.varmap, &mut trainer.adam, "train")?;
         }
         Ok(trainer)
     }
@@ -319,32 +297,6 @@ impl Trainer {
         self.train.len()
     }
 
-    fn resume(&mut self) -> Result<()> {
-        let run_dir = self.run_dir.clone().expect("resume needs a run dir");
-        let latest = run_dir.join("latest");
-        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io {
-            path: latest.clone(),
-            source,
-        })?;
-        let ckpt = run_dir.join(name.trim());
-        let state: TrainState = read_json(&ckpt.join("state.json"))?;
-        let weights = ckpt.join("weights.safetensors");
-        self.varmap
-            .load(&weights)
-            .map_err(|e| NmfError::Checkpoint {
-                path: weights.clone(),
-                message: format!("cannot resume from it: {e}"),
-            })?;
-        self.adam.load(&ckpt.join("adam.safetensors"), state.step)?;
-        eprintln!(
-            "meshflow train: resumed from {} at step {}",
-            ckpt.display(),
-            state.step
-        );
-        self.state = state;
-        Ok(())
-    }
-
     /// Write the weights (our format: safetensors + JSON config) to `path`.
     pub fn save_weights(&self, path: &Path) -> Result<()> {
         let tensors: HashMap<String, Tensor> = self
@@ -360,24 +312,11 @@ impl Trainer {
 
     /// A complete checkpoint in a new folder, then `latest` is pointed at it.
     pub fn checkpoint(&self) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else {
-            return Ok(());
-        };
-        publish_checkpoint(run_dir, self.state.step, |dir| {
-            self.save_weights(&dir.join("weights.safetensors"))?;
-            self.adam.save(&dir.join("adam.safetensors"))?;
-            write_json(&dir.join("state.json"), &self.state)
-        })
+        run_dir::checkpoint(self.run_dir.as_deref(), &self.state, &self.adam, |path| self.save_weights(path))
     }
 
     fn save_best(&self) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else {
-            return Ok(());
-        };
-        publish_best(run_dir, |dir| {
-            self.save_weights(&dir.join("weights.safetensors"))?;
-            write_json(&dir.join("state.json"), &self.state)
-        })
+        run_dir::save_best(self.run_dir.as_deref(), &self.state, |path| self.save_weights(path))
     }
 
     /// The training shapes of `step`'s batch: epochs are seeded permutations.
@@ -481,20 +420,7 @@ impl Trainer {
     }
 
     fn append(&self, file: &str, header: &str, row: String) -> Result<()> {
-        let Some(run_dir) = &self.run_dir else {
-            return Ok(());
-        };
-        let path = run_dir.join(file);
-        let new = !path.is_file();
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .map_err(|e| io_error(&path, e))?;
-        if new {
-            writeln!(f, "{header}").map_err(|e| io_error(&path, e))?;
-        }
-        writeln!(f, "{row}").map_err(|e| io_error(&path, e))
+        run_dir::append_csv(self.run_dir.as_deref(), file, header, row)
     }
 
     fn run_validation(&mut self) -> Result<Validation> {
@@ -601,17 +527,7 @@ impl Trainer {
 /// Copy a run's best weights (or its latest checkpoint when no validation has run) to `output`
 /// (`.safetensors`, with the `.json` config beside it).
 pub fn export(run_dir: &Path, output: &Path) -> Result<PathBuf> {
-    let best = run_dir.join("best").join("weights.safetensors");
-    let source = if best.is_file() {
-        best
-    } else {
-        let latest = run_dir.join("latest");
-        let name = std::fs::read_to_string(&latest).map_err(|source| NmfError::Io {
-            path: latest.clone(),
-            source,
-        })?;
-        run_dir.join(name.trim()).join("weights.safetensors")
-    };
+    let source = run_dir::exported_weights(run_dir)?;
     // Load through the inference loader first, so only a checkpoint it accepts is exported.
     let loaded = crate::network::checkpoint::load(&source)?;
     crate::network::checkpoint::save_safetensors(output, &loaded.config, &loaded.tensors)?;
