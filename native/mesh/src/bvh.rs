@@ -10,6 +10,8 @@
 //! after its parent) and every node covers a contiguous range of the sorted items. That range lets a query skip whole subtrees of items it has already been
 //! paired with, which is how the self-overlap traversal reports each pair once
 //! without a hash set.
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -406,7 +408,17 @@ impl Bvh {
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
-        self.item_pairs(self.traverse::<false, F>(&[], accept, avx2_available()))
+        self.item_pairs(self.traverse::<false, F>(&[], accept, &AtomicBool::new(false), avx2_available()))
+    }
+
+    /// [`Bvh::self_overlaps`] as sorted positions `[p, q]` in no particular order, and
+    /// stopping early (with the pairs found so far) once `stop` is set: it is read
+    /// before every node pair, so a caller's cancel takes effect within one leaf test.
+    pub fn self_overlaps_until<F>(&self, accept: F, stop: &AtomicBool) -> Vec<[u32; 2]>
+    where
+        F: Fn(usize, usize) -> bool + Sync,
+    {
+        self.traverse::<false, F>(&[], accept, stop, avx2_available())
     }
 
     /// Pairs of sorted positions `[p, q]`, in any order, as item pairs `[low, high]`,
@@ -445,16 +457,17 @@ impl Bvh {
     /// compares per leaf lane instead of being offered one by one. `accept` sees only
     /// the rest; the kept pairs come back as sorted positions `[p, q]` in no
     /// particular order ([`Bvh::item_pairs`] turns them into item pairs).
-    pub fn self_overlaps_unshared<F>(&self, keys: &[LeafKeys], accept: F) -> Vec<[u32; 2]>
+    /// Stops early, as [`Bvh::self_overlaps_until`] does, once `stop` is set.
+    pub fn self_overlaps_unshared<F>(&self, keys: &[LeafKeys], accept: F, stop: &AtomicBool) -> Vec<[u32; 2]>
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
         assert_eq!(keys.len(), self.leaves.len(), "keys were made for a different BVH");
-        self.traverse::<true, F>(keys, accept, avx2_available())
+        self.traverse::<true, F>(keys, accept, stop, avx2_available())
     }
 
     /// The traversal, with the AVX2 leaf tests when `avx2` (which the CPU must have).
-    fn traverse<const KEYED: bool, F>(&self, keys: &[LeafKeys], accept: F, avx2: bool) -> Vec<[u32; 2]>
+    fn traverse<const KEYED: bool, F>(&self, keys: &[LeafKeys], accept: F, stop: &AtomicBool, avx2: bool) -> Vec<[u32; 2]>
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
@@ -475,9 +488,9 @@ impl Bvh {
                     });
                     if avx2 {
                         // SAFETY: the caller checked that the CPU has AVX2.
-                        unsafe { self.drain_avx2::<KEYED, F>(&mut stack, keys, &accept, &mut found) };
+                        unsafe { self.drain_avx2::<KEYED, F>(&mut stack, keys, &accept, stop, &mut found) };
                     } else {
-                        self.drain::<false, KEYED, F>(&mut stack, keys, &accept, &mut found);
+                        self.drain::<false, KEYED, F>(&mut stack, keys, &accept, stop, &mut found);
                     }
                     (stack, found)
                 },
@@ -531,9 +544,14 @@ impl Bvh {
         stack: &mut Vec<(u32, u32)>,
         keys: &[LeafKeys],
         accept: &F,
+        stop: &AtomicBool,
         found: &mut Vec<[u32; 2]>,
     ) {
         while let Some((a, b)) = stack.pop() {
+            if stop.load(Ordering::Relaxed) {
+                stack.clear();
+                return;
+            }
             let na = &self.nodes[a as usize];
             if a == b {
                 if na.is_leaf() {
@@ -580,9 +598,10 @@ impl Bvh {
         stack: &mut Vec<(u32, u32)>,
         keys: &[LeafKeys],
         accept: &F,
+        stop: &AtomicBool,
         found: &mut Vec<[u32; 2]>,
     ) {
-        self.drain::<true, KEYED, F>(stack, keys, accept, found)
+        self.drain::<true, KEYED, F>(stack, keys, accept, stop, found)
     }
 
     #[cfg(not(target_arch = "x86_64"))]
@@ -591,9 +610,10 @@ impl Bvh {
         stack: &mut Vec<(u32, u32)>,
         keys: &[LeafKeys],
         accept: &F,
+        stop: &AtomicBool,
         found: &mut Vec<[u32; 2]>,
     ) {
-        self.drain::<false, KEYED, F>(stack, keys, accept, found)
+        self.drain::<false, KEYED, F>(stack, keys, accept, stop, found)
     }
 
     /// Overlapping pairs between leaf nodes `a` and `b`; within the leaf when they
@@ -996,9 +1016,9 @@ mod tests {
         let expected = overlapping_pairs(&boxes, |i, j| !keys[i].iter().any(|k| keys[j].contains(k)));
         assert!(expected.len() > 1000);
         for avx2 in [false, avx2_available()] {
-            let found = bvh.item_pairs(bvh.traverse::<true, _>(&leaf_keys, |_, _| true, avx2));
+            let found = bvh.item_pairs(bvh.traverse::<true, _>(&leaf_keys, |_, _| true, &AtomicBool::new(false), avx2));
             assert_eq!(found, expected, "avx2 = {avx2}");
-            let all = bvh.item_pairs(bvh.traverse::<false, _>(&[], |_, _| true, avx2));
+            let all = bvh.item_pairs(bvh.traverse::<false, _>(&[], |_, _| true, &AtomicBool::new(false), avx2));
             assert_eq!(all, bvh.self_overlaps(|_, _| true), "avx2 = {avx2}");
         }
     }

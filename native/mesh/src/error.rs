@@ -13,6 +13,15 @@ pub enum MeshError {
     UnsupportedFormat(String),
     #[error("invalid mesh: {0}")]
     Invalid(String),
+    /// The caller's [`crate::progress::Progress`] was cancelled; nothing was changed.
+    #[error("cancelled by the user")]
+    Cancelled,
+}
+
+impl From<crate::progress::Cancelled> for MeshError {
+    fn from(_: crate::progress::Cancelled) -> Self {
+        MeshError::Cancelled
+    }
 }
 
 impl MeshError {

@@ -39,6 +39,12 @@ impl Progress {
         self.cancelled.load(Ordering::Relaxed)
     }
 
+    /// The cancel flag itself, for loops that poll it directly (a relaxed load per
+    /// step) rather than through [`Progress::checkpoint`].
+    pub fn cancel_flag(&self) -> &AtomicBool {
+        &self.cancelled
+    }
+
     /// `Err(Cancelled)` once cancel was requested: call between units of work.
     pub fn checkpoint(&self) -> Result<(), Cancelled> {
         if self.is_cancelled() { Err(Cancelled) } else { Ok(()) }

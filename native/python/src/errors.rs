@@ -34,7 +34,26 @@ pub fn mesh_error(err: MeshError) -> PyErr {
         // A file that exists but is not a mesh we can read: still "cannot read this file".
         MeshError::Parse { .. } | MeshError::UnsupportedFormat(_) => PyOSError::new_err(err.to_string()),
         MeshError::Invalid(message) => PyValueError::new_err(message),
+        MeshError::Cancelled => Cancelled::new_err("cancelled"),
     }
+}
+
+/// The message of a caught panic, as the `MeshflowError` it becomes.
+fn panic_error(payload: Box<dyn std::any::Any + Send>) -> PyErr {
+    let what = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".to_string());
+    MeshflowError::new_err(format!("internal error in meshflow_native (please report): {what}"))
+}
+
+/// Runs the whole body of an entry point (argument conversion, the native call, the
+/// result's conversion back to Python) and turns a panic anywhere in it into
+/// `MeshflowError`. Without it a panic in a conversion would reach Python as pyo3's
+/// `PanicException`, a `BaseException` that `except Exception` does not catch.
+pub fn guarded<T>(body: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    catch_unwind(AssertUnwindSafe(body)).unwrap_or_else(|payload| Err(panic_error(payload)))
 }
 
 /// Runs `job` without the GIL and turns a panic into `MeshflowError`, so that no input,
@@ -44,17 +63,7 @@ where
     T: Send,
     F: FnOnce() -> PyResult<T> + Send,
 {
-    py.detach(|| match catch_unwind(AssertUnwindSafe(job)) {
-        Ok(result) => result,
-        Err(payload) => {
-            let what = payload
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| payload.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "unknown panic".to_string());
-            Err(MeshflowError::new_err(format!("internal error in meshflow_native (please report): {what}")))
-        }
-    })
+    py.detach(|| catch_unwind(AssertUnwindSafe(job)).unwrap_or_else(|payload| Err(panic_error(payload))))
 }
 
 /// The NMF engine's errors: missing file, unusable model file (OSError), bad input

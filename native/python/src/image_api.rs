@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert;
-use crate::errors::{nmf_error, run_detached, value_error};
+use crate::errors::{guarded, nmf_error, run_detached, value_error};
 use crate::mesh_api::report_dict;
 use crate::nmf_api::PyModel;
 use crate::progress::PyProgress;
@@ -136,64 +136,66 @@ pub fn reconstruct_image<'py>(
     official_quirks: Option<bool>,
     object_fill: f32,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let level = u32::try_from(template_level)
-        .map_err(|_| value_error(format!("template_level must be 0 or more, got {template_level}")))?;
-    let rounds = usize::try_from(max_certification_rounds).ok().filter(|&r| r <= 20).ok_or_else(|| {
-        value_error(format!("max_certification_rounds must be between 0 and 20, got {max_certification_rounds}"))
-    })?;
-    let threads = threads::validate(threads)?;
-    let input = input_image(py, image)?;
-    let nmf = nmf_model_of(py, nmf_model)?;
-    let mut options = ImageReconstructOptions {
-        preprocessing: official_quirks.map(|on| if on { Preprocessing::AuthorsQuirks } else { Preprocessing::Plain }),
-        object_fill,
-        ..ImageReconstructOptions::default()
-    };
-    options.reconstruct.template = Template::icosphere(level).map_err(nmf_error)?;
-    options.reconstruct.max_certification_rounds = rounds;
-    if let Some(rtol) = rtol {
-        if !(rtol.is_finite() && rtol > 0.0 && rtol < 1.0) {
-            return Err(value_error(format!("rtol must be in (0, 1), got {rtol}")));
+    guarded(|| {
+        let level = u32::try_from(template_level)
+            .map_err(|_| value_error(format!("template_level must be 0 or more, got {template_level}")))?;
+        let rounds = usize::try_from(max_certification_rounds).ok().filter(|&r| r <= 20).ok_or_else(|| {
+            value_error(format!("max_certification_rounds must be between 0 and 20, got {max_certification_rounds}"))
+        })?;
+        let threads = threads::validate(threads)?;
+        let input = input_image(py, image)?;
+        let nmf = nmf_model_of(py, nmf_model)?;
+        let mut options = ImageReconstructOptions {
+            preprocessing: official_quirks.map(|on| if on { Preprocessing::AuthorsQuirks } else { Preprocessing::Plain }),
+            object_fill,
+            ..ImageReconstructOptions::default()
+        };
+        options.reconstruct.template = Template::icosphere(level).map_err(nmf_error)?;
+        options.reconstruct.max_certification_rounds = rounds;
+        if let Some(rtol) = rtol {
+            if !(rtol.is_finite() && rtol > 0.0 && rtol < 1.0) {
+                return Err(value_error(format!("rtol must be in (0, 1), got {rtol}")));
+            }
+            options.reconstruct.solver = Solver::Dopri5 { rtol, atol: rtol, official_norm: true };
         }
-        options.reconstruct.solver = Solver::Dopri5 { rtol, atol: rtol, official_norm: true };
-    }
-    let svr = svr_model.get().inner.clone();
-    let progress = match progress {
-        Some(p) => p.get().inner.clone(),
-        None => Arc::new(meshflow_mesh::progress::Progress::new()),
-    };
-    let result = run_detached(py, || {
-        threads::run(threads, || reconstruct_from_image(&svr, &nmf, &input, &options, &progress))?.map_err(nmf_error)
-    })?;
+        let svr = svr_model.get().inner.clone();
+        let progress = match progress {
+            Some(p) => p.get().inner.clone(),
+            None => Arc::new(meshflow_mesh::progress::Progress::new()),
+        };
+        let result = run_detached(py, || {
+            threads::run(threads, || reconstruct_from_image(&svr, &nmf, &input, &options, &progress))?.map_err(nmf_error)
+        })?;
 
-    let r = &result.reconstruction;
-    let dict = convert::mesh_dict(py, &r.mesh)?;
-    dict.set_item("uvs", convert::pairs_array(py, &r.uvs)?)?;
-    dict.set_item("certified", r.certified)?;
-    dict.set_item("certification_rounds", r.certification_rounds)?;
-    dict.set_item("defects", r.defects().to_vec())?;
-    dict.set_item("report", report_dict(py, &r.report)?)?;
-    dict.set_item("nfe", r.nfe())?;
-    let timings = PyDict::new(py);
-    timings.set_item("image", result.image_ms)?;
-    timings.set_item("predict", result.predict_ms)?;
-    timings.set_item("prepare", r.timings.prepare_ms)?;
-    timings.set_item("forward", r.timings.forward_ms)?;
-    timings.set_item("check", r.timings.check_ms)?;
-    timings.set_item("total", result.image_ms + result.predict_ms + r.timings.total_ms)?;
-    dict.set_item("timings_ms", timings)?;
-    dict.set_item("centre", r.centre.to_array().to_vec())?;
-    dict.set_item("scale", r.scale)?;
-    dict.set_item("points", convert::vec3_array(py, &result.predicted_points)?)?;
-    dict.set_item("masked", result.framing.masked)?;
-    dict.set_item("crop", (result.framing.crop_left, result.framing.crop_top, result.framing.crop_side))?;
-    dict.set_item(
-        "preprocessing",
-        match result.preprocessing {
-            Preprocessing::Plain => "plain",
-            Preprocessing::AuthorsQuirks => "authors_quirks",
-        },
-    )?;
-    dict.set_item("image_size", (input.width(), input.height()))?;
-    Ok(dict)
+        let r = &result.reconstruction;
+        let dict = convert::mesh_dict(py, &r.mesh)?;
+        dict.set_item("uvs", convert::pairs_array(py, &r.uvs)?)?;
+        dict.set_item("certified", r.certified)?;
+        dict.set_item("certification_rounds", r.certification_rounds)?;
+        dict.set_item("defects", r.defects().to_vec())?;
+        dict.set_item("report", report_dict(py, &r.report)?)?;
+        dict.set_item("nfe", r.nfe())?;
+        let timings = PyDict::new(py);
+        timings.set_item("image", result.image_ms)?;
+        timings.set_item("predict", result.predict_ms)?;
+        timings.set_item("prepare", r.timings.prepare_ms)?;
+        timings.set_item("forward", r.timings.forward_ms)?;
+        timings.set_item("check", r.timings.check_ms)?;
+        timings.set_item("total", result.image_ms + result.predict_ms + r.timings.total_ms)?;
+        dict.set_item("timings_ms", timings)?;
+        dict.set_item("centre", r.centre.to_array().to_vec())?;
+        dict.set_item("scale", r.scale)?;
+        dict.set_item("points", convert::vec3_array(py, &result.predicted_points)?)?;
+        dict.set_item("masked", result.framing.masked)?;
+        dict.set_item("crop", (result.framing.crop_left, result.framing.crop_top, result.framing.crop_side))?;
+        dict.set_item(
+            "preprocessing",
+            match result.preprocessing {
+                Preprocessing::Plain => "plain",
+                Preprocessing::AuthorsQuirks => "authors_quirks",
+            },
+        )?;
+        dict.set_item("image_size", (input.width(), input.height()))?;
+        Ok(dict)
+    })
 }

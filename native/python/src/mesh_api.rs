@@ -1,14 +1,17 @@
 //! Mesh functions: check, I/O, weld, smooth, sampling, icospheres.
 use std::path::PathBuf;
+use std::sync::Arc;
 
-use meshflow_mesh::check::{check as check_mesh, CheckOptions, Defects, Report};
+use meshflow_mesh::check::{check_with, CheckOptions, Defects, Report};
+use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{io, sample, smooth as smoothing, weld as welding};
 use numpy::PyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert;
-use crate::errors::{mesh_error, run_detached, value_error};
+use crate::progress::PyProgress;
+use crate::errors::{guarded, mesh_error, run_detached, value_error};
 use crate::threads;
 
 /// Index arrays of every defect kind: `[K, 2]` uint32 for edges and face pairs, `[K]` for
@@ -46,13 +49,17 @@ pub fn report_dict<'py>(py: Python<'py>, report: &Report) -> PyResult<Bound<'py,
     Ok(dict)
 }
 
-/// check(vertices, faces, degenerate_relative_area=0.0, self_intersections=True, threads=0) -> dict
+/// check(vertices, faces, degenerate_relative_area=0.0, self_intersections=True, threads=0,
+/// progress=None) -> dict
 ///
 /// Every check of the exact checker on a triangle mesh. `vertices` is float32 (read in
 /// place) or float64 [V, 3]; `faces` int32/uint32/int64/uint64 [F, 3]. Returns the CLI's
-/// `check --json` object as a dict, plus `"defects"`: the offending indices as arrays.
+/// `check --json` object as a dict, plus `"defects"`: the offending indices as arrays
+/// (self-intersecting pairs capped at 1,048,576; `"self_intersecting_pairs_listed"` says
+/// how many are listed, `"self_intersecting_pairs"` is exact). A `Progress` gets the
+/// fraction done, and its `cancel()` stops the check within one step (raises `Cancelled`).
 #[pyfunction]
-#[pyo3(signature = (vertices, faces, degenerate_relative_area = 0.0, self_intersections = true, threads = 0))]
+#[pyo3(signature = (vertices, faces, degenerate_relative_area = 0.0, self_intersections = true, threads = 0, progress = None))]
 pub fn check<'py>(
     py: Python<'py>,
     vertices: &Bound<'py, PyAny>,
@@ -60,17 +67,24 @@ pub fn check<'py>(
     degenerate_relative_area: f64,
     self_intersections: bool,
     threads: i64,
+    progress: Option<&Bound<'py, PyProgress>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    if !(degenerate_relative_area.is_finite() && degenerate_relative_area >= 0.0) {
-        return Err(value_error(format!(
-            "degenerate_relative_area must be a finite number >= 0, got {degenerate_relative_area}"
-        )));
-    }
-    let threads = threads::validate(threads)?;
-    let mesh = convert::mesh(vertices, faces)?;
-    let options = CheckOptions { degenerate_relative_area, self_intersections, collect_indices: true };
-    let report = run_detached(py, || threads::run(threads, || check_mesh(&mesh, &options))?.map_err(mesh_error))?;
-    report_dict(py, &report)
+    guarded(|| {
+        if !(degenerate_relative_area.is_finite() && degenerate_relative_area >= 0.0) {
+            return Err(value_error(format!(
+                "degenerate_relative_area must be a finite number >= 0, got {degenerate_relative_area}"
+            )));
+        }
+        let threads = threads::validate(threads)?;
+        let mesh = convert::mesh(vertices, faces)?;
+        let options = CheckOptions { degenerate_relative_area, self_intersections, ..CheckOptions::default() };
+        let progress = match progress {
+            Some(p) => p.get().inner.clone(),
+            None => Arc::new(Progress::new()),
+        };
+        let report = run_detached(py, || threads::run(threads, || check_with(&mesh, &options, &progress))?.map_err(mesh_error))?;
+        report_dict(py, &report)
+    })
 }
 
 /// read_mesh(path) -> {"vertices": float32 [V,3], "faces": uint32 [F,3], ("normals")}
@@ -78,36 +92,44 @@ pub fn check<'py>(
 /// OBJ, PLY (ascii, binary) or STL (ascii, binary), as stored: nothing is welded.
 #[pyfunction]
 pub fn read_mesh<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let mesh = run_detached(py, || io::read_mesh(&path).map_err(mesh_error))?;
-    convert::mesh_dict(py, &mesh)
+    guarded(|| {
+        let mesh = run_detached(py, || io::read_mesh(&path).map_err(mesh_error))?;
+        convert::mesh_dict(py, &mesh)
+    })
 }
 
 /// read_points(path) -> float32 [N,3]: a point cloud from PLY, OBJ vertices, XYZ text or .npy.
 #[pyfunction]
 pub fn read_points<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let cloud = run_detached(py, || io::read_points(&path).map_err(mesh_error))?;
-    convert::vec3_array(py, &cloud.positions)
+    guarded(|| {
+        let cloud = run_detached(py, || io::read_points(&path).map_err(mesh_error))?;
+        convert::vec3_array(py, &cloud.positions)
+    })
 }
 
 /// write_mesh(path, vertices, faces): OBJ, PLY or STL, chosen by the extension.
 #[pyfunction]
 pub fn write_mesh(py: Python<'_>, path: PathBuf, vertices: &Bound<'_, PyAny>, faces: &Bound<'_, PyAny>) -> PyResult<()> {
-    let mesh = convert::mesh(vertices, faces)?;
-    run_detached(py, || io::write_mesh(&path, &mesh).map_err(mesh_error))
+    guarded(|| {
+        let mesh = convert::mesh(vertices, faces)?;
+        run_detached(py, || io::write_mesh(&path, &mesh).map_err(mesh_error))
+    })
 }
 
 /// weld(vertices, faces) -> {"vertices", "faces", "vertices_before", "vertices_after",
 /// "merged", "collapsed_faces"}: merges vertices at bit-identical positions.
 #[pyfunction]
 pub fn weld<'py>(py: Python<'py>, vertices: &Bound<'py, PyAny>, faces: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
-    let mesh = convert::mesh(vertices, faces)?;
-    let (welded, report) = run_detached(py, || Ok(welding::weld_exact(&mesh)))?;
-    let dict = convert::mesh_dict(py, &welded)?;
-    dict.set_item("vertices_before", report.vertices_before)?;
-    dict.set_item("vertices_after", report.vertices_after)?;
-    dict.set_item("merged", report.merged)?;
-    dict.set_item("collapsed_faces", report.collapsed_faces)?;
-    Ok(dict)
+    guarded(|| {
+        let mesh = convert::mesh(vertices, faces)?;
+        let (welded, report) = run_detached(py, || Ok(welding::weld_exact(&mesh)))?;
+        let dict = convert::mesh_dict(py, &welded)?;
+        dict.set_item("vertices_before", report.vertices_before)?;
+        dict.set_item("vertices_after", report.vertices_after)?;
+        dict.set_item("merged", report.merged)?;
+        dict.set_item("collapsed_faces", report.collapsed_faces)?;
+        Ok(dict)
+    })
 }
 
 /// smooth(vertices, faces, iterations, lam=0.5) -> float32 [V,3]: Laplacian smoothing,
@@ -121,16 +143,18 @@ pub fn smooth<'py>(
     iterations: i64,
     lam: f64,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let iterations = u32::try_from(iterations)
-        .ok()
-        .filter(|&i| i <= 100_000)
-        .ok_or_else(|| value_error(format!("iterations must be between 0 and 100000, got {iterations}")))?;
-    if !(lam.is_finite() && lam > 0.0 && lam <= 1.0) {
-        return Err(value_error(format!("lam must be in (0, 1], got {lam}")));
-    }
-    let mesh = convert::mesh(vertices, faces)?;
-    let smoothed = run_detached(py, || Ok(smoothing::laplacian(&mesh, iterations, lam as f32)))?;
-    convert::vec3_array(py, &smoothed.positions)
+    guarded(|| {
+        let iterations = u32::try_from(iterations)
+            .ok()
+            .filter(|&i| i <= 100_000)
+            .ok_or_else(|| value_error(format!("iterations must be between 0 and 100000, got {iterations}")))?;
+        if !(lam.is_finite() && lam > 0.0 && lam <= 1.0) {
+            return Err(value_error(format!("lam must be in (0, 1], got {lam}")));
+        }
+        let mesh = convert::mesh(vertices, faces)?;
+        let smoothed = run_detached(py, || Ok(smoothing::laplacian(&mesh, iterations, lam as f32)))?;
+        convert::vec3_array(py, &smoothed.positions)
+    })
 }
 
 /// sample_surface(vertices, faces, n, seed=0) -> float32 [n,3]: points uniformly
@@ -144,24 +168,28 @@ pub fn sample_surface<'py>(
     n: i64,
     seed: u64,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    const MAX_SAMPLES: i64 = 100_000_000;
-    let count = usize::try_from(n)
-        .ok()
-        .filter(|_| n <= MAX_SAMPLES)
-        .ok_or_else(|| value_error(format!("n must be between 0 and {MAX_SAMPLES}, got {n}")))?;
-    let mesh = convert::mesh(vertices, faces)?;
-    let cloud = run_detached(py, || Ok(sample::sample_surface(&mesh, count, seed)))?;
-    if count > 0 && cloud.is_empty() {
-        return Err(value_error("the mesh has no face with a positive area to sample"));
-    }
-    convert::vec3_array(py, &cloud.positions)
+    guarded(|| {
+        const MAX_SAMPLES: i64 = 100_000_000;
+        let count = usize::try_from(n)
+            .ok()
+            .filter(|_| n <= MAX_SAMPLES)
+            .ok_or_else(|| value_error(format!("n must be between 0 and {MAX_SAMPLES}, got {n}")))?;
+        let mesh = convert::mesh(vertices, faces)?;
+        let cloud = run_detached(py, || Ok(sample::sample_surface(&mesh, count, seed)))?;
+        if count > 0 && cloud.is_empty() {
+            return Err(value_error("the mesh has no face with a positive area to sample"));
+        }
+        convert::vec3_array(py, &cloud.positions)
+    })
 }
 
 /// icosphere(level) -> {"vertices", "faces"}: unit icosphere with 10 * 4**level + 2
 /// vertices, faces wound outward (levels 0 to 6).
 #[pyfunction]
 pub fn icosphere<'py>(py: Python<'py>, level: i64) -> PyResult<Bound<'py, PyDict>> {
-    let level = u32::try_from(level).map_err(|_| value_error(format!("icosphere level must be 0 or more, got {level}")))?;
-    let mesh = run_detached(py, || meshflow_mesh::icosphere::icosphere(level).map_err(mesh_error))?;
-    convert::mesh_dict(py, &mesh)
+    guarded(|| {
+        let level = u32::try_from(level).map_err(|_| value_error(format!("icosphere level must be 0 or more, got {level}")))?;
+        let mesh = run_detached(py, || meshflow_mesh::icosphere::icosphere(level).map_err(mesh_error))?;
+        convert::mesh_dict(py, &mesh)
+    })
 }

@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert;
-use crate::errors::{nmf_error, run_detached, value_error};
+use crate::errors::{guarded, nmf_error, run_detached, value_error};
 use crate::mesh_api::report_dict;
 use crate::progress::PyProgress;
 use crate::threads;
@@ -133,12 +133,14 @@ pub fn reconstruct<'py>(
     max_certification_rounds: i64,
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let c = common_arguments(points, template_level, rtol, progress, threads, max_certification_rounds, seed)?;
-    let model = model.get().inner.clone();
-    let result = run_detached(py, || {
-        threads::run(c.threads, || reconstruct_points(&model, &c.cloud, &c.options, &c.progress))?.map_err(nmf_error)
-    })?;
-    reconstruction_dict(py, &result)
+    guarded(|| {
+        let c = common_arguments(points, template_level, rtol, progress, threads, max_certification_rounds, seed)?;
+        let model = model.get().inner.clone();
+        let result = run_detached(py, || {
+            threads::run(c.threads, || reconstruct_points(&model, &c.cloud, &c.options, &c.progress))?.map_err(nmf_error)
+        })?;
+        reconstruction_dict(py, &result)
+    })
 }
 
 /// fit(model, points, time_budget=30.0, max_iterations=None, learning_rate=None,
@@ -172,35 +174,37 @@ pub fn fit<'py>(
     max_certification_rounds: i64,
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let c = common_arguments(points, template_level, rtol, progress, threads, max_certification_rounds, seed)?;
-    let max_iterations = match max_iterations {
-        None => usize::MAX,
-        Some(n) => usize::try_from(n)
-            .ok()
-            .filter(|&n| n >= 1)
-            .ok_or_else(|| value_error(format!("max_iterations must be at least 1, got {n}")))?,
-    };
-    let mut options = FitOptions { reconstruct: c.options, time_budget, max_iterations, seed, ..FitOptions::default() };
-    if let Some(rate) = learning_rate {
-        options.learning_rate = rate;
-    }
-    let weights = model.get().weights.clone();
-    let fitted = run_detached(py, || {
-        threads::run(c.threads, || fit_points(&weights, &c.cloud, &options, &c.progress))?.map_err(nmf_error)
-    })?;
-    let dict = reconstruction_dict(py, &fitted.reconstruction)?;
-    let stats = &fitted.stats;
-    let summary = PyDict::new(py);
-    summary.set_item("iterations", stats.iterations)?;
-    summary.set_item("seconds", stats.seconds)?;
-    summary.set_item("chamfer_before", stats.chamfer_before)?;
-    summary.set_item("chamfer_after", stats.chamfer_after)?;
-    summary.set_item("improvement_per_second", stats.improvement_per_second)?;
-    summary.set_item("loss_first", stats.loss_first)?;
-    summary.set_item("loss_last", stats.loss_last)?;
-    summary.set_item("skipped_steps", stats.skipped_steps)?;
-    summary.set_item("stopped_by", stats.stopped_by.as_str())?;
-    summary.set_item("total_seconds", stats.total_seconds)?;
-    dict.set_item("fit", summary)?;
-    Ok(dict)
+    guarded(|| {
+        let c = common_arguments(points, template_level, rtol, progress, threads, max_certification_rounds, seed)?;
+        let max_iterations = match max_iterations {
+            None => usize::MAX,
+            Some(n) => usize::try_from(n)
+                .ok()
+                .filter(|&n| n >= 1)
+                .ok_or_else(|| value_error(format!("max_iterations must be at least 1, got {n}")))?,
+        };
+        let mut options = FitOptions { reconstruct: c.options, time_budget, max_iterations, seed, ..FitOptions::default() };
+        if let Some(rate) = learning_rate {
+            options.learning_rate = rate;
+        }
+        let weights = model.get().weights.clone();
+        let fitted = run_detached(py, || {
+            threads::run(c.threads, || fit_points(&weights, &c.cloud, &options, &c.progress))?.map_err(nmf_error)
+        })?;
+        let dict = reconstruction_dict(py, &fitted.reconstruction)?;
+        let stats = &fitted.stats;
+        let summary = PyDict::new(py);
+        summary.set_item("iterations", stats.iterations)?;
+        summary.set_item("seconds", stats.seconds)?;
+        summary.set_item("chamfer_before", stats.chamfer_before)?;
+        summary.set_item("chamfer_after", stats.chamfer_after)?;
+        summary.set_item("improvement_per_second", stats.improvement_per_second)?;
+        summary.set_item("loss_first", stats.loss_first)?;
+        summary.set_item("loss_last", stats.loss_last)?;
+        summary.set_item("skipped_steps", stats.skipped_steps)?;
+        summary.set_item("stopped_by", stats.stopped_by.as_str())?;
+        summary.set_item("total_seconds", stats.total_seconds)?;
+        dict.set_item("fit", summary)?;
+        Ok(dict)
+    })
 }

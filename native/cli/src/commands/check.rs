@@ -41,6 +41,7 @@ pub fn run(args: CheckArgs) -> anyhow::Result<()> {
         degenerate_relative_area: args.degenerate_area,
         self_intersections: !args.no_self_intersections,
         collect_indices: false,
+        ..CheckOptions::default()
     };
     let report = check(&mesh, &options).map_err(|e| anyhow::anyhow!("{}: {e}", args.mesh.display()))?;
     if args.json {

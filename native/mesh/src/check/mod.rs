@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use crate::error::Result;
 use crate::mesh::Mesh;
+use crate::progress::Progress;
 
 pub mod geometry;
 pub mod nm_faces;
@@ -36,11 +37,24 @@ pub struct CheckOptions {
     pub self_intersections: bool,
     /// Keep the offending indices in [`Report::defects`].
     pub collect_indices: bool,
+    /// At most this many self-intersecting pairs are listed in [`Defects`] (the
+    /// counts stay exact); [`MAX_LISTED_PAIRS`] by default.
+    pub max_listed_pairs: usize,
 }
+
+/// The default cap on listed self-intersecting pairs: 1,048,576 pairs, 8 MiB. Every
+/// other defect list holds at most one entry per vertex, edge or face, so it is
+/// bounded by the mesh itself; only pairs can grow with the square of the face count.
+pub const MAX_LISTED_PAIRS: usize = 1 << 20;
 
 impl Default for CheckOptions {
     fn default() -> Self {
-        CheckOptions { degenerate_relative_area: 0.0, self_intersections: true, collect_indices: true }
+        CheckOptions {
+            degenerate_relative_area: 0.0,
+            self_intersections: true,
+            collect_indices: true,
+            max_listed_pairs: MAX_LISTED_PAIRS,
+        }
     }
 }
 
@@ -55,6 +69,8 @@ pub struct Defects {
     /// Faces in at least one NM-Faces pair.
     pub nm_faces: Vec<u32>,
     pub self_intersecting_faces: Vec<u32>,
+    /// At most [`CheckOptions::max_listed_pairs`] of them:
+    /// [`Report::self_intersecting_pairs_listed`] says how many.
     pub self_intersecting_pairs: Vec<[u32; 2]>,
     pub duplicate_faces: Vec<u32>,
     pub degenerate_faces: Vec<u32>,
@@ -79,7 +95,11 @@ pub struct Report {
     /// The paper's NM-Faces ratio: pairs / 3F.
     pub nm_faces_ratio: f64,
     pub self_intersecting_faces: usize,
+    /// Exact, however many there are.
     pub self_intersecting_pairs: usize,
+    /// How many of those pairs [`Defects::self_intersecting_pairs`] lists: fewer than
+    /// `self_intersecting_pairs` only when the cap was reached.
+    pub self_intersecting_pairs_listed: usize,
     /// False when [`CheckOptions::self_intersections`] was off; the two counts are 0 then.
     pub self_intersections_checked: bool,
     pub duplicate_faces: usize,
@@ -112,11 +132,27 @@ pub struct Report {
 /// Runs every check on `mesh` after validating it (indices in range, finite
 /// coordinates). The mesh is not welded: a triangle soup is reported as one.
 pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
+    check_with(mesh, options, &Progress::new())
+}
+
+/// [`check`] with progress and cancel: `progress`'s fraction moves from 0 to 1, and
+/// once it is cancelled the check returns [`crate::MeshError::Cancelled`] at the next
+/// stage, or within one BVH node pair or one vertex's fan inside the
+/// self-intersection search (the only stage whose time can grow faster than the
+/// mesh). The mesh is only read, so a cancelled check leaves nothing behind.
+pub fn check_with(mesh: &Mesh, options: &CheckOptions, progress: &Progress) -> Result<Report> {
     mesh.validate()?;
     let mut timings = BTreeMap::new();
     let mut timed = |name: &str, start: Instant| {
         timings.insert(name.to_string(), start.elapsed().as_secs_f64() * 1e3);
     };
+    // The linear stages take about half of a clean mesh's check, the
+    // self-intersection search the rest.
+    let stage = |fraction: f32| {
+        progress.set(fraction);
+        progress.checkpoint()
+    };
+    stage(0.0)?;
 
     let t = Instant::now();
     let incidence = topology::Incidence::build(mesh)?;
@@ -124,6 +160,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
     let t = Instant::now();
     let edges = topology::EdgeTable::build(mesh, &incidence);
     timed("edge_table", t);
+    stage(0.1)?;
 
     let t = Instant::now();
     let boundary = topology::boundary_edges(&edges);
@@ -138,6 +175,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
     let t = Instant::now();
     let non_manifold_vertices = topology::non_manifold_vertices(mesh, &incidence);
     timed("non_manifold_vertices", t);
+    stage(0.2)?;
     let t = Instant::now();
     let nm_face_pairs = nm_faces::find(mesh, &edges);
     timed("nm_faces", t);
@@ -153,6 +191,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
         euler,
     );
     timed("euler_genus", t);
+    stage(0.3)?;
     let t = Instant::now();
     let edge_length = geometry::edge_length_stats(mesh, &edges);
     timed("edge_lengths", t);
@@ -162,6 +201,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
     let duplicates = geometry::duplicate_faces(mesh, &incidence);
     timed("duplicate_faces", t);
     drop(incidence);
+    stage(0.4)?;
 
     let t = Instant::now();
     let volume = geometry::signed_volume(mesh);
@@ -176,16 +216,19 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
     let t = Instant::now();
     let (unwelded, canonical_vertices) = geometry::unwelded_and_canonical_vertices(mesh);
     timed("unwelded_vertices", t);
+    stage(0.5)?;
 
-    let intersecting_pairs = if options.self_intersections {
+    let intersections = if options.self_intersections {
         let t = Instant::now();
-        let pairs = self_intersection::find_with(mesh, &exactly_degenerate, canonical_vertices.as_deref());
+        let max_listed = if options.collect_indices { options.max_listed_pairs } else { 0 };
+        let found = self_intersection::search(mesh, &exactly_degenerate, canonical_vertices.as_deref(), max_listed, progress, 0.5)?;
         timed("self_intersection", t);
-        pairs
+        found
     } else {
-        Vec::new()
+        self_intersection::Intersections::default()
     };
-    let intersecting_faces = nm_faces::faces_of(&intersecting_pairs);
+    progress.set(1.0);
+    let intersecting_pairs = usize::try_from(intersections.pairs).unwrap_or(usize::MAX);
 
     let faces = mesh.triangles.len();
     let mut report = Report {
@@ -199,8 +242,9 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
         inconsistent_edges: inconsistent.len(),
         nm_faces: nm_face_pairs.len(),
         nm_faces_ratio: if faces == 0 { 0.0 } else { nm_face_pairs.len() as f64 / (3 * faces) as f64 },
-        self_intersecting_faces: intersecting_faces.len(),
-        self_intersecting_pairs: intersecting_pairs.len(),
+        self_intersecting_faces: intersections.faces.len(),
+        self_intersecting_pairs: intersecting_pairs,
+        self_intersecting_pairs_listed: intersections.listed.len(),
         self_intersections_checked: options.self_intersections,
         duplicate_faces: duplicates.len(),
         degenerate_faces: degenerate.len(),
@@ -222,7 +266,7 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
             non_manifold_vertices.len(),
             non_manifold_open3d,
             nm_face_pairs.len(),
-            intersecting_pairs.len(),
+            intersecting_pairs,
         ),
         timings_ms: BTreeMap::new(),
         defects: Defects::default(),
@@ -237,8 +281,8 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
             non_manifold_vertices,
             inconsistent_edges: inconsistent,
             nm_faces: nm_faces::faces_of(&nm_face_pairs),
-            self_intersecting_faces: intersecting_faces,
-            self_intersecting_pairs: intersecting_pairs,
+            self_intersecting_faces: intersections.faces,
+            self_intersecting_pairs: intersections.listed,
             duplicate_faces: duplicates,
             degenerate_faces: degenerate,
             unwelded_vertices: unwelded.vertices,
@@ -284,6 +328,9 @@ impl Report {
         let _ = writeln!(s, "NM-faces pairs          {}", self.nm_faces);
         if self.self_intersections_checked {
             let _ = writeln!(s, "self-intersecting faces {} ({} pairs)", self.self_intersecting_faces, self.self_intersecting_pairs);
+            if self.self_intersecting_pairs_listed < self.self_intersecting_pairs {
+                let _ = writeln!(s, "  (only {} of the pairs are listed)", self.self_intersecting_pairs_listed);
+            }
         } else {
             let _ = writeln!(s, "self-intersecting faces not checked");
         }

@@ -2,6 +2,11 @@
 //! by Python) turned into the `[1, 3, H, W]` tensor the network was trained on.
 //!
 //! Steps, each for a reason:
+//! - bounded memory whatever the file claims: the canvas the header declares is refused
+//!   beyond [`MAX_IMAGE_PIXELS`] before anything is decoded, the decoder runs under explicit
+//!   limits ([`MAX_DECODE_BYTES`]), and a large image is downscaled in its own integer
+//!   format to [`MAX_WORKING_SIDE`] before the f32 conversion, which would otherwise ask
+//!   for 16 bytes per pixel and more;
 //! - decode with the `image` crate, format from the file's bytes (not its name); 16-bit,
 //!   grayscale and palette images are converted to RGB(A), never rejected, and a JPEG's EXIF
 //!   orientation is applied so a phone photo is upright;
@@ -30,6 +35,17 @@ use crate::svr::SvrModel;
 
 /// Images smaller than this on either side are refused: they cannot show a shape.
 pub const MIN_IMAGE_SIDE: usize = 8;
+/// The largest canvas accepted, in pixels (64 Mpx, e.g. 8192×8192): a PNG of a few
+/// kilobytes can declare a canvas of billions of pixels, and that is refused from its
+/// header alone, before any pixel is decoded.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 26;
+/// The most memory the decoder may allocate (512 MiB: a 64 Mpx RGBA image at 8 bits, or a
+/// 32 Mpx one at 16 bits).
+pub const MAX_DECODE_BYTES: u64 = 512 << 20;
+/// Decoded images with a longer side are downscaled to it (keeping their aspect and
+/// their integer format) before the f32 conversion: the network's input is a few hundred
+/// pixels, and 2048 still leaves a mask covering a tenth of the frame a few hundred.
+pub const MAX_WORKING_SIDE: u32 = 2048;
 /// Pixels with at least this alpha make up the mask's bounding box (antialiased fringes
 /// below it do not widen the crop).
 pub const MASK_ALPHA_THRESHOLD: f32 = 0.5;
@@ -124,9 +140,21 @@ impl InputImage {
         let decode_error =
             |e: image::ImageError| NmfError::Input(format!("{name}: cannot decode this {format:?} image: {e}"));
         let mut decoder = reader.into_decoder().map_err(decode_error)?;
+        let (declared_width, declared_height) = decoder.dimensions();
+        check_canvas(u64::from(declared_width), u64::from(declared_height), name)?;
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(declared_width);
+        limits.max_image_height = Some(declared_height);
+        limits.max_alloc = Some(MAX_DECODE_BYTES);
+        decoder.set_limits(limits).map_err(decode_error)?;
         let orientation = decoder.orientation().map_err(decode_error)?;
         let mut decoded = DynamicImage::from_decoder(decoder).map_err(decode_error)?;
         decoded.apply_orientation(orientation);
+        check_size(decoded.width() as usize, decoded.height() as usize, name)?;
+        if decoded.width().max(decoded.height()) > MAX_WORKING_SIDE {
+            // Triangle: the same tent filter the final resampling uses, in u8/u16.
+            decoded = decoded.resize(MAX_WORKING_SIDE, MAX_WORKING_SIDE, image::imageops::FilterType::Triangle);
+        }
         let (width, height) = (decoded.width() as usize, decoded.height() as usize);
         check_size(width, height, name)?;
         let has_alpha = decoded.color().has_alpha();
@@ -139,6 +167,7 @@ impl InputImage {
     /// An image from interleaved channels in [0, 1], row-major from the top row: 1 (gray),
     /// 2 (gray + alpha), 3 (RGB) or 4 (RGBA). Values above 1 (HDR) are clipped; NaN is refused.
     pub fn from_channels(width: usize, height: usize, channels: usize, data: &[f32], name: &str) -> Result<Self> {
+        check_canvas(width as u64, height as u64, name)?;
         check_size(width, height, name)?;
         if !(1..=4).contains(&channels) {
             return Err(NmfError::Input(format!("{name} has {channels} channels; 1, 2, 3 or 4 are supported")));
@@ -222,6 +251,18 @@ impl InputImage {
             None => unreachable!("the pixel buffer always matches the image size"),
         }
     }
+}
+
+/// Refuses a canvas of more than [`MAX_IMAGE_PIXELS`], naming its size.
+fn check_canvas(width: u64, height: u64, name: &str) -> Result<()> {
+    if width.saturating_mul(height) > MAX_IMAGE_PIXELS {
+        return Err(NmfError::Input(format!(
+            "{name} declares a {width}×{height} canvas, more than the {} megapixels meshflow accepts; \
+             scale the image down first",
+            MAX_IMAGE_PIXELS >> 20
+        )));
+    }
+    Ok(())
 }
 
 fn check_size(width: usize, height: usize, name: &str) -> Result<()> {

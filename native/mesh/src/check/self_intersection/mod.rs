@@ -16,6 +16,8 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use crate::progress::{Cancelled, Progress};
+
 use crate::bvh::{morton_sorted_within, Aabb, Bvh, MortonOrder};
 use crate::mesh::Mesh;
 use crate::predicates::TrianglePlane;
@@ -25,6 +27,22 @@ use super::geometry::{exactly_degenerate_mask, unwelded_and_canonical_vertices};
 
 mod distant;
 mod neighbours;
+mod sink;
+
+use sink::PairSink;
+
+/// What [`search`] found: exact counts, every intersecting face, and the pairs up
+/// to a cap.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Intersections {
+    /// Exact number of intersecting pairs.
+    pub pairs: u64,
+    /// Every face in at least one intersecting pair, sorted (at most one per face).
+    pub faces: Vec<u32>,
+    /// Intersecting pairs `[low, high]`, sorted: all of them when `pairs` is at most
+    /// the cap, otherwise that many of them (which ones may differ between runs).
+    pub listed: Vec<[u32; 2]>,
+}
 
 /// Intersecting face pairs `[low, high]`, sorted.
 pub fn find(mesh: &Mesh) -> Vec<[u32; 2]> {
@@ -46,6 +64,25 @@ const DEGENERATE: u32 = u32::MAX;
 /// memory. On the benchmark's icospheres, whose vertex order comes from numpy's edge
 /// sort, that halves the time against working on the file's order.
 pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) -> Vec<[u32; 2]> {
+    match search(mesh, degenerate, canonical, usize::MAX, &Progress::new(), 0.0) {
+        Ok(found) => found.listed,
+        Err(Cancelled) => unreachable!("nobody else holds this Progress"),
+    }
+}
+
+/// [`find_with`] in memory bounded by the mesh's size: the pairs are counted
+/// exactly but listed only up to `max_listed`. `progress` is polled for cancel
+/// before every BVH node pair and every vertex, so a cancel stops the search within
+/// one fan's tests; its fraction moves from `progress_start` to 1 as the per-vertex
+/// pass goes.
+pub fn search(
+    mesh: &Mesh,
+    degenerate: &[bool],
+    canonical: Option<&[u32]>,
+    max_listed: usize,
+    progress: &Progress,
+    progress_start: f32,
+) -> Result<Intersections, Cancelled> {
     assert_eq!(degenerate.len(), mesh.triangles.len(), "degenerate mask has the wrong length");
     if let Some(map) = canonical {
         assert_eq!(map.len(), mesh.positions.len(), "canonical vertex map has the wrong length");
@@ -95,16 +132,20 @@ pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) ->
         [DEGENERATE, ..] => Aabb::EMPTY,
         corners => Aabb::of_points(&corners.map(|v| local_positions[v as usize])),
     });
-    let (mut pairs, neighbours) = rayon::join(
-        || distant::intersecting_distant(&bvh, &ids, &local_positions),
+    let sink = PairSink::new(ids.len(), max_listed);
+    rayon::join(
+        || distant::intersecting_distant(&bvh, &ids, &local_positions, &sink, progress.cancel_flag()),
         || {
             let fans = neighbours::CornerFans::build(&ids, local_positions.len());
-            neighbours::intersecting_neighbours(&fans, &ids, &local_positions)
+            neighbours::intersecting_neighbours(&fans, &ids, &local_positions, &sink, progress, progress_start)
         },
     );
-    pairs.extend_from_slice(&neighbours);
+    progress.checkpoint()?;
+    let (pairs, faces, listed) = sink.finish();
     // Back from sorted positions to face indices.
-    bvh.item_pairs(pairs)
+    let mut faces: Vec<u32> = faces.into_iter().map(|p| bvh.item(p as usize)).collect();
+    faces.par_sort_unstable();
+    Ok(Intersections { pairs, faces, listed: bvh.item_pairs(listed) })
 }
 
 /// Face indices sorted by their lowest corner id, ties in face order, with the faces

@@ -19,11 +19,15 @@
 //! A pair is visited at every canonical corner it shares and decided at the lowest of
 //! them, so it is tested once: a corner neighbour at its one shared corner, an edge
 //! neighbour at the lower end of the shared edge, a duplicate at its lowest corner.
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
-use super::{exact_test, DEGENERATE};
+use super::{exact_test, PairSink, DEGENERATE};
+use crate::bvh::{Aabb, Bvh};
 use crate::check::topology::corner_and_others;
+use crate::progress::Progress;
 
 /// Faces around each canonical vertex, as corners `3f + k` (a counting sort, CSR).
 pub(super) struct CornerFans {
@@ -72,39 +76,61 @@ impl CornerFans {
 /// Vertices per parallel work unit.
 const VERTEX_CHUNK: usize = 2048;
 
-/// Intersecting pairs `[low, high]` among faces sharing at least one canonical corner
-/// (unsorted). `ids` and `positions` as for [`CornerFans::build`]; corner positions
-/// are read through the canonical ids.
-pub(super) fn intersecting_neighbours(fans: &CornerFans, ids: &[[u32; 3]], positions: &[Vec3]) -> Vec<[u32; 2]> {
-    intersecting_neighbours_with(fans, ids, positions, true)
+/// Fans with more faces than this are not tested pair by pair: their pairs are first
+/// filtered by direction boxes ([`big_fan_pairs`]), which keeps a fan of k faces at
+/// O(k log k) unless its faces really do overlap. Below it, the k²/2 plane tests of a
+/// fan cost less than building the filter.
+const BIG_FAN: usize = 64;
+
+/// Records in `sink` every intersecting pair among faces sharing at least one
+/// canonical corner. `ids` and `positions` as for [`CornerFans::build`]; corner
+/// positions are read through the canonical ids. Stops early (leaving the sink
+/// partial) once `progress` is cancelled, which it polls before every vertex; its
+/// fraction moves from `progress_start` to 1 as the vertices go.
+pub(super) fn intersecting_neighbours(
+    fans: &CornerFans,
+    ids: &[[u32; 3]],
+    positions: &[Vec3],
+    sink: &PairSink,
+    progress: &Progress,
+    progress_start: f32,
+) {
+    intersecting_neighbours_with(fans, ids, positions, sink, progress, progress_start, true, BIG_FAN)
 }
 
 /// [`intersecting_neighbours`], with (`certify`) or without the whole-fan
-/// certificate [`fan_projects_one_to_one`] in front of the pair tests.
-fn intersecting_neighbours_with(fans: &CornerFans, ids: &[[u32; 3]], positions: &[Vec3], certify: bool) -> Vec<[u32; 2]> {
-    (0..fans.vertex_count().div_ceil(VERTEX_CHUNK))
-        .into_par_iter()
-        .fold(
-            || (Vec::<FanFace>::with_capacity(16), Vec::new()),
-            |(mut scratch, mut found), chunk| {
-                let end = ((chunk + 1) * VERTEX_CHUNK).min(fans.vertex_count());
-                for v in chunk * VERTEX_CHUNK..end {
-                    let fan = fans.fan(v);
-                    if fan.len() > 1 && !(certify && fan_projects_one_to_one(v as u32, fan, ids, positions)) {
-                        fan_pairs(v as u32, fan, ids, positions, &mut scratch, &mut found);
-                    }
+/// certificate [`fan_projects_one_to_one`] in front of the pair tests, and with the
+/// direction-box filter for fans of more than `big_fan` faces.
+#[allow(clippy::too_many_arguments)]
+fn intersecting_neighbours_with(
+    fans: &CornerFans,
+    ids: &[[u32; 3]],
+    positions: &[Vec3],
+    sink: &PairSink,
+    progress: &Progress,
+    progress_start: f32,
+    certify: bool,
+    big_fan: usize,
+) {
+    let chunks = fans.vertex_count().div_ceil(VERTEX_CHUNK);
+    let done = AtomicUsize::new(0);
+    (0..chunks).into_par_iter().for_each_init(
+        || Vec::<FanFace>::with_capacity(16),
+        |scratch, chunk| {
+            let end = ((chunk + 1) * VERTEX_CHUNK).min(fans.vertex_count());
+            for v in chunk * VERTEX_CHUNK..end {
+                if progress.is_cancelled() {
+                    return;
                 }
-                (scratch, found)
-            },
-        )
-        .map(|(_, found)| found)
-        .reduce(Vec::new, |mut a, mut b| {
-            if a.len() < b.len() {
-                std::mem::swap(&mut a, &mut b);
+                let fan = fans.fan(v);
+                if fan.len() > 1 && !(certify && fan_projects_one_to_one(v as u32, fan, ids, positions)) {
+                    fan_pairs(v as u32, fan, ids, positions, scratch, sink, progress, big_fan);
+                }
             }
-            a.extend_from_slice(&b);
-            a
-        })
+            let done = done.fetch_add(1, Ordering::Relaxed) + 1;
+            progress.set(progress_start + (1.0 - progress_start) * done as f32 / chunks as f32);
+        },
+    );
 }
 
 /// One face of a fan, seen from the fan's vertex `v`.
@@ -139,9 +165,34 @@ impl FanFace {
             0
         }
     }
+
+    /// A box around the directions from `v` into this face: the unit vectors along
+    /// its two edges and the arc of the unit circle between them, which lies within
+    /// the arc's sagitta (1 − cos(θ/2)) of the chord. A point of the face other than
+    /// `v` has its direction on that arc, so two faces meeting beyond `v` have
+    /// overlapping boxes. The margin covers the rounding of the f64 arithmetic and of
+    /// the conversion to the f32 box.
+    fn direction_box(&self) -> Aabb {
+        let [a, b] = self.edges.map(|e| e / e.length());
+        let cos = a.dot(b).clamp(-1.0, 1.0);
+        let sagitta = 1.0 - ((1.0 + cos) * 0.5).sqrt();
+        let margin = DVec3::splat(sagitta + 1e-6);
+        let (lo, hi) = (a.min(b) - margin, a.max(b) + margin);
+        Aabb { min: lo.as_vec3(), max: hi.as_vec3() }
+    }
 }
 
-fn fan_pairs(v: u32, fan: &[u32], ids: &[[u32; 3]], positions: &[Vec3], scratch: &mut Vec<FanFace>, found: &mut Vec<[u32; 2]>) {
+#[allow(clippy::too_many_arguments)]
+fn fan_pairs(
+    v: u32,
+    fan: &[u32],
+    ids: &[[u32; 3]],
+    positions: &[Vec3],
+    scratch: &mut Vec<FanFace>,
+    sink: &PairSink,
+    progress: &Progress,
+    big_fan: usize,
+) {
     let origin = positions[v as usize].as_dvec3();
     scratch.clear();
     scratch.extend(fan.iter().map(|&corner| {
@@ -161,51 +212,62 @@ fn fan_pairs(v: u32, fan: &[u32], ids: &[[u32; 3]], positions: &[Vec3], scratch:
             ),
         }
     }));
-    let mut report = |f: &FanFace, g: &FanFace| {
-        if exact_test(ids[f.face as usize], ids[g.face as usize], positions) {
-            found.push([f.face.min(g.face), f.face.max(g.face)]);
+    let report = |f: &FanFace, g: &FanFace| {
+        if needs_exact_test(v, f, g) && exact_test(ids[f.face as usize], ids[g.face as usize], positions) {
+            sink.record(f.face, g.face);
         }
     };
-    fan_face_pairs(v, scratch, &mut report);
-}
-
-/// Every pair of faces of one fan, with the corners they share besides `v` found by
-/// comparing ids (a closed manifold fan could be ordered instead, but measured on a
-/// 1.3M-face sphere that costs more instructions than the comparisons it saves).
-fn fan_face_pairs(v: u32, fan: &[FanFace], report: &mut impl FnMut(&FanFace, &FanFace)) {
-    for (i, f) in fan.iter().enumerate() {
-        for g in &fan[i + 1..] {
-            let matches = [
-                f.others[0] == g.others[0],
-                f.others[0] == g.others[1],
-                f.others[1] == g.others[0],
-                f.others[1] == g.others[1],
-            ];
-            let certified_apart = match matches.iter().filter(|&&m| m).count() {
-                0 => corners_apart(f, g),
-                // The edge `v u`: decided at its lower end. Non-coplanar faces on one
-                // edge meet only on it, so g's third corner strictly off f's plane
-                // settles it.
-                1 => {
-                    let (u, third) = if matches[0] || matches[2] { (g.others[0], 1) } else { (g.others[1], 0) };
-                    if u < v {
-                        continue;
-                    }
-                    f.side(g.edges[third]) != 0
-                }
-                // The same three corners: a duplicate face, decided at its lowest corner
-                // by the exact test (which reports it).
-                _ => {
-                    if f.others[0] < v || f.others[1] < v {
-                        continue;
-                    }
-                    false
-                }
-            };
-            if !certified_apart {
+    if scratch.len() > big_fan {
+        big_fan_pairs(scratch, progress, &report);
+    } else {
+        for (i, f) in scratch.iter().enumerate() {
+            for g in &scratch[i + 1..] {
                 report(f, g);
             }
         }
+    }
+}
+
+/// Offers `report` the pairs of a big fan whose direction boxes overlap (each once):
+/// the others cannot meet beyond `v`. Stops once `progress` is cancelled.
+fn big_fan_pairs(fan: &[FanFace], progress: &Progress, report: &(impl Fn(&FanFace, &FanFace) + Sync)) {
+    let boxes: Vec<Aabb> = fan.iter().map(FanFace::direction_box).collect();
+    let bvh = Bvh::build(&boxes);
+    let kept = bvh.self_overlaps_until(
+        |p, q| {
+            report(&fan[bvh.item(p) as usize], &fan[bvh.item(q) as usize]);
+            false
+        },
+        progress.cancel_flag(),
+    );
+    debug_assert!(kept.is_empty());
+}
+
+/// Whether the pair of faces `f`, `g` of the fan at `v` is decided here and not
+/// certified apart by the fan's plane-side tests, so that it needs the exact test.
+/// The corners they share besides `v` are found by comparing ids (a closed manifold
+/// fan could be ordered instead, but measured on a 1.3M-face sphere that costs more
+/// instructions than the comparisons it saves). Symmetric in `f` and `g`.
+#[inline(always)]
+fn needs_exact_test(v: u32, f: &FanFace, g: &FanFace) -> bool {
+    let matches = [
+        f.others[0] == g.others[0],
+        f.others[0] == g.others[1],
+        f.others[1] == g.others[0],
+        f.others[1] == g.others[1],
+    ];
+    match matches.iter().filter(|&&m| m).count() {
+        0 => !corners_apart(f, g),
+        // The edge `v u`: decided at its lower end. Non-coplanar faces on one
+        // edge meet only on it, so g's third corner strictly off f's plane
+        // settles it.
+        1 => {
+            let (u, third) = if matches[0] || matches[2] { (g.others[0], 1) } else { (g.others[1], 0) };
+            u > v && f.side(g.edges[third]) == 0
+        }
+        // The same three corners: a duplicate face, decided at its lowest corner
+        // by the exact test (which reports it).
+        _ => f.others[0] > v && f.others[1] > v,
     }
 }
 
@@ -328,6 +390,41 @@ mod tests {
     use crate::icosphere::icosphere;
     use crate::rng::SplitMix64;
 
+    /// The neighbour pass's pairs on `mesh` (every vertex its own canonical vertex),
+    /// sorted.
+    fn neighbour_pairs(mesh: &crate::mesh::Mesh, certify: bool, big_fan: usize) -> Vec<[u32; 2]> {
+        let fans = CornerFans::build(&mesh.triangles, mesh.positions.len());
+        let sink = PairSink::new(mesh.triangles.len(), usize::MAX);
+        let progress = Progress::new();
+        intersecting_neighbours_with(&fans, &mesh.triangles, &mesh.positions, &sink, &progress, 0.0, certify, big_fan);
+        let (count, _, mut listed) = sink.finish();
+        listed.sort_unstable();
+        assert_eq!(count, listed.len() as u64);
+        listed
+    }
+
+    /// A fan of 100,000 faces around one vertex (a flat cone, closed, and the same
+    /// fan open) is settled by the direction-box filter in well under the time the
+    /// 5 billion pair tests would take, and with no pair reported; a fan of stacked
+    /// copies still reports every pair.
+    #[test]
+    fn big_fans_are_filtered_not_paired() {
+        let k = 100_000u32;
+        let mut positions = vec![Vec3::new(0.0, 0.0, 0.1)];
+        for i in 0..k {
+            let angle = i as f32 / k as f32 * std::f32::consts::TAU;
+            positions.push(Vec3::new(angle.cos(), angle.sin(), 0.0));
+        }
+        let closed: Vec<[u32; 3]> = (0..k).map(|i| [0, 1 + i, 1 + (i + 1) % k]).collect();
+        let open = closed[..closed.len() - 1].to_vec();
+        for triangles in [closed, open] {
+            let mesh = crate::mesh::Mesh::new(positions.clone(), triangles);
+            assert_eq!(neighbour_pairs(&mesh, true, BIG_FAN), Vec::<[u32; 2]>::new());
+        }
+        let copies = crate::mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]; 300]);
+        assert_eq!(neighbour_pairs(&copies, true, BIG_FAN).len(), 300 * 299 / 2);
+    }
+
     /// The whole-fan certificate changes no answer: noisy spheres (folds, pierced
     /// fans, duplicates) and a double cone whose tips have more faces than it tries,
     /// with and without it, give the same pairs; and on a clean sphere it settles
@@ -368,12 +465,12 @@ mod tests {
         meshes.push(crate::mesh::Mesh::new(positions, triangles));
         let mut intersecting = 0;
         for mesh in &meshes {
-            let fans = CornerFans::build(&mesh.triangles, mesh.positions.len());
-            let mut certified = intersecting_neighbours_with(&fans, &mesh.triangles, &mesh.positions, true);
-            let mut pairwise = intersecting_neighbours_with(&fans, &mesh.triangles, &mesh.positions, false);
-            certified.sort_unstable();
-            pairwise.sort_unstable();
+            let certified = neighbour_pairs(mesh, true, usize::MAX);
+            let pairwise = neighbour_pairs(mesh, false, usize::MAX);
             assert_eq!(certified, pairwise);
+            // The direction-box filter for big fans, made to handle every fan.
+            assert_eq!(neighbour_pairs(mesh, false, 1), pairwise);
+            assert_eq!(neighbour_pairs(mesh, true, 1), pairwise);
             intersecting += pairwise.len();
         }
         assert!(intersecting > 30, "the noisy meshes should have intersecting neighbours besides their duplicates");
