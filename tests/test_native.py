@@ -213,6 +213,47 @@ def test_report_equals_cli_json(native, tmp_path):
 TEST_MODEL = os.path.join(ROOT, "native", "nmf", "tests", "fixtures", "nmf_small.pt")
 
 
+def test_check_counts_every_pair_lists_a_capped_few_and_cancels(native):
+    """Stacked copies of one triangle: every pair intersects. The counts are exact, the listed
+    pairs stop at the cap, the progress reaches 1, and a cancel from another thread while the
+    search runs stops it with Cancelled."""
+    copies = 1500
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    faces = np.tile(np.array([[0, 1, 2]], np.uint32), (copies, 1))
+    progress = native.Progress()
+    report = native.check(vertices, faces, progress=progress)
+    assert progress.fraction == 1.0
+    assert report["self_intersecting_pairs"] == copies * (copies - 1) // 2
+    assert report["self_intersecting_faces"] == copies
+    assert report["self_intersecting_pairs_listed"] == 1 << 20
+    assert report["defects"]["self_intersecting_pairs"].shape == (1 << 20, 2)
+
+    cancelled = native.Progress()
+    cancelled.cancel()
+    with pytest.raises(native.Cancelled):
+        native.check(vertices, faces, progress=cancelled)
+
+    # 12,000 copies: 72 million pairs, many seconds of work; cancelled after 0.2 s.
+    many = np.tile(np.array([[0, 1, 2]], np.uint32), (12_000, 1))
+    progress = native.Progress()
+    outcome = {}
+
+    def work():
+        try:
+            outcome["report"] = native.check(vertices, many, progress=progress)
+        except native.Cancelled:
+            outcome["cancelled_at"] = time.perf_counter()
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    time.sleep(0.2)
+    asked = time.perf_counter()
+    progress.cancel()
+    worker.join(60)
+    assert not worker.is_alive() and "cancelled_at" in outcome, outcome.keys()
+    print(f"check stopped {outcome['cancelled_at'] - asked:.3f} s after cancel")
+
+
 def test_reconstruct_with_progress_and_cancel(native, tmp_path):
     """With the parity fixture's seeded random-weight model (no trained weights exist yet)."""
     model = native.Model(TEST_MODEL)

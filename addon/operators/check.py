@@ -1,4 +1,6 @@
-"""Check: the native exact checker on the active mesh, stored for the panel's rows."""
+"""Check: the native exact checker on the active mesh, stored for the panel's rows. In the UI
+it runs on a worker thread with a progress bar, and Esc cancels it (native_job); the check only
+reads the mesh, so a cancelled check leaves the scene and the stored report as they were."""
 import json
 import os
 
@@ -6,6 +8,7 @@ import bpy
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 
 from .. import lib, report
+from .native_job import NativeJob, NativeJobOperator
 
 # Object types whose evaluated geometry is a surface the checker can look at.
 SURFACE_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
@@ -23,7 +26,22 @@ def checkable_object(context):
     return obj, None
 
 
-class MESHFLOW_OT_check(bpy.types.Operator):
+class CheckJob(NativeJob):
+    """The native check of arrays gathered on the main thread; `fields` are what _finish
+    stores with the report."""
+
+    def __init__(self, vertices, triangles, degenerate_relative_area, self_intersections, threads, fields):
+        super().__init__()
+        self.arrays = (vertices, triangles)
+        self.options = dict(degenerate_relative_area=degenerate_relative_area,
+                            self_intersections=self_intersections, threads=threads)
+        self.fields = fields
+
+    def call(self):
+        return lib.native().check(*self.arrays, progress=self.progress, **self.options)
+
+
+class MESHFLOW_OT_check(NativeJobOperator, bpy.types.Operator):
     """Check the active mesh (with its modifiers; the base mesh in Edit Mode): manifoldness,
     orientation, self-intersections and soft-body readiness, exactly"""
 
@@ -42,12 +60,15 @@ class MESHFLOW_OT_check(bpy.types.Operator):
         name="Report File", subtype="FILE_PATH", default="",
         description="Also write the report as JSON to this file (for pipelines)")
 
-    def execute(self, context):
+    _thread_name = "meshflow-check"
+
+    def running_message(self):
+        return "Checking... (Esc cancels)"
+
+    def _gather(self, context):
         obj, problem = checkable_object(context)
         if problem:
-            self.report({"ERROR"}, problem)
-            return {"CANCELLED"}
-        native = lib.native()
+            raise lib.InputError(problem)
 
         in_edit_mode = obj.mode == "EDIT"
         if in_edit_mode:
@@ -75,31 +96,32 @@ class MESHFLOW_OT_check(bpy.types.Operator):
                 indices_match_base = (len(mesh.vertices), len(mesh.edges), len(mesh.polygons)) == (
                     base_vertices, base_edges, base_faces)
         if len(triangles) == 0:
-            self.report({"ERROR"}, f'"{obj.name}" has no faces to check (a point cloud? use Reconstruct)')
-            return {"CANCELLED"}
-
-        try:
-            result = native.check(
-                vertices, triangles,
-                degenerate_relative_area=self.degenerate_relative_area,
-                self_intersections=self.self_intersections,
-                threads=lib.native_threads(context),
-            )
-        except (ValueError, native.MeshflowError) as error:
-            self.report({"ERROR"}, f'Check failed on "{obj.name}": {error}')
-            return {"CANCELLED"}
-        defects = result.pop("defects")
-        entry = report.StoredCheck(
+            raise lib.InputError(f'"{obj.name}" has no faces to check (a point cloud? use Reconstruct)')
+        fields = dict(
             object_name=obj.name,
-            report=result,
-            defects=defects,
             source="BASE" if in_edit_mode else "EVALUATED",
             checked_fingerprint=checked_fingerprint,
             base_fingerprint=base_fingerprint,
             indices_match_base=indices_match_base,
             polygon_of_triangle=polygon_of_triangle,
         )
+        return CheckJob(vertices, triangles, self.degenerate_relative_area, self.self_intersections,
+                        lib.native_threads(context), fields)
+
+    def _finish(self, context, job):
+        native = lib.native()
+        name = job.fields["object_name"]
+        if isinstance(job.error, native.Cancelled):
+            self.report({"WARNING"}, f'Check of "{name}" cancelled; nothing was changed')
+            return {"CANCELLED"}
+        if job.error is not None:
+            self.report({"ERROR"}, f'Check failed on "{name}": {job.error}')
+            return {"CANCELLED"}
+        result = job.result
+        defects = result.pop("defects")
+        entry = report.StoredCheck(report=result, defects=defects, **job.fields)
         report.store(entry)
+        in_edit_mode = job.fields["source"] == "BASE"
 
         if self.report_path:
             path = bpy.path.abspath(self.report_path)
@@ -114,10 +136,10 @@ class MESHFLOW_OT_check(bpy.types.Operator):
         problems = [f"{entry.count(key)} {label.lower()}" for key, label, _ in report.ROWS if entry.count(key)]
         where = "base mesh" if in_edit_mode else "with modifiers"
         if result.get("soft_body_ready"):
-            self.report({"INFO"}, f'"{obj.name}" ({where}): manifold and soft-body ready')
+            self.report({"INFO"}, f'"{name}" ({where}): manifold and soft-body ready')
         else:
             reasons = result.get("reasons") or problems
-            self.report({"WARNING"}, f'"{obj.name}" ({where}) is not soft-body ready: '
+            self.report({"WARNING"}, f'"{name}" ({where}) is not soft-body ready: '
                         + "; ".join(str(r) for r in reasons))
         return {"FINISHED"}
 

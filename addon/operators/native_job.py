@@ -48,7 +48,10 @@ class NativeJob:
         start = time.perf_counter()
         try:
             self.result = self.call()
-        except Exception as error:  # reported on the main thread, by type
+        # BaseException: a native panic that escaped the module's guard would arrive as
+        # pyo3's PanicException, which is not an Exception; on this worker thread it must
+        # still become a report, never an uncaught error.
+        except BaseException as error:  # reported on the main thread, by type
             self.error = error
         self.seconds = time.perf_counter() - start
 

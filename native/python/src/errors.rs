@@ -80,7 +80,7 @@ pub fn nmf_error(err: NmfError) -> PyErr {
         }
         NmfError::Input(_) | NmfError::Template(_) => PyValueError::new_err(err.to_string()),
         NmfError::Mesh(mesh) => mesh_error(mesh),
-        NmfError::Cancelled => Cancelled::new_err("cancelled"),
+        NmfError::Cancelled | NmfError::Ode(meshflow_nmf::ode::OdeError::Cancelled { .. }) => Cancelled::new_err("cancelled"),
         NmfError::Ode(_) | NmfError::Candle(_) => MeshflowError::new_err(err.to_string()),
     }
 }

@@ -133,6 +133,7 @@ pub(super) fn solve(
     let mut t = t0;
     let mut steps = 0usize;
     loop {
+        field.checkpoint(t)?;
         if steps >= DOPRI5_MAX_STEPS {
             return Err(OdeError::TooManySteps { steps, limit: DOPRI5_MAX_STEPS, time: t });
         }

@@ -12,6 +12,8 @@
 mod dopri5;
 mod rk4;
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 pub use dopri5::DOPRI5_MAX_STEPS;
 
 /// An autonomous vector field `dy/dt = f(y)` over a flat state of length [`VectorField::dim`].
@@ -82,6 +84,9 @@ pub enum OdeError {
     DimensionMismatch { expected: usize, actual: usize },
     #[error("invalid ODE solver parameter: {0}")]
     InvalidParameter(String),
+    /// [`solve_until`]'s flag was set; the state is left part-way.
+    #[error("ODE solve cancelled at t = {time}")]
+    Cancelled { time: f64 },
 }
 
 /// Integrates `state` from `t0` to `t1` in place. `t1 < t0` integrates backwards (torchdiffeq
@@ -93,6 +98,31 @@ pub fn solve(
     t0: f64,
     t1: f64,
     method: &Method,
+) -> Result<SolveStats, OdeError> {
+    solve_with(field, state, t0, t1, method, None)
+}
+
+/// [`solve`] that stops with [`OdeError::Cancelled`] once `cancel` is set: the flag is read
+/// before every step (one relaxed load), so one solve of up to [`DOPRI5_MAX_STEPS`] steps
+/// stops within one step's evaluations, not at its end.
+pub fn solve_until(
+    field: &mut dyn VectorField,
+    state: &mut [f32],
+    t0: f64,
+    t1: f64,
+    method: &Method,
+    cancel: &AtomicBool,
+) -> Result<SolveStats, OdeError> {
+    solve_with(field, state, t0, t1, method, Some(cancel))
+}
+
+fn solve_with(
+    field: &mut dyn VectorField,
+    state: &mut [f32],
+    t0: f64,
+    t1: f64,
+    method: &Method,
+    cancel: Option<&AtomicBool>,
 ) -> Result<SolveStats, OdeError> {
     if field.dim() != state.len() {
         return Err(OdeError::DimensionMismatch { expected: field.dim(), actual: state.len() });
@@ -106,7 +136,7 @@ pub fn solve(
     if t0 == t1 || state.is_empty() {
         return Ok(SolveStats::default());
     }
-    let mut oriented = Oriented { field, negate: t1 < t0 };
+    let mut oriented = Oriented { field, negate: t1 < t0, cancel };
     let (t0, t1) = if t1 < t0 { (-t0, -t1) } else { (t0, t1) };
     match method {
         Method::Dopri5 { rtol, atol, norm } => {
@@ -132,9 +162,18 @@ pub fn solve(
 struct Oriented<'a> {
     field: &'a mut dyn VectorField,
     negate: bool,
+    cancel: Option<&'a AtomicBool>,
 }
 
 impl Oriented<'_> {
+    /// `Err(Cancelled)` once the caller's flag is set: the solvers call it before each step.
+    fn checkpoint(&self, time: f64) -> Result<(), OdeError> {
+        match self.cancel {
+            Some(flag) if flag.load(Ordering::Relaxed) => Err(OdeError::Cancelled { time }),
+            _ => Ok(()),
+        }
+    }
+
     fn eval(&mut self, state: &[f32], out: &mut [f32]) {
         self.field.eval(state, out);
         if self.negate {

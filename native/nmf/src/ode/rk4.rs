@@ -22,6 +22,7 @@ pub(super) fn solve(
     let mut stats = SolveStats::default();
 
     for i in 0..steps {
+        field.checkpoint(grid(i))?;
         let dt = (grid(i + 1) - grid(i)) as f32;
         field.eval(state, &mut k1);
         for e in 0..dim {

@@ -249,3 +249,35 @@ fn zero_length_interval_is_a_no_op() {
     assert_eq!(stats.nfe, 0);
     assert_eq!(y, [1.0, 2.0]);
 }
+
+/// A cancel set during a solve stops it at the next step, for both solvers, instead of
+/// after the remaining steps: the field sets the flag at its 20th evaluation.
+#[test]
+fn solve_until_stops_at_the_next_step() {
+    struct Cancelling<'a> {
+        evals: usize,
+        flag: &'a AtomicBool,
+    }
+    impl VectorField for Cancelling<'_> {
+        fn dim(&self) -> usize {
+            2
+        }
+        fn eval(&mut self, s: &[f32], o: &mut [f32]) {
+            self.evals += 1;
+            if self.evals == 20 {
+                self.flag.store(true, Ordering::Relaxed);
+            }
+            o[0] = s[1];
+            o[1] = -s[0];
+        }
+    }
+    // A tight tolerance over many periods: thousands of steps if it ran to the end.
+    for method in [Method::dopri5(1e-9, 1e-9), Method::Rk4 { steps: 10_000 }] {
+        let flag = AtomicBool::new(false);
+        let mut field = Cancelling { evals: 0, flag: &flag };
+        let mut y = [1.0f32, 0.0];
+        let r = solve_until(&mut field, &mut y, 0.0, 100.0, &method, &flag);
+        assert!(matches!(r, Err(OdeError::Cancelled { .. })), "{method:?}: {r:?}");
+        assert!(field.evals < 30, "{method:?}: {} evaluations after the cancel", field.evals - 20);
+    }
+}
