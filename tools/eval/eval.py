@@ -1,8 +1,10 @@
-"""Helpers of tools/eval/run.sh (the issue-4 evaluation). Subcommands:
+"""Helpers of tools/eval/run.sh (the paper's evaluation on the test split). Subcommands:
 
   noisy    write the noisy sparse inputs: per test shape 2,500 of its points (without
            replacement) plus Gaussian noise of sigma = 0.5% of its radius, seeded by the id
   poisson  screened Poisson (Open3D) per shape, resumable, with the seconds per shape
+  alpha-wrap  CGAL 3D Alpha Wrapping per shape (tools/eval/alpha_wrap/, built into .cache/ by its
+           build.sh), resumable, with the seconds per shape (spacing + wrap, as the driver reports)
   fit      `meshflow reconstruct --mode fit --json` per shape (the whole split, or --ids), resumable;
            several workers may share one output folder; per-shape statistics in fit.jsonl
   subset   a stratified subset of the split (first shapes of each category), for a quick fit run
@@ -83,7 +85,12 @@ def cmd_poisson(args):
     out.mkdir(parents=True, exist_ok=True)
     times_path = out / "times.json"
     times = json.loads(times_path.read_text()) if times_path.is_file() else {}
-    ids = split_ids(args.data, args.split)[: args.limit] if args.limit else split_ids(args.data, args.split)
+    ids = split_ids(args.data, args.split)
+    if args.ids:
+        wanted = {l.strip() for l in open(args.ids) if l.strip()}
+        ids = [s for s in ids if s in wanted]
+    if args.limit:
+        ids = ids[: args.limit]
     for k, sid in enumerate(ids):
         if (out / f"{sid}.ply").is_file() and sid in times:
             continue
@@ -100,6 +107,46 @@ def cmd_poisson(args):
         tmp.write_text(json.dumps(times))
         os.replace(tmp, times_path)
         print(f"poisson [{k + 1}/{len(ids)}] {sid}: {len(mesh.triangles)} faces {seconds:.2f}s", file=sys.stderr)
+
+
+def cmd_alpha_wrap(args):
+    """The CGAL 3D Alpha Wrapping driver per shape: alpha = A x d, offset = O x d, d the cloud's
+    mean spacing over K neighbours (driver defaults: K = 6, A = 6, O = 0.5). The driver's JSON
+    (setting, faces, seconds) is kept per shape in wraps.jsonl; times.json holds the seconds."""
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    times_path = out / "times.json"
+    times = json.loads(times_path.read_text()) if times_path.is_file() else {}
+    ids = split_ids(args.data, args.split)
+    if args.ids:
+        wanted = {l.strip() for l in open(args.ids) if l.strip()}
+        ids = [s for s in ids if s in wanted]
+    if args.limit:
+        ids = ids[: args.limit]
+    if not Path(args.binary).is_file():
+        sys.exit(f"eval.py alpha-wrap: {args.binary} missing (build it: tools/eval/alpha_wrap/build.sh)")
+    setting = ["--k", str(args.k), "--alpha-factor", str(args.alpha_factor), "--offset-factor", str(args.offset_factor)]
+    for k, sid in enumerate(ids):
+        if (out / f"{sid}.obj").is_file() and sid in times:
+            continue
+        xyz = np.load(Path(args.inputs) / f"{sid}.npy")[:, :3] if args.inputs else load_points(args.data, sid)[0]
+        tmp_in = out / f"{sid}.input.xyz"
+        np.savetxt(tmp_in, xyz.astype(np.float32), fmt="%.9g")
+        tmp_out = out / f"{sid}.tmp.obj"
+        run = subprocess.run([args.binary, str(tmp_in), str(tmp_out), *setting], capture_output=True, text=True)
+        tmp_in.unlink(missing_ok=True)
+        if run.returncode != 0:
+            print(f"alpha-wrap {sid}: exit {run.returncode}: {run.stderr.strip()[-300:]}", file=sys.stderr)
+            continue
+        report = json.loads(run.stdout.strip().splitlines()[-1])
+        os.replace(tmp_out, out / f"{sid}.obj")
+        with open(out / "wraps.jsonl", "a") as f:
+            f.write(json.dumps({"id": sid, **report}) + "\n")
+        times[sid] = report["seconds"]
+        tmp = out / "times.json.tmp"
+        tmp.write_text(json.dumps(times))
+        os.replace(tmp, times_path)
+        print(f"alpha-wrap [{k + 1}/{len(ids)}] {sid}: {report['faces']} faces {report['seconds']:.2f}s", file=sys.stderr)
 
 
 def cmd_calibrate(args):
@@ -446,9 +493,13 @@ def cmd_tables(args):
     for group in ["genus 0", "genus > 0", "genus unknown"]:
         lines += ["", f"### {group} (ground truth {group})", ""]
         table(lines, entries, group)
+    lines += ["", "## Fidelity, topology and triangle quality against Poisson and Alpha Wrap", ""]
+    lines += fidelity_tables(root, all_ids)
+    lines += ["", "### Goals of the default path (same shapes, same run)", ""]
+    lines += fidelity_goals(root, all_ids)
     lines += ["", "### Per-shape fitting on the test split", ""]
     lines += fit_table(root)
-    lines += ["", "### Goals (issue 4, held-out shapes)", ""]
+    lines += ["", "### Goals (held-out shapes)", ""]
     lines += goals(entries, len(all_ids), root)
     text = "\n".join(lines) + "\n"
     if args.notes and Path(args.notes).is_file():
@@ -538,6 +589,232 @@ def fit_table(root):
     return out
 
 
+# The methods of the fidelity tables: (label, results name). The default path's rows are read
+# from DEFAULT_PATH_ROWS (its `meshflow eval` label); a method without rows is left out.
+PEERS = [("Poisson depth 5", "poisson-d5"), ("Alpha Wrap (α = 6d, offset d/2)", "alpha-wrap")]
+PEER_SHORT = {"poisson-d5": "Poisson d5", "alpha-wrap": "Alpha Wrap"}
+DEFAULT_PATH_ROWS = os.environ.get("DEFAULT_PATH_ROWS", "surface")
+OURS = [
+    ("NMF pretrained (preview)", "nmf"),
+    ("NMF fit (40 steps)", "nmf-fit"),
+    ("default path (topology auto)", DEFAULT_PATH_ROWS),
+    ("default path, topology sphere", "surface-sphere"),
+]
+FIDELITY_METHODS = [*OURS, *PEERS]
+GROUPS = ["genus 0", "genus > 0", "genus unknown"]
+
+
+def valid_output(r):
+    """What the project certifies: one closed manifold shell without self-intersections."""
+    return bool(r.get("single_closed_shell")) and not r.get("self_intersecting_pairs")
+
+
+def fidelity_cells(rows):
+    """The fidelity table's cells for one method and group (failed rows count against it)."""
+    ok = [r for r in rows if "error" not in r]
+    judged = [r for r in rows if r.get("gt_closed") and r.get("gt_shells") == 1 and r.get("gt_genus") is not None]
+    right = sum(1 for r in judged if r.get("right_topology"))
+    fmt = lambda v, f: f.format(v) if v is not None else "–"
+    med = lambda key: float(np.median([r[key] for r in ok if isinstance(r.get(key), (int, float))])) if any(
+        isinstance(r.get(key), (int, float)) for r in ok) else None
+    has_quality = [r for r in ok if "under_10_deg_percent" in r]
+    return [
+        f"{len(ok)}/{len(rows)}",
+        fmt(mean(ok, "chamfer_x1e3"), "{:.2f}"),
+        fmt(med("chamfer_x1e3"), "{:.2f}"),
+        fmt(mean(ok, "fscore"), "{:.3f}"),
+        fmt(mean(ok, "faces"), "{:.0f}"),
+        f"{100 * right / len(judged):.1f} ({right}/{len(judged)})" if judged else "–",
+        f"{100 * sum(1 for r in ok if valid_output(r)) / len(rows):.1f}" if rows else "–",
+        fmt(mean(has_quality, "under_10_deg_percent"), "{:.2f}"),
+        fmt(mean(has_quality, "min_angle_median_deg"), "{:.1f}"),
+        fmt(med("seconds"), "{:.2f}"),
+    ]
+
+
+FIDELITY_HEADER = ["method", "input", "group", "shapes", "CD×10³ mean", "CD×10³ median", "F@1%", "faces",
+                   "right topology % (judged)", "closed, 1 shell, no SI %", "faces < 10° %", "median min angle °",
+                   "s/shape (median)"]
+
+
+def fidelity_tables(root, all_ids):
+    """Every method on the same shapes, per genus group: Chamfer, topology, validity, triangle
+    quality and time; then each method's Chamfer as a ratio to the better peer on the same shapes."""
+    ids = set(all_ids)
+    data = {}
+    for cond in ["clean", "noisy"]:
+        for label, name in FIDELITY_METHODS:
+            rows = [r for r in read_rows(root / cond / f"{name}.jsonl") if r["id"] in ids]
+            if rows:
+                data[(cond, name)] = (label, rows)
+    out = [
+        "Rows from `meshflow eval` (the columns below). **Right topology**: the output is one closed "
+        "manifold shell of the ground truth's genus, judged where the ground truth is one closed shell "
+        "(its genus is then known; several closed shells have a summed genus and open sources none). "
+        "**closed, 1 shell, no SI**: what the project certifies (one closed manifold shell, no "
+        "self-intersecting faces), over all shapes. **faces < 10°**: share of a mesh's triangles with an "
+        "angle under 10°, mean over shapes; **median min angle**: each mesh's median of its faces' minimum "
+        "angles, mean over shapes. s/shape: median seconds of the method (1 thread, niced, shared machine).",
+        "",
+        "| " + " | ".join(FIDELITY_HEADER) + " |",
+        "|" + "---|" * len(FIDELITY_HEADER),
+    ]
+    for cond in ["clean", "noisy"]:
+        for _, name in FIDELITY_METHODS:
+            if (cond, name) not in data:
+                continue
+            label, rows = data[(cond, name)]
+            for group in ["all", *GROUPS]:
+                sel = rows if group == "all" else [r for r in rows if r.get("genus_class") == group]
+                if sel:
+                    out.append("| " + " | ".join([label, cond, group, *fidelity_cells(sel)]) + " |")
+    out += [
+        "",
+        "Same-shape ratios: each method's mean Chamfer over the shapes that it and both peers scored, "
+        "divided by the better peer's mean on those shapes (the peer with the lower mean in that group), "
+        "and its mean face count over the larger of the two peers' means (goal: Chamfer ratio ≤ 1 at a "
+        "face ratio ≤ 1.2).",
+        "",
+        "| method | input | group | shapes | CD×10³ | better peer | its CD×10³ | CD ratio | face ratio to the larger peer |",
+        "|---|---|---|---:|---:|---|---:|---:|---:|",
+    ]
+    for cond in ["clean", "noisy"]:
+        peer_rows = {name: {r["id"]: r for r in data.get((cond, name), ("", []))[1] if "error" not in r}
+                     for _, name in PEERS}
+        if not all(peer_rows.values()):
+            continue
+        for _, name in OURS:
+            if (cond, name) not in data:
+                continue
+            label, rows = data[(cond, name)]
+            for group in ["all", *GROUPS]:
+                sel = [r for r in rows if "error" not in r and (group == "all" or r.get("genus_class") == group)
+                       and all(r["id"] in p for p in peer_rows.values())]
+                if not sel:
+                    continue
+                cd = float(np.mean([r["chamfer_x1e3"] for r in sel]))
+                peer_cd = {n: float(np.mean([peer_rows[n][r["id"]]["chamfer_x1e3"] for r in sel])) for _, n in PEERS}
+                peer_faces = {n: float(np.mean([peer_rows[n][r["id"]]["faces"] for r in sel])) for _, n in PEERS}
+                best = min(peer_cd, key=peer_cd.get)
+                faces = float(np.mean([r["faces"] for r in sel]))
+                out.append(f"| {label} | {cond} | {group} | {len(sel)} | {cd:.2f} | {PEER_SHORT[best]} | {peer_cd[best]:.2f} | "
+                           f"{cd / peer_cd[best]:.2f} | {faces / max(peer_faces.values()):.2f} |")
+    return out
+
+
+def fidelity_goals(root, all_ids, name=None):
+    """The default path's goals, each judged on the shapes it and both peers scored in this run:
+    a Markdown table (goal, input, group, ours, Poisson d5, Alpha Wrap, verdict)."""
+    name = name or DEFAULT_PATH_ROWS
+    ids = set(all_ids)
+    out = ["| goal | input | group | default path | Poisson d5 | Alpha Wrap | verdict |", "|---|---|---|---|---|---|---|"]
+    verdict = lambda ok: "**met**" if ok else "**missed**"
+    any_rows = False
+    for cond in ["clean", "noisy"]:
+        ours = {r["id"]: r for r in read_rows(root / cond / f"{name}.jsonl") if r["id"] in ids}
+        peers = {n: {r["id"]: r for r in read_rows(root / cond / f"{n}.jsonl") if "error" not in r} for _, n in PEERS}
+        if not ours or not all(peers.values()):
+            continue
+        any_rows = True
+        shapes = [s for s in ours if all(s in p for p in peers.values())]
+        failed = [s for s in shapes if "error" in ours[s]]
+        ok = [s for s in shapes if "error" not in ours[s]]
+        for group in ["genus 0", "genus > 0"]:
+            sel = [s for s in ok if ours[s].get("genus_class") == group]
+            if not sel:
+                continue
+            cd = float(np.mean([ours[s]["chamfer_x1e3"] for s in sel]))
+            pcd = {n: float(np.mean([peers[n][s]["chamfer_x1e3"] for s in sel])) for _, n in PEERS}
+            faces = float(np.mean([ours[s]["faces"] for s in sel]))
+            pf = {n: float(np.mean([peers[n][s]["faces"] for s in sel])) for _, n in PEERS}
+            best = min(pcd.values())
+            face_ok = faces <= 1.2 * max(pf.values())
+            out.append(f"| Chamfer ≤ better peer, faces ≤ 1.2× larger peer's | {cond} | {group} ({len(sel)} shapes) | "
+                       f"{cd:.2f} ({faces:.0f} faces) | {pcd['poisson-d5']:.2f} ({pf['poisson-d5']:.0f}) | "
+                       f"{pcd['alpha-wrap']:.2f} ({pf['alpha-wrap']:.0f}) | {verdict(cd <= best and face_ok)}: "
+                       f"{cd / best:.2f}× the better peer{'' if face_ok else ', too many faces'} |")
+        for group, need in [("genus 0", 98.0), ("genus > 0", 95.0)]:
+            judged = [s for s in shapes if ours[s].get("genus_class") == group and ours[s].get("gt_closed")
+                      and ours[s].get("gt_shells") == 1 and ours[s].get("gt_genus") is not None]
+            if not judged:
+                continue
+            pct = lambda rows: 100 * sum(1 for s in judged if rows.get(s, {}).get("right_topology")) / len(judged)
+            mine = pct(ours)
+            out.append(f"| right topology ≥ {need:.0f}% | {cond} | {group} ({len(judged)} judged) | {mine:.1f}% | "
+                       f"{pct(peers['poisson-d5']):.1f}% | {pct(peers['alpha-wrap']):.1f}% | {verdict(mine >= need)} |")
+        cert = [s for s in ok if ours[s].get("certified") and valid_output(ours[s])]
+        out.append(f"| 100% certified (1 closed shell, 0 NM, 0 SI) | {cond} | all ({len(shapes)} shapes) | "
+                   f"{len(cert)}/{len(ok)} outputs; {len(failed)} shapes with no output | "
+                   f"{100 * sum(1 for s in shapes if valid_output(peers['poisson-d5'][s])) / len(shapes):.1f}% valid | "
+                   f"{100 * sum(1 for s in shapes if valid_output(peers['alpha-wrap'][s])) / len(shapes):.1f}% valid | "
+                   f"{verdict(len(cert) == len(ok) and not failed)} |")
+        q = [s for s in ok if "under_10_deg_percent" in ours[s]]
+        if q:
+            mine = float(np.mean([ours[s]["under_10_deg_percent"] for s in q]))
+            aw = float(np.mean([peers["alpha-wrap"][s]["under_10_deg_percent"] for s in q]))
+            po = float(np.mean([peers["poisson-d5"][s]["under_10_deg_percent"] for s in q]))
+            out.append(f"| faces under 10° ≤ Alpha Wrap's | {cond} | all ({len(q)} shapes) | {mine:.2f}% | {po:.2f}% | "
+                       f"{aw:.2f}% | {verdict(mine <= aw)} |")
+        secs = [ours[s]["seconds"] for s in ok]
+        if secs:
+            med, top = float(np.median(secs)), float(np.max(secs))
+            out.append(f"| ≤ 10 s per shape | {cond} | all ({len(ok)} shapes) | median {med:.1f} s, max {top:.1f} s | "
+                       f"median {np.median([peers['poisson-d5'][s]['seconds'] for s in ok]):.2f} s | "
+                       f"median {np.median([peers['alpha-wrap'][s]['seconds'] for s in ok]):.2f} s | {verdict(top <= 10.0)} |")
+    return out if any_rows else ["The default path has no rows yet."]
+
+
+def cmd_plot(args):
+    """Time to quality: mean Chamfer against median seconds per shape, one panel per input, one
+    marker per method (a line through a method's settings where it has several, e.g. Poisson
+    depths), over the shapes every plotted method of that panel scored."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    root = Path(args.root)
+    series = [
+        ("NMF pretrained (preview)", ["nmf"], "o", "tab:blue"),
+        ("NMF fit, 40 steps", ["nmf-fit"], "s", "tab:cyan"),
+        ("default path", [DEFAULT_PATH_ROWS], "*", "tab:red"),
+        ("Screened Poisson depth 5, 6", ["poisson-d5", "poisson-d6"], "^", "tab:green"),
+        # alpha = 12 d, 6 d (the tables' setting), 3 d: coarse to fine.
+        ("CGAL Alpha Wrap α = 12d, 6d, 3d", ["alpha-wrap-a12", "alpha-wrap", "alpha-wrap-a3"], "D", "tab:purple"),
+    ]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
+    for ax, cond in zip(axes, ["clean", "noisy"]):
+        rows = {n: {r["id"]: r for r in read_rows(root / cond / f"{n}.jsonl") if "error" not in r}
+                for _, names, _, _ in series for n in names}
+        rows = {n: r for n, r in rows.items() if r}
+        if not rows:
+            continue
+        # The shapes every method with rows scored (NMF fit or the default path may cover fewer:
+        # then they set the set).
+        common = set.intersection(*(set(r) for r in rows.values()))
+        if not common:
+            continue
+        for label, names, marker, colour in series:
+            pts = [(float(np.median([rows[n][s]["seconds"] for s in common])),
+                    float(np.mean([rows[n][s]["chamfer_x1e3"] for s in common]))) for n in names if n in rows]
+            if not pts:
+                continue
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, marker=marker, color=colour, label=label, markersize=10 if marker == "*" else 7,
+                    linestyle="-" if len(pts) > 1 else "none")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("seconds per shape (median, 1 thread)")
+        ax.set_ylabel("Chamfer-L2 ×10³ (mean; lower is better)")
+        ax.set_title(f"{cond} input, {len(common)} test shapes")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(args.title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    print(f"plot: wrote {args.out}", file=sys.stderr)
+
+
 def fit_records_for(by, cond):
     root = by.get("root")
     return list(fit_records(Path(root) / cond / "fit-meshes").values()) if root else []
@@ -621,7 +898,7 @@ def cmd_card(args):
     body = results.split("## Results", 1)[1].strip()
     section = (
         f"{BEGIN}\n## Evaluation\n\n"
-        "Issue 4's table on the held-out test split, clean and noisy sparse inputs "
+        "The paper's table on the held-out test split, clean and noisy sparse inputs "
         "(method details and metric definitions: `tools/eval/RESULTS.md`; rerun: `tools/eval/run.sh`).\n\n"
         + (Path(args.preface).read_text().strip() + "\n\n" if args.preface and Path(args.preface).is_file() else "")
         + body.replace("\n### ", "\n#### ").replace("\n## ", "\n### ")
@@ -649,7 +926,17 @@ def main():
     s.add_argument("--out", required=True)
     s.add_argument("--inputs")
     s.add_argument("--depth", type=int, default=6)
+    s.add_argument("--ids", help="only these shape ids (one a line)")
     s.add_argument("--limit", type=int)
+    s = sub.add_parser("alpha-wrap")
+    s.add_argument("--out", required=True)
+    s.add_argument("--inputs")
+    s.add_argument("--ids", help="only these shape ids (one a line)")
+    s.add_argument("--limit", type=int)
+    s.add_argument("--binary", default=".cache/alpha-wrap/alpha_wrap")
+    s.add_argument("--k", type=int, default=6, help="neighbours of the mean spacing d")
+    s.add_argument("--alpha-factor", type=float, default=6.0, help="alpha = this x d")
+    s.add_argument("--offset-factor", type=float, default=0.5, help="offset = this x d")
     s = sub.add_parser("calibrate")
     s.add_argument("--depths", type=int, nargs="+", default=[5, 6, 7])
     s.add_argument("--limit", type=int, default=12)
@@ -680,12 +967,16 @@ def main():
     s.add_argument("--root", default=".cache/eval")
     s.add_argument("--out", required=True)
     s.add_argument("--notes", help="Markdown with a {{TABLES}} line: the tables are put there")
+    s = sub.add_parser("plot")
+    s.add_argument("--root", default="tools/eval/results")
+    s.add_argument("--out", default="docs/images/time-to-quality.png")
+    s.add_argument("--title", default="Time to quality on the test split (this machine, 1 thread per method)")
     s = sub.add_parser("card")
     s.add_argument("--results", default="tools/eval/RESULTS.md")
     s.add_argument("--card", default="models/MODEL_CARD.md")
     s.add_argument("--preface", help="Markdown put before the tables (notes on this run)")
     args = p.parse_args()
-    {"noisy": cmd_noisy, "poisson": cmd_poisson, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "save": cmd_save, "tables": cmd_tables, "card": cmd_card}[
+    {"noisy": cmd_noisy, "poisson": cmd_poisson, "alpha-wrap": cmd_alpha_wrap, "plot": cmd_plot, "calibrate": cmd_calibrate, "subset": cmd_subset, "fit": cmd_fit, "fit-index": cmd_fit_index, "laplace-inputs": cmd_laplace_inputs, "save": cmd_save, "tables": cmd_tables, "card": cmd_card}[
         args.cmd
     ](args)
 

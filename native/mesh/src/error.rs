@@ -13,7 +13,11 @@ pub enum MeshError {
     UnsupportedFormat(String),
     #[error("invalid mesh: {0}")]
     Invalid(String),
-    /// The caller's [`crate::progress::Progress`] was cancelled; nothing was changed.
+    /// The points are finite but bound no volume (one point, a line, a flat or open
+    /// patch): there is no closed surface to build, so no mesh is returned.
+    #[error("the points support no closed surface: {0}")]
+    NoClosedSurface(String),
+    /// A long job saw `Progress::cancel` and stopped; nothing was produced.
     #[error("cancelled by the user")]
     Cancelled,
 }

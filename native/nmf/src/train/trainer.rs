@@ -1,4 +1,4 @@
-//! The training loop (official-nmf-code.md §4, issue 4): loss (1·L_v + 2·L_p1 + 7·L_p2)/10,
+//! The training loop (the authors' losses: docs/nmf-training.md): loss (1·L_v + 2·L_p1 + 7·L_p2)/10,
 //! Adam, step-decay learning rate, validation Chamfer on a fixed val subset, CSV logs, and
 //! checkpoints that a restarted process resumes from exactly.
 //!
@@ -23,9 +23,9 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
-use crate::config::NmfConfig;
+use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
-use crate::model::NeuralMeshFlow;
+use crate::network::model::NeuralMeshFlow;
 use crate::template::Template;
 use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
@@ -150,7 +150,7 @@ impl TrainConfig {
 pub struct TrainState {
     /// Adam steps taken.
     pub step: u64,
-    /// Seconds spent training (over all sessions).
+    /// Seconds spent training, summed over every process that ran or resumed this run.
     pub train_seconds: f64,
     pub best_val: Option<f64>,
     pub best_step: Option<u64>,
@@ -355,7 +355,7 @@ impl Trainer {
             .iter()
             .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
             .collect();
-        crate::checkpoint::save_safetensors(path, &self.config.model, &tensors)
+        crate::network::checkpoint::save_safetensors(path, &self.config.model, &tensors)
     }
 
     /// A complete checkpoint in a new folder, then `latest` is pointed at it.
@@ -613,8 +613,8 @@ pub fn export(run_dir: &Path, output: &Path) -> Result<PathBuf> {
         run_dir.join(name.trim()).join("weights.safetensors")
     };
     // Load through the inference loader first, so only a checkpoint it accepts is exported.
-    let loaded = crate::checkpoint::load(&source)?;
-    crate::checkpoint::save_safetensors(output, &loaded.config, &loaded.tensors)?;
+    let loaded = crate::network::checkpoint::load(&source)?;
+    crate::network::checkpoint::save_safetensors(output, &loaded.config, &loaded.tensors)?;
     Ok(source)
 }
 
@@ -670,7 +670,7 @@ mod tests {
                 encoder_conv: [16, 16, 16, 16],
                 encoder_fc: [16, 16],
                 norm_hidden: 8,
-                time: crate::config::PAPER_TIME,
+                time: crate::network::config::PAPER_TIME,
             },
             batch: 2,
             input_points: 200,
