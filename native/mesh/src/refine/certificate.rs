@@ -17,7 +17,7 @@ pub struct Topology {
 /// The checker's options for certification: every check, with the offending indices (a
 /// refinement damps the step around them).
 pub fn certification_options() -> CheckOptions {
-    CheckOptions { degenerate_relative_area: 0.0, self_intersections: true, collect_indices: true }
+    CheckOptions { degenerate_relative_area: 0.0, self_intersections: true, collect_indices: true, ..CheckOptions::default() }
 }
 
 /// Faces the report blames: self-intersecting or degenerate.

@@ -186,7 +186,8 @@ impl NeuralMeshFlow {
     }
 
     /// The raw network: encode `points`, flow the `template` vertices (flat V×3) through the
-    /// three deform blocks. Progress goes into `span`; cancellation is checked between solves.
+    /// three deform blocks. Progress goes into `span`; cancellation is checked between solves
+    /// and before every solver step.
     pub fn forward(
         &self,
         points: &[f32],
@@ -227,7 +228,7 @@ impl NeuralMeshFlow {
             for (j, block) in db.blocks().into_iter().enumerate() {
                 span.at((2 * i + j) as f32 / 6.0)?;
                 let clock = Instant::now();
-                solves.push(block.integrate(&mut x, &code, time, &method, dynamics)?);
+                solves.push(block.integrate_until(&mut x, &code, time, &method, dynamics, span.progress.cancel_flag())?);
                 solve_ms.push(elapsed_ms(clock));
             }
             let clock = Instant::now();

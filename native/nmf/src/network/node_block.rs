@@ -1,12 +1,14 @@
 //! `NODEBlock` (docs/nmf-architecture.md §1.4): integrates its dynamics over t ∈ [0, time].
 //! Two evaluators of the same field: the fused CPU kernel (inference) and candle
 //! (the reference, and what a differentiable path builds on).
+use std::sync::atomic::AtomicBool;
+
 use candle_core::{Device, Module, Tensor};
 use candle_nn::VarBuilder;
 
 use crate::kernel::{FusedDynamics, OdeFuncWeights};
 use crate::error::{NmfError, Result};
-use crate::ode::{self, Method, SolveStats, VectorField};
+use crate::ode::{self, Method, OdeError, SolveStats, VectorField};
 use crate::network::ode_func::{ConditionedOdeFunc, OdeFunc};
 
 /// Which implementation evaluates the dynamics during a solve.
@@ -43,6 +45,25 @@ impl NodeBlock {
         method: &Method,
         dynamics: Dynamics,
     ) -> Result<SolveStats> {
+        self.integrate_until(points, code, time, method, dynamics, &AtomicBool::new(false))
+    }
+
+    /// [`NodeBlock::integrate`] that stops with [`NmfError::Cancelled`] once `cancel` is set,
+    /// checked before every solver step (`ode::solve_until`), so that one long adaptive solve
+    /// does not run to its end after the user asked to stop.
+    pub fn integrate_until(
+        &self,
+        points: &mut [f32],
+        code: &[f32],
+        time: f64,
+        method: &Method,
+        dynamics: Dynamics,
+        cancel: &AtomicBool,
+    ) -> Result<SolveStats> {
+        let cancelled = |e: OdeError| match e {
+            OdeError::Cancelled { .. } => NmfError::Cancelled,
+            other => other.into(),
+        };
         if points.len() % 3 != 0 {
             return Err(NmfError::Input(format!("{} coordinates are not a whole number of points", points.len())));
         }
@@ -57,18 +78,18 @@ impl NodeBlock {
         match dynamics {
             Dynamics::Fused => {
                 let mut field = FusedDynamics::try_new(&self.fused_weights, code, n_points).map_err(NmfError::Input)?;
-                Ok(ode::solve(&mut field, points, 0.0, time, method)?)
+                ode::solve_until(&mut field, points, 0.0, time, method, cancel).map_err(cancelled)
             }
             Dynamics::Candle => {
                 let code = Tensor::from_slice(code, (1, code.len()), &Device::Cpu)?;
                 let mut field = CandleField { func: self.odefunc.condition(&code)?, n_points, error: None };
-                let solved = ode::solve(&mut field, points, 0.0, time, method);
+                let solved = ode::solve_until(&mut field, points, 0.0, time, method, cancel);
                 // A candle failure inside an evaluation surfaces as NaNs to the solver; report
                 // the real cause first.
                 if let Some(err) = field.error {
                     return Err(err.into());
                 }
-                Ok(solved?)
+                solved.map_err(cancelled)
             }
         }
     }
