@@ -68,6 +68,9 @@ class MESHFLOW_OT_check(NativeJobOperator, bpy.types.Operator):
         return problem is None
 
     _thread_name = "meshflow-check"
+    # Check reads the active object only: never a batch over the selection (whose finishing
+    # expects one new object per job).
+    _batch_types = frozenset()
 
     def running_message(self):
         return "Checking... (Esc cancels)"
