@@ -1,5 +1,7 @@
 //! The public self-overlap queries: every overlapping pair once, or those whose items share
 //! no key, as sorted positions or item pairs.
+use std::sync::atomic::AtomicBool;
+
 use rayon::prelude::*;
 
 use super::leaf::LEAF_SIZE;
@@ -21,7 +23,17 @@ impl Bvh {
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
-        self.item_pairs(self.traverse::<false, F>(&[], accept, avx2_available()))
+        self.item_pairs(self.traverse::<false, F>(&[], accept, &AtomicBool::new(false), avx2_available()))
+    }
+
+    /// [`Bvh::self_overlaps`] as sorted positions `[p, q]` in no particular order, and
+    /// stopping early (with the pairs found so far) once `stop` is set: it is read
+    /// before every node pair, so a caller's cancel takes effect within one leaf test.
+    pub fn self_overlaps_until<F>(&self, accept: F, stop: &AtomicBool) -> Vec<[u32; 2]>
+    where
+        F: Fn(usize, usize) -> bool + Sync,
+    {
+        self.traverse::<false, F>(&[], accept, stop, avx2_available())
     }
 
     /// Pairs of sorted positions `[p, q]`, in any order, as item pairs `[low, high]`,
@@ -60,11 +72,13 @@ impl Bvh {
     /// compares per leaf lane instead of being offered one by one. `accept` sees only
     /// the rest; the kept pairs come back as sorted positions `[p, q]` in no
     /// particular order ([`Bvh::item_pairs`] turns them into item pairs).
-    pub fn self_overlaps_unshared<F>(&self, keys: &[LeafKeys], accept: F) -> Vec<[u32; 2]>
+    ///
+    /// Stops early, as [`Bvh::self_overlaps_until`] does, once `stop` is set.
+    pub fn self_overlaps_unshared<F>(&self, keys: &[LeafKeys], accept: F, stop: &AtomicBool) -> Vec<[u32; 2]>
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
         assert_eq!(keys.len(), self.leaves.len(), "keys were made for a different BVH");
-        self.traverse::<true, F>(keys, accept, avx2_available())
+        self.traverse::<true, F>(keys, accept, stop, avx2_available())
     }
 }

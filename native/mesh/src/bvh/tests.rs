@@ -80,9 +80,9 @@ fn unshared_overlaps_match_all_pairs_on_both_leaf_paths() {
     let expected = overlapping_pairs(&boxes, |i, j| !keys[i].iter().any(|k| keys[j].contains(k)));
     assert!(expected.len() > 1000);
     for avx2 in [false, avx2_available()] {
-        let found = bvh.item_pairs(bvh.traverse::<true, _>(&leaf_keys, |_, _| true, avx2));
+        let found = bvh.item_pairs(bvh.traverse::<true, _>(&leaf_keys, |_, _| true, &std::sync::atomic::AtomicBool::new(false), avx2));
         assert_eq!(found, expected, "avx2 = {avx2}");
-        let all = bvh.item_pairs(bvh.traverse::<false, _>(&[], |_, _| true, avx2));
+        let all = bvh.item_pairs(bvh.traverse::<false, _>(&[], |_, _| true, &std::sync::atomic::AtomicBool::new(false), avx2));
         assert_eq!(all, bvh.self_overlaps(|_, _| true), "avx2 = {avx2}");
     }
 }

@@ -1,5 +1,7 @@
 //! The simultaneous descent behind the queries: a node against itself and its two children
 //! against each other, the top levels unrolled into tasks that run in parallel.
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
 
 use super::leaf::ALL_LANES;
@@ -7,7 +9,7 @@ use super::{Bvh, LeafKeys, Node};
 
 impl Bvh {
     /// The traversal, with the AVX2 leaf tests when `avx2` (which the CPU must have).
-    pub(super) fn traverse<const KEYED: bool, F>(&self, keys: &[LeafKeys], accept: F, avx2: bool) -> Vec<[u32; 2]>
+    pub(super) fn traverse<const KEYED: bool, F>(&self, keys: &[LeafKeys], accept: F, stop: &AtomicBool, avx2: bool) -> Vec<[u32; 2]>
     where
         F: Fn(usize, usize) -> bool + Sync,
     {
@@ -28,9 +30,9 @@ impl Bvh {
                     });
                     if avx2 {
                         // SAFETY: the caller checked that the CPU has AVX2.
-                        unsafe { self.drain_avx2::<KEYED, F>(&mut stack, keys, &accept, &mut found) };
+                        unsafe { self.drain_avx2::<KEYED, F>(&mut stack, keys, &accept, stop, &mut found) };
                     } else {
-                        self.drain::<false, KEYED, F>(&mut stack, keys, &accept, &mut found);
+                        self.drain::<false, KEYED, F>(&mut stack, keys, &accept, stop, &mut found);
                     }
                     (stack, found)
                 },
@@ -84,9 +86,14 @@ impl Bvh {
         stack: &mut Vec<(u32, u32)>,
         keys: &[LeafKeys],
         accept: &F,
+        stop: &AtomicBool,
         found: &mut Vec<[u32; 2]>,
     ) {
         while let Some((a, b)) = stack.pop() {
+            if stop.load(Ordering::Relaxed) {
+                stack.clear();
+                return;
+            }
             let na = &self.nodes[a as usize];
             if a == b {
                 if na.is_leaf() {
@@ -133,9 +140,10 @@ impl Bvh {
         stack: &mut Vec<(u32, u32)>,
         keys: &[LeafKeys],
         accept: &F,
+        stop: &AtomicBool,
         found: &mut Vec<[u32; 2]>,
     ) {
-        self.drain::<true, KEYED, F>(stack, keys, accept, found)
+        self.drain::<true, KEYED, F>(stack, keys, accept, stop, found)
     }
 
     #[cfg(not(target_arch = "x86_64"))]
@@ -144,9 +152,10 @@ impl Bvh {
         stack: &mut Vec<(u32, u32)>,
         keys: &[LeafKeys],
         accept: &F,
+        stop: &AtomicBool,
         found: &mut Vec<[u32; 2]>,
     ) {
-        self.drain::<false, KEYED, F>(stack, keys, accept, found)
+        self.drain::<false, KEYED, F>(stack, keys, accept, stop, found)
     }
 
     /// Overlapping pairs between leaf nodes `a` and `b`; within the leaf when they

@@ -22,7 +22,7 @@ use super::loss_grad::{ChamferGrad, SurfaceSamples};
 use super::params::{DynamicsRanges, FlowLayout};
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 
 /// Fewest points a chunk gets (below this a thread's share costs more than it saves).
 const MIN_CHUNK_ROWS: usize = 64;

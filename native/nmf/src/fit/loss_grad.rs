@@ -5,7 +5,7 @@ use meshflow_mesh::kdtree::KdTree;
 use meshflow_mesh::Vec3;
 use rayon::prelude::*;
 
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 
 /// Points drawn on a triangle mesh, remembered as (corners, barycentric weights) so that the
 /// gradient can be scattered back onto the vertices. Buffers are reused between draws.

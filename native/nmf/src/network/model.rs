@@ -228,7 +228,8 @@ impl NeuralMeshFlow {
     }
 
     /// The raw network: encode `points`, flow the `template` vertices (flat V×3) through the
-    /// three deform blocks. Progress goes into `span`; cancellation is checked between solves.
+    /// three deform blocks. Progress goes into `span`; cancellation is checked between solves
+    /// and before every solver step.
     pub fn forward(
         &self,
         points: &[f32],
@@ -258,7 +259,7 @@ impl NeuralMeshFlow {
             |k, block, mut x| -> Result<Vec<f32>> {
                 span.at(k as f32 / 6.0)?;
                 let clock = Instant::now();
-                solves.push(block.integrate(&mut x, &code, time, &method, dynamics)?);
+                solves.push(block.integrate_until(&mut x, &code, time, &method, dynamics, span.progress.cancel_flag())?);
                 solve_ms.push(elapsed_ms(clock));
                 Ok(x)
             },
