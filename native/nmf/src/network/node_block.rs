@@ -40,20 +40,8 @@ impl NodeBlock {
         &self.odefunc
     }
 
-    /// Flow `points` (flat N×3, row-major) in place from t = 0 to `time` for the shape
-    /// code `code` (the latent vector, length `latent`).
-    pub fn integrate(
-        &self,
-        points: &mut [f32],
-        code: &[f32],
-        time: f64,
-        method: &Method,
-        dynamics: Dynamics,
-    ) -> Result<SolveStats> {
-        self.integrate_until(points, code, time, method, dynamics, &AtomicBool::new(false))
-    }
-
-    /// [`NodeBlock::integrate`] that stops with [`NmfError::Cancelled`] once `cancel` is set,
+    /// Flow `points` (flat N×3, row-major) in place from t = 0 to `time` for the shape code
+    /// `code` (the latent vector, length `latent`); stops with [`NmfError::Cancelled`] once `cancel` is set,
     /// checked before every solver step (`ode::solve_until`), so that one long adaptive solve
     /// does not run to its end after the user asked to stop.
     pub fn integrate_until(
