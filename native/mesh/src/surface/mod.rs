@@ -26,8 +26,10 @@ mod tests;
 
 pub use crate::wrap::quality::{triangle_quality, TriangleQuality};
 
-/// Default face budget of the result.
-pub const DEFAULT_FACES: usize = 10_000;
+/// Default face budget of the result: the face count of the peers a user would otherwise
+/// pick at their usual settings (screened Poisson depth 5 gives about 4,300-5,900 faces on the
+/// evaluation's shapes), so that the default output is compared at an equal budget.
+pub const DEFAULT_FACES: usize = 5_000;
 /// Smallest and largest face budgets accepted.
 pub const MIN_FACES: usize = 80;
 pub const MAX_FACES: usize = 2_000_000;

@@ -11,7 +11,7 @@ use super::engine::{FitEngine, LossSettings};
 use super::params::FlowLayout;
 use super::*;
 use crate::network::ode_func::OdeFunc;
-use crate::train::rng::SplitMix64;
+use meshflow_mesh::rng::SplitMix64;
 
 /// ‖a − b‖ / ‖b‖ (Euclidean): a scale-free error of a whole gradient. (A max-norm error is
 /// dominated by the few rows whose ReLU sits at 0 within rounding, where the two paths may
