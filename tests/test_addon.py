@@ -488,8 +488,8 @@ def test_native_fit_keeps_the_model_and_cancels(native):
         native.fit(model, points, time_budget=-1.0, template_level=2)
     with pytest.raises(ValueError, match="max_iterations"):
         native.fit(model, points, max_iterations=0, template_level=2)
-    first = native.reconstruct(model, points, template_level=2)
+    first = native.preview(model, points, template_level=2)
     result = native.fit(model, points, max_iterations=1, template_level=2)
     assert result["fit"]["iterations"] == 1 and result["certified"]
     # Fitting works on a copy: the model reconstructs exactly as before.
-    np.testing.assert_array_equal(native.reconstruct(model, points, template_level=2)["vertices"], first["vertices"])
+    np.testing.assert_array_equal(native.preview(model, points, template_level=2)["vertices"], first["vertices"])

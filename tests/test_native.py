@@ -293,13 +293,13 @@ def test_check_counts_every_pair_lists_a_capped_few_and_cancels(native):
     print(f"check stopped {outcome['cancelled_at'] - asked:.3f} s after cancel")
 
 
-def test_reconstruct_with_progress_and_cancel(native, tmp_path):
+def test_preview_with_progress_and_cancel(native, tmp_path):
     """With the parity fixture's seeded random-weight model (no trained weights exist yet)."""
     model = native.Model(TEST_MODEL)
     sphere = native.icosphere(3)
     points = native.sample_surface(sphere["vertices"] * np.float32(3.0), sphere["faces"], 2000, seed=0)
     progress = native.Progress()
-    result = native.reconstruct(model, points, template_level=3, progress=progress, rtol=1e-4)
+    result = native.preview(model, points, template_level=3, progress=progress, rtol=1e-4)
     assert progress.fraction == 1.0
     assert result["vertices"].shape == (642, 3) and result["faces"].shape == (1280, 3)
     assert result["uvs"].shape == (642, 2) and (result["uvs"] >= 0).all() and (result["uvs"] <= 1).all()
@@ -312,15 +312,43 @@ def test_reconstruct_with_progress_and_cancel(native, tmp_path):
     cancelled = native.Progress()
     cancelled.cancel()
     with pytest.raises(native.Cancelled):
-        native.reconstruct(model, points, progress=cancelled)
+        native.preview(model, points, progress=cancelled)
     with pytest.raises(ValueError, match="empty"):
-        native.reconstruct(model, np.zeros((0, 3), np.float32))
+        native.preview(model, np.zeros((0, 3), np.float32))
     with pytest.raises(ValueError, match="non-finite"):
-        native.reconstruct(model, np.array([[0, 0, 0], [np.nan, 0, 0]], np.float32))
+        native.preview(model, np.array([[0, 0, 0], [np.nan, 0, 0]], np.float32))
     with pytest.raises(ValueError, match="rtol"):
-        native.reconstruct(model, points, rtol=0.0)
+        native.preview(model, points, rtol=0.0)
     with pytest.raises(ValueError, match="level"):
-        native.reconstruct(model, points, template_level=9)
+        native.preview(model, points, template_level=9)
+
+
+def test_reconstruct_fits_a_certified_surface_by_topology(native):
+    """The default path: no model, the topology asked for, always certified."""
+    sphere = native.icosphere(3)
+    points = native.sample_surface(sphere["vertices"] * np.float32([2.0, 1.0, 0.7]), sphere["faces"], 6000, seed=1)
+    progress = native.Progress()
+    result = native.reconstruct(points, faces=1280, topology="sphere", progress=progress)
+    assert progress.fraction == 1.0 and result["certified"]
+    assert np.array_equal(result["faces"], native.icosphere(3)["faces"])  # one vertex order for every result
+    assert result["uvs"].shape == (642, 2)
+    assert result["surface"]["genus"] == 0 and result["surface"]["shells"] == 1
+    assert result["report"]["self_intersecting_faces"] == 0
+    auto = native.reconstruct(points, faces=3000)
+    assert auto["certified"] and auto["uvs"] is None and auto["surface"]["topology"] == "auto"
+    own = native.reconstruct(points, faces=1280, template=(sphere["vertices"], sphere["faces"]))
+    assert own["surface"]["topology"] == "template" and np.array_equal(own["faces"], sphere["faces"])
+
+    cancelled = native.Progress()
+    cancelled.cancel()
+    with pytest.raises(native.Cancelled):
+        native.reconstruct(points, progress=cancelled)
+    with pytest.raises(ValueError, match="topology"):
+        native.reconstruct(points, topology="torus")
+    with pytest.raises(ValueError, match="face budget"):
+        native.reconstruct(points, faces=10)
+    with pytest.raises(ValueError, match="boundary edges"):
+        native.reconstruct(points, template=(sphere["vertices"], sphere["faces"][:-1]))
 
 
 def test_model_file_errors(native, tmp_path):

@@ -54,7 +54,7 @@ class Job(native_job.NativeJob):
         self.template_level = template_level
 
     def call(self):
-        return lib.native().reconstruct(
+        return lib.native().preview(
             load_model(self.model_path), self.points, template_level=self.template_level, rtol=self.rtol,
             progress=self.progress, threads=self.threads)
 

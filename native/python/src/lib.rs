@@ -12,6 +12,7 @@ mod image_api;
 mod mesh_api;
 mod nmf_api;
 mod progress;
+mod surface_api;
 mod threads;
 
 /// Version of the native library (the Cargo workspace version).
@@ -36,7 +37,8 @@ fn meshflow_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_api::smooth, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::sample_surface, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::icosphere, m)?)?;
-    m.add_function(wrap_pyfunction!(nmf_api::reconstruct, m)?)?;
+    m.add_function(wrap_pyfunction!(surface_api::reconstruct, m)?)?;
+    m.add_function(wrap_pyfunction!(nmf_api::preview, m)?)?;
     m.add_function(wrap_pyfunction!(nmf_api::fit, m)?)?;
     m.add_function(wrap_pyfunction!(image_api::reconstruct_image, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;

@@ -102,8 +102,11 @@ pub(crate) fn reconstruction_dict<'py>(py: Python<'py>, result: &Reconstruction)
     Ok(dict)
 }
 
-/// reconstruct(model, points, template_level=4, rtol=None, progress=None, threads=0,
-///             max_certification_rounds=3, seed=0) -> dict
+/// preview(model, points, template_level=4, rtol=None, progress=None, threads=0,
+///         max_certification_rounds=3, seed=0) -> dict
+///
+/// The pretrained network alone, an instant genus-0 preview; the default path, the fitted
+/// surface, is `reconstruct` (`surface_api.rs`).
 ///
 /// A manifold mesh from a point cloud (float32/float64 [N,3]): the template icosphere
 /// carried onto the points by the model's flows, in the points' coordinates, certified by
@@ -117,7 +120,7 @@ pub(crate) fn reconstruction_dict<'py>(py: Python<'py>, result: &Reconstruction)
 #[pyo3(signature = (model, points, template_level = 4, rtol = None, progress = None, threads = 0,
                     max_certification_rounds = 3, seed = 0))]
 #[allow(clippy::too_many_arguments)]
-pub fn reconstruct<'py>(
+pub fn preview<'py>(
     py: Python<'py>,
     model: &Bound<'py, PyModel>,
     points: &Bound<'py, PyAny>,
