@@ -3,7 +3,7 @@
 
     blender -b -P addon/cli.py -- check MESH [MESH ...] [--json] [--report OUT.json]
     blender -b -P addon/cli.py -- reconstruct INPUT [INPUT ... | FOLDER] -o OUT.obj|FOLDER [--model PATH]
-                                                [--template-level 4] [--fit [--time-budget S] [--iterations N]]
+                                                [--topology auto|sphere|preview] [--faces 5000] [--template-level 4] [--fit [--time-budget S] [--iterations N]]
     blender -b -P addon/cli.py -- image IMAGE -o OUT.obj [--svr-model PATH] [--model PATH]
     blender -b -P addon/cli.py -- droptest MESH [--reference MESH] [--frames N] [--report OUT.json]
     blender -b -P addon/cli.py -- render INPUT [INPUT ...] -o OUT.png [--reconstruct --model PATH]
@@ -108,7 +108,11 @@ def parse(argv):
                      help="output mesh: .obj (with the sphere UVs), .ply or .stl; with several inputs, a folder "
                           "(each result is <input name>_meshflow.obj there)")
     rec.add_argument("--model", help="NMF model file (default: the add-on preference, else the shipped model)")
-    rec.add_argument("--template-level", type=int, default=4)
+    rec.add_argument("--topology", choices=["auto", "sphere", "preview"], default="auto",
+                     help="auto: the genus and parts the points support (default); sphere: genus 0 from the "
+                          "icosphere, one vertex order and sphere UVs; preview: the pretrained network alone")
+    rec.add_argument("--faces", type=int, default=5000, help="face budget of the result (auto and sphere)")
+    rec.add_argument("--template-level", type=int, default=4, help="preview and --fit: icosphere level of the template")
     rec.add_argument("--tolerance", type=float, help="solver tolerance (default: the add-on preference)")
     rec.add_argument("--threads", type=int, help="native threads (default: the add-on preference)")
     rec.add_argument("--fit", action="store_true",
@@ -342,6 +346,8 @@ def read_point_file(path):
 def run_reconstruct(args, module):
     operator = bpy.ops.meshflow.fit if args.fit else bpy.ops.meshflow.reconstruct
     check_range(operator, "template_level", args.template_level, "--template-level")
+    if not args.fit:
+        check_range(operator, "faces", args.faces, "--faces")
     if args.fit:
         check_range(operator, "time_budget", args.time_budget, "--time-budget")
         check_range(operator, "iterations", args.iterations, "--iterations")
@@ -365,6 +371,9 @@ def run_reconstruct(args, module):
     for path, output, extension in zip(inputs, outputs, extensions):
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         props = {"filepath": os.path.abspath(path), "template_level": args.template_level}
+        if not args.fit:
+            props["topology"] = args.topology.upper()
+            props["faces"] = args.faces
         if args.fit:
             if args.time_budget is not None:
                 props["time_budget"] = args.time_budget

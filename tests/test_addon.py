@@ -218,7 +218,7 @@ def test_reconstruct_point_cloud_mesh(factory_scene, native, tmp_path):
     before = vertex_buffer(source.data).copy()
     matrix = np.array(source.matrix_world)
 
-    assert bpy.ops.meshflow.reconstruct(template_level=3) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=3) == {"FINISHED"}
     result = bpy.context.active_object
     assert result is not source and result.name == "Scan_meshflow"
     assert len(result.data.vertices) == 642 and len(result.data.polygons) == 1280
@@ -250,7 +250,7 @@ def test_reconstruct_undo_removes_the_result(factory_scene, native):
     make_object(bpy, "Scan", sampled_ellipsoid_points(native))
     with undo_context(bpy):
         bpy.ops.ed.undo_push(message="before reconstruct")
-        assert bpy.ops.meshflow.reconstruct("EXEC_DEFAULT", True, template_level=2) == {"FINISHED"}
+        assert bpy.ops.meshflow.reconstruct("EXEC_DEFAULT", True, topology="PREVIEW", template_level=2) == {"FINISHED"}
         assert "Scan_meshflow" in bpy.data.objects
         bpy.ops.ed.undo()
     assert "Scan_meshflow" not in bpy.data.objects
@@ -263,7 +263,7 @@ def test_reconstruct_remeshes_a_mesh_and_a_point_cloud_object(factory_scene):
     bpy.ops.mesh.primitive_torus_add()
     torus = bpy.context.active_object
     before = vertex_buffer(torus.data).copy()
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     assert bpy.context.active_object.name == "Torus_meshflow"
     assert np.array_equal(vertex_buffer(torus.data), before)
 
@@ -272,7 +272,7 @@ def test_reconstruct_remeshes_a_mesh_and_a_point_cloud_object(factory_scene):
     bpy.ops.object.convert(target="POINTCLOUD")
     cloud = bpy.context.active_object
     assert cloud.type == "POINTCLOUD" and cloud is sphere or cloud.name == sphere.name
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     assert bpy.context.active_object.name == f"{cloud.name}_meshflow"
 
 
@@ -281,7 +281,7 @@ def test_reconstruct_from_a_point_file(factory_scene, native, tmp_path):
     set_model(bpy)
     path = str(tmp_path / "scan.npy")
     np.save(path, sampled_ellipsoid_points(native))
-    assert bpy.ops.meshflow.reconstruct(filepath=path, template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(filepath=path, topology="PREVIEW", template_level=2) == {"FINISHED"}
     assert bpy.context.active_object.name == "scan_meshflow"
 
 
@@ -291,12 +291,12 @@ def test_reconstruct_bad_input(factory_scene, tmp_path):
     make_object(bpy, "Scan", [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)])
     set_model(bpy, str(tmp_path / "missing.pt"))
     with pytest.raises(RuntimeError, match="does not exist"):
-        bpy.ops.meshflow.reconstruct()
+        bpy.ops.meshflow.reconstruct(topology="PREVIEW")
     not_a_model = tmp_path / "bad.pt"
     not_a_model.write_bytes(b"not a checkpoint")
     set_model(bpy, str(not_a_model))
     with pytest.raises(RuntimeError, match="Reconstruction failed.*checkpoint"):
-        bpy.ops.meshflow.reconstruct()
+        bpy.ops.meshflow.reconstruct(topology="PREVIEW")
 
     set_model(bpy)
     for obj in list(bpy.data.objects):
@@ -333,7 +333,7 @@ def test_reconstruct_subsamples_ten_million_points_and_says_so(factory_scene, ca
     bpy.context.scene.collection.objects.link(obj)
     bpy.context.view_layer.objects.active = obj
     capfd.readouterr()
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     out = capfd.readouterr().out
     assert "subsampled 10,000,001 points to 10,000,000" in out, out
 
@@ -344,12 +344,12 @@ def test_morph_adds_the_second_reconstruction_as_a_shape_key(factory_scene, nati
     bpy = factory_scene
     set_model(bpy)
     make_object(bpy, "A", sampled_ellipsoid_points(native))
-    bpy.ops.meshflow.reconstruct(template_level=2)
+    bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2)
     first = bpy.context.active_object
     sphere = native.icosphere(3)
     other = native.sample_surface(sphere["vertices"] * np.float32(1.5), sphere["faces"], 3000, seed=2)
     make_object(bpy, "B", other)
-    bpy.ops.meshflow.reconstruct(template_level=2)
+    bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2)
     second = bpy.context.active_object
     second.location = (5.0, 0.0, 0.0)
     bpy.context.view_layer.update()
@@ -389,7 +389,7 @@ def test_reconstruct_a_ply_point_cloud_imported_by_blender(factory_scene, native
     bpy.ops.wm.ply_import(filepath=str(path), forward_axis="Y", up_axis="Z")
     imported = bpy.context.active_object
     assert imported.type == "MESH" and len(imported.data.vertices) == 2000 and len(imported.data.polygons) == 0
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     result = bpy.context.active_object
     assert result.name == "scan_meshflow" and len(result.data.polygons) == 320
 
@@ -404,7 +404,7 @@ def test_reconstruct_with_the_shipped_model_and_no_preference(factory_scene, nat
     points = sampled_ellipsoid_points(native)
     source = make_object(bpy, "scan", points)
     before = vertex_buffer(source.data).copy()
-    assert bpy.ops.meshflow.reconstruct() == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW") == {"FINISHED"}
     result = bpy.context.active_object
     assert result.name == "scan_meshflow" and result is not source
     assert len(result.data.vertices) == 2562 and len(result.data.polygons) == 5120
@@ -493,3 +493,27 @@ def test_native_fit_keeps_the_model_and_cancels(native):
     assert result["fit"]["iterations"] == 1 and result["certified"]
     # Fitting works on a copy: the model reconstructs exactly as before.
     np.testing.assert_array_equal(native.preview(model, points, template_level=2)["vertices"], first["vertices"])
+
+
+def test_the_default_is_the_fitted_surface_of_the_clouds_topology(factory_scene, native):
+    """With no option, Reconstruct fits a surface of the cloud's own topology (here a torus,
+    genus 1) at the face budget, certified; the source is never changed."""
+    bpy = factory_scene
+    set_model(bpy, "")
+    angles = np.random.default_rng(3).uniform(0, 2 * np.pi, size=(6000, 2))
+    u, v = angles[:, 0], angles[:, 1]
+    points = np.stack([(1.0 + 0.4 * np.cos(v)) * np.cos(u), (1.0 + 0.4 * np.cos(v)) * np.sin(u),
+                       0.4 * np.sin(v)], axis=1).astype(np.float32)
+    source = make_object(bpy, "ring", points)
+    before = vertex_buffer(source.data).copy()
+    assert bpy.ops.meshflow.reconstruct(faces=3000) == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result.name == "ring_meshflow" and result is not source
+    assert result["meshflow_topology"] == "AUTO" and result["meshflow_genus"] == 1
+    assert result["meshflow_certified"]
+    assert 1500 <= len(result.data.polygons) <= 4500
+    np.testing.assert_array_equal(vertex_buffer(source.data), before)
+    vertices = vertex_buffer(result.data) + np.array(result.matrix_world.translation)
+    faces = np.array([p.vertices[:] for p in result.data.polygons], dtype=np.int32)
+    report = native.check(vertices.astype(np.float32), faces)
+    assert report["genus"] == 1 and report["shells"] == 1 and report["self_intersecting_faces"] == 0

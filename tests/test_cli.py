@@ -49,7 +49,7 @@ def test_reconstruct_writes_a_manifold_mesh(blender, native, tmp_path):
     points_path = str(tmp_path / "scan.npy")
     np.save(points_path, points)
     out = str(tmp_path / "out" / "scan.obj")
-    run = run_cli("reconstruct", points_path, "-o", out, "--model", TEST_MODEL, "--template-level", "3")
+    run = run_cli("reconstruct", points_path, "-o", out, "--model", TEST_MODEL, "--template-level", "3", "--topology", "preview")
     assert run.returncode == 0, run.stderr
     assert "certified manifold" in run.stdout
     mesh = native.read_mesh(out)
@@ -241,7 +241,7 @@ def test_reconstruct_takes_several_inputs_or_a_folder(blender, native, tmp_path)
         np.save(str(folder / f"scan{index}.npy"),
                 native.sample_surface(sphere["vertices"] * np.float32(1 + index), sphere["faces"], 1000, seed=index))
     out = tmp_path / "out"
-    run = run_cli("reconstruct", str(folder), "-o", str(out), "--model", TEST_MODEL, "--template-level", "2", "--json")
+    run = run_cli("reconstruct", str(folder), "-o", str(out), "--model", TEST_MODEL, "--template-level", "2", "--topology", "preview", "--json")
     assert run.returncode == 0, run.stderr
     data = json.loads(run.stdout)
     assert [r["output"] for r in data["results"]] == [str(out / "scan0_meshflow.obj"), str(out / "scan1_meshflow.obj")]

@@ -356,7 +356,7 @@ def test_the_addons_own_reconstruction_simulates_at_vertex_budgets(factory_scene
 
     bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = ""
     scan = os.path.join(ROOT, "blend-scenes", "samples", "vase.ply")
-    assert bpy.ops.meshflow.reconstruct(filepath=scan, template_level=3) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(filepath=scan, topology="PREVIEW", template_level=3) == {"FINISHED"}
     result = bpy.context.active_object
     assert result.get("meshflow_certified") is True
     for budget in (400, 1000):

@@ -21,7 +21,7 @@ def test_fit_after_reconstruct_fits_the_cloud_the_result_came_from(factory_scene
     set_model(bpy)
     points = sampled_ellipsoid_points(native, 1500)
     cloud = make_object(bpy, "Scan", points)
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     blob = bpy.context.active_object
     assert blob.name == "Scan_meshflow" and blob["meshflow_source_object"] == cloud
     capfd.readouterr()
@@ -52,7 +52,7 @@ def test_a_georeferenced_cloud_is_reconstructed_in_a_local_frame(factory_scene, 
     local = sampled_ellipsoid_points(native) * np.float32(100.0)
     shift = np.array([offset, -offset / 2, 25.0])
     cloud = make_object(bpy, "Lidar", (local + shift).astype(np.float32))
-    assert bpy.ops.meshflow.reconstruct(template_level=3) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=3) == {"FINISHED"}
     result = bpy.context.active_object
     # Certified in the coordinates it is stored in: small ones, with the offset in the transform.
     assert result.get("meshflow_certified") is True
@@ -85,7 +85,7 @@ def test_the_result_is_parented_like_its_source(factory_scene, native):
     cloud = make_object(bpy, "Scan", sampled_ellipsoid_points(native))
     cloud.parent = rig
     bpy.context.view_layer.update()
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     result = bpy.context.active_object
     assert result.parent == rig
     # Moving the parent moves both alike.
@@ -102,7 +102,7 @@ def test_a_source_in_edit_mode_is_left_in_edit_mode(factory_scene):
     bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=3)
     source = bpy.context.active_object
     bpy.ops.object.mode_set(mode="EDIT")
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     assert source.mode == "EDIT" and bpy.context.active_object == source
     assert bpy.context.mode == "EDIT_MESH"
     assert f"{source.name}_meshflow" in bpy.data.objects
@@ -181,7 +181,7 @@ def test_every_selected_cloud_is_reconstructed_in_one_run(factory_scene, native,
     for cloud in clouds:
         cloud.select_set(True)
     capfd.readouterr()
-    assert bpy.ops.meshflow.reconstruct(template_level=2) == {"FINISHED"}
+    assert bpy.ops.meshflow.reconstruct(topology="PREVIEW", template_level=2) == {"FINISHED"}
     out = capfd.readouterr().out
     results = [bpy.data.objects.get(f"Scan{index}_meshflow") for index in range(3)]
     assert all(r is not None and r.get("meshflow_certified") for r in results)
@@ -229,7 +229,7 @@ def test_a_long_job_does_not_rerun_synchronously_from_redo(factory_scene, native
     make_object(bpy, "Scan", sampled_ellipsoid_points(native, 800))
     with undo_context(bpy):
         bpy.ops.ed.undo_push(message="before reconstruct")
-        assert bpy.ops.meshflow.reconstruct("EXEC_DEFAULT", True, template_level=2) == {"FINISHED"}
+        assert bpy.ops.meshflow.reconstruct("EXEC_DEFAULT", True, topology="PREVIEW", template_level=2) == {"FINISHED"}
         objects = set(bpy.data.objects.keys())
         # What Adjust Last Operation / Repeat Last do: run the last operator again, synchronously
         # (it used to reconstruct the result itself, "Scan_meshflow_meshflow", freezing Blender).

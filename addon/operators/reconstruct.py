@@ -8,7 +8,7 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import IntProperty, StringProperty
+from bpy.props import EnumProperty, IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
 from .. import lib, preferences, report
@@ -37,8 +37,12 @@ class Job(native_job.NativeJob):
     """Everything a reconstruction needs, gathered on the main thread."""
 
     def __init__(self, points, source, name, matrix, note, model_path, rtol, threads, template_level,
-                 centre=(0.0, 0.0, 0.0), filepath=""):
+                 centre=(0.0, 0.0, 0.0), filepath="", topology="PREVIEW", faces=5000):
         super().__init__()
+        # AUTO / SPHERE: the default path (meshflow_native.reconstruct, a template carried onto
+        # the points by the certified flow); PREVIEW: the pretrained network alone.
+        self.topology = topology
+        self.faces = faces
         self.points = points
         # The points are relative to `centre` (source object space); the result's transform
         # adds it back (lib.centred says why).
@@ -54,6 +58,10 @@ class Job(native_job.NativeJob):
         self.template_level = template_level
 
     def call(self):
+        if self.topology != "PREVIEW":
+            return lib.native().reconstruct(
+                self.points, faces=self.faces, topology=self.topology.lower(), progress=self.progress,
+                threads=self.threads)
         return lib.native().preview(
             load_model(self.model_path), self.points, template_level=self.template_level, rtol=self.rtol,
             progress=self.progress, threads=self.threads)
@@ -70,9 +78,23 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
     filepath: StringProperty(
         name="Point File", subtype="FILE_PATH", default="",
         description="Reconstruct this point cloud file (PLY, OBJ, XYZ, NPY) instead of the active object")
+    topology: EnumProperty(
+        name="Topology", default="AUTO",
+        items=[
+            ("AUTO", "Auto", "The genus and separate parts the points support: a template built from the cloud, "
+             "carried onto the points by the certified flow"),
+            ("SPHERE", "Sphere", "Genus 0 from the icosphere, carried onto the points by the certified flow: "
+             "every result shares one vertex order and the sphere UV map"),
+            ("PREVIEW", "Network Preview", "The pretrained network alone: an instant genus-0 preview from the "
+             "icosphere of the template level"),
+        ],
+        description="Which surface is fitted to the points")
+    faces: IntProperty(
+        name="Faces", default=5000, min=80, max=2_000_000,
+        description="Face budget of the result (Auto and Sphere)")
     template_level: IntProperty(
         name="Template Level", default=4, min=2, max=6,
-        description="Icosphere subdivision of the template: 4 gives 2562 vertices, as in the paper")
+        description="Network Preview: icosphere subdivision of the template: 4 gives 2562 vertices, as in the paper")
     surface_samples: IntProperty(
         name="Surface Samples", default=30000, min=1000, max=10_000_000,
         description="Points sampled from a mesh's surface when a mesh with faces is re-meshed")
@@ -99,11 +121,15 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         offset = np.zeros(3)  # where the points' frame sits in the source's object space
         prefs = preferences.get(context)
         model_path = preferences.model_path(context)
-        if not model_path:
-            raise lib.InputError("No NMF model file: set one in Preferences > Add-ons > Mesh Flow "
-                                 "(this build of the extension has no models/ folder)")
-        if not os.path.isfile(model_path):
-            raise lib.InputError(f"The model file {model_path} does not exist")
+        # Fit and Make Simulation Ready gather through this method without a topology
+        # property: they flow the network's icosphere. Only the network needs the model file.
+        topology = getattr(self, "topology", "PREVIEW")
+        if topology == "PREVIEW":
+            if not model_path:
+                raise lib.InputError("No NMF model file: set one in Preferences > Add-ons > Mesh Flow "
+                                     "(this build of the extension has no models/ folder)")
+            if not os.path.isfile(model_path):
+                raise lib.InputError(f"The model file {model_path} does not exist")
         native = lib.native()
 
         if self.filepath:
@@ -140,7 +166,8 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         centre = centre + offset
         return Job(points, source, name, matrix, note, model_path,
                    prefs.solver_tolerance, prefs.threads, self.template_level, centre=centre,
-                   filepath=bpy.path.abspath(self.filepath) if self.filepath else "")
+                   filepath=bpy.path.abspath(self.filepath) if self.filepath else "",
+                   topology=topology, faces=getattr(self, "faces", 5000))
 
     # --- output -----------------------------------------------------------------------
     def _finish(self, context, job):
@@ -156,7 +183,7 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
             return {"CANCELLED"}
         result = job.result
         base = job.name + self._result_suffix
-        mesh = lib.new_mesh(lib.unique_name(base), result["vertices"], result["faces"], uvs=result["uvs"])
+        mesh = lib.new_mesh(lib.unique_name(base), result["vertices"], result["faces"], uvs=result.get("uvs"))
         obj = bpy.data.objects.new(lib.unique_name(base), mesh)
         source = bpy.data.objects.get(job.source_name) if job.source_name else None
         lib.link_like(obj, source, context)
@@ -164,7 +191,11 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         lib.place_like(obj, source, matrix @ Matrix.Translation(Vector(job.centre)))
         obj["meshflow_source"] = job.name
         lib.record_source(obj, source, job.filepath)
-        obj["meshflow_template_level"] = job.template_level
+        if job.topology == "PREVIEW":
+            obj["meshflow_template_level"] = job.template_level
+        else:
+            obj["meshflow_topology"] = job.topology
+            obj["meshflow_genus"] = int(result["surface"]["genus"])
         obj["meshflow_certified"] = bool(result["certified"])
         if source is not None and source.mode == "EDIT":
             # The source stays active in Edit Mode, as the artist left it; the result is beside it.
@@ -181,11 +212,11 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         if job.note:
             summary += f" ({job.note})"
         if result["certified"]:
-            rounds = result["certification_rounds"]
+            rounds = result.get("certification_rounds", 0)
             self.report({"INFO"}, summary + ", certified manifold"
                         + (f" after {rounds} stricter re-solve{'s' if rounds > 1 else ''}" if rounds else ""))
         else:
-            self.report({"WARNING"}, summary + ", NOT certified: " + "; ".join(result["defects"]))
+            self.report({"WARNING"}, summary + ", NOT certified: " + "; ".join(result.get("defects", [])))
         return {"FINISHED"}
 
     @staticmethod
