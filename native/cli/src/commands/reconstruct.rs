@@ -297,15 +297,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
         merge(&mut summary, extra);
         println!("{summary}");
     } else {
-        println!(
-            "reconstructed {} ({} {kind}) -> {}: {} vertices, {} faces in {:.0} ms",
-            args.input.display(),
-            points.len(),
-            args.output.display(),
-            result.mesh.vertex_count(),
-            result.mesh.face_count(),
-            result.timings.total_ms
-        );
+        print_reconstructed(&args, points.len(), kind, &result.mesh, result.timings.total_ms);
         print_attempts(&result);
         if let Some(stats) = &fit_stats {
             println!("{}", fit_summary(stats));
@@ -317,6 +309,17 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
 }
 
 /// One line per solve of the certified path: solver, evaluations, time, and what was wrong.
+/// The human-readable report's first line, the same for every mode.
+pub fn print_reconstructed(args: &ReconstructArgs, points: usize, kind: &str, mesh: &meshflow_mesh::Mesh, total_ms: f64) {
+    println!(
+        "reconstructed {} ({points} {kind}) -> {}: {} vertices, {} faces in {total_ms:.0} ms",
+        args.input.display(),
+        args.output.display(),
+        mesh.vertex_count(),
+        mesh.face_count(),
+    );
+}
+
 pub fn print_attempts(result: &Reconstruction) {
     for (i, a) in result.attempts.iter().enumerate() {
         let verdict = if a.defects.is_empty() { "clean".to_string() } else { a.defects.join("; ") };

@@ -12,7 +12,7 @@ use meshflow_mesh::progress::Progress;
 use meshflow_mesh::surface::{reconstruct_surface, Surface, SurfaceOptions, TopologyChoice};
 use meshflow_mesh::{io, MeshError, PointCloud};
 
-use super::reconstruct::{cancel_on_ctrl_c, ReconstructArgs, TopologyArg, EXIT_CANCELLED};
+use super::reconstruct::{cancel_on_ctrl_c, print_reconstructed, ReconstructArgs, TopologyArg, EXIT_CANCELLED};
 
 /// The options `args` ask for; the template mesh is read here.
 fn options(args: &ReconstructArgs) -> anyhow::Result<SurfaceOptions> {
@@ -79,15 +79,7 @@ pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::R
         });
         println!("{summary}");
     } else {
-        println!(
-            "reconstructed {} ({} {kind}) -> {}: {} vertices, {} faces in {:.0} ms",
-            args.input.display(),
-            points.len(),
-            args.output.display(),
-            surface.mesh.vertex_count(),
-            surface.mesh.face_count(),
-            r.timings.total_ms
-        );
+        print_reconstructed(args, points.len(), kind, &surface.mesh, r.timings.total_ms);
         println!("  topology {}: genus {}, {} shell(s) ({})", r.topology, r.genus, r.shells, r.genus_reason);
         for (i, stage) in r.stages.iter().enumerate() {
             let f = &stage.flow;
