@@ -250,6 +250,19 @@ fn copy_to_varmap(tensors: &HashMap<String, Tensor>) -> Result<VarMap> {
     Ok(varmap)
 }
 
+/// The variables a fit optimises (`is_fitted_parameter`), with their keys, from the
+/// trainable copy.
+fn fitted_parameters(varmap: &VarMap) -> Vec<(String, Var)> {
+    varmap
+        .data()
+        .lock()
+        .expect("varmap lock")
+        .iter()
+        .filter(|(k, _)| is_fitted_parameter(k))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect()
+}
+
 fn varmap_tensors(varmap: &VarMap) -> HashMap<String, Tensor> {
     varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.as_tensor().detach())).collect()
 }
@@ -313,14 +326,7 @@ pub fn fit_tensors(
     let model = NeuralMeshFlow::new(config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
     let code = pretrained_model.encode(&input.encoder_input)?;
     let code = Tensor::from_vec(code, (1, config.latent), &Device::Cpu)?;
-    let params: Vec<(String, Var)> = varmap
-        .data()
-        .lock()
-        .expect("varmap lock")
-        .iter()
-        .filter(|(k, _)| is_fitted_parameter(k))
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
+    let params = fitted_parameters(&varmap);
     let mut adam = Adam::new(params)?;
     let template = Template::icosphere(options.template_level)?;
     let faces = template.mesh().triangles.clone();

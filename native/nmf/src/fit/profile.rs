@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::time::Instant;
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use meshflow_mesh::PointCloud;
 
@@ -79,14 +79,7 @@ pub fn step_times(
         FitBackend::Autograd => {
             let varmap = copy_to_varmap(tensors)?;
             let model = NeuralMeshFlow::new(config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
-            let params: Vec<(String, Var)> = varmap
-                .data()
-                .lock()
-                .expect("varmap lock")
-                .iter()
-                .filter(|(k, _)| is_fitted_parameter(k))
-                .map(|(k, v)| (k.clone(), v.clone()))
-                .collect();
+            let params = fitted_parameters(&varmap);
             let mut adam = Adam::new(params)?;
             let code = Tensor::from_vec(code, (1, config.latent), &Device::Cpu)?;
             let template = Tensor::from_vec(template.flat_vertices(), (template.vertex_count(), 3), &Device::Cpu)?;
