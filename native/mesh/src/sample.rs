@@ -1,6 +1,7 @@
 //! Uniform surface sampling: the point clouds NMF trains and evaluates on (the paper
 //! samples meshes uniformly by area, with face normals) and the metric samples.
 use crate::mesh::{Mesh, PointCloud};
+use crate::progress::{Cancelled, Progress};
 pub use crate::rng::SplitMix64;
 
 /// Walker's alias table (Vose's construction): draws an item with probability
@@ -49,11 +50,35 @@ impl AliasTable {
 /// a seed. Faces with zero or non-finite area, or indices out of range, are never
 /// chosen; a mesh with no positive area gives an empty cloud.
 pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> PointCloud {
+    match sample_surface_with(mesh, n, seed, &Progress::new()) {
+        Ok(cloud) => cloud,
+        Err(Cancelled) => unreachable!("a fresh Progress is never cancelled"),
+    }
+}
+
+/// Faces or samples between two looks at the cancel flag (about a millisecond of work).
+const CHECK_EVERY: usize = 1 << 16;
+
+/// [`sample_surface`] with progress and cancel: the same points for the same seed, and
+/// `Err(Cancelled)` within 65,536 faces or samples of `progress.cancel()`. Linear time in
+/// faces + `n`.
+pub fn sample_surface_with(mesh: &Mesh, n: usize, seed: u64, progress: &Progress) -> Result<PointCloud, Cancelled> {
+    // The face pass is a tenth of the fraction, the draws the rest.
+    let total = mesh.face_count() + n;
+    let poll = |done: usize| {
+        if done % CHECK_EVERY == 0 {
+            progress.set(done as f32 / total.max(1) as f32);
+            progress.checkpoint()
+        } else {
+            Ok(())
+        }
+    };
     let vertex_count = mesh.vertex_count();
     let valid = |t: &[u32; 3]| t.iter().all(|&v| (v as usize) < vertex_count);
     let mut faces: Vec<u32> = Vec::with_capacity(mesh.face_count());
     let mut areas: Vec<f64> = Vec::with_capacity(mesh.face_count());
     for (f, t) in mesh.triangles.iter().enumerate() {
+        poll(f)?;
         if valid(t) {
             let area = 0.5 * mesh.face_cross(f).length() as f64;
             if area.is_finite() && area > 0.0 {
@@ -62,15 +87,18 @@ pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> PointCloud {
             }
         }
     }
-    let total: f64 = areas.iter().sum();
-    if faces.is_empty() || !total.is_finite() || n == 0 {
-        return PointCloud { positions: Vec::new(), normals: Some(Vec::new()) };
+    let area: f64 = areas.iter().sum();
+    if faces.is_empty() || !area.is_finite() || n == 0 {
+        progress.set(1.0);
+        return Ok(PointCloud { positions: Vec::new(), normals: Some(Vec::new()) });
     }
     let table = AliasTable::new(&areas);
+    progress.checkpoint()?;
     let mut rng = SplitMix64::new(seed);
     let mut positions = Vec::with_capacity(n);
     let mut normals = Vec::with_capacity(n);
-    for _ in 0..n {
+    for i in 0..n {
+        poll(mesh.face_count() + i)?;
         let face = faces[table.draw(&mut rng)] as usize;
         let [a, b, c] = mesh.corners(face);
         // Uniform barycentric coordinates (Osada et al. 2002).
@@ -79,7 +107,8 @@ pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> PointCloud {
         positions.push(a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2));
         normals.push(mesh.face_cross(face).normalize_or_zero());
     }
-    PointCloud { positions, normals: Some(normals) }
+    progress.set(1.0);
+    Ok(PointCloud { positions, normals: Some(normals) })
 }
 
 /// Total surface area (faces with indices out of range are skipped).
@@ -164,6 +193,17 @@ fn inside_triangle(p: Vec3, [a, b, c]: [Vec3; 3], eps: f32) -> bool {
         assert_ne!(a.positions, sample_surface(&mesh, 1000, 8).positions);
         // Points of a unit icosphere lie inside the sphere, close to it.
         assert!(a.positions.iter().all(|p| p.length() <= 1.0 + 1e-6 && p.length() > 0.95));
+    }
+
+    #[test]
+    fn the_progress_entry_point_draws_the_same_points_and_stops_on_cancel() {
+        let mesh = crate::icosphere::icosphere(2).unwrap();
+        let progress = Progress::new();
+        assert_eq!(sample_surface_with(&mesh, 200_000, 7, &progress).unwrap(), sample_surface(&mesh, 200_000, 7));
+        assert_eq!(progress.fraction(), 1.0);
+        let cancelled = Progress::new();
+        cancelled.cancel();
+        assert_eq!(sample_surface_with(&mesh, 200_000, 7, &cancelled), Err(Cancelled));
     }
 
     #[test]

@@ -12,6 +12,33 @@ use std::hash::{BuildHasherDefault, Hasher};
 use glam::Vec3;
 
 use crate::mesh::Mesh;
+use crate::progress::{Cancelled, Progress};
+
+/// Vertices between two looks at the cancel flag: a few milliseconds of hashing, so a
+/// cancel is seen well within the 0.5 s the UI promises, at one relaxed load per block.
+const CHECK_EVERY: usize = 1 << 16;
+
+/// A cancel flag and progress sink that a pass polls every [`CHECK_EVERY`] items; the
+/// cancel-free entry points pass `None`.
+#[derive(Clone, Copy)]
+struct Steps<'a> {
+    progress: Option<&'a Progress>,
+    /// The share of the whole job this pass covers: `[start, start + span]`.
+    start: f32,
+    span: f32,
+}
+
+impl Steps<'_> {
+    fn at(&self, done: usize, total: usize) -> Result<(), Cancelled> {
+        match self.progress {
+            Some(p) if done % CHECK_EVERY == 0 => {
+                p.set(self.start + self.span * done as f32 / total.max(1) as f32);
+                p.checkpoint()
+            }
+            _ => Ok(()),
+        }
+    }
+}
 
 /// Multiply-rotate hashing (as in rustc's FxHash) for the small integer keys here:
 /// several times faster than the default SipHash, and these keys are not attacker-chosen
@@ -76,23 +103,35 @@ struct Groups {
 /// Merges vertices at bit-identical positions (-0.0 and 0.0 count as equal; NaN
 /// coordinates weld only with the same NaN bits).
 pub fn weld_exact(mesh: &Mesh) -> (Mesh, WeldReport) {
-    rebuild(mesh, &exact_groups(&mesh.positions))
+    let none = Steps { progress: None, start: 0.0, span: 1.0 };
+    match exact_groups(&mesh.positions, none) {
+        Ok(groups) => rebuild(mesh, &groups),
+        Err(Cancelled) => unreachable!("no progress, no cancel"),
+    }
 }
 
-fn exact_groups(positions: &[Vec3]) -> Groups {
+/// [`weld_exact`] with progress (0 to 1) and cancel: `Err(Cancelled)` within
+/// 65,536 vertices of `progress.cancel()`. Linear time in the vertex count.
+pub fn weld_exact_with(mesh: &Mesh, progress: &Progress) -> Result<(Mesh, WeldReport), Cancelled> {
+    let groups = exact_groups(&mesh.positions, Steps { progress: Some(progress), start: 0.0, span: 0.9 })?;
+    progress.checkpoint()?;
+    let welded = rebuild(mesh, &groups);
+    progress.set(1.0);
+    Ok(welded)
+}
+
+fn exact_groups(positions: &[Vec3], steps: Steps) -> Result<Groups, Cancelled> {
     let mut first_at: FastMap<[u32; 3], u32> = fast_map(positions.len());
     let mut representatives: Vec<u32> = Vec::new();
-    let remap = positions
-        .iter()
-        .enumerate()
-        .map(|(i, &p)| {
-            *first_at.entry(position_key(p)).or_insert_with(|| {
-                representatives.push(i as u32);
-                (representatives.len() - 1) as u32
-            })
-        })
-        .collect();
-    Groups { remap, representatives }
+    let mut remap = Vec::with_capacity(positions.len());
+    for (i, &p) in positions.iter().enumerate() {
+        steps.at(i, positions.len())?;
+        remap.push(*first_at.entry(position_key(p)).or_insert_with(|| {
+            representatives.push(i as u32);
+            (representatives.len() - 1) as u32
+        }));
+    }
+    Ok(Groups { remap, representatives })
 }
 
 /// Merges each vertex into the first earlier vertex within `tolerance` (Euclidean),
@@ -100,24 +139,44 @@ fn exact_groups(positions: &[Vec3]) -> Groups {
 /// tolerance of the next may weld into several groups. A tolerance of zero (or
 /// negative, infinite or NaN) is an exact weld; non-finite positions weld only exactly.
 pub fn weld(mesh: &Mesh, tolerance: f32) -> (Mesh, WeldReport) {
+    match weld_steps(mesh, tolerance, None) {
+        Ok(welded) => welded,
+        Err(Cancelled) => unreachable!("no progress, no cancel"),
+    }
+}
+
+/// [`weld`] with progress (0 to 1) and cancel: `Err(Cancelled)` within 65,536 vertices
+/// of `progress.cancel()`. Linear time: a grid cell twice the tolerance wide holds a
+/// bounded number of groups (their representatives are more than `tolerance` apart).
+pub fn weld_with(mesh: &Mesh, tolerance: f32, progress: &Progress) -> Result<(Mesh, WeldReport), Cancelled> {
+    let welded = weld_steps(mesh, tolerance, Some(progress))?;
+    progress.set(1.0);
+    Ok(welded)
+}
+
+fn weld_steps(mesh: &Mesh, tolerance: f32, progress: Option<&Progress>) -> Result<(Mesh, WeldReport), Cancelled> {
+    let exact_steps = Steps { progress, start: 0.0, span: 0.4 };
     if tolerance.is_nan() || tolerance <= 0.0 || tolerance.is_infinite() {
-        return weld_exact(mesh);
+        let groups = exact_groups(&mesh.positions, Steps { span: 0.9, ..exact_steps })?;
+        progress.map_or(Ok(()), Progress::checkpoint)?;
+        return Ok(rebuild(mesh, &groups));
     }
     // Exact duplicates first (one hash lookup each; a soup has six copies of most
     // positions), then the grid search over the distinct positions only. The result
     // is the same as searching every vertex: a copy of a position always joins the
     // group its first occurrence joined, as every group created since has a larger number.
-    let exact = exact_groups(&mesh.positions);
+    let exact = exact_groups(&mesh.positions, exact_steps)?;
     let distinct: Vec<Vec3> = exact.representatives.iter().map(|&r| mesh.positions[r as usize]).collect();
-    let near = tolerance_groups(&distinct, tolerance);
+    let near = tolerance_groups(&distinct, tolerance, Steps { progress, start: 0.4, span: 0.5 })?;
     let groups = Groups {
         remap: exact.remap.iter().map(|&e| near.remap[e as usize]).collect(),
         representatives: near.representatives.iter().map(|&d| exact.representatives[d as usize]).collect(),
     };
-    rebuild(mesh, &groups)
+    progress.map_or(Ok(()), Progress::checkpoint)?;
+    Ok(rebuild(mesh, &groups))
 }
 
-fn tolerance_groups(positions: &[Vec3], tolerance: f32) -> Groups {
+fn tolerance_groups(positions: &[Vec3], tolerance: f32, steps: Steps) -> Result<Groups, Cancelled> {
     let tolerance_sq = tolerance * tolerance;
     // Cells twice the tolerance wide: a ball of radius `tolerance` then touches at
     // most two cells per axis, its own and the neighbour on the side it is nearer to,
@@ -131,6 +190,7 @@ fn tolerance_groups(positions: &[Vec3], tolerance: f32) -> Groups {
     let mut remap = Vec::with_capacity(positions.len());
     const END: u32 = u32::MAX;
     for (i, &p) in positions.iter().enumerate() {
+        steps.at(i, positions.len())?;
         let scaled = p * scale;
         let cell = scaled.floor();
         if !cell.is_finite() || cell.abs().max_element() > 1e15 {
@@ -166,7 +226,7 @@ fn tolerance_groups(positions: &[Vec3], tolerance: f32) -> Groups {
         });
         remap.push(group);
     }
-    Groups { remap, representatives }
+    Ok(Groups { remap, representatives })
 }
 
 /// The welded mesh: vertex `g` is `representatives[g]` of the input, triangles remapped.
@@ -308,6 +368,20 @@ mod tests {
                 assert_eq!(welded.triangles[f], t.map(|v| expected[v as usize]), "{count} {tolerance}");
             }
         }
+    }
+
+    #[test]
+    fn the_progress_entry_points_weld_the_same_and_stop_on_cancel() {
+        let soup = stl_soup(&icosphere(3).unwrap());
+        let progress = Progress::new();
+        assert_eq!(weld_exact_with(&soup, &progress).unwrap(), weld_exact(&soup));
+        assert_eq!(progress.fraction(), 1.0);
+        assert_eq!(weld_with(&soup, 1e-3, &Progress::new()).unwrap(), weld(&soup, 1e-3));
+        let cancelled = Progress::new();
+        cancelled.cancel();
+        assert_eq!(weld_exact_with(&soup, &cancelled), Err(Cancelled));
+        assert_eq!(weld_with(&soup, 1e-3, &cancelled), Err(Cancelled));
+        assert_eq!(weld_with(&soup, 0.0, &cancelled), Err(Cancelled));
     }
 
     #[test]
