@@ -1,10 +1,12 @@
 //! `meshflow`: the command line for pipelines. Each subcommand lives in its own
 //! module under `commands/`. Exit codes: 0 when the input was read (whatever it
-//! contains), 2 when an input cannot be read or an argument is wrong.
+//! contains), 2 when an input cannot be read or an argument is wrong, 130 when Ctrl-C
+//! stopped it (`interrupt`).
 use clap::{Parser, Subcommand};
 
 mod allocator;
 mod commands;
+mod interrupt;
 
 #[derive(Parser)]
 #[command(name = "meshflow", version, about = "Manifold meshes by Neural Mesh Flow")]
@@ -35,6 +37,7 @@ enum Command {
 
 fn main() {
     allocator::keep_freed_memory();
+    interrupt::install();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Check(args) => commands::check::run(args),

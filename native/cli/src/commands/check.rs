@@ -1,9 +1,15 @@
 //! `meshflow check MESH [--json] [--weld]`: the manifold and soft-body-readiness
 //! report. The mesh is checked as it was read (a soup stays a soup) unless `--weld`
-//! asks for an exact weld first, which is then reported too.
+//! asks for an exact weld first, which is then reported too. Ctrl-C stops the weld and
+//! the check within one checkpoint (exit 130, nothing printed).
+use std::sync::Arc;
+
 use clap::Args;
-use meshflow_mesh::check::{check, CheckOptions};
-use meshflow_mesh::{io, weld};
+use meshflow_mesh::check::{check_with, CheckOptions};
+use meshflow_mesh::progress::Progress;
+use meshflow_mesh::{io, weld, MeshError};
+
+use crate::interrupt::{self, EXIT_CANCELLED};
 
 #[derive(Args)]
 pub struct CheckArgs {
@@ -31,8 +37,14 @@ pub fn run(args: CheckArgs) -> anyhow::Result<()> {
     // MeshError's message already names the file and the cause; converting it to a
     // plain message keeps anyhow from printing the cause a second time.
     let mesh = io::read_mesh(&args.mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let progress = Arc::new(Progress::new());
+    interrupt::cancel_job(&progress);
+    let stop = || -> ! {
+        eprintln!("meshflow: cancelled");
+        std::process::exit(EXIT_CANCELLED)
+    };
     let (mesh, weld_report) = if args.weld {
-        let (welded, report) = weld::weld_exact(&mesh);
+        let Ok((welded, report)) = weld::weld_exact_with(&mesh, &progress) else { stop() };
         (welded, Some(report))
     } else {
         (mesh, None)
@@ -43,7 +55,11 @@ pub fn run(args: CheckArgs) -> anyhow::Result<()> {
         collect_indices: false,
         ..CheckOptions::default()
     };
-    let report = check(&mesh, &options).map_err(|e| anyhow::anyhow!("{}: {e}", args.mesh.display()))?;
+    let report = match check_with(&mesh, &options, &progress) {
+        Err(MeshError::Cancelled) => stop(),
+        other => other.map_err(|e| anyhow::anyhow!("{}: {e}", args.mesh.display()))?,
+    };
+    interrupt::job_done();
     if args.json {
         let mut json = report.to_json();
         if let (Some(w), Some(object)) = (weld_report, json.as_object_mut()) {

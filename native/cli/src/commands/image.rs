@@ -13,10 +13,12 @@ use meshflow_nmf::reconstruct::DEFAULT_TEMPLATE_LEVEL;
 use meshflow_nmf::svr::image_input::{InputImage, DEFAULT_OBJECT_FILL};
 use meshflow_nmf::svr::reconstruct_image::{reconstruct_image, ImageReconstructOptions};
 use meshflow_nmf::svr::{Preprocessing, SvrModel};
-use meshflow_nmf::{NeuralMeshFlow, ReconstructOptions, Template};
+use meshflow_nmf::ode::OdeError;
+use meshflow_nmf::{NeuralMeshFlow, NmfError, ReconstructOptions, Template};
 
 use super::solver_args::SolverArgs;
 use super::reconstruct::{self, default_model_candidates, resolve_model};
+use crate::interrupt::{self, EXIT_CANCELLED};
 
 /// File name of the single-view model this project trains and ships, beside the NMF model.
 pub const SHIPPED_SVR_MODEL: &str = "svr-small.safetensors";
@@ -103,20 +105,29 @@ pub fn run(args: ImageArgs) -> anyhow::Result<()> {
             ..ReconstructOptions::default()
         },
     };
-    let progress = Progress::new();
-    let result = reconstruct_image(&svr, &nmf, &image, &options, &progress)
-        .with_context(|| format!("reconstructing {}", args.input.display()))?;
+    let progress = std::sync::Arc::new(Progress::new());
+    interrupt::cancel_job(&progress);
+    let result = match reconstruct_image(&svr, &nmf, &image, &options, &progress) {
+        Err(NmfError::Cancelled | NmfError::Ode(OdeError::Cancelled { .. })) => {
+            eprintln!("meshflow: cancelled; {} was not written", args.output.display());
+            std::process::exit(EXIT_CANCELLED);
+        }
+        other => other.with_context(|| format!("reconstructing {}", args.input.display()))?,
+    };
     let mesh = &result.reconstruction;
 
     let is_obj = args.output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("obj"));
-    if is_obj {
-        io::write_mesh_uv_obj(&args.output, &mesh.mesh, &mesh.uvs)?;
-    } else {
-        io::write_mesh(&args.output, &mesh.mesh)?;
-    }
-    if let Some(path) = &args.points_output {
-        io::write_points(path, &meshflow_mesh::PointCloud::new(result.predicted_points.clone()))?;
-    }
+    interrupt::finish_writing(|| {
+        if is_obj {
+            io::write_mesh_uv_obj(&args.output, &mesh.mesh, &mesh.uvs)?;
+        } else {
+            io::write_mesh(&args.output, &mesh.mesh)?;
+        }
+        if let Some(path) = &args.points_output {
+            io::write_points(path, &meshflow_mesh::PointCloud::new(result.predicted_points.clone()))?;
+        }
+        Ok::<(), meshflow_mesh::MeshError>(())
+    })?;
 
     let framing = result.framing;
     let preprocessing = match result.preprocessing {

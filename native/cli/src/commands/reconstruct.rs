@@ -14,7 +14,7 @@
 //! certifies the fitted network's output the same way. Ctrl-C cancels every mode cleanly:
 //! exit status 130 and no output file.
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, Once};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
@@ -27,11 +27,11 @@ use meshflow_nmf::reconstruct::{DEFAULT_ENCODER_POINTS, DEFAULT_TEMPLATE_LEVEL};
 use meshflow_nmf::{reconstruct, NeuralMeshFlow, NmfError, ReconstructOptions, Reconstruction, Solver, Template};
 
 use super::solver_args::SolverArgs;
+use crate::interrupt::{self, EXIT_CANCELLED};
 
 /// Surface samples taken from a mesh input before the encoder's resampling.
 const MESH_INPUT_SAMPLES: usize = 10_000;
 /// Exit status of a run cancelled with Ctrl-C (128 + SIGINT, as a shell reports it).
-pub const EXIT_CANCELLED: i32 = 130;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Mode {
@@ -124,29 +124,6 @@ pub struct ReconstructArgs {
     pub learning_rate: Option<f64>,
 }
 
-/// The progress of the run in flight, cancelled by Ctrl-C. The handler is installed once
-/// per process; a second Ctrl-C exits at once.
-pub fn cancel_on_ctrl_c(progress: &Arc<Progress>) {
-    static CURRENT: Mutex<Option<Arc<Progress>>> = Mutex::new(None);
-    static INSTALL: Once = Once::new();
-    *CURRENT.lock().unwrap_or_else(|p| p.into_inner()) = Some(progress.clone());
-    INSTALL.call_once(|| {
-        let installed = ctrlc::set_handler(|| {
-            let current = CURRENT.lock().unwrap_or_else(|p| p.into_inner()).clone();
-            match current {
-                Some(p) if !p.is_cancelled() => {
-                    eprintln!("meshflow: cancelling (Ctrl-C again to quit at once)");
-                    p.cancel();
-                }
-                _ => std::process::exit(EXIT_CANCELLED),
-            }
-        });
-        if let Err(e) = installed {
-            eprintln!("meshflow: warning: Ctrl-C will not cancel cleanly: {e}");
-        }
-    });
-}
-
 /// One progress line every this many seconds of fitting (and at the first step).
 const PROGRESS_LINE_SECONDS: f64 = 2.0;
 
@@ -222,7 +199,7 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
         ..ReconstructOptions::default()
     };
     let progress = Arc::new(Progress::new());
-    cancel_on_ctrl_c(&progress);
+    interrupt::cancel_job(&progress);
     let outcome = match args.mode {
         Mode::Surface => unreachable!("handled above"),
         Mode::Preview => {
@@ -276,11 +253,13 @@ pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
     };
 
     let is_obj = args.output.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("obj"));
-    if is_obj {
-        io::write_mesh_uv_obj(&args.output, &result.mesh, &result.uvs)?;
-    } else {
-        io::write_mesh(&args.output, &result.mesh)?;
-    }
+    interrupt::finish_writing(|| {
+        if is_obj {
+            io::write_mesh_uv_obj(&args.output, &result.mesh, &result.uvs)
+        } else {
+            io::write_mesh(&args.output, &result.mesh)
+        }
+    })?;
 
     if args.json {
         let mut summary = result.to_json();

@@ -12,7 +12,8 @@ use meshflow_mesh::progress::Progress;
 use meshflow_mesh::surface::{reconstruct_surface, Surface, SurfaceOptions, TopologyChoice};
 use meshflow_mesh::{io, MeshError, PointCloud};
 
-use super::reconstruct::{cancel_on_ctrl_c, print_reconstructed, ReconstructArgs, TopologyArg, EXIT_CANCELLED};
+use super::reconstruct::{print_reconstructed, ReconstructArgs, TopologyArg};
+use crate::interrupt::{self, EXIT_CANCELLED};
 
 /// The options `args` ask for; the template mesh is read here.
 fn options(args: &ReconstructArgs) -> anyhow::Result<SurfaceOptions> {
@@ -49,7 +50,7 @@ fn watch(progress: Arc<Progress>, done: Arc<AtomicBool>, quiet: bool) -> std::th
 pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::Result<()> {
     let options = options(args)?;
     let progress = Arc::new(Progress::new());
-    cancel_on_ctrl_c(&progress);
+    interrupt::cancel_job(&progress);
     let done = Arc::new(AtomicBool::new(false));
     let watcher = watch(progress.clone(), done.clone(), args.json);
     let outcome = reconstruct_surface(&points.positions, &options, &progress);
@@ -62,7 +63,7 @@ pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::R
         }
         other => other.with_context(|| format!("reconstructing {}", args.input.display()))?,
     };
-    write(&args.output, &surface)?;
+    interrupt::finish_writing(|| write(&args.output, &surface))?;
     let r = &surface.report;
     if args.json {
         let summary = serde_json::json!({
