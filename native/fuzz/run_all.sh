@@ -4,7 +4,7 @@
 export CARGO_HOME="${CARGO_HOME:-$(cd ../.. && pwd)/.cache/cargo}"
 seconds="${1:-60}"
 [ $# -gt 0 ] && shift
-targets="${*:-read_obj read_ply read_stl read_points_xyz read_npy mesh_ops check_mesh}"
+targets="${*:-read_obj read_ply read_stl read_points_xyz read_npy mesh_ops check_mesh reconstruct_points decode_image}"
 python3 make_seeds.py || exit 1
 status=0
 for target in $targets; do

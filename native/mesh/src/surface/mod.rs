@@ -35,6 +35,12 @@ pub const MIN_FACES: usize = 80;
 pub const MAX_FACES: usize = 2_000_000;
 /// Auto topology: the coarse template has at least this many faces before it is subdivided.
 pub const AUTO_COARSEST: usize = 1500;
+/// The extents of a cloud (its bounding box's longest side) reconstructed: squared distances
+/// in single precision overflow past about 1e19 and underflow below about 1e-19, and then
+/// spacing and closing radii come out as infinity or zero; far inside both ends, so that
+/// sums of squares over a neighbourhood stay exact enough.
+pub const MIN_EXTENT: f32 = 1e-9;
+pub const MAX_EXTENT: f32 = 1e12;
 /// Default wall-clock budget of all flow stages together, seconds.
 pub const DEFAULT_TIME_BUDGET: f64 = 8.0;
 
@@ -165,9 +171,11 @@ fn stage_options(stage: usize, stages: usize, time_budget: f64) -> RefineOptions
     }
 }
 
-/// Reconstructs a certified closed mesh of `points` (world units, any scale) as `options`
+/// Reconstructs a certified closed mesh of `points` (world units, any extent in
+/// [`MIN_EXTENT`, `MAX_EXTENT`]) as `options`
 /// say. Progress goes from 0 to 1; a cancel request ends it with `MeshError::Cancelled`.
-/// Errors, each naming the problem: no points or a non-finite one, a face budget out of
+/// Errors, each naming the problem: no points or a non-finite one, a cloud whose extent is
+/// outside [`MIN_EXTENT`, `MAX_EXTENT`], a face budget out of
 /// [`MIN_FACES`, `MAX_FACES`], a template that is not a certified closed mesh, a cloud
 /// that supports no closed surface (Auto), a non-positive time budget.
 pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: &Progress) -> Result<Surface> {
@@ -189,8 +197,15 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
     let span = ProgressSpan::whole(progress);
     let cloud = TargetCloud::new(points, options.seed)?;
     let (lo, hi) = placement::bounds(cloud.points());
-    if (hi - lo).max_element() <= 0.0 {
+    let extent = (hi - lo).max_element();
+    if extent <= 0.0 {
         return Err(MeshError::Invalid("all points coincide: there is no shape to reconstruct".into()));
+    }
+    if !(MIN_EXTENT..=MAX_EXTENT).contains(&extent) {
+        return Err(MeshError::Invalid(format!(
+            "the points span {extent:e} units, outside the {MIN_EXTENT:e} to {MAX_EXTENT:e} this reconstruction \
+             computes in single precision: scale the cloud first"
+        )));
     }
     span.checkpoint()?;
 
