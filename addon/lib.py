@@ -24,9 +24,20 @@ def native():
 
 
 def native_threads(context=None):
+    """The `threads` argument of a native call: the add-on preference when it is set (> 0),
+    else Blender's own setting (Scene > Render > Performance > Threads) when that is Fixed,
+    else 0, which the native module reads as every core but one (one left to Blender's UI).
+    The native module keeps one pool and resizes it only when this number changes."""
     from . import preferences
 
-    return preferences.get(context).threads
+    context = context or bpy.context
+    threads = preferences.get(context).threads
+    if threads > 0:
+        return threads
+    scene = getattr(context, "scene", None)
+    if scene is not None and scene.render.threads_mode == "FIXED":
+        return scene.render.threads
+    return 0
 
 
 # --- meshes -> arrays --------------------------------------------------------------------

@@ -45,7 +45,8 @@ class MeshflowPreferences(bpy.types.AddonPreferences):
         default=0,
         min=0,
         max=256,
-        description="Threads for native work (check, reconstruct, fit); 0 uses every core",
+        description="Threads for native work (check, reconstruct, fit, smooth); 0 follows the scene's "
+        "Performance > Threads when it is Fixed, else every core but one",
     )
     fit_time_budget: FloatProperty(
         name="Fit Time Budget",

@@ -177,6 +177,48 @@ def test_check_bad_input(factory_scene):
         bpy.ops.meshflow.check()
 
 
+def test_check_hostile_meshes_give_reports_and_leave_the_mesh(factory_scene, tmp_path):
+    """Hostile geometry inside Blender: a tetrahedron 1e30 wide and 600 stacked, shifted copies
+    of one triangle (179,700 intersecting pairs, every one counted) are checked to a report,
+    and the mesh is unchanged."""
+    bpy = factory_scene
+    big = make_object(bpy, "Huge", [(0, 0, 0), (1e30, 0, 0), (0, 1e30, 0), (0, 0, 1e30)],
+                      [(0, 2, 1), (0, 1, 3), (1, 2, 3), (2, 0, 3)])
+    before = vertex_buffer(big.data).copy()
+    result = check_report(bpy, tmp_path, "huge.json")
+    assert result["boundary_edges"] == 0 and result["self_intersecting_pairs"] == 0, result
+    assert np.array_equal(vertex_buffer(big.data), before)
+    copies = 600
+    vertices = [v for i in range(copies) for v in ((i * 1e-5, 0, 0), (1 + i * 1e-5, 0, 0), (i * 1e-5, 1, 0))]
+    make_object(bpy, "Stacked", vertices, [(3 * i, 3 * i + 1, 3 * i + 2) for i in range(copies)])
+    result = check_report(bpy, tmp_path, "stacked.json")
+    assert result["self_intersecting_pairs"] == copies * (copies - 1) // 2
+    assert result["self_intersecting_faces"] == copies
+
+
+def test_threads_follow_the_preference_then_the_scene(factory_scene):
+    """The native calls' thread count: the add-on preference when set, else the scene's
+    Performance > Threads when it is Fixed, else 0 (every core but one, in the native module)."""
+    import importlib
+
+    bpy = factory_scene
+    lib = importlib.import_module(ADDON_MODULE + ".lib")
+    prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
+    render = bpy.context.scene.render
+    try:
+        prefs.threads = 0
+        render.threads_mode = "AUTO"
+        assert lib.native_threads(bpy.context) == 0
+        render.threads_mode = "FIXED"
+        render.threads = 3
+        assert lib.native_threads(bpy.context) == 3
+        prefs.threads = 2
+        assert lib.native_threads(bpy.context) == 2
+    finally:
+        prefs.threads = 0
+        render.threads_mode = "AUTO"
+
+
 # --- smooth -----------------------------------------------------------------------------
 
 def test_smooth_changes_vertices_and_undo_restores_them(factory_scene):

@@ -228,6 +228,35 @@ def test_operator_bad_input(factory_scene, svr_model, tmp_path):
     assert not [o for o in bpy.data.objects if o.name.endswith("_meshflow")]
 
 
+def png_bytes(width, height, bits, colour_type, rows):
+    """A PNG of the given rows (filter bytes added), written byte by byte."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", width, height, bits, colour_type, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+            + chunk(b"IDAT", zlib.compress(b"".join(b"\0" + row for row in rows), 9)) + chunk(b"IEND", b""))
+
+
+def test_operator_refuses_png_bombs_cleanly(factory_scene, svr_model, tmp_path):
+    """A PNG of 63 bytes declaring a 20000² canvas is refused from its header; a 300 KB PNG that
+    really decodes to a 6000² RGBA canvas (144 MB) is decoded under the limits, downscaled, and
+    refused for what it shows (nothing: it is transparent). Nothing is created either way."""
+    bpy = factory_scene
+    set_models(bpy)
+    declared = tmp_path / "declared.png"
+    head = png_bytes(20000, 20000, 8, 6, [])
+    declared.write_bytes(head[:33] + struct.pack(">I", 2) + b"IDAT\x78\x01" + struct.pack(">I", 0))
+    with pytest.raises(RuntimeError, match="canvas"):
+        bpy.ops.meshflow.reconstruct_image(filepath=str(declared), svr_model=svr_model)
+    bomb = tmp_path / "bomb.png"
+    bomb.write_bytes(png_bytes(6000, 6000, 8, 6, [bytes(6000 * 4)] * 6000))
+    assert bomb.stat().st_size < 400_000
+    with pytest.raises(RuntimeError, match="fully transparent"):
+        bpy.ops.meshflow.reconstruct_image(filepath=str(bomb), svr_model=svr_model)
+    assert not [o for o in bpy.data.objects if o.name.endswith("_meshflow")]
+
+
 def write_gray_png(path, values, bits):
     """A grayscale PNG (colour type 0) of 8 or 16 bits per pixel, written byte by byte."""
     height, width = values.shape

@@ -195,6 +195,35 @@ def test_sample_surface_is_on_the_surface_and_deterministic(native):
     assert np.array_equal(points, native.sample_surface(sphere["vertices"], sphere["faces"], 5000, seed=3))
 
 
+def test_weld_smooth_and_sample_report_progress_and_cancel(native):
+    """Each takes a Progress: it ends at fraction 1 with the same result as without one, and a
+    cancelled Progress raises Cancelled (a MeshflowError) instead of a result."""
+    sphere = native.icosphere(3)
+    soup_vertices = sphere["vertices"][sphere["faces"].ravel()]
+    soup_faces = np.arange(len(soup_vertices), dtype=np.uint32).reshape(-1, 3)
+    calls = {
+        "weld": lambda progress: native.weld(soup_vertices, soup_faces, progress=progress)["vertices"],
+        "weld tolerance": lambda progress: native.weld(soup_vertices, soup_faces, tolerance=1e-4,
+                                                       progress=progress)["vertices"],
+        "smooth": lambda progress: native.smooth(sphere["vertices"], sphere["faces"], 4, lam=0.5, mu=-0.53,
+                                                 threads=1, progress=progress),
+        "sample_surface": lambda progress: native.sample_surface(sphere["vertices"], sphere["faces"], 100_000,
+                                                                 seed=2, progress=progress),
+    }
+    for name, call in calls.items():
+        progress = native.Progress()
+        result = call(progress)
+        assert progress.fraction == 1.0, name
+        assert np.array_equal(result, call(None)), name
+        cancelled = native.Progress()
+        cancelled.cancel()
+        with pytest.raises(native.Cancelled):
+            call(cancelled)
+    assert len(calls["weld tolerance"](None)) == len(sphere["vertices"])
+    with pytest.raises(ValueError, match="tolerance"):
+        native.weld(soup_vertices, soup_faces, tolerance=float("nan"))
+
+
 def test_progress_object(native):
     progress = native.Progress()
     assert progress.fraction == 0.0 and not progress.cancelled

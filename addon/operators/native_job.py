@@ -122,6 +122,9 @@ class NativeJobOperator:
     _batch_object = None
     # Object types that, when several are selected, are each processed in one run.
     _batch_types = frozenset({"MESH", "POINTCLOUD"})
+    # Whether Adjust Last Operation may re-run it (synchronously, without Esc): only for
+    # jobs an artist tweaks interactively and that usually take milliseconds.
+    _repeatable = False
 
     def _batch_objects(self, context):
         """The selected objects to process, when there are several and no file is given."""
@@ -179,7 +182,7 @@ class NativeJobOperator:
 
     # --- headless: everything in execute() ----------------------------------------------
     def execute(self, context):
-        if refuse_repeat(self):
+        if not self._repeatable and refuse_repeat(self):
             return {"CANCELLED"}
         try:
             job = self._gather_all(context)

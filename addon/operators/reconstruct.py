@@ -165,7 +165,7 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         points, centre = lib.centred(points)
         centre = centre + offset
         return Job(points, source, name, matrix, note, model_path,
-                   prefs.solver_tolerance, prefs.threads, self.template_level, centre=centre,
+                   prefs.solver_tolerance, lib.native_threads(context), self.template_level, centre=centre,
                    filepath=bpy.path.abspath(self.filepath) if self.filepath else "",
                    topology=topology, faces=getattr(self, "faces", 5000))
 

@@ -119,7 +119,7 @@ class MESHFLOW_OT_reconstruct_image(native_job.NativeJobOperator, bpy.types.Oper
         else:
             raise lib.InputError("No image: choose an image datablock or an image file")
         return ImageJob(pixels, name, context.scene.cursor.location.copy(), svr_path, nmf_path,
-                        prefs.solver_tolerance, prefs.threads, self.template_level)
+                        prefs.solver_tolerance, lib.native_threads(context), self.template_level)
 
     def _finish(self, context, job):
         native = lib.native()

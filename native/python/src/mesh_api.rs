@@ -14,6 +14,19 @@ use crate::progress::PyProgress;
 use crate::errors::{guarded, mesh_error, run_detached, value_error};
 use crate::threads;
 
+/// The caller's `Progress`, or a private one nobody can cancel.
+fn progress_of(progress: Option<&Bound<'_, PyProgress>>) -> Arc<Progress> {
+    match progress {
+        Some(p) => p.get().inner.clone(),
+        None => Arc::new(Progress::new()),
+    }
+}
+
+/// A core job's cancellation as Python's `Cancelled`.
+fn cancelled(_: meshflow_mesh::progress::Cancelled) -> PyErr {
+    mesh_error(meshflow_mesh::MeshError::Cancelled)
+}
+
 /// Index arrays of every defect kind: `[K, 2]` uint32 for edges and face pairs, `[K]` for
 /// vertices and faces.
 fn defects_dict<'py>(py: Python<'py>, defects: &Defects) -> PyResult<Bound<'py, PyDict>> {
@@ -78,10 +91,7 @@ pub fn check<'py>(
         let threads = threads::validate(threads)?;
         let mesh = convert::mesh(vertices, faces)?;
         let options = CheckOptions { degenerate_relative_area, self_intersections, ..CheckOptions::default() };
-        let progress = match progress {
-            Some(p) => p.get().inner.clone(),
-            None => Arc::new(Progress::new()),
-        };
+        let progress = progress_of(progress);
         let report = run_detached(py, || threads::run(threads, || check_with(&mesh, &options, &progress))?.map_err(mesh_error))?;
         report_dict(py, &report)
     })
@@ -116,13 +126,27 @@ pub fn write_mesh(py: Python<'_>, path: PathBuf, vertices: &Bound<'_, PyAny>, fa
     })
 }
 
-/// weld(vertices, faces) -> {"vertices", "faces", "vertices_before", "vertices_after",
-/// "merged", "collapsed_faces"}: merges vertices at bit-identical positions.
+/// weld(vertices, faces, tolerance=0.0, progress=None) -> {"vertices", "faces",
+/// "vertices_before", "vertices_after", "merged", "collapsed_faces"}: merges vertices at
+/// bit-identical positions, or with `tolerance > 0` each vertex into the first earlier one
+/// within that distance. A `Progress` gets the fraction done; its `cancel()` raises
+/// `Cancelled` within 65,536 vertices. One thread: the weld is one hashing pass.
 #[pyfunction]
-pub fn weld<'py>(py: Python<'py>, vertices: &Bound<'py, PyAny>, faces: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (vertices, faces, tolerance = 0.0, progress = None))]
+pub fn weld<'py>(
+    py: Python<'py>,
+    vertices: &Bound<'py, PyAny>,
+    faces: &Bound<'py, PyAny>,
+    tolerance: f64,
+    progress: Option<&Bound<'py, PyProgress>>,
+) -> PyResult<Bound<'py, PyDict>> {
     guarded(|| {
+        if !(tolerance.is_finite() && tolerance >= 0.0) {
+            return Err(value_error(format!("tolerance must be a finite distance >= 0, got {tolerance}")));
+        }
         let mesh = convert::mesh(vertices, faces)?;
-        let (welded, report) = run_detached(py, || Ok(welding::weld_exact(&mesh)))?;
+        let progress = progress_of(progress);
+        let (welded, report) = run_detached(py, || welding::weld_with(&mesh, tolerance as f32, &progress).map_err(cancelled))?;
         let dict = convert::mesh_dict(py, &welded)?;
         dict.set_item("vertices_before", report.vertices_before)?;
         dict.set_item("vertices_after", report.vertices_after)?;
@@ -132,13 +156,16 @@ pub fn weld<'py>(py: Python<'py>, vertices: &Bound<'py, PyAny>, faces: &Bound<'p
     })
 }
 
-/// smooth(vertices, faces, iterations, lam=0.5, mu=None) -> float32 [V,3]: Laplacian
-/// smoothing, `iterations` steps of p += lam * (mean of neighbours - p). With `mu` (negative,
-/// |mu| slightly above lam, e.g. -0.53 for lam 0.5) every step is followed by one with factor
-/// mu: Taubin's lambda|mu smoothing, which removes noise without the shrinkage of the plain
-/// Laplacian (that one loses volume every step on a closed surface).
+/// smooth(vertices, faces, iterations, lam=0.5, mu=None, threads=0, progress=None) -> float32
+/// [V,3]: Laplacian smoothing, `iterations` steps of p += lam * (mean of neighbours - p). With
+/// `mu` (negative, |mu| slightly above lam, e.g. -0.53 for lam 0.5) every step is followed by
+/// one with factor mu: Taubin's lambda|mu smoothing, which removes noise without the shrinkage
+/// of the plain Laplacian (that one loses volume every step on a closed surface). Runs on the
+/// shared pool of `threads` (0: every core but one); a `Progress` gets the fraction done and
+/// its `cancel()` raises `Cancelled` within one pass over the vertices.
 #[pyfunction]
-#[pyo3(signature = (vertices, faces, iterations, lam = 0.5, mu = None))]
+#[pyo3(signature = (vertices, faces, iterations, lam = 0.5, mu = None, threads = 0, progress = None))]
+#[allow(clippy::too_many_arguments)]
 pub fn smooth<'py>(
     py: Python<'py>,
     vertices: &Bound<'py, PyAny>,
@@ -146,6 +173,8 @@ pub fn smooth<'py>(
     iterations: i64,
     lam: f64,
     mu: Option<f64>,
+    threads: i64,
+    progress: Option<&Bound<'py, PyProgress>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     guarded(|| {
         let iterations = u32::try_from(iterations)
@@ -160,32 +189,29 @@ pub fn smooth<'py>(
                 return Err(value_error(format!("mu must be in [-1, -lam) = [-1, {}), got {mu}", -lam)));
             }
         }
+        let threads = threads::validate(threads)?;
         let mesh = convert::mesh(vertices, faces)?;
+        let progress = progress_of(progress);
         let smoothed = run_detached(py, || {
-            Ok(match mu {
-                None => smoothing::laplacian(&mesh, iterations, lam as f32),
-                // One lam step then one mu step, `iterations` times (the same vertex rings each
-                // step: `laplacian` only reads positions and triangles).
-                Some(mu) => (0..iterations).fold(mesh.clone(), |current, _| {
-                    let shrunk = smoothing::laplacian(&current, 1, lam as f32);
-                    smoothing::laplacian(&shrunk, 1, mu as f32)
-                }),
-            })
+            threads::run(threads, || smoothing::smooth_with(&mesh, iterations, lam as f32, mu.map(|m| m as f32), &progress))?
+                .map_err(cancelled)
         })?;
         convert::vec3_array(py, &smoothed.positions)
     })
 }
 
-/// sample_surface(vertices, faces, n, seed=0) -> float32 [n,3]: points uniformly
-/// distributed over the surface by area, deterministic for a seed.
+/// sample_surface(vertices, faces, n, seed=0, progress=None) -> float32 [n,3]: points
+/// uniformly distributed over the surface by area, deterministic for a seed. A `Progress`
+/// gets the fraction done; its `cancel()` raises `Cancelled` within 65,536 samples.
 #[pyfunction]
-#[pyo3(signature = (vertices, faces, n, seed = 0))]
+#[pyo3(signature = (vertices, faces, n, seed = 0, progress = None))]
 pub fn sample_surface<'py>(
     py: Python<'py>,
     vertices: &Bound<'py, PyAny>,
     faces: &Bound<'py, PyAny>,
     n: i64,
     seed: u64,
+    progress: Option<&Bound<'py, PyProgress>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     guarded(|| {
         const MAX_SAMPLES: i64 = 100_000_000;
@@ -194,7 +220,8 @@ pub fn sample_surface<'py>(
             .filter(|_| n <= MAX_SAMPLES)
             .ok_or_else(|| value_error(format!("n must be between 0 and {MAX_SAMPLES}, got {n}")))?;
         let mesh = convert::mesh(vertices, faces)?;
-        let cloud = run_detached(py, || Ok(sample::sample_surface(&mesh, count, seed)))?;
+        let progress = progress_of(progress);
+        let cloud = run_detached(py, || sample::sample_surface_with(&mesh, count, seed, &progress).map_err(cancelled))?;
         if count > 0 && cloud.is_empty() {
             return Err(value_error("the mesh has no face with a positive area to sample"));
         }
