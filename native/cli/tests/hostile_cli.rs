@@ -66,13 +66,15 @@ fn meshflow(args: &[&str]) -> Run {
     Run { status, stdout: std::fs::read_to_string(out).unwrap(), stderr: std::fs::read_to_string(err).unwrap() }
 }
 
-/// Exit 0 or a clean exit 2, never a signal or a panic; returns whether it succeeded.
+/// Exit 0 or a clean exit 2, never a signal or a panic; returns whether it succeeded. A
+/// clean error is one `meshflow: error:` line, after any progress lines (`meshflow:  30%`).
 fn clean(case: &str, run: &Run) -> bool {
     assert!(!run.stderr.contains("panicked"), "{case}: panic: {}", run.stderr);
+    let progress_line = |line: &str| line.starts_with("meshflow: ") && line.ends_with('%');
     match run.status.code() {
         Some(0) => true,
         Some(2) => {
-            let lines: Vec<&str> = run.stderr.lines().collect();
+            let lines: Vec<&str> = run.stderr.lines().filter(|line| !progress_line(line)).collect();
             assert!(
                 lines.len() == 1 && lines[0].starts_with("meshflow: error: "),
                 "{case}: exit 2 without one clean error line: {}",
@@ -118,6 +120,93 @@ fn png_chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
         }
     }
     out.extend_from_slice(&(!crc).to_be_bytes());
+}
+
+/// A real PNG bomb: a valid `side`×`side` RGBA canvas, every pixel transparent, that decodes
+/// in full (4 × side² bytes) from a file about 160 times smaller. Every scanline byte is zero
+/// (filter 0, then zero pixels), so the deflate stream is written by hand, without a
+/// compressor: one fixed-Huffman block, a literal 0, then "copy 258 bytes from distance 1"
+/// codes of 13 bits each.
+fn png_bomb(side: u32) -> Vec<u8> {
+    let raw_len = u64::from(side) * (4 * u64::from(side) + 1);
+    let mut bits = BitWriter::default();
+    bits.put(1, 1); // BFINAL
+    bits.put(1, 2); // BTYPE = 01, fixed Huffman
+    // The literal 0 (code 00110000, 8 bits, sent most significant bit first).
+    bits.put_reversed(0b0011_0000, 8);
+    let mut left = raw_len - 1;
+    while left > 0 {
+        if left < 3 {
+            // Too short for a copy: literal zeros.
+            bits.put_reversed(0b0011_0000, 8);
+            left -= 1;
+            continue;
+        }
+        let run = left.min(258);
+        let (code, extra_bits, extra) = length_code(run as u32);
+        // Length codes 257-279 are 7 bits (0000000 + n), 280-287 are 8 bits (11000000 + n).
+        if code <= 279 {
+            bits.put_reversed(code - 256, 7);
+        } else {
+            bits.put_reversed(0b1100_0000 + (code - 280), 8);
+        }
+        bits.put(extra, extra_bits);
+        bits.put_reversed(0, 5); // distance code 0: distance 1
+        left -= run;
+    }
+    bits.put_reversed(0, 7); // end of block (256)
+    let mut zlib = vec![0x78, 0x01];
+    zlib.extend(bits.finish());
+    // Adler-32 of `raw_len` zero bytes: a = 1, b = raw_len (mod 65521).
+    let b = (raw_len % 65521) as u32;
+    zlib.extend_from_slice(&((b << 16) | 1).to_be_bytes());
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut header = Vec::new();
+    header.extend_from_slice(&side.to_be_bytes());
+    header.extend_from_slice(&side.to_be_bytes());
+    header.extend_from_slice(&[8, 6, 0, 0, 0]);
+    png_chunk(&mut png, b"IHDR", &header);
+    png_chunk(&mut png, b"IDAT", &zlib);
+    png_chunk(&mut png, b"IEND", &[]);
+    png
+}
+
+/// The deflate length code for a run of 3..=258 bytes: (code, extra bit count, extra value).
+fn length_code(run: u32) -> (u32, u32, u32) {
+    const BASE: [u32; 29] = [3, 4, 5, 6, 7, 8, 9, 10, 11, 13, 15, 17, 19, 23, 27, 31, 35, 43, 51, 59, 67, 83, 99, 115, 131, 163, 195, 227, 258];
+    const EXTRA: [u32; 29] = [0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 4, 4, 5, 5, 5, 5, 0];
+    let i = BASE.iter().rposition(|&b| b <= run).unwrap();
+    (257 + i as u32, EXTRA[i], run - BASE[i])
+}
+
+/// Deflate's bit order: values least significant bit first, Huffman codes most significant first.
+#[derive(Default)]
+struct BitWriter {
+    bytes: Vec<u8>,
+    acc: u64,
+    count: u32,
+}
+
+impl BitWriter {
+    fn put(&mut self, value: u32, bits: u32) {
+        self.acc |= u64::from(value) << self.count;
+        self.count += bits;
+        while self.count >= 8 {
+            self.bytes.push(self.acc as u8);
+            self.acc >>= 8;
+            self.count -= 8;
+        }
+    }
+    fn put_reversed(&mut self, code: u32, bits: u32) {
+        let reversed = (0..bits).fold(0, |r, i| r | ((code >> i) & 1) << (bits - 1 - i));
+        self.put(reversed, bits);
+    }
+    fn finish(mut self) -> Vec<u8> {
+        if self.count > 0 {
+            self.bytes.push(self.acc as u8);
+        }
+        self.bytes
+    }
 }
 
 /// A PNG whose header declares a `side`×`side` RGBA canvas and that has no pixel data.
@@ -215,5 +304,12 @@ fn hostile_inputs_end_cleanly_under_2_gib() {
         assert!(!clean("PNG canvas", &run), "a {side}² canvas was accepted");
         assert!(run.stderr.contains("canvas") || run.stderr.contains("decode"), "{}", run.stderr);
     }
+    // A real bomb: 8000² RGBA (256 MB decoded) from a file of 1.6 MB. It decodes under the
+    // decoder's limit, is downscaled, and is refused for what it shows: nothing.
+    let bomb = png_bomb(8000);
+    assert!(bomb.len() * 100 < 4 * 8000 * 8000, "{} bytes", bomb.len());
+    let run = meshflow(&["image", write("real-bomb.png", &bomb).to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    assert!(!clean("PNG bomb", &run), "a transparent canvas was accepted");
+    assert!(run.stderr.contains("transparent"), "{}", run.stderr);
     assert!(!out.exists(), "a failed run wrote its output");
 }
