@@ -128,6 +128,7 @@ pub(super) fn solve(
         // torchdiffeq would go on with a NaN step size and fail on "underflow in dt".
         return Err(OdeError::NonFiniteState { time: t0 });
     }
+    field.checkpoint(t0)?;
     let mut dt = select_initial_step(field, state, &mut k, &mut y_stage, rtol32, atol32, count, dilution, &mut stats);
 
     let mut t = t0;
@@ -166,6 +167,9 @@ pub(super) fn solve(
                 }
                 target[e] = state[e] + acc;
             }
+            // Before every evaluation, not only every step: one evaluation of the network on a
+            // level-6 template is a tenth of a second on one busy core, a step six of them.
+            field.checkpoint(t)?;
             let (_, rest) = k.split_at_mut(stage + 1);
             field.eval(target, &mut rest[0]);
             stats.nfe += 1;

@@ -103,8 +103,8 @@ pub fn solve(
 }
 
 /// [`solve`] that stops with [`OdeError::Cancelled`] once `cancel` is set: the flag is read
-/// before every step (one relaxed load), so one solve of up to [`DOPRI5_MAX_STEPS`] steps
-/// stops within one step's evaluations, not at its end.
+/// before every evaluation of the field (one relaxed load), so one solve of up to [`DOPRI5_MAX_STEPS`] steps
+/// stops within one evaluation of the field, not at the end of the solve.
 pub fn solve_until(
     field: &mut dyn VectorField,
     state: &mut [f32],
@@ -166,7 +166,7 @@ struct Oriented<'a> {
 }
 
 impl Oriented<'_> {
-    /// `Err(Cancelled)` once the caller's flag is set: the solvers call it before each step.
+    /// `Err(Cancelled)` once the caller's flag is set: the solvers call it before every evaluation of the field.
     fn checkpoint(&self, time: f64) -> Result<(), OdeError> {
         match self.cancel {
             Some(flag) if flag.load(Ordering::Relaxed) => Err(OdeError::Cancelled { time }),

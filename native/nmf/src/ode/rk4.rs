@@ -28,14 +28,17 @@ pub(super) fn solve(
         for e in 0..dim {
             y_stage[e] = state[e] + dt * k1[e] * third;
         }
+        field.checkpoint(grid(i))?; // before every evaluation, as dopri5 does
         field.eval(&y_stage, &mut k2);
         for e in 0..dim {
             y_stage[e] = state[e] + dt * (k2[e] - k1[e] * third);
         }
+        field.checkpoint(grid(i))?;
         field.eval(&y_stage, &mut k3);
         for e in 0..dim {
             y_stage[e] = state[e] + dt * (k1[e] - k2[e] + k3[e]);
         }
+        field.checkpoint(grid(i))?;
         field.eval(&y_stage, &mut k4);
         for e in 0..dim {
             state[e] += (k1[e] + 3.0 * (k2[e] + k3[e]) + k4[e]) * dt * 0.125;
