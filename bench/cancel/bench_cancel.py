@@ -1,0 +1,252 @@
+"""How fast a cancel stops each long operation: Ctrl-C on the `meshflow` CLI and
+`Progress.cancel()` on the Python module (what the add-on's Esc calls).
+
+    .venv/bin/python bench/cancel/bench_cancel.py [--runs 5] [--out bench/cancel/RESULTS.md]
+
+The native module is the wheel `make wheel` built (target/wheels/), installed with pip into
+.cache/bench-cancel/ (no network: the local wheel only). Every case starts a real job on
+hostile or large input, lets it run for a delay (varied per run, so the cancel lands in
+different phases), cancels, and records the seconds from the cancel to the end:
+  CLI     SIGINT, then the process's exit (must be 130, "meshflow: cancelled");
+  Python  Progress.cancel() on the main thread, then the worker thread's Cancelled.
+The goal is 0.5 s. In the add-on, Esc calls the same Progress.cancel(); its modal timer
+notices the worker has ended within one more timer period (0.1 s), so Esc's latency is the
+Python latency plus at most 0.1 s.
+"""
+import argparse
+import glob
+import os
+import platform
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+MESHFLOW = os.path.join(REPO, "target", "release", "meshflow")
+GOAL_S = 0.5
+
+
+def native_module():
+    target = os.path.join(REPO, ".cache", "bench-cancel")
+    wheels = sorted(glob.glob(os.path.join(REPO, "target", "wheels", "meshflow_native-*.whl")))
+    if not wheels:
+        sys.exit("no wheel in target/wheels: run `make wheel` first")
+    stamp = os.path.join(target, os.path.basename(wheels[-1]) + ".installed")
+    if not os.path.exists(stamp) or os.path.getmtime(stamp) < os.path.getmtime(wheels[-1]):
+        subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--upgrade",
+                        "--target", target, wheels[-1]], check=True)
+        open(stamp, "w").close()
+    sys.path.insert(0, target)
+    import meshflow_native
+
+    return meshflow_native
+
+
+# --- inputs ------------------------------------------------------------------------------
+
+def sphere_points(n, seed=0):
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3)).astype(np.float32)
+    return p / np.linalg.norm(p, axis=1, keepdims=True)
+
+
+def write_inputs(folder):
+    paths = {}
+    copies = 30_000  # 450 million intersecting pairs: minutes of checking
+    with open(os.path.join(folder, "copies.obj"), "w") as f:
+        f.write("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * copies)
+    paths["copies"] = os.path.join(folder, "copies.obj")
+    fan = 100_000  # one vertex shared by 100,000 faces
+    with open(os.path.join(folder, "fan.obj"), "w") as f:
+        angles = np.arange(fan) / fan * 2 * np.pi
+        f.write("v 0 0 0.1\n")
+        f.write("".join(f"v {np.cos(a):.9f} {np.sin(a):.9f} 0\n" for a in angles))
+        f.write("".join(f"f 1 {i + 2} {(i + 1) % fan + 2}\n" for i in range(fan)))
+    paths["fan"] = os.path.join(folder, "fan.obj")
+    np.savetxt(os.path.join(folder, "sphere.xyz"), sphere_points(30_000), fmt="%.6f")
+    paths["cloud"] = os.path.join(folder, "sphere.xyz")
+    with open(os.path.join(folder, "big.obj"), "w") as f:
+        f.write("v 0.5 0.25 0.125\n" * 6_000_000)  # 100 MB to read
+    paths["big"] = os.path.join(folder, "big.obj")
+    # An RGBA disc for the single-view path.
+    y, x = np.mgrid[0:256, 0:256]
+    alpha = (((x - 128) ** 2 + (y - 128) ** 2) < 80 ** 2).astype(np.uint8) * 255
+    rgba = np.dstack([np.full_like(alpha, 230), np.full_like(alpha, 120), np.full_like(alpha, 40), alpha])
+    paths["disc"] = rgba
+    return paths
+
+
+def icosphere(native, level):
+    s = native.icosphere(level)
+    return s["vertices"], s["faces"]
+
+
+# --- the two ways to cancel --------------------------------------------------------------
+
+def cli_latency(args, delay):
+    """Seconds from SIGINT (sent `delay` s after the start) to the exit of `meshflow args`."""
+    with tempfile.TemporaryFile() as err:
+        child = subprocess.Popen([MESHFLOW, *args], stdout=subprocess.DEVNULL, stderr=err, cwd=REPO)
+        time.sleep(delay)
+        if child.poll() is not None:
+            raise RuntimeError(f"meshflow {args} ended before the cancel; use a longer job")
+        sent = time.perf_counter()
+        child.send_signal(signal.SIGINT)
+        code = child.wait(60)
+        latency = time.perf_counter() - sent
+        err.seek(0)
+        text = err.read().decode()
+    if code != 130 or "meshflow: cancelled" not in text:
+        raise RuntimeError(f"meshflow {args}: exit {code}: {text}")
+    return latency
+
+
+def python_latency(native, call, delay):
+    """Seconds from Progress.cancel() (called `delay` s after the start) to Cancelled."""
+    progress = native.Progress()
+    outcome = {}
+
+    def work():
+        try:
+            call(progress)
+            outcome["finished"] = time.perf_counter()
+        except native.Cancelled:
+            outcome["cancelled"] = time.perf_counter()
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    time.sleep(delay)
+    if not worker.is_alive():
+        raise RuntimeError("the job ended before the cancel; use a longer job")
+    asked = time.perf_counter()
+    progress.cancel()
+    worker.join(120)
+    if "cancelled" not in outcome:
+        raise RuntimeError(f"no Cancelled: {outcome}")
+    return outcome["cancelled"] - asked, progress.fraction
+
+
+# --- cases ------------------------------------------------------------------------------
+
+def cases(native, paths, folder):
+    out = os.path.join(folder, "out.obj")
+    svr = os.path.join(REPO, "models", "svr-small.safetensors")
+    nmf = os.path.join(REPO, "models", "nmf-small.safetensors")
+    disc_png = os.path.join(folder, "disc.png")
+    write_png(disc_png, paths["disc"])
+    cli = [
+        ("check: 30,000 copies of a triangle", ["check", paths["copies"]], (0.5, 1.0, 2.0)),
+        ("check: 100,000-face fan", ["check", paths["fan"]], (0.5, 1.0, 2.0)),
+        ("reading a 100 MB OBJ", ["check", paths["big"]], (0.1, 0.2, 0.3)),
+        ("reconstruct (auto topology)", ["reconstruct", paths["cloud"], "-o", out, "--time-budget", "60"], (0.3, 1.0, 2.0, 4.0)),
+        ("reconstruct --topology sphere", ["reconstruct", paths["cloud"], "-o", out, "--topology", "sphere",
+                                           "--time-budget", "60"], (0.3, 1.0, 2.0)),
+        ("reconstruct --mode preview", ["reconstruct", paths["cloud"], "-o", out, "--mode", "preview", "--template-level", "6"],
+         (0.5, 1.0, 2.0)),
+        ("reconstruct --mode network-fit", ["reconstruct", paths["cloud"], "-o", out, "--mode", "network-fit",
+                                            "--time-budget", "60"], (1.0, 3.0, 6.0)),
+        ("image", ["image", disc_png, "-o", out, "--template-level", "6"], (0.5, 1.0, 2.0)),
+    ]
+    copies_faces = np.zeros((30_000, 3), np.uint32) + np.array([0, 1, 2], np.uint32)
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    rng = np.random.default_rng(1)
+    soup = rng.random((6_000_000, 3), dtype=np.float32)
+    soup_faces = np.arange(len(soup), dtype=np.uint32).reshape(-1, 3)
+    big_v, big_f = icosphere(native, 6)
+    s4_v, s4_f = icosphere(native, 4)
+    cloud = sphere_points(30_000)
+    svr_model, nmf_model = native.SvrModel(svr), native.Model(nmf)
+    python = [
+        ("check: 30,000 copies", lambda p: native.check(tri, copies_faces, progress=p, threads=1), (0.3, 0.6, 1.0)),
+        ("weld: 6M-vertex soup (tolerance 1e-4)", lambda p: native.weld(soup, soup_faces, tolerance=1e-4, progress=p),
+         (0.2, 0.5, 0.8)),
+        ("smooth: 40,962 vertices x 100,000 Taubin steps",
+         lambda p: native.smooth(big_v, big_f, 100_000, lam=0.5, mu=-0.53, threads=1, progress=p), (0.3, 0.6, 1.0)),
+        ("sample_surface: 20M points", lambda p: native.sample_surface(s4_v, s4_f, 20_000_000, progress=p),
+         (0.1, 0.2, 0.4)),
+        ("reconstruct (auto topology)", lambda p: native.reconstruct(cloud, time_budget=60, progress=p, threads=1),
+         (0.3, 1.0, 2.0, 4.0)),
+        ("reconstruct (sphere topology)",
+         lambda p: native.reconstruct(cloud, topology="sphere", time_budget=60, progress=p, threads=1), (0.3, 1.0, 2.0)),
+        ("preview (template level 6)", lambda p: native.preview(nmf_model, cloud, template_level=6, progress=p, threads=1),
+         (0.5, 1.0, 2.0)),
+        ("fit (60 s budget)", lambda p: native.fit(nmf_model, cloud, time_budget=60, progress=p, threads=1), (1.0, 3.0, 6.0)),
+        ("reconstruct_image (template level 6)",
+         lambda p: native.reconstruct_image(svr_model, nmf_model, paths["disc"], template_level=6, progress=p, threads=1),
+         (0.5, 1.0, 2.0)),
+    ]
+    return cli, python
+
+
+def write_png(path, rgba):
+    import struct
+    import zlib
+
+    height, width = rgba.shape[:2]
+    rows = b"".join(b"\0" + rgba[y].tobytes() for y in range(height))
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 6, 0, 0, 0))
+                + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+
+
+def measure(name, run_once, delays, runs):
+    latencies = []
+    for i in range(runs):
+        latencies.append(run_once(delays[i % len(delays)]))
+    row = (name, statistics.median(latencies), max(latencies), runs)
+    print(f"{name:55s} median {row[1] * 1000:7.0f} ms  max {row[2] * 1000:7.0f} ms  ({runs} runs)", flush=True)
+    return row
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--out", default=os.path.join(REPO, "bench", "cancel", "RESULTS.md"))
+    parser.add_argument("--only", choices=["cli", "python"], help="run one half")
+    args = parser.parse_args()
+    native = native_module()
+    cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
+               platform.processor())
+    load_before = os.getloadavg()
+    rows = {"cli": [], "python": []}
+    with tempfile.TemporaryDirectory() as folder:
+        paths = write_inputs(folder)
+        cli, python = cases(native, paths, folder)
+        if args.only != "python":
+            for name, cli_args, delays in cli:
+                rows["cli"].append(measure(name, lambda d, a=cli_args: cli_latency(a, d), delays, args.runs))
+        if args.only != "cli":
+            for name, call, delays in python:
+                rows["python"].append(measure(name, lambda d, c=call: python_latency(native, c, d)[0], delays, args.runs))
+    load_after = os.getloadavg()
+    with open(args.out, "w") as f:
+        f.write("# Cancel latency: Ctrl-C on the CLI, Progress.cancel() in Python (Esc in the add-on)\n\n")
+        f.write(f"`bench/cancel/bench_cancel.py --runs {args.runs}`, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+                f"{cpu}, {os.cpu_count()} cores shared with other jobs, load {load_before[0]:.1f} before and "
+                f"{load_after[0]:.1f} after. Seconds from the cancel to the end of the job (CLI: the process's exit "
+                f"with status 130; Python: the worker thread's `Cancelled`); each run cancels after a different delay "
+                f"so the cancel lands in different phases. Goal: {GOAL_S} s. In the add-on, Esc calls the same "
+                f"`Progress.cancel()` and the modal timer sees the end within one more 0.1 s period.\n\n")
+        for title, key in (("CLI, Ctrl-C (SIGINT)", "cli"), ("Python module, `Progress.cancel()` (threads=1)", "python")):
+            if not rows[key]:
+                continue
+            f.write(f"## {title}\n\n| operation | median | max | runs | within {GOAL_S} s |\n|---|---:|---:|---:|---|\n")
+            for name, median, worst, runs in rows[key]:
+                f.write(f"| {name} | {median * 1000:.0f} ms | {worst * 1000:.0f} ms | {runs} | "
+                        f"{'yes' if worst <= GOAL_S else 'no'} |\n")
+            f.write("\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
