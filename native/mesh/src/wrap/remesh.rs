@@ -72,10 +72,17 @@ pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, progress: &Progress)
     while pass <= PASSES {
         progress.checkpoint()?;
         let mut editable = Editable::new(&current, &frozen_at, 2.0 * target)?;
+        // A cancel is read between the pass's four sweeps too: the first pass runs on the
+        // iso-surface, many times the budget, and takes over a second on a busy core.
+        progress.checkpoint()?;
         editable.split_long(target * 4.0 / 3.0);
+        progress.checkpoint()?;
         editable.collapse_short(target * 4.0 / 5.0, target * 4.0 / 3.0, cos_turn);
+        progress.checkpoint()?;
         editable.flip_to_valence_6(cos_turn);
+        progress.checkpoint()?;
         editable.smooth_and_project(&reference, cos_turn);
+        progress.checkpoint()?;
         let mesh = editable.to_mesh();
         if pass < PASSES && mesh.triangles.len() > CERTIFY_ABOVE * target_faces {
             // Still far above the budget: certifying this big intermediate would cost more
