@@ -89,22 +89,35 @@ def icosphere(native, level):
 
 # --- the two ways to cancel --------------------------------------------------------------
 
+def process_cpu(pid):
+    """User + system CPU seconds of a running process so far (/proc, 10 ms ticks)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def cli_latency(args, delay):
-    """Seconds from SIGINT (sent `delay` s after the start) to the exit of `meshflow args`."""
+    """(wall, CPU) seconds from SIGINT (sent `delay` s after the start) to the exit of
+    `meshflow args`; CPU is what the process spent meanwhile, which a loaded machine does
+    not inflate the way it inflates the wall time."""
     with tempfile.TemporaryFile() as err:
         child = subprocess.Popen([MESHFLOW, *args], stdout=subprocess.DEVNULL, stderr=err, cwd=REPO)
         time.sleep(delay)
         if child.poll() is not None:
             raise RuntimeError(f"meshflow {args} ended before the cancel; use a longer job")
+        cpu_before = process_cpu(child.pid)
         sent = time.perf_counter()
         child.send_signal(signal.SIGINT)
-        code = child.wait(60)
+        _, status, usage = os.wait4(child.pid, 0)
         latency = time.perf_counter() - sent
+        child.returncode = os.waitstatus_to_exitcode(status)
+        code = child.returncode
+        cpu = usage.ru_utime + usage.ru_stime - cpu_before
         err.seek(0)
         text = err.read().decode()
     if code != 130 or "meshflow: cancelled" not in text:
         raise RuntimeError(f"meshflow {args}: exit {code}: {text}")
-    return latency
+    return latency, max(cpu, 0.0)
 
 
 def python_latency(native, call, delay):
@@ -124,12 +137,14 @@ def python_latency(native, call, delay):
     time.sleep(delay)
     if not worker.is_alive():
         raise RuntimeError("the job ended before the cancel; use a longer job")
+    cpu_before = time.process_time()
     asked = time.perf_counter()
     progress.cancel()
     worker.join(120)
+    cpu = time.process_time() - cpu_before
     if "cancelled" not in outcome:
         raise RuntimeError(f"no Cancelled: {outcome}")
-    return outcome["cancelled"] - asked, progress.fraction
+    return outcome["cancelled"] - asked, cpu
 
 
 # --- cases ------------------------------------------------------------------------------
@@ -144,15 +159,18 @@ def cases(native, paths, folder):
         ("check: 30,000 copies of a triangle", ["check", paths["copies"]], (0.5, 1.0, 2.0)),
         ("check: 100,000-face fan", ["check", paths["fan"]], (0.5, 1.0, 2.0)),
         ("reading a 100 MB OBJ", ["check", paths["big"]], (0.1, 0.2, 0.3)),
-        ("reconstruct (auto topology)", ["reconstruct", paths["cloud"], "-o", out, "--time-budget", "60"], (0.3, 1.0, 2.0, 4.0)),
-        ("reconstruct --topology sphere", ["reconstruct", paths["cloud"], "-o", out, "--topology", "sphere",
-                                           "--time-budget", "60"], (0.3, 1.0, 2.0)),
+        ("reconstruct (auto topology)", ["reconstruct", paths["cloud"], "-o", out, "--time-budget", "60"],
+         (0.3, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5)),
+        ("reconstruct --topology sphere --faces 20000", ["reconstruct", paths["cloud"], "-o", out, "--topology", "sphere",
+                                                         "--faces", "20000", "--time-budget", "60"], (0.3, 0.6, 1.0)),
         ("reconstruct --mode preview", ["reconstruct", paths["cloud"], "-o", out, "--mode", "preview", "--template-level", "6"],
          (0.5, 1.0, 2.0)),
         ("reconstruct --mode network-fit", ["reconstruct", paths["cloud"], "-o", out, "--mode", "network-fit",
                                             "--time-budget", "60"], (1.0, 3.0, 6.0)),
         ("image", ["image", disc_png, "-o", out, "--template-level", "6"], (0.5, 1.0, 2.0)),
     ]
+    if native is None:
+        return cli, []
     copies_faces = np.zeros((30_000, 3), np.uint32) + np.array([0, 1, 2], np.uint32)
     tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
     rng = np.random.default_rng(1)
@@ -171,9 +189,10 @@ def cases(native, paths, folder):
         ("sample_surface: 20M points", lambda p: native.sample_surface(s4_v, s4_f, 20_000_000, progress=p),
          (0.1, 0.2, 0.4)),
         ("reconstruct (auto topology)", lambda p: native.reconstruct(cloud, time_budget=60, progress=p, threads=1),
-         (0.3, 1.0, 2.0, 4.0)),
-        ("reconstruct (sphere topology)",
-         lambda p: native.reconstruct(cloud, topology="sphere", time_budget=60, progress=p, threads=1), (0.3, 1.0, 2.0)),
+         (0.3, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5)),
+        ("reconstruct (sphere topology, 20,000 faces)",
+         lambda p: native.reconstruct(cloud, topology="sphere", faces=20_000, time_budget=60, progress=p, threads=1),
+         (0.3, 0.6, 1.0)),
         ("preview (template level 6)", lambda p: native.preview(nmf_model, cloud, template_level=6, progress=p, threads=1),
          (0.5, 1.0, 2.0)),
         ("fit (60 s budget)", lambda p: native.fit(nmf_model, cloud, time_budget=60, progress=p, threads=1), (1.0, 3.0, 6.0)),
@@ -200,11 +219,14 @@ def write_png(path, rgba):
 
 
 def measure(name, run_once, delays, runs):
-    latencies = []
+    walls, cpus = [], []
     for i in range(runs):
-        latencies.append(run_once(delays[i % len(delays)]))
-    row = (name, statistics.median(latencies), max(latencies), runs)
-    print(f"{name:55s} median {row[1] * 1000:7.0f} ms  max {row[2] * 1000:7.0f} ms  ({runs} runs)", flush=True)
+        wall, cpu = run_once(delays[i % len(delays)])
+        walls.append(wall)
+        cpus.append(cpu)
+    row = (name, statistics.median(walls), max(walls), statistics.median(cpus), max(cpus), runs)
+    print(f"{name:50s} wall median {row[1] * 1000:6.0f} max {row[2] * 1000:6.0f} ms, "
+          f"CPU median {row[3] * 1000:6.0f} max {row[4] * 1000:6.0f} ms ({runs} runs)", flush=True)
     return row
 
 
@@ -214,7 +236,7 @@ def main():
     parser.add_argument("--out", default=os.path.join(REPO, "bench", "cancel", "RESULTS.md"))
     parser.add_argument("--only", choices=["cli", "python"], help="run one half")
     args = parser.parse_args()
-    native = native_module()
+    native = native_module() if args.only != "cli" else None
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
                platform.processor())
     load_before = os.getloadavg()
@@ -227,23 +249,25 @@ def main():
                 rows["cli"].append(measure(name, lambda d, a=cli_args: cli_latency(a, d), delays, args.runs))
         if args.only != "cli":
             for name, call, delays in python:
-                rows["python"].append(measure(name, lambda d, c=call: python_latency(native, c, d)[0], delays, args.runs))
+                rows["python"].append(measure(name, lambda d, c=call: python_latency(native, c, d), delays, args.runs))
     load_after = os.getloadavg()
     with open(args.out, "w") as f:
         f.write("# Cancel latency: Ctrl-C on the CLI, Progress.cancel() in Python (Esc in the add-on)\n\n")
         f.write(f"`bench/cancel/bench_cancel.py --runs {args.runs}`, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
                 f"{cpu}, {os.cpu_count()} cores shared with other jobs, load {load_before[0]:.1f} before and "
                 f"{load_after[0]:.1f} after. Seconds from the cancel to the end of the job (CLI: the process's exit "
-                f"with status 130; Python: the worker thread's `Cancelled`); each run cancels after a different delay "
+                f"with status 130; Python: the worker thread's `Cancelled`), and the CPU time the job spent meanwhile "
+                f"(on a machine this loaded the wall time is several times the CPU time); each run cancels after a different delay "
                 f"so the cancel lands in different phases. Goal: {GOAL_S} s. In the add-on, Esc calls the same "
                 f"`Progress.cancel()` and the modal timer sees the end within one more 0.1 s period.\n\n")
         for title, key in (("CLI, Ctrl-C (SIGINT)", "cli"), ("Python module, `Progress.cancel()` (threads=1)", "python")):
             if not rows[key]:
                 continue
-            f.write(f"## {title}\n\n| operation | median | max | runs | within {GOAL_S} s |\n|---|---:|---:|---:|---|\n")
-            for name, median, worst, runs in rows[key]:
-                f.write(f"| {name} | {median * 1000:.0f} ms | {worst * 1000:.0f} ms | {runs} | "
-                        f"{'yes' if worst <= GOAL_S else 'no'} |\n")
+            f.write(f"## {title}\n\n| operation | wall median | wall max | CPU median | CPU max | runs | "
+                    f"wall max within {GOAL_S} s |\n|---|---:|---:|---:|---:|---:|---|\n")
+            for name, median, worst, cpu_median, cpu_worst, runs in rows[key]:
+                f.write(f"| {name} | {median * 1000:.0f} ms | {worst * 1000:.0f} ms | {cpu_median * 1000:.0f} ms | "
+                        f"{cpu_worst * 1000:.0f} ms | {runs} | {'yes' if worst <= GOAL_S else 'no'} |\n")
             f.write("\n")
     print(f"wrote {args.out}")
 
