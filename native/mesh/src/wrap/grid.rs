@@ -27,7 +27,15 @@ impl Grid {
     /// The grid for points within `bounds` and closing radius `radius`, with at most
     /// `max_nodes` nodes; returns it with the radius actually usable on it.
     pub fn fit(bounds: (Vec3, Vec3), radius: f32, max_nodes: usize) -> Result<(Grid, f32)> {
-        if !(radius > 0.0) || !radius.is_finite() {
+        Self::fit_for_range(bounds, radius, radius, max_nodes)
+    }
+
+    /// The grid on which closings of every radius from `radius` up to `widest` can run:
+    /// the voxel from `radius` (as [`Grid::fit`]), the margin from `widest`, so that the
+    /// border nodes are outside every one of those dilations. Returns the grid and the
+    /// smallest radius usable on it.
+    pub fn fit_for_range(bounds: (Vec3, Vec3), radius: f32, widest: f32, max_nodes: usize) -> Result<(Grid, f32)> {
+        if !(radius > 0.0) || !radius.is_finite() || !(widest >= radius) || !widest.is_finite() {
             return Err(MeshError::Invalid(format!("closing radius {radius} must be positive and finite")));
         }
         if max_nodes < 1000 {
@@ -37,10 +45,11 @@ impl Grid {
         let mut r = radius;
         let mut h = (r / NODES_PER_RADIUS).min(extent.max_element() / MIN_NODES_ACROSS);
         loop {
-            let dims = Self::dims_for(extent, r, h);
+            let reach = widest.max(r);
+            let dims = Self::dims_for(extent, reach, h);
             let nodes = dims.iter().map(|&d| d as f64).product::<f64>();
             if nodes <= max_nodes as f64 {
-                let margin = Vec3::splat(r + 2.0 * h);
+                let margin = Vec3::splat(reach + 2.0 * h);
                 return Ok((Grid { origin: bounds.0 - margin, h, dims }, r));
             }
             // Shrink by the cube root of the excess (plus a little), then re-check.

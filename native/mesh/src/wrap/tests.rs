@@ -243,3 +243,30 @@ fn a_thin_sheet_attached_to_a_body_is_kept() {
     assert_eq!((t.report.shells, t.report.genus), (1, 0), "{:?}", t.report);
     assert_hugs(&t, &points, 0.05);
 }
+
+#[test]
+fn the_grid_genus_count_matches_the_extracted_surface() {
+    // euler::topology must give the components and summed genus of the surface that
+    // marching tetrahedra extracts from the same field, without extracting it.
+    for (points, expect) in [
+        (implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 4_000, 21), (1usize, 0i64)),
+        (implicit_cloud(torus_sdf(1.0, 0.35), 1.6, 6_000, 22), (1, 1)),
+        (implicit_cloud(plate_sdf, 1.7, 10_000, 23), (1, 3)),
+    ] {
+        let stats = cloud::analyse(&points, &Progress::new()).unwrap();
+        for spacings in [3.0f32, 4.0, 6.0, 12.0] {
+            let radius = spacings * stats.spacing;
+            let (grid, radius) = Grid::fit(stats.bounds, radius, MAX_GRID_NODES).unwrap();
+            let distance = distance::band_distance(&grid, &stats.points, radius);
+            let field = closing::close(&grid, &distance, radius);
+            let thick = thicken::thicken(&grid, &field.values, grid.h);
+            let counted = euler::topology(&grid, &thick.values);
+            let (_, shells) = shells::measure(&tetra::extract(&grid, &thick.values));
+            let extracted = (shells.len(), shells.iter().map(|s| s.genus).sum::<i64>());
+            assert_eq!((counted.components, counted.genus), extracted, "radius {spacings} d");
+            if spacings == 4.0 {
+                assert_eq!(extracted, expect);
+            }
+        }
+    }
+}

@@ -1,0 +1,42 @@
+//! The closing's genus as a function of its radius, for clouds of known genus: one JSON
+//! line per cloud with the cloud's spacing and noise and the genus at each radius of a
+//! ladder (in spacings). The data behind the default radius rule (docs/cloud-template.md).
+//!
+//! `cargo run --release -p meshflow-mesh --example genus_sweep -- LIST.tsv DIR COND`
+//! reads `DIR/<id>.<COND>.npy` for each line `id<TAB>genus<TAB>category` of LIST.tsv.
+use std::path::Path;
+
+use meshflow_mesh::io::read_points;
+use meshflow_mesh::progress::Progress;
+use meshflow_mesh::wrap::grid::Grid;
+use meshflow_mesh::wrap::{auto_radius, cloud, persistence, LEAK_RATIO, MAX_GRID_NODES};
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let ladder: Vec<f32> = std::env::var("LADDER")
+        .unwrap_or_else(|_| "2,2.5,3,3.5,4,4.5,5,6,7,8,10,12,15".into())
+        .split(',')
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let list = std::fs::read_to_string(&args[0]).unwrap();
+    for line in list.lines() {
+        let f: Vec<&str> = line.split('\t').collect();
+        let path = format!("{}/{}.{}.npy", args[1], f[0], args[2]);
+        let points = read_points(Path::new(&path)).unwrap().positions;
+        let progress = Progress::new();
+        let t = std::time::Instant::now();
+        let stats = cloud::analyse(&points, &progress).unwrap();
+        let d = stats.spacing;
+        let radii: Vec<f32> = ladder.iter().map(|s| s * d).collect();
+        let base = auto_radius(d, stats.noise);
+        let (grid, _) = Grid::fit_for_range(stats.bounds, base, *radii.last().unwrap(), MAX_GRID_NODES).unwrap();
+        let curve = persistence::genus_curve(&grid, &stats.points, &radii, LEAK_RATIO, &progress).unwrap();
+        let g: Vec<String> = curve.iter().map(|s| if s.encloses { format!("{}", s.genus) } else { "null".into() }).collect();
+        let c: Vec<String> = curve.iter().map(|s| format!("{}", s.components)).collect();
+        println!(
+            "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"ms\":{}}}",
+            f[0], f[1], f[2], args[2], d, stats.noise, grid.h, base, ladder, g.join(","), c.join(","),
+            t.elapsed().as_millis()
+        );
+    }
+}
