@@ -1,6 +1,6 @@
 //! The closing's genus as a function of its radius, for clouds of known genus: one JSON
 //! line per cloud with the cloud's spacing and noise and the genus at each radius of a
-//! ladder (in spacings). The data behind the default radius rule (docs/cloud-template.md).
+//! ladder (in spacings; `LADDER=3,4,5` or the default's). The data behind the default radius rule (docs/cloud-template.md).
 //!
 //! `cargo run --release -p meshflow-mesh --example genus_sweep -- LIST.tsv DIR COND`
 //! reads `DIR/<id>.<COND>.npy` for each line `id<TAB>genus<TAB>category` of LIST.tsv.
@@ -9,15 +9,13 @@ use std::path::Path;
 use meshflow_mesh::io::read_points;
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::wrap::grid::Grid;
-use meshflow_mesh::wrap::{auto_radius, cloud, persistence, LEAK_RATIO, MAX_GRID_NODES};
+use meshflow_mesh::wrap::{auto_radius, cloud, distance, persistence, LEAK_RATIO, MAX_GRID_NODES};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let ladder: Vec<f32> = std::env::var("LADDER")
-        .unwrap_or_else(|_| "2,2.5,3,3.5,4,4.5,5,6,7,8,10,12,15".into())
-        .split(',')
-        .map(|s| s.parse().unwrap())
-        .collect();
+        .map(|l| l.split(',').map(|s| s.parse().unwrap()).collect())
+        .unwrap_or_else(|_| persistence::LADDER_SPACINGS.to_vec());
     let list = std::fs::read_to_string(&args[0]).unwrap();
     for line in list.lines() {
         let f: Vec<&str> = line.split('\t').collect();
@@ -30,7 +28,8 @@ fn main() {
         let radii: Vec<f32> = ladder.iter().map(|s| s * d).collect();
         let base = auto_radius(d, stats.noise);
         let (grid, _) = Grid::fit_for_range(stats.bounds, base, *radii.last().unwrap(), MAX_GRID_NODES).unwrap();
-        let curve = persistence::genus_curve(&grid, &stats.points, &radii, LEAK_RATIO, &progress).unwrap();
+        let distance = distance::band_distance(&grid, &stats.points, *radii.last().unwrap());
+        let curve = persistence::genus_curve(&grid, &distance, &radii, LEAK_RATIO, &progress).unwrap();
         let g: Vec<String> = curve.iter().map(|s| if s.encloses { format!("{}", s.genus) } else { "null".into() }).collect();
         let c: Vec<String> = curve.iter().map(|s| format!("{}", s.components)).collect();
         println!(

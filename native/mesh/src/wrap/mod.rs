@@ -6,11 +6,13 @@
 //! Stages ([`cloud_template`]):
 //! 1. [`cloud`]: merge repeats, drop outliers, measure spacing `d` and noise `σ`, reject
 //!    clouds on a point, a line or a plane;
-//! 2. closing radius `r`: half the user's `close_gaps`, or by default
-//!    `CLOSE_SPACINGS · d + CLOSE_NOISES · σ` (see [`auto_radius`]);
-//! 3. [`grid`] with voxel `r / 2` (capped node count), [`distance`] to the points near
-//!    them, [`closing`]: dilate by `r`, flood the outside, erode by an exact distance
-//!    transform ([`edt`]): a field positive inside the closed shape;
+//! 2. closing radius `r`: half the user's `close_gaps`, or by default the smallest radius
+//!    of a ladder (2.5 d to 12 d) whose genus the next radii keep ([`persistence`]: the
+//!    sampling's gaps close right after the closing stops leaking, real holes survive);
+//!    each rung's genus is counted on the grid ([`euler`]) without a surface;
+//! 3. [`grid`] with voxel from [`auto_radius`] (capped node count), [`distance`] to the
+//!    points near them, [`closing`]: dilate by `r`, flood the outside, erode by an exact
+//!    distance transform ([`edt`]): a field positive inside the closed shape;
 //! 4. [`thicken`]: the erosion stops 3/4 voxel short so that thin parts survive, and pieces with no real volume are removed;
 //!    [`tetra`]: the zero surface by marching tetrahedra, closed and manifold and
 //!    intersection-free by construction; [`shells`] drops flat slivers and specks;
@@ -51,14 +53,10 @@ mod tests;
 pub use quality::TriangleQuality;
 pub use shells::ShellMeasure;
 
-/// Default closing radius in spacings (see [`auto_radius`]).
+/// The voxel rule's closing radius in spacings (see [`auto_radius`]).
 pub const CLOSE_SPACINGS: f32 = 4.0;
-/// Default closing radius growth per unit of noise.
+/// The voxel rule's growth per unit of noise.
 pub const CLOSE_NOISES: f32 = 2.0;
-/// With the default radius, tries of the closing before giving up, each
-/// [`AUTO_GROWTH`] times wider than the last: the widest is about 3 times the first.
-pub const AUTO_ATTEMPTS: usize = 6;
-pub const AUTO_GROWTH: f32 = 1.25;
 /// Least inside volume, as a share of the volume within two voxels `h` of the points,
 /// for the closing to count as closed: a ball of radius R has about R / 12h, a slab of
 /// thickness t about t / 4h (so 0.25 at one voxel); the grid-scale pockets a leaking
@@ -104,6 +102,9 @@ pub struct TemplateReport {
     pub closing_radius: f32,
     /// Where the radius came from.
     pub closing_radius_rule: String,
+    /// With the default radius: the closing's topology at each radius tried (see
+    /// [`persistence`]).
+    pub radius_ladder: Vec<persistence::RadiusSample>,
     pub grid: [usize; 3],
     pub voxel: f32,
     /// Shells kept, and the measures of each.
@@ -155,63 +156,48 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     report.spacing = stats.spacing;
     report.noise = stats.noise;
 
-    let (mut wanted, rule) = match options.close_gaps {
-        Some(gap) => (gap / 2.0, format!("close_gaps {gap} / 2")),
-        None => (
-            auto_radius(stats.spacing, stats.noise),
-            format!("{CLOSE_SPACINGS} x spacing {:.4} + {CLOSE_NOISES} x noise {:.4}", stats.spacing, stats.noise),
-        ),
-    };
-    let mut attempt = 0;
-    let (grid, radius, field) = loop {
-        let (grid, radius) = grid::Grid::fit(stats.bounds, wanted, options.max_grid_nodes)?;
-        progress.checkpoint()?;
-        let distance = distance::band_distance(&grid, &stats.points, radius);
-        progress.checkpoint()?;
-        let field = closing::close(&grid, &distance, radius);
-        drop(distance);
-        progress.checkpoint()?;
-        // A leak (the outside reaching in through a gap in the dilated layer) leaves at
-        // most grid-scale pockets inside: little inside volume against the band's.
-        let encloses = field.inside_nodes > 0
-            && field.max_depth >= grid.h
-            && field.inside_nodes as f64 >= LEAK_RATIO * field.band_nodes as f64;
-        if encloses {
-            if radius > wanted * 1.0001 {
+    let (grid, radius, thick) = match options.close_gaps {
+        Some(gap) => {
+            let (grid, radius) = grid::Grid::fit(stats.bounds, gap / 2.0, options.max_grid_nodes)?;
+            progress.checkpoint()?;
+            let distance = distance::band_distance(&grid, &stats.points, radius);
+            progress.checkpoint()?;
+            let field = closing::close(&grid, &distance, radius);
+            drop(distance);
+            if !persistence::encloses(&field, &grid, LEAK_RATIO) {
+                return Err(MeshError::NoClosedSurface(format!(
+                    "the points enclose no volume (closed with radius {radius:.4}, the deepest inside point is {:.4} deep, \
+                     under one voxel {:.4}): a flat or open patch, or gaps wider than close_gaps",
+                    field.max_depth.max(0.0),
+                    grid.h
+                )));
+            }
+            if radius > gap / 2.0 * 1.0001 {
                 report.notes.push(format!(
-                    "closing radius widened from {wanted:.4} to {radius:.4}: a finer grid than {:?} would exceed {} nodes",
-                    grid.dims, options.max_grid_nodes
+                    "closing radius widened from {:.4} to {radius:.4}: a finer grid than {:?} would exceed {} nodes",
+                    gap / 2.0,
+                    grid.dims,
+                    options.max_grid_nodes
                 ));
             }
-            break (grid, radius, field);
+            report.closing_radius_rule = format!("close_gaps {gap} / 2");
+            let thick = thicken::thicken(&grid, &field.values, grid.h);
+            (grid, radius, thick)
         }
-        attempt += 1;
-        if options.close_gaps.is_some() || attempt >= AUTO_ATTEMPTS {
-            let hint = if options.close_gaps.is_some() { "gaps wider than close_gaps" } else { "gaps wider than the widest default closing" };
-            return Err(MeshError::NoClosedSurface(format!(
-                "the points enclose no volume (closed with radius {radius:.4}, the deepest inside point is {:.4} deep, \
-                 under one voxel {:.4}): a flat or open patch, or {hint}",
-                field.max_depth.max(0.0),
-                grid.h
-            )));
+        None => {
+            let chosen = persistence::choose_radius(&stats, options.max_grid_nodes, progress)?;
+            report.notes.extend(chosen.notes);
+            report.closing_radius_rule = chosen.rule;
+            report.radius_ladder = chosen.ladder;
+            (chosen.grid, chosen.radius, chosen.field)
         }
-        report.notes.push(format!(
-            "closing radius {radius:.4} left the inside open (deepest point {:.4}, inside/band nodes {}/{}); widened by {AUTO_GROWTH}",
-            field.max_depth.max(0.0),
-            field.inside_nodes,
-            field.band_nodes
-        ));
-        wanted = radius * AUTO_GROWTH;
     };
     report.closing_radius = radius;
-    report.closing_radius_rule = if attempt > 0 { format!("{rule}, x {AUTO_GROWTH}^{attempt}") } else { rule };
     report.grid = grid.dims;
     report.voxel = grid.h;
     timer.lap(&mut report, "closing");
     progress.set(0.3);
 
-    let thick = thicken::thicken(&grid, &field.values, grid.h);
-    drop(field);
     if thick.pieces_without_volume > 0 {
         report.dropped_shells.push(format!(
             "{} pieces without volume (thinner than a voxel everywhere: flat or open patches)",
@@ -268,14 +254,12 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     Ok(CloudTemplate { mesh, report })
 }
 
-/// The first closing radius tried by default: `CLOSE_SPACINGS · spacing + CLOSE_NOISES ·
-/// noise`. A uniform random sample of a surface (n points, spacing d) leaves empty
-/// discs of radius up to about `2·sqrt(ln n / π)·d` (3.2 d at 2,500 points, 3.4 d at
-/// 10,000, 4.3 d at 2,000,000); where the radius is smaller the outside leaks in
-/// through them and the cloud bounds nothing. So the closing starts small (holes stay
-/// open) and widens by [`AUTO_GROWTH`] while the inside leaks, at most
-/// [`AUTO_ATTEMPTS`] times. Noise thickens the layer of points and widens its holes,
-/// so it adds on top.
+/// The radius the default grid's voxel is made for: `CLOSE_SPACINGS · spacing +
+/// CLOSE_NOISES · noise`, voxel `h = min(r / 2, size / 64)`. It was the default closing
+/// radius itself (widened while the inside leaked) before the radius came from the
+/// ladder of [`persistence`]; the grid stays the one it sized, so the template costs about
+/// what it did per closing. (A uniform random sample of n points leaves empty discs of
+/// radius up to about `2·sqrt(ln n / π)·d`: 3.2 d at 2,500 points, 3.4 d at 10,000.)
 pub fn auto_radius(spacing: f32, noise: f32) -> f32 {
     CLOSE_SPACINGS * spacing + CLOSE_NOISES * noise
 }

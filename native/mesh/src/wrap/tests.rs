@@ -183,6 +183,10 @@ fn bad_input_gets_a_clear_error_and_no_mesh() {
         .filter(|p| p.y > 0.0)
         .collect();
     no_surface(&hemisphere, "no volume");
+    // Too few points for any surface: a tetrahedron's corners, a dozen points of a sphere.
+    let tetrahedron = [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z];
+    no_surface(&tetrahedron, "too sparse");
+    no_surface(&implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 12, 17), "too sparse");
 
     for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
         let mut points = implicit_cloud(sphere_sdf(Vec3::ZERO, 1.0), 1.3, 100, 11);
