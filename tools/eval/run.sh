@@ -6,7 +6,8 @@
 #   tools/eval/run.sh                 # everything that is not done yet (resumes per shape)
 #   STAGES="nmf poisson" tools/eval/run.sh
 #
-# Stages: inputs nmf laplace mlp poisson alpha-wrap fit save tables. Results: .cache/eval/<clean|noisy>/<method>.jsonl
+# Stages: inputs nmf laplace mlp poisson alpha-wrap surface fit save tables (surface: the default path,
+# `meshflow eval --method surface --faces 5000`, on the ids in $ROOT/<cond>-subset.txt when that file exists). Results: .cache/eval/<clean|noisy>/<method>.jsonl
 # (one line per shape; shapes already there are skipped, so an interrupted run resumes).
 # The committed copies of the per-shape results are in tools/eval/results/ (copy them back into
 # .cache/eval/ to regenerate the tables without rerunning).
@@ -21,7 +22,7 @@ cd "$(dirname "$0")/../.."
 MESHFLOW="${MESHFLOW:-target/release/meshflow}"
 PY="${PY:-.cache/venv-bench/bin/python}"
 ROOT="${EVAL_ROOT:-.cache/eval}"
-STAGES="${STAGES:-inputs nmf laplace mlp poisson alpha-wrap fit save tables}"
+STAGES="${STAGES:-inputs nmf laplace mlp poisson alpha-wrap surface fit save tables}"
 MLP_MODEL="${MLP_MODEL:-tools/eval/baselines/mlp-small.safetensors}"
 # The binary that runs `reconstruct --mode fit` (any meshflow build that has it).
 FIT_MESHFLOW="${FIT_MESHFLOW:-$MESHFLOW}"
@@ -96,6 +97,13 @@ for cond in clean noisy; do
         $NICE "$PY" tools/eval/eval.py alpha-wrap "${inputs[@]}" --out "$out/alpha-wrap-meshes" ${ALPHA_WRAP_ARGS:-}
         $NICE "$MESHFLOW" eval --method meshes --meshes "$out/alpha-wrap-meshes" --times "$out/alpha-wrap-meshes/times.json" \
             --label alpha-wrap "${inputs[@]}" --out "$out/alpha-wrap.jsonl" > /dev/null
+    fi
+    if has surface; then
+        ids=()
+        [ -f "$ROOT/$cond-subset.txt" ] && ids=(--ids "$ROOT/$cond-subset.txt")
+        mkdir -p "$out/surface-meshes"
+        $NICE "$MESHFLOW" eval --method surface --faces 5000 --label surface "${ids[@]}" "${inputs[@]}" \
+            --save-meshes "$out/surface-meshes" --out "$out/surface.jsonl" > /dev/null
     fi
     if has fit; then
         if "$FIT_MESHFLOW" reconstruct --help 2>/dev/null | grep -q -- "--mode"; then

@@ -73,3 +73,23 @@ fn bad_options_are_one_line_errors_and_write_nothing() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn a_cloud_too_sparse_for_a_surface_is_an_error_and_writes_nothing() {
+    // Four points (a tetrahedron's corners) bound a volume only as a blob of the closing's
+    // own balls: the default path refuses them instead of returning that blob.
+    let cloud = scratch("four.xyz");
+    std::fs::write(&cloud, "0 0 0\n1 0 0\n0 1 0\n0 0 1\n").unwrap();
+    let out = scratch("four.obj");
+    let run = Command::new(env!("CARGO_BIN_EXE_meshflow"))
+        .args(["reconstruct", cloud.to_str().unwrap(), "-o"])
+        .arg(&out)
+        .output()
+        .expect("run meshflow");
+    assert_eq!(run.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    // Progress lines come first; the error is one line naming the problem.
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("meshflow: error: ")).collect();
+    assert!(errors.len() == 1 && errors[0].contains("too sparse"), "{stderr}");
+    assert!(!out.exists());
+}
