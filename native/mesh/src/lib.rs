@@ -20,6 +20,7 @@ pub mod rng;
 pub mod sample;
 pub mod smooth;
 pub mod surface;
+pub mod thinning;
 pub mod triangle_intersection;
 pub mod weld;
 pub mod wrap;

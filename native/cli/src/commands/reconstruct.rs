@@ -198,12 +198,14 @@ pub fn resolve_model(given: Option<&Path>, candidates: &[PathBuf]) -> anyhow::Re
 }
 
 pub fn run(args: ReconstructArgs) -> anyhow::Result<()> {
+    let read = Instant::now();
     let (points, kind) = read_input(&args.input, args.seed)?;
+    let read_ms = read.elapsed().as_secs_f64() * 1e3;
     if points.is_empty() {
         bail!("{} holds no points", args.input.display());
     }
     if args.mode == Mode::Surface {
-        return super::surface::run(&args, &points, kind);
+        return super::surface::run(&args, &points, kind, read_ms);
     }
     let model_path = &resolve_model(args.model.as_deref(), &default_model_candidates())?;
     let loaded = checkpoint::load(model_path)?;

@@ -46,7 +46,9 @@ fn watch(progress: Arc<Progress>, done: Arc<AtomicBool>, quiet: bool) -> std::th
     })
 }
 
-pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::Result<()> {
+/// Reconstructs `points` (read from `args.input` in `read_ms`, reported beside the
+/// reconstruction's own timings) and writes the result.
+pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str, read_ms: f64) -> anyhow::Result<()> {
     let options = options(args)?;
     let progress = Arc::new(Progress::new());
     cancel_on_ctrl_c(&progress);
@@ -69,6 +71,7 @@ pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::R
             "input": args.input,
             "input_kind": kind,
             "input_points": points.len(),
+            "read_ms": read_ms,
             "output": args.output,
             "mode": "surface",
             "vertices": surface.mesh.vertex_count(),

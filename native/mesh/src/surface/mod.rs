@@ -6,6 +6,9 @@
 //! any genus (`Template`, checked first) — then refines it coarse to fine: a certified
 //! flow ([`crate::refine`]) at each level, midpoint subdivision between levels, until the
 //! face budget is met. Every stage's answer is certified; the result is the last stage's.
+//! Clouds of more than [`thinned_points`] (at least [`crate::thinning::THINNED_POINTS`]) points are first thinned to one real point per
+//! voxel-grid cell ([`crate::thinning`]): the template and the flow then cost what a few
+//! hundred thousand points cost, at the detail they can resolve.
 use std::time::Instant;
 
 use glam::Vec3;
@@ -16,6 +19,7 @@ use crate::error::{MeshError, Result};
 use crate::icosphere::{icosphere, sphere_uv, MAX_LEVEL};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
+use crate::thinning::{thin, thinned_points, ThinningReport};
 use crate::wrap::{cloud_template, TemplateOptions};
 use crate::refine::{certify, refine_flow, CertifiedFlow, FieldParams, ProgressSpan, RefineOptions, RefineReport, TargetCloud};
 
@@ -95,6 +99,8 @@ pub struct Stage {
 
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct SurfaceTimings {
+    /// Thinning of a large cloud (0 when the cloud was used as it is).
+    pub thinning_ms: f64,
     pub template_ms: f64,
     pub refine_ms: f64,
     pub total_ms: f64,
@@ -117,8 +123,13 @@ pub struct SurfaceReport {
     pub stages: Vec<Stage>,
     pub quality: TriangleQuality,
     pub timings: SurfaceTimings,
-    /// The cloud template's own report (Auto only).
+    /// The cloud template's own report (Auto only); its point counts, spacing and noise
+    /// are those of the thinned cloud when the input was thinned.
     pub template: Option<serde_json::Value>,
+    /// Points given, and how a cloud of more than [`thinned_points`] was thinned (`None`:
+    /// every point was used).
+    pub input_points: usize,
+    pub thinning: Option<ThinningReport>,
 }
 
 /// A certified reconstruction.
@@ -187,6 +198,18 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
         }
     }
     let span = ProgressSpan::whole(progress);
+    if let Some(i) = points.iter().position(|p| !p.is_finite()) {
+        return Err(MeshError::Invalid(format!("point {i} has a non-finite coordinate {:?}", points[i])));
+    }
+    let input_points = points.len();
+    let t = Instant::now();
+    let thinned = thin(points, thinned_points(options.faces));
+    let thinning_ms = if thinned.is_some() { t.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
+    let (points, thinning) = match &thinned {
+        Some(t) => (t.points.as_slice(), Some(t.report.clone())),
+        None => (points, None),
+    };
+    span.checkpoint()?;
     let cloud = TargetCloud::new(points, options.seed)?;
     let (lo, hi) = placement::bounds(cloud.points());
     if (hi - lo).max_element() <= 0.0 {
@@ -280,8 +303,10 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
         spacing: cloud.spacing(),
         stages: reports,
         quality: triangle_quality(&mesh),
-        timings: SurfaceTimings { template_ms, refine_ms, total_ms: start.elapsed().as_secs_f64() * 1e3 },
+        timings: SurfaceTimings { thinning_ms, template_ms, refine_ms, total_ms: start.elapsed().as_secs_f64() * 1e3 },
         template: template_report,
+        input_points,
+        thinning,
     };
     Ok(Surface { mesh, uvs, check, report })
 }
