@@ -47,7 +47,9 @@ fn watch(progress: Arc<Progress>, done: Arc<AtomicBool>, quiet: bool) -> std::th
     })
 }
 
-pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::Result<()> {
+/// Reconstructs `points` (read from `args.input` in `read_ms`, reported beside the
+/// reconstruction's own timings) and writes the result.
+pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str, read_ms: f64) -> anyhow::Result<()> {
     let options = options(args)?;
     let progress = Arc::new(Progress::new());
     interrupt::cancel_job(&progress);
@@ -70,6 +72,7 @@ pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str) -> anyhow::R
             "input": args.input,
             "input_kind": kind,
             "input_points": points.len(),
+            "read_ms": read_ms,
             "output": args.output,
             "mode": "surface",
             "vertices": surface.mesh.vertex_count(),
