@@ -14,7 +14,8 @@
 //! while they stay in its L2 cache. The two residual layers use an AVX-512 micro-kernel against
 //! weights packed once into 32-column panels, with bias, ReLU and the residual add applied to the
 //! accumulators before they are stored (no extra passes over memory). Without AVX-512 the same
-//! blocking runs on the `gemm` crate with a separate epilogue pass. Hidden activations are
+//! blocking runs a 6×16 AVX2 + FMA micro-kernel (`avx2.rs`) with the same fused epilogue, and
+//! without AVX2 the `gemm` crate with a separate epilogue pass. Hidden activations are
 //! padded with zero columns to a multiple of 32; zero weights and biases keep the padding zero.
 //!
 //! On CPUs with AMX (and an OS that grants its tile state) the residual layers run on AMX tiles
@@ -36,6 +37,8 @@ use crate::ode::VectorField;
 
 #[cfg(target_arch = "x86_64")]
 mod amx;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx2;
 
 /// Weights of one official `ODEFunc`, in torch `Linear` layout (`weight[out][in]`, row-major).
 #[derive(Clone, Debug, PartialEq)]
@@ -146,6 +149,11 @@ const TILE_ROWS: usize = 14;
 /// 112×512 floats (458 KB) plus one 1 MB weight matrix fit a 2 MB L2.
 const BLOCK_ROWS: usize = TILE_ROWS * 8;
 
+/// Most rows per block on the AVX2 path: the block's two activation buffers (2 × 96 KB at
+/// hidden 512) stay in a 512 KB L2 (AMD Zen 2/3) next to the weight panel being streamed.
+#[cfg(target_arch = "x86_64")]
+const AVX2_BLOCK_ROWS: usize = avx2::TILE_ROWS * 8;
+
 /// Most rows per block on the AMX path (whole 32-row register blocks): the block's f32 and
 /// split activations (4 × 128 KB at hidden 512) stay in L2 next to the 1 MB split weights.
 #[cfg(target_arch = "x86_64")]
@@ -174,6 +182,9 @@ fn block_starts(n_points: usize, workers: usize, tile_rows: usize, block_rows: u
 enum Kernel {
     #[cfg(target_arch = "x86_64")]
     Avx512,
+    /// The 6×16 AVX2 + FMA micro-kernel (`avx2.rs`) for CPUs without AVX-512.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
     /// AMX tiles in split-bf16 for the residual layers, AVX-512 for the rest.
     #[cfg(target_arch = "x86_64")]
     Amx(amx::Split),
@@ -186,6 +197,8 @@ impl Kernel {
         match self {
             #[cfg(target_arch = "x86_64")]
             Kernel::Amx(_) => (amx::ROW_PAIR, AMX_BLOCK_ROWS),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => (avx2::TILE_ROWS, AVX2_BLOCK_ROWS),
             _ => (TILE_ROWS, BLOCK_ROWS),
         }
     }
@@ -193,8 +206,8 @@ impl Kernel {
 
 /// A residual layer `h ↦ ReLU(W h + b) + h` with weights prepared for the active kernel.
 struct ResidualLinear {
-    /// AVX-512: panels of 32 output columns, each `[k][32]`; portable: `Wᵀ` as `[H][Hp]`;
-    /// AMX: empty.
+    /// AVX-512: panels of 32 output columns, each `[k][32]`; AVX2: panels of 16, `[k][16]`;
+    /// portable: `Wᵀ` as `[H][Hp]`; AMX: empty.
     packed: Vec<f32>,
     /// AMX: split-bf16 weight tiles (see [`amx::pack_weights`]); other kernels: empty.
     #[cfg(target_arch = "x86_64")]
@@ -226,6 +239,8 @@ impl ResidualLinear {
                     }
                 }
             }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => avx2::pack_transposed(w, hidden, hidden, padded, &mut packed),
             Kernel::Portable => {
                 for k in 0..hidden {
                     for j in 0..hidden {
@@ -322,7 +337,7 @@ impl FusedDynamics {
             .map(|_| Scratch {
                 ping: vec![0.0; block_rows * padded],
                 pong: vec![0.0; block_rows * padded],
-                tile: if kernel == Kernel::Portable { Vec::new() } else { vec![0.0; TILE_ROWS * hidden] },
+                tile: if matches!(kernel, Kernel::Avx512) { vec![0.0; TILE_ROWS * hidden] } else { Vec::new() },
                 #[cfg(target_arch = "x86_64")]
                 split_in: vec![amx::ZERO_LINE; split_len],
                 #[cfg(target_arch = "x86_64")]
@@ -350,12 +365,14 @@ impl FusedDynamics {
         self.n_points
     }
 
-    /// Which matmul kernel runs: "avx512", "amx-bf16x3" / "amx-bf16x6" (split-bf16 tiles) or
+    /// Which matmul kernel runs: "avx512", "avx2", "amx-bf16x3" / "amx-bf16x6" (split-bf16 tiles) or
     /// "portable" (the `gemm` crate).
     pub fn kernel_name(&self) -> &'static str {
         match self.kernel {
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 => "avx512",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => "avx2",
             #[cfg(target_arch = "x86_64")]
             Kernel::Amx(amx::Split::Bf16x3) => "amx-bf16x3",
             #[cfg(target_arch = "x86_64")]
@@ -395,6 +412,18 @@ impl FusedDynamics {
                 amx::residual(&scratch.split_mid, pong, ping, None, rows, hp, split, &l3.tiles, &l3.bias);
                 avx512::last_layer(self, ping, out);
             },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => unsafe {
+                // SAFETY: Kernel::Avx2 is only chosen when avx2 and fma are detected. The
+                // products cover exactly `rows` rows of width hp (k = hidden: the padding
+                // columns of the input are zero and skipped) inside the scratch buffers.
+                let ping = &mut scratch.ping[..rows * hp];
+                let pong = &mut scratch.pong[..rows * hp];
+                avx2_first_layer(self, state, ping);
+                avx2_residual(ping, pong, rows, hp, self.hidden, &self.l2);
+                avx2_residual(pong, ping, rows, hp, self.hidden, &self.l3);
+                avx2_last_layer(self, ping, out);
+            },
             Kernel::Portable => {
                 let ping = &mut scratch.ping[..rows * hp];
                 let pong = &mut scratch.pong[..rows * hp];
@@ -409,7 +438,7 @@ impl FusedDynamics {
 
 impl Kernel {
     /// The default kernel for this CPU, or the one `MESHFLOW_DYNAMICS_KERNEL` names
-    /// (`amx`, `avx512` or `portable`; for benchmarks and for ruling a kernel out when
+    /// (`amx`, `avx512`, `avx2` or `portable`; for benchmarks and for ruling a kernel out when
     /// debugging). Naming a kernel this CPU/OS cannot run is an error, not a silent fallback.
     fn detect() -> Result<Kernel, String> {
         match std::env::var("MESHFLOW_DYNAMICS_KERNEL") {
@@ -424,6 +453,8 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             "avx512" if Kernel::avx512_available() => Ok(Kernel::Avx512),
             #[cfg(target_arch = "x86_64")]
+            "avx2" if avx2::available() => Ok(Kernel::Avx2),
+            #[cfg(target_arch = "x86_64")]
             "amx" | "amx-bf16x3" | "amx-bf16x6" => {
                 let split = match name {
                     "amx-bf16x3" => amx::Split::Bf16x3,
@@ -435,16 +466,17 @@ impl Kernel {
                     .map_err(|why| format!("MESHFLOW_DYNAMICS_KERNEL={name}, but {why}"))
             }
             "avx512" => Err("MESHFLOW_DYNAMICS_KERNEL=avx512, but this CPU lacks AVX-512F/FMA".into()),
+            "avx2" => Err("MESHFLOW_DYNAMICS_KERNEL=avx2, but this CPU lacks AVX2/FMA".into()),
             #[cfg(not(target_arch = "x86_64"))]
             "amx" | "amx-bf16x3" | "amx-bf16x6" => Err(format!("MESHFLOW_DYNAMICS_KERNEL={name}, but AMX exists on x86_64 only")),
             other => Err(format!(
-                "MESHFLOW_DYNAMICS_KERNEL={other:?} is not one of amx, amx-bf16x3, amx-bf16x6, avx512, portable"
+                "MESHFLOW_DYNAMICS_KERNEL={other:?} is not one of amx, amx-bf16x3, amx-bf16x6, avx512, avx2, portable"
             )),
         }
     }
 
     /// AMX (bf16x6) where the CPU has it and the OS grants its tile state, else the f32
-    /// AVX-512 kernel, else the portable path.
+    /// AVX-512 kernel, else the AVX2 + FMA kernel, else the portable path.
     fn default_for_cpu() -> Kernel {
         #[cfg(target_arch = "x86_64")]
         if amx::available().is_ok() {
@@ -453,6 +485,10 @@ impl Kernel {
         #[cfg(target_arch = "x86_64")]
         if Kernel::avx512_available() {
             return Kernel::Avx512;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if avx2::available() {
+            return Kernel::Avx2;
         }
         Kernel::Portable
     }
@@ -530,6 +566,39 @@ fn portable_residual(input: &[f32], output: &mut [f32], rows: usize, hp: usize, 
 
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+
+/// The shared first layer compiled with AVX2 and FMA enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn avx2_first_layer(net: &FusedDynamics, state: &[f32], h: &mut [f32]) {
+    first_layer(net, state, h)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn avx2_last_layer(net: &FusedDynamics, h: &[f32], out: &mut [f32]) {
+    last_layer(net, h, out)
+}
+
+/// `output = ReLU(input · Wᵀ + b) + input` over `rows` rows of width `hp` on the AVX2 kernel,
+/// the epilogue applied to the accumulators.
+///
+/// # Safety
+/// AVX2 and FMA must be available; `input`, `output` hold `rows × hp`, `layer.packed` the
+/// AVX2 panels of a `hidden`-long k.
+#[cfg(target_arch = "x86_64")]
+unsafe fn avx2_residual(input: &[f32], output: &mut [f32], rows: usize, hp: usize, hidden: usize, layer: &ResidualLinear) {
+    assert!(input.len() >= rows * hp && output.len() >= rows * hp && layer.packed.len() >= hidden * hp);
+    let lhs = avx2::Lhs { ptr: input.as_ptr(), row_stride: hp, k_stride: 1 };
+    let epilogue = avx2::Residual {
+        bias: layer.bias.as_ptr(),
+        input: input.as_ptr(),
+        out: output.as_mut_ptr(),
+        keep: std::ptr::null_mut(),
+        ld: hp,
+    };
+    avx2::gemm(rows, hp, hidden, lhs, avx2::Rhs::packed(layer.packed.as_ptr(), hidden), &epilogue);
+}
 
 /// Lets workers write disjoint row ranges of the output.
 struct SharedOut(*mut f32);
@@ -658,6 +727,42 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     #[test]
+    fn fused_matches_reference_avx2() {
+        if !avx2::available() {
+            eprintln!("no AVX2/FMA on this CPU; skipping");
+            return;
+        }
+        // Partial tiles and blocks, padded widths, several blocks, paper size.
+        for (h, n) in [(32, 1), (40, 37), (64, 250), (512, 120), (96, 113), (512, 300)] {
+            check(h, 16, n, Kernel::Avx2);
+        }
+    }
+
+    /// The AVX2 kernel against the portable path on the same weights and points.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_matches_portable() {
+        if !avx2::available() {
+            return;
+        }
+        for (h, n) in [(40, 37), (128, 642), (512, 250)] {
+            let w = OdeFuncWeights::random(h, 16, 9);
+            let z = points(16, 4)[..16].to_vec();
+            let x = points(n, 12);
+            let run = |kernel| {
+                let mut f = FusedDynamics::with_kernel(&w, &z, n, kernel).unwrap();
+                let mut out = vec![f32::NAN; n * 3];
+                f.eval(&x, &mut out);
+                out
+            };
+            let (fast, portable) = (run(Kernel::Avx2), run(Kernel::Portable));
+            let max = fast.iter().zip(&portable).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(max < 2e-6, "hidden {h} n {n}: max |avx2 - portable| {max}");
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
     fn fused_matches_reference_amx() {
         if let Err(why) = amx::available() {
             eprintln!("skipping the AMX kernel test: {why}");
@@ -677,7 +782,7 @@ mod tests {
     fn kernel_names_are_checked() {
         assert_eq!(Kernel::named("portable"), Ok(Kernel::Portable));
         let err = Kernel::named("fast").unwrap_err();
-        assert!(err.contains("\"fast\"") && err.contains("amx-bf16x6, avx512, portable"), "{err}");
+        assert!(err.contains("\"fast\"") && err.contains("amx-bf16x6, avx512, avx2, portable"), "{err}");
         #[cfg(target_arch = "x86_64")]
         match amx::available() {
             Ok(()) => {
@@ -693,7 +798,11 @@ mod tests {
         // A partial last tile (15 rows) evaluated many times: nothing carries over.
         let w = OdeFuncWeights::random(64, 8, 5);
         let x = points(15, 2);
-        let mut kernels = vec![Kernel::default_for_cpu()];
+        let mut kernels = vec![Kernel::default_for_cpu(), Kernel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        if avx2::available() {
+            kernels.push(Kernel::Avx2);
+        }
         #[cfg(target_arch = "x86_64")]
         if amx::available().is_ok() {
             kernels.extend([Kernel::Amx(amx::Split::Bf16x3), Kernel::Amx(amx::Split::Bf16x6)]);
@@ -716,7 +825,7 @@ mod tests {
 
     #[test]
     fn blocks_cover_the_rows_in_whole_tiles() {
-        for (tile_rows, block_rows) in [(TILE_ROWS, BLOCK_ROWS), (32, 128)] {
+        for (tile_rows, block_rows) in [(TILE_ROWS, BLOCK_ROWS), (32, 128), (6, 48)] {
             for n in [0, 1, 13, 14, 15, 31, 32, 33, 111, 112, 113, 2520, 2562, 10_000] {
                 for workers in [1, 2, 3, 16] {
                     let s = block_starts(n, workers, tile_rows, block_rows);
