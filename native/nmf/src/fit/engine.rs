@@ -17,7 +17,7 @@ use meshflow_mesh::kdtree::KdTree;
 use meshflow_mesh::Vec3;
 use rayon::prelude::*;
 
-use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView};
+use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights};
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
 use super::params::{DynamicsRanges, FlowLayout};
 use crate::network::config::NmfConfig;
@@ -78,6 +78,8 @@ pub struct FitEngine {
     chunks: Vec<Chunk>,
     /// Per NODE block: s = tanh(cond z).
     conditions: Vec<Vec<f32>>,
+    /// Per NODE block: its weights in the dynamics path's layouts, repacked every forward.
+    packed: Vec<PackedWeights>,
     /// Per InstanceNorm: relu(norm.0 z), sigmoid(norm.2 …), and the input it normalised.
     norm_hidden: Vec<Vec<f32>>,
     norm_sigmoid: Vec<[f32; 3]>,
@@ -163,6 +165,7 @@ impl FitEngine {
             chunk_rows,
             chunks,
             conditions: vec![vec![0.0; hidden]; 6],
+            packed: (0..6).map(|_| PackedWeights::new(hidden)).collect(),
             norm_hidden: vec![vec![0.0; config.norm_hidden]; 4],
             norm_sigmoid: vec![[0.0; 3]; 4],
             norm_inputs: vec![vec![0.0; n * 3]; 4],
@@ -260,6 +263,10 @@ impl FitEngine {
             Self::affine(&self.params, &d.cond_w, &d.cond_b, &self.code, s);
             s.iter_mut().for_each(|v| *v = v.tanh());
         }
+        for (node, packed) in self.packed.iter_mut().enumerate() {
+            let view = Self::view(&self.params, &self.layout.dynamics[node], self.layout.hidden, &self.conditions[node]);
+            packed.update(&view);
+        }
         for k in 0..4 {
             let r = &self.layout.norms[k];
             Self::affine(&self.params, &r.w0, &r.b0, &self.code, &mut self.norm_hidden[k]);
@@ -296,9 +303,9 @@ impl FitEngine {
 
     fn node_forward(&mut self, node: usize) {
         let view = Self::view(&self.params, &self.layout.dynamics[node], self.layout.hidden, &self.conditions[node]);
-        let dts = &self.dts;
+        let (dts, packed) = (&self.dts, &self.packed[node]);
         self.chunks.par_iter_mut().zip(self.state.par_chunks_mut(self.chunk_rows * 3)).for_each(|(chunk, y)| {
-            chunk.integrate(&view, node, dts, y);
+            chunk.integrate(&view, packed, node, dts, y);
         });
     }
 
@@ -308,10 +315,10 @@ impl FitEngine {
         let hidden = self.layout.hidden;
         let d = self.layout.dynamics[node].clone();
         let view = Self::view(&self.params, &d, hidden, &self.conditions[node]);
-        let dts = &self.dts;
+        let (dts, packed) = (&self.dts, &self.packed[node]);
         self.chunks.par_iter_mut().zip(self.state.par_chunks_mut(self.chunk_rows * 3)).for_each(|(chunk, g)| {
             chunk.grad.clear();
-            chunk.backpropagate(&view, node, dts, g);
+            chunk.backpropagate(&view, packed, node, dts, g);
         });
         // Sum the chunks' gradients into the block's ranges.
         let targets = [&d.l1_w, &d.l1_b, &d.l2_w, &d.l2_b, &d.l3_w, &d.l3_b, &d.l4_w, &d.l4_b];
@@ -465,27 +472,27 @@ fn mean3(points: &[f32]) -> [f32; 3] {
 }
 
 impl Chunk {
-    fn eval(&mut self, view: &DynamicsView, input: usize, out: usize) {
+    fn eval(&mut self, view: &DynamicsView, packed: &PackedWeights, input: usize, out: usize) {
         let rows = self.rows;
         let (stage, k) = (&self.stage[input][..rows * 3], &mut self.k[out][..rows * 3]);
-        dynamics_grad::forward(view, stage, &mut self.act[input], k);
+        dynamics_grad::forward(view, packed, stage, &mut self.act[input], k);
     }
 
     /// The stage states of one RK4 (3/8 rule) step from `self.stage[0]`, with `k[0..3]`
     /// (the expression order of `train::rk4`, so both give the same floats).
-    fn stages(&mut self, view: &DynamicsView, dt: f32) {
+    fn stages(&mut self, view: &DynamicsView, packed: &PackedWeights, dt: f32) {
         let third = (1.0f64 / 3.0) as f32;
-        self.eval(view, 0, 0);
+        self.eval(view, packed, 0, 0);
         let [y, y2, ..] = &mut self.stage;
         for ((o, &y), &k1) in y2.iter_mut().zip(y.iter()).zip(&self.k[0]) {
             *o = y + k1 * (dt * third);
         }
-        self.eval(view, 1, 1);
+        self.eval(view, packed, 1, 1);
         let [y, _, y3b, _] = &mut self.stage;
         for (((o, &y), &k1), &k2) in y3b.iter_mut().zip(y.iter()).zip(&self.k[0]).zip(&self.k[1]) {
             *o = y + (k2 - k1 * third) * dt;
         }
-        self.eval(view, 2, 2);
+        self.eval(view, packed, 2, 2);
         let [y, _, _, y4] = &mut self.stage;
         for ((((o, &y), &k1), &k2), &k3) in y4.iter_mut().zip(y.iter()).zip(&self.k[0]).zip(&self.k[1]).zip(&self.k[2]) {
             *o = y + ((k1 - k2) + k3) * dt;
@@ -493,14 +500,14 @@ impl Chunk {
     }
 
     /// Integrates NODE block `node` over the chunk's rows `y` in place, keeping each step's start.
-    fn integrate(&mut self, view: &DynamicsView, node: usize, dts: &[f32], y: &mut [f32]) {
+    fn integrate(&mut self, view: &DynamicsView, packed: &PackedWeights, node: usize, dts: &[f32], y: &mut [f32]) {
         let n = self.rows * 3;
         for (step, &dt) in dts.iter().enumerate() {
             let at = (node * dts.len() + step) * n;
             self.checkpoints[at..at + n].copy_from_slice(y);
             self.stage[0].copy_from_slice(y);
-            self.stages(view, dt);
-            self.eval(view, 3, 3);
+            self.stages(view, packed, dt);
+            self.eval(view, packed, 3, 3);
             let [k1, k2, k3, k4] = &self.k;
             for i in 0..n {
                 y[i] += ((k2[i] + k3[i]) * 3.0 + (k1[i] + k4[i])) * (dt * 0.125);
@@ -510,14 +517,14 @@ impl Chunk {
 
     /// The backward of [`Chunk::integrate`]: `g` goes from ∂L/∂(block output) to
     /// ∂L/∂(block input) over the chunk's rows; parameter gradients go into `self.grad`.
-    fn backpropagate(&mut self, view: &DynamicsView, node: usize, dts: &[f32], g: &mut [f32]) {
+    fn backpropagate(&mut self, view: &DynamicsView, packed: &PackedWeights, node: usize, dts: &[f32], g: &mut [f32]) {
         let n = self.rows * 3;
         let third = (1.0f64 / 3.0) as f32;
         for (step, &dt) in dts.iter().enumerate().rev() {
             let at = (node * dts.len() + step) * n;
             self.stage[0].copy_from_slice(&self.checkpoints[at..at + n]);
-            self.stages(view, dt);
-            self.eval(view, 3, 3);
+            self.stages(view, packed, dt);
+            self.eval(view, packed, 3, 3);
             let c = dt * 0.125;
             for i in 0..n {
                 self.gk[0][i] = g[i] * c;
@@ -526,7 +533,7 @@ impl Chunk {
                 self.gk[3][i] = g[i] * c;
             }
             // Stage 4: y4 = y + dt (k1 − k2 + k3).
-            self.vjp(view, 3);
+            self.vjp(view, packed, 3);
             for i in 0..n {
                 let d = self.gtmp[i];
                 g[i] += d;
@@ -535,7 +542,7 @@ impl Chunk {
                 self.gk[2][i] += dt * d;
             }
             // Stage 3: y3 = y + dt (k2 − k1/3).
-            self.vjp(view, 2);
+            self.vjp(view, packed, 2);
             for i in 0..n {
                 let d = self.gtmp[i];
                 g[i] += d;
@@ -543,13 +550,13 @@ impl Chunk {
                 self.gk[0][i] -= dt * third * d;
             }
             // Stage 2: y2 = y + dt/3 k1.
-            self.vjp(view, 1);
+            self.vjp(view, packed, 1);
             for i in 0..n {
                 let d = self.gtmp[i];
                 g[i] += d;
                 self.gk[0][i] += dt * third * d;
             }
-            self.vjp(view, 0);
+            self.vjp(view, packed, 0);
             for i in 0..n {
                 g[i] += self.gtmp[i];
             }
@@ -558,8 +565,9 @@ impl Chunk {
 
     /// `gtmp = (∂k_s/∂stage_s)ᵀ gk[s]`, adding the weight gradients; stage `s` was
     /// evaluated last by [`Chunk::eval`] into `act[s]`.
-    fn vjp(&mut self, view: &DynamicsView, s: usize) {
+    fn vjp(&mut self, view: &DynamicsView, packed: &PackedWeights, s: usize) {
         let n = self.rows * 3;
-        dynamics_grad::backward(view, &self.stage[s][..n], &self.gk[s][..n], &mut self.act[s], &mut self.grad, &mut self.gtmp[..n]);
+        let (stage, gk) = (&self.stage[s][..n], &self.gk[s][..n]);
+        dynamics_grad::backward(view, packed, stage, gk, &mut self.act[s], &mut self.grad, &mut self.gtmp[..n]);
     }
 }

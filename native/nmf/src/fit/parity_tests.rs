@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 
-use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView};
+use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights};
 use super::engine::{FitEngine, LossSettings};
 use super::params::FlowLayout;
 use super::*;
@@ -29,8 +29,9 @@ fn values(t: &Tensor) -> Vec<f32> {
 
 #[test]
 fn the_dynamics_vjp_matches_candle_autograd() {
-    // Widths that are not multiples of any SIMD width, and 200 rows.
-    for (hidden, latent, rows) in [(37usize, 11usize, 200usize), (128, 256, 97)] {
+    // Widths that are not multiples of any SIMD width (the portable path only), partial
+    // register tiles, and the shipped width; every path this CPU runs.
+    for (hidden, latent, rows) in [(37usize, 11usize, 200usize), (64, 16, 131), (128, 256, 97)] {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
         let func = OdeFunc::new(hidden, latent, vb).unwrap();
@@ -71,32 +72,39 @@ fn the_dynamics_vjp_matches_candle_autograd() {
             l4_b: &w.l4_b,
             s: &s_values,
         };
-        let mut act = Activations::new(rows, hidden);
-        let mut out = vec![0.0f32; rows * 3];
-        dynamics_grad::forward(&view, &x, &mut act, &mut out);
-        assert!(relative_error(&out, &values(&v)) < 1e-5, "forward");
-        let mut grad = DynamicsGrad::zeros(hidden);
-        let mut gx = vec![0.0f32; rows * 3];
-        dynamics_grad::backward(&view, &x, &gout, &mut act, &mut grad, &mut gx);
-        let tol = 1e-4;
-        assert!(relative_error(&gx, &values(&grads.get(xv.as_tensor()).unwrap())) < tol, "∂x");
-        // ∂s maps to cond through s = tanh(cond z + b).
-        let gpre: Vec<f32> = grad.s.iter().zip(&s_values).map(|(g, s)| g * (1.0 - s * s)).collect();
-        let gcond_w: Vec<f32> = gpre.iter().flat_map(|g| z.iter().map(move |z| g * z)).collect();
-        assert!(relative_error(&gpre, &grad_of("cond.bias")) < tol, "∂cond.bias");
-        assert!(relative_error(&gcond_w, &grad_of("cond.weight")) < tol, "∂cond.weight");
-        for (mine, key) in [
-            (&grad.l1_w, "l1.weight"),
-            (&grad.l1_b, "l1.bias"),
-            (&grad.l2_w, "l2.weight"),
-            (&grad.l2_b, "l2.bias"),
-            (&grad.l3_w, "l3.weight"),
-            (&grad.l3_b, "l3.bias"),
-            (&grad.l4_w, "l4.weight"),
-            (&grad.l4_b, "l4.bias"),
-        ] {
-            let e = relative_error(mine, &grad_of(key));
-            assert!(e < tol, "hidden {hidden}: {key} relative error {e}");
+        for mut packed in [PackedWeights::new(hidden), PackedWeights::portable(hidden)] {
+            packed.update(&view);
+            let path = packed.path_name();
+            let mut act = Activations::new(rows, hidden);
+            let mut out = vec![0.0f32; rows * 3];
+            dynamics_grad::forward(&view, &packed, &x, &mut act, &mut out);
+            assert!(relative_error(&out, &values(&v)) < 1e-5, "{path}: forward");
+            let mut grad = DynamicsGrad::zeros(hidden);
+            let mut gx = vec![0.0f32; rows * 3];
+            // Twice into the same workspace: the second must not see the first's scratch.
+            dynamics_grad::backward(&view, &packed, &x, &gout, &mut act, &mut grad, &mut gx);
+            grad.clear();
+            dynamics_grad::backward(&view, &packed, &x, &gout, &mut act, &mut grad, &mut gx);
+            let tol = 1e-4;
+            assert!(relative_error(&gx, &values(&grads.get(xv.as_tensor()).unwrap())) < tol, "{path}: ∂x");
+            // ∂s maps to cond through s = tanh(cond z + b).
+            let gpre: Vec<f32> = grad.s.iter().zip(&s_values).map(|(g, s)| g * (1.0 - s * s)).collect();
+            let gcond_w: Vec<f32> = gpre.iter().flat_map(|g| z.iter().map(move |z| g * z)).collect();
+            assert!(relative_error(&gpre, &grad_of("cond.bias")) < tol, "∂cond.bias");
+            assert!(relative_error(&gcond_w, &grad_of("cond.weight")) < tol, "∂cond.weight");
+            for (mine, key) in [
+                (&grad.l1_w, "l1.weight"),
+                (&grad.l1_b, "l1.bias"),
+                (&grad.l2_w, "l2.weight"),
+                (&grad.l2_b, "l2.bias"),
+                (&grad.l3_w, "l3.weight"),
+                (&grad.l3_b, "l3.bias"),
+                (&grad.l4_w, "l4.weight"),
+                (&grad.l4_b, "l4.bias"),
+            ] {
+                let e = relative_error(mine, &grad_of(key));
+                assert!(e < tol, "{path} hidden {hidden}: {key} relative error {e}");
+            }
         }
     }
 }
