@@ -8,7 +8,7 @@
 # committed.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-export CARGO_HOME="$PWD/.cache/cargo"
+export CARGO_HOME="${CARGO_HOME:-$PWD/.cache/cargo}"
 PY=${PY:-.cache/venv-torch/bin/python}
 ROUNDS=${1:-3}
 B=.cache/bench
@@ -39,9 +39,11 @@ record() {
   echo "{\"run\": $json, \"peak_rss_kb\": $rss, \"load\": \"$(cut -d' ' -f1-3 /proc/loadavg)\"}" >> "$RUNS/$name.jsonl"
 }
 
-# The f32 rows name their kernel: the default is the AMX path where the CPU has it.
+# The f32 rows name their kernel: the default is the AMX path where the CPU has it, then
+# AVX-512, then AVX2 + FMA (this project's AMD EPYC), then the portable gemm path.
 F32_KERNEL=portable
-grep -qw avx512f /proc/cpuinfo && F32_KERNEL=avx512
+if grep -qw avx512f /proc/cpuinfo; then F32_KERNEL=avx512
+elif grep -qw avx2 /proc/cpuinfo && grep -qw fma /proc/cpuinfo; then F32_KERNEL=avx2; fi
 
 for round in $(seq 1 "$ROUNDS"); do
   echo "round $round/$ROUNDS (load $(cut -d' ' -f1 /proc/loadavg))" >&2
@@ -57,6 +59,10 @@ for round in $(seq 1 "$ROUNDS"); do
   fi
   record torch_eval_1t $PY bench/nmf/bench_pytorch.py eval "${common[@]}" --repeats 30 --threads 1
   MESHFLOW_DYNAMICS_KERNEL=$F32_KERNEL record rust_full target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out.npy" --json
+  # The whole process on the portable path too: what the fused kernel buys end to end.
+  if [ "$F32_KERNEL" != portable ]; then
+    MESHFLOW_DYNAMICS_KERNEL=portable record rust_full_portable target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out_portable.npy" --json
+  fi
   if [ -n "$AMX" ]; then
     MESHFLOW_DYNAMICS_KERNEL=amx record rust_full_amx target/release/meshflow forward "${common[@]}" --out "$RUNS/rust_out_amx.npy" --json
   fi
@@ -65,5 +71,13 @@ for round in $(seq 1 "$ROUNDS"); do
 done
 
 lscpu | grep -E "Model name|^CPU\(s\)|L2 cache" > "$RUNS/machine.txt"
-$PY bench/nmf/summarize.py "$RUNS" > bench/nmf/RESULTS.md
-cat bench/nmf/RESULTS.md
+# The FMA peak needs the clock and the vector width: the nominal MHz and the CPU flags.
+grep -m1 'cpu MHz' /proc/cpuinfo | tr -s ' \t' ' ' > "$RUNS/clock.txt"
+grep -m1 '^flags' /proc/cpuinfo > "$RUNS/flags.txt"
+echo "F32_KERNEL=$F32_KERNEL" > "$RUNS/kernel.txt"
+date -u "+%Y-%m-%d %H:%M UTC" > "$RUNS/date.txt"
+# AVX-512 machines keep the file name of their results; others write RESULTS-<kernel>.md.
+OUT=bench/nmf/RESULTS.md
+[ "$F32_KERNEL" = avx512 ] || OUT=bench/nmf/RESULTS-$F32_KERNEL.md
+$PY bench/nmf/summarize.py "$RUNS" > "$OUT"
+cat "$OUT"

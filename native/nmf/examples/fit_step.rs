@@ -2,11 +2,56 @@
 //! engine step on one cloud, same seeds, printing one JSON line per step.
 //! Usage: fit_step CHECKPOINT CLOUD [ROUNDS] [STEPS_PER_ROUND] [BACKENDS]
 //! BACKENDS is a comma list of `autograd` / `engine` (default both).
-use meshflow_nmf::fit::profile::step_times;
+//! `fit_step --fixture DIR CHECKPOINT CLOUD STEPS` instead writes what those steps consume
+//! (code, template, targets; raw little-endian f32/u32 files and meta.json) for
+//! bench/fit/bench_pytorch.py.
+use meshflow_nmf::fit::profile::{step_inputs, step_times};
 use meshflow_nmf::fit::{FitBackend, FitOptions};
+
+fn write_f32(path: std::path::PathBuf, values: &[f32]) {
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(&path, bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+}
+
+fn fixture(args: &[String]) {
+    let dir = std::path::PathBuf::from(&args[2]);
+    let checkpoint = meshflow_nmf::network::checkpoint::load(std::path::Path::new(&args[3])).expect("checkpoint");
+    let cloud = meshflow_mesh::io::read_points(std::path::Path::new(&args[4])).expect("cloud");
+    let steps: usize = args.get(5).map_or(8, |s| s.parse().expect("steps"));
+    let options = FitOptions::default();
+    let inputs = step_inputs(&checkpoint.config, &checkpoint.tensors, &cloud, &options, steps).expect("step inputs");
+    std::fs::create_dir_all(&dir).expect("fixture dir");
+    write_f32(dir.join("code.f32"), &inputs.code);
+    write_f32(dir.join("template.f32"), &inputs.template);
+    write_f32(dir.join("stage0.f32"), &inputs.first_stage0);
+    write_f32(dir.join("targets.f32"), &inputs.targets.concat());
+    let faces: Vec<u8> = inputs.faces.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(dir.join("faces.u32"), faces).expect("faces");
+    let meta = format!(
+        "{{\"vertices\":{},\"faces\":{},\"latent\":{},\"steps\":{steps},\"target_points\":{},\"surface_samples\":{},\"rk4_steps\":{},\"time\":{},\"learning_rate\":{},\"loss_weights\":{:?}}}",
+        inputs.template.len() / 3,
+        inputs.faces.len(),
+        inputs.code.len(),
+        options.target_points,
+        options.surface_samples,
+        options.rk4_steps,
+        inputs.time,
+        options.learning_rate,
+        options.loss_weights
+    );
+    std::fs::write(dir.join("meta.json"), meta).expect("meta");
+}
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--fixture") {
+        if args.len() < 5 {
+            eprintln!("usage: fit_step --fixture DIR CHECKPOINT CLOUD [STEPS]");
+            std::process::exit(2);
+        }
+        fixture(&args);
+        return;
+    }
     if args.len() < 3 {
         eprintln!("usage: fit_step CHECKPOINT CLOUD [ROUNDS] [STEPS_PER_ROUND] [BACKENDS]");
         std::process::exit(2);

@@ -102,12 +102,14 @@ pub struct PackedWeights {
 
 impl PackedWeights {
     /// The fastest path this CPU runs for `hidden`: AVX2 + FMA where available and `hidden`
-    /// is a multiple of 16, else the portable path.
+    /// is a multiple of 16, else the portable path. `MESHFLOW_DYNAMICS_KERNEL=portable` (the
+    /// inference kernel's switch) picks the portable path here too, for comparisons.
     pub fn new(hidden: usize) -> Self {
+        let forced_portable = std::env::var("MESHFLOW_DYNAMICS_KERNEL").is_ok_and(|k| k == "portable");
         #[cfg(target_arch = "x86_64")]
-        let fast = hidden % crate::kernel::avx2::PANEL == 0 && crate::kernel::avx2::available();
+        let fast = !forced_portable && hidden % crate::kernel::avx2::PANEL == 0 && crate::kernel::avx2::available();
         #[cfg(not(target_arch = "x86_64"))]
-        let fast = false;
+        let fast = !forced_portable && false;
         Self::with_path(hidden, fast)
     }
 
@@ -143,8 +145,8 @@ impl PackedWeights {
     }
 }
 
-/// Per-row activations of one evaluation, plus the backward's scratch: sized once for a
-/// chunk of at most `rows` rows and reused for every evaluation (no allocation per step).
+/// Per-row activations of one evaluation, sized once for a chunk of at most `rows` rows and
+/// reused for every evaluation (no allocation per step): what [`backward`] reads.
 pub struct Activations {
     rows: usize,
     hidden: usize,
@@ -155,29 +157,34 @@ pub struct Activations {
     r3: Vec<f32>,
     h2: Vec<f32>,
     v: Vec<f32>,
+}
+
+impl Activations {
+    pub fn new(rows: usize, hidden: usize) -> Self {
+        let big = || vec![0.0f32; rows * hidden];
+        Activations { rows, hidden, p: big(), h0: big(), r2: big(), h1: big(), r3: big(), h2: big(), v: vec![0.0; rows * 3] }
+    }
+
+    /// Bytes one `Activations` of `rows × hidden` holds.
+    pub fn bytes(rows: usize, hidden: usize) -> usize {
+        (6 * rows * hidden + 3 * rows) * std::mem::size_of::<f32>()
+    }
+}
+
+/// The backward's scratch, for at most `rows` rows; one per thread, shared by all the
+/// evaluations it back-propagates.
+pub struct VjpScratch {
+    rows: usize,
+    hidden: usize,
     ga: Vec<f32>,
     gh: Vec<f32>,
     /// ∂W1 of one backward in column layout `[c][j]`, added into `DynamicsGrad::l1_w` at its end.
     gw1: Vec<f32>,
 }
 
-impl Activations {
+impl VjpScratch {
     pub fn new(rows: usize, hidden: usize) -> Self {
-        let big = || vec![0.0f32; rows * hidden];
-        Activations {
-            rows,
-            hidden,
-            p: big(),
-            h0: big(),
-            r2: big(),
-            h1: big(),
-            r3: big(),
-            h2: big(),
-            v: vec![0.0; rows * 3],
-            ga: big(),
-            gh: big(),
-            gw1: vec![0.0; 3 * hidden],
-        }
+        VjpScratch { rows, hidden, ga: vec![0.0; rows * hidden], gh: vec![0.0; rows * hidden], gw1: vec![0.0; 3 * hidden] }
     }
 }
 
@@ -298,22 +305,24 @@ pub fn backward(
     packed: &PackedWeights,
     x: &[f32],
     gout: &[f32],
-    act: &mut Activations,
+    act: &Activations,
+    scratch: &mut VjpScratch,
     grad: &mut DynamicsGrad,
     gx: &mut [f32],
 ) {
     let h = w.hidden;
     let rows = x.len() / 3;
     assert!(rows <= act.rows && act.hidden == h && packed.hidden == h && gout.len() == rows * 3 && gx.len() == rows * 3);
-    assert!(grad.l2_w.len() == h * h && grad.s.len() == h);
+    assert!(rows <= scratch.rows && scratch.hidden == h && grad.l2_w.len() == h * h && grad.s.len() == h);
     #[cfg(target_arch = "x86_64")]
     if packed.fast {
         // SAFETY: as in `forward`; the activations are those of the last forward on `x`.
-        unsafe { fast::backward(w, packed, x, gout, act, grad, gx) };
+        unsafe { fast::backward(w, packed, x, gout, act, scratch, grad, gx) };
         return;
     }
     let n = rows * h;
-    let Activations { p, h0, r2, h1, r3, h2, v, ga, gh, .. } = act;
+    let Activations { p, h0, r2, h1, r3, h2, v, .. } = act;
+    let VjpScratch { ga, gh, .. } = scratch;
     let (p, h0, r2, h1, r3, h2, ga, gh) =
         (&p[..n], &h0[..n], &r2[..n], &h1[..n], &r3[..n], &h2[..n], &mut ga[..n], &mut gh[..n]);
     // Layer 4: v = tanh(a4). ga4 is rows × 3, kept in the first 3·rows of `gx` (free now).
@@ -368,7 +377,7 @@ fn residual_backward(
 /// The AVX2 + FMA path (see the module documentation).
 #[cfg(target_arch = "x86_64")]
 mod fast {
-    use super::{Activations, DynamicsGrad, DynamicsView, PackedWeights};
+    use super::{Activations, DynamicsGrad, DynamicsView, PackedWeights, VjpScratch};
     use crate::kernel::avx2::{gemm, AddInto, Lhs, Residual, Rhs};
 
     /// Lanes of the independent partial sums of the width-3 layers' dot products.
@@ -432,14 +441,16 @@ mod fast {
         packed: &PackedWeights,
         x: &[f32],
         gout: &[f32],
-        act: &mut Activations,
+        act: &Activations,
+        scratch: &mut VjpScratch,
         grad: &mut DynamicsGrad,
         gx: &mut [f32],
     ) {
         let h = w.hidden;
         let rows = x.len() / 3;
         let n = rows * h;
-        let Activations { p, h0, r2, h1, r3, h2, v, ga, gh, gw1, .. } = act;
+        let Activations { p, h0, r2, h1, r3, h2, v, .. } = act;
+        let VjpScratch { ga, gh, gw1, .. } = scratch;
         // Layer 4: ga4 = gout ⊙ (1 − v²); ∂b4 += ga4; ∂W4 += ga4ᵀ h2; gh = ga4 · W4, one pass.
         let (w40, w41, w42) = (&w.l4_w[..h], &w.l4_w[h..2 * h], &w.l4_w[2 * h..]);
         {

@@ -2,11 +2,14 @@
 //! hand-written backward instead of candle autograd.
 //!
 //! - Forward: InstanceNorm 0, then for each deform block its two NODE blocks by RK4 (3/8
-//!   rule, as `train::rk4`) and its InstanceNorm. Only each RK4 step's start state is kept
-//!   (checkpointed integration); the backward recomputes a step's stages from it and runs
-//!   the dynamics' vector-Jacobian product ([`super::dynamics_grad`]) through each stage.
-//!   Memory is a fixed workspace sized at construction: it does not grow with RK4 steps
-//!   beyond one 3-float state per point per step, nor with fit iterations.
+//!   rule, as `train::rk4`) and its InstanceNorm. The backward runs the dynamics'
+//!   vector-Jacobian product ([`super::dynamics_grad`]) through each RK4 stage. Where the
+//!   activations of every stage of every solve fit in [`KEEP_ACTIVATIONS_BYTES`] (the
+//!   level-3 template of the shipped model: 95 MB), the forward keeps them and the backward
+//!   reads them; otherwise only each RK4 step's start state is kept (checkpointed
+//!   integration) and the backward recomputes a step's stages from it, one extra dynamics
+//!   evaluation per VJP. Either way memory is a fixed workspace sized at construction: it
+//!   does not grow with fit iterations.
 //! - Threads: the dynamics act on each point alone, so the points are split into one
 //!   contiguous chunk per rayon worker and each chunk integrates (and back-propagates)
 //!   every NODE block by itself, with its own activations and gradient buffer; the chunk
@@ -17,7 +20,7 @@ use meshflow_mesh::kdtree::KdTree;
 use meshflow_mesh::Vec3;
 use rayon::prelude::*;
 
-use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights};
+use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights, VjpScratch};
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
 use super::params::{DynamicsRanges, FlowLayout};
 use crate::network::config::NmfConfig;
@@ -26,6 +29,11 @@ use meshflow_mesh::rng::SplitMix64;
 
 /// Fewest points a chunk gets (below this a thread's share costs more than it saves).
 const MIN_CHUNK_ROWS: usize = 64;
+
+/// Most bytes of kept activations (all chunks, every stage of every solve) for which the
+/// backward reads the forward's activations instead of recomputing them: a quarter of the
+/// dynamics FLOPs of a step for memory that a desktop has to spare.
+pub const KEEP_ACTIVATIONS_BYTES: usize = 160 << 20;
 
 /// What one step draws and weighs: points per surface sample and the loss weights.
 #[derive(Clone, Copy, Debug)]
@@ -48,9 +56,16 @@ pub struct StepTimes {
 /// One chunk of points: its share of every buffer the dynamics need.
 struct Chunk {
     rows: usize,
-    /// Activations of the four RK4 stages of one step, so the backward reuses the
-    /// recomputed stages instead of evaluating them again.
-    act: [Activations; 4],
+    /// RK4 steps per solve.
+    steps: usize,
+    /// Whether `act` holds every stage of every solve ([`KEEP_ACTIVATIONS_BYTES`]).
+    keep: bool,
+    /// Kept: the activations of every stage, `[node][step][stage]`. Otherwise those of the
+    /// four stages of one step, recomputed by the backward from the step's checkpoint.
+    act: Vec<Activations>,
+    /// Kept: every stage's input state, `[node][step][stage][rows × 3]`; otherwise empty.
+    kept_stages: Vec<f32>,
+    scratch: VjpScratch,
     grad: DynamicsGrad,
     /// Start state of every RK4 step of every NODE block: [block][step][rows × 3].
     checkpoints: Vec<f32>,
@@ -134,13 +149,19 @@ impl FitEngine {
         let chunk_count = threads.min(n / MIN_CHUNK_ROWS).max(1);
         let chunk_rows = n.div_ceil(chunk_count);
         let hidden = config.hidden;
+        let evals = 6 * rk4_steps * 4;
+        let keep = evals.saturating_mul(Activations::bytes(n, hidden)) <= KEEP_ACTIVATIONS_BYTES;
         let chunks = (0..n.div_ceil(chunk_rows))
             .map(|c| {
                 let rows = chunk_rows.min(n - c * chunk_rows);
                 let small = || vec![0.0f32; rows * 3];
                 Chunk {
                     rows,
-                    act: std::array::from_fn(|_| Activations::new(rows, hidden)),
+                    steps: rk4_steps,
+                    keep,
+                    act: (0..if keep { evals } else { 4 }).map(|_| Activations::new(rows, hidden)).collect(),
+                    kept_stages: if keep { vec![0.0; evals * rows * 3] } else { Vec::new() },
+                    scratch: VjpScratch::new(rows, hidden),
                     grad: DynamicsGrad::zeros(hidden),
                     checkpoints: vec![0.0; 6 * rk4_steps * rows * 3],
                     stage: [small(), small(), small(), small()],
@@ -202,6 +223,12 @@ impl FitEngine {
     /// How many chunks (threads) the points are split into.
     pub fn chunk_count(&self) -> usize {
         self.chunks.len()
+    }
+
+    /// Whether the backward reads kept activations (true) or recomputes them from
+    /// checkpoints (false); see [`KEEP_ACTIVATIONS_BYTES`].
+    pub fn keeps_activations(&self) -> bool {
+        self.chunks.first().is_some_and(|c| c.keep)
     }
 
     /// The fit loss against `target` (in the unit sphere) with surface samples drawn from
@@ -472,27 +499,33 @@ fn mean3(points: &[f32]) -> [f32; 3] {
 }
 
 impl Chunk {
-    fn eval(&mut self, view: &DynamicsView, packed: &PackedWeights, input: usize, out: usize) {
+    /// Index into `act` of stage 0 of RK4 step `step` of NODE block `node`.
+    fn act_base(&self, node: usize, step: usize) -> usize {
+        if self.keep { (node * self.steps + step) * 4 } else { 0 }
+    }
+
+    /// `k[s] = f(stage[s])`, activations into `act[base + s]`.
+    fn eval(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, s: usize) {
         let rows = self.rows;
-        let (stage, k) = (&self.stage[input][..rows * 3], &mut self.k[out][..rows * 3]);
-        dynamics_grad::forward(view, packed, stage, &mut self.act[input], k);
+        let (stage, k) = (&self.stage[s][..rows * 3], &mut self.k[s][..rows * 3]);
+        dynamics_grad::forward(view, packed, stage, &mut self.act[base + s], k);
     }
 
     /// The stage states of one RK4 (3/8 rule) step from `self.stage[0]`, with `k[0..3]`
     /// (the expression order of `train::rk4`, so both give the same floats).
-    fn stages(&mut self, view: &DynamicsView, packed: &PackedWeights, dt: f32) {
+    fn stages(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, dt: f32) {
         let third = (1.0f64 / 3.0) as f32;
-        self.eval(view, packed, 0, 0);
+        self.eval(view, packed, base, 0);
         let [y, y2, ..] = &mut self.stage;
         for ((o, &y), &k1) in y2.iter_mut().zip(y.iter()).zip(&self.k[0]) {
             *o = y + k1 * (dt * third);
         }
-        self.eval(view, packed, 1, 1);
+        self.eval(view, packed, base, 1);
         let [y, _, y3b, _] = &mut self.stage;
         for (((o, &y), &k1), &k2) in y3b.iter_mut().zip(y.iter()).zip(&self.k[0]).zip(&self.k[1]) {
             *o = y + (k2 - k1 * third) * dt;
         }
-        self.eval(view, packed, 2, 2);
+        self.eval(view, packed, base, 2);
         let [y, _, _, y4] = &mut self.stage;
         for ((((o, &y), &k1), &k2), &k3) in y4.iter_mut().zip(y.iter()).zip(&self.k[0]).zip(&self.k[1]).zip(&self.k[2]) {
             *o = y + ((k1 - k2) + k3) * dt;
@@ -506,8 +539,14 @@ impl Chunk {
             let at = (node * dts.len() + step) * n;
             self.checkpoints[at..at + n].copy_from_slice(y);
             self.stage[0].copy_from_slice(y);
-            self.stages(view, packed, dt);
-            self.eval(view, packed, 3, 3);
+            let base = self.act_base(node, step);
+            self.stages(view, packed, base, dt);
+            self.eval(view, packed, base, 3);
+            if self.keep {
+                for s in 0..4 {
+                    self.kept_stages[(base + s) * n..(base + s + 1) * n].copy_from_slice(&self.stage[s]);
+                }
+            }
             let [k1, k2, k3, k4] = &self.k;
             for i in 0..n {
                 y[i] += ((k2[i] + k3[i]) * 3.0 + (k1[i] + k4[i])) * (dt * 0.125);
@@ -521,10 +560,17 @@ impl Chunk {
         let n = self.rows * 3;
         let third = (1.0f64 / 3.0) as f32;
         for (step, &dt) in dts.iter().enumerate().rev() {
-            let at = (node * dts.len() + step) * n;
-            self.stage[0].copy_from_slice(&self.checkpoints[at..at + n]);
-            self.stages(view, packed, dt);
-            self.eval(view, packed, 3, 3);
+            let base = self.act_base(node, step);
+            if self.keep {
+                for s in 0..4 {
+                    self.stage[s].copy_from_slice(&self.kept_stages[(base + s) * n..(base + s + 1) * n]);
+                }
+            } else {
+                let at = (node * dts.len() + step) * n;
+                self.stage[0].copy_from_slice(&self.checkpoints[at..at + n]);
+                self.stages(view, packed, base, dt);
+                self.eval(view, packed, base, 3);
+            }
             let c = dt * 0.125;
             for i in 0..n {
                 self.gk[0][i] = g[i] * c;
@@ -533,7 +579,7 @@ impl Chunk {
                 self.gk[3][i] = g[i] * c;
             }
             // Stage 4: y4 = y + dt (k1 − k2 + k3).
-            self.vjp(view, packed, 3);
+            self.vjp(view, packed, base, 3);
             for i in 0..n {
                 let d = self.gtmp[i];
                 g[i] += d;
@@ -542,7 +588,7 @@ impl Chunk {
                 self.gk[2][i] += dt * d;
             }
             // Stage 3: y3 = y + dt (k2 − k1/3).
-            self.vjp(view, packed, 2);
+            self.vjp(view, packed, base, 2);
             for i in 0..n {
                 let d = self.gtmp[i];
                 g[i] += d;
@@ -550,13 +596,13 @@ impl Chunk {
                 self.gk[0][i] -= dt * third * d;
             }
             // Stage 2: y2 = y + dt/3 k1.
-            self.vjp(view, packed, 1);
+            self.vjp(view, packed, base, 1);
             for i in 0..n {
                 let d = self.gtmp[i];
                 g[i] += d;
                 self.gk[0][i] += dt * third * d;
             }
-            self.vjp(view, packed, 0);
+            self.vjp(view, packed, base, 0);
             for i in 0..n {
                 g[i] += self.gtmp[i];
             }
@@ -564,10 +610,11 @@ impl Chunk {
     }
 
     /// `gtmp = (∂k_s/∂stage_s)ᵀ gk[s]`, adding the weight gradients; stage `s` was
-    /// evaluated last by [`Chunk::eval`] into `act[s]`.
-    fn vjp(&mut self, view: &DynamicsView, packed: &PackedWeights, s: usize) {
+    /// evaluated by [`Chunk::eval`] into `act[base + s]`.
+    fn vjp(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, s: usize) {
         let n = self.rows * 3;
         let (stage, gk) = (&self.stage[s][..n], &self.gk[s][..n]);
-        dynamics_grad::backward(view, packed, stage, gk, &mut self.act[s], &mut self.grad, &mut self.gtmp[..n]);
+        let act = &self.act[base + s];
+        dynamics_grad::backward(view, packed, stage, gk, act, &mut self.scratch, &mut self.grad, &mut self.gtmp[..n]);
     }
 }

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 
-use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights};
+use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights, VjpScratch};
 use super::engine::{FitEngine, LossSettings};
 use super::params::FlowLayout;
 use super::*;
@@ -82,9 +82,10 @@ fn the_dynamics_vjp_matches_candle_autograd() {
             let mut grad = DynamicsGrad::zeros(hidden);
             let mut gx = vec![0.0f32; rows * 3];
             // Twice into the same workspace: the second must not see the first's scratch.
-            dynamics_grad::backward(&view, &packed, &x, &gout, &mut act, &mut grad, &mut gx);
+            let mut scratch = VjpScratch::new(rows, hidden);
+            dynamics_grad::backward(&view, &packed, &x, &gout, &act, &mut scratch, &mut grad, &mut gx);
             grad.clear();
-            dynamics_grad::backward(&view, &packed, &x, &gout, &mut act, &mut grad, &mut gx);
+            dynamics_grad::backward(&view, &packed, &x, &gout, &act, &mut scratch, &mut grad, &mut gx);
             let tol = 1e-4;
             assert!(relative_error(&gx, &values(&grads.get(xv.as_tensor()).unwrap())) < tol, "{path}: ∂x");
             // ∂s maps to cond through s = tanh(cond z + b).

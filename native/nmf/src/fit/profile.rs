@@ -117,3 +117,63 @@ pub fn step_times(
     }
     Ok(out)
 }
+
+/// What a fit step of [`step_times`] consumes, for re-running the same steps elsewhere (the
+/// PyTorch fit step in bench/fit): the code, the template, each step's target, and the
+/// engine's first forward (M_p0 of the pretrained weights) as a check of the other side.
+pub struct StepInputs {
+    pub code: Vec<f32>,
+    /// Template vertices, flat V×3, and its faces.
+    pub template: Vec<f32>,
+    pub faces: Vec<[u32; 3]>,
+    /// The target of each step, flat `target_points × 3`.
+    pub targets: Vec<Vec<f32>>,
+    /// M_p0 of the first forward, flat V×3.
+    pub first_stage0: Vec<f32>,
+    /// The integration time of each NODE block.
+    pub time: f64,
+}
+
+/// The inputs of `steps` fit steps of [`step_times`] with the same options.
+pub fn step_inputs(
+    config: &NmfConfig,
+    tensors: &HashMap<String, Tensor>,
+    points: &PointCloud,
+    options: &FitOptions,
+    steps: usize,
+) -> Result<StepInputs> {
+    options.validate()?;
+    let input = prepare_input(points, &options.reconstruct)?;
+    let pretrained = NeuralMeshFlow::from_tensors(config, tensors.clone())?;
+    let code = pretrained.encode(&input.encoder_input)?;
+    let template = Template::icosphere(options.template_level)?;
+    let faces = template.mesh().triangles.clone();
+    let targets = (0..steps)
+        .map(|i| {
+            let mut rng = SplitMix64::new(options.seed ^ 0xF17_0000_0000 ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let target = resample(&input.unit_points, options.target_points, rng.next_u64());
+            target.iter().flat_map(|p| p.to_array()).collect()
+        })
+        .collect();
+    let layout = FlowLayout::new(config);
+    let mut engine = FitEngine::new(
+        config,
+        layout.gather(tensors)?,
+        &code,
+        &template.flat_vertices(),
+        &faces,
+        options.rk4_steps,
+        LossSettings { surface_samples: options.surface_samples, weights: options.loss_weights },
+    )?;
+    let mut rng = SplitMix64::new(options.seed);
+    let target = resample(&input.unit_points, options.target_points, rng.next_u64());
+    engine.loss_and_gradient(&target, &mut rng)?;
+    Ok(StepInputs {
+        code,
+        template: template.flat_vertices(),
+        faces,
+        targets,
+        first_stage0: engine.stages()[0].clone(),
+        time: config.time,
+    })
+}
