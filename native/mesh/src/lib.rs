@@ -5,6 +5,7 @@
 //! manifold and soft-body ready, [`bvh`] and [`predicates`] make that check fast and exact,
 //! [`kdtree`] answers nearest-point queries, [`wrap`] builds a closed template from a cloud.
 pub mod bvh;
+pub mod certificate;
 pub mod check;
 pub mod error;
 pub mod icosphere;

@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use serde::{Serialize, Serializer};
 
+use meshflow_mesh::certificate::Certificate;
 use meshflow_mesh::check::{check, CheckOptions, Report};
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::{Mesh, PointCloud, Vec3};
@@ -207,44 +208,17 @@ impl SplitMix64 {
     }
 }
 
-/// Signed volume of a closed mesh (positive when the faces wind outward).
-pub fn signed_volume(mesh: &Mesh) -> f64 {
-    (0..mesh.face_count())
-        .map(|f| {
-            let [a, b, c] = mesh.corners(f);
-            a.as_dvec3().dot(b.as_dvec3().cross(c.as_dvec3())) / 6.0
-        })
-        .sum()
-}
-
-/// What keeps a reconstruction from being certified, in words: anything that stops it
-/// being one closed, consistently oriented, intersection-free shell with positive volume.
+/// What keeps a reconstruction from being certified, in words: the project's one
+/// definition ([`Certificate::one_shell`]: one closed, consistently oriented,
+/// intersection-free shell with positive volume, no degenerate or duplicate faces).
 ///
 /// The paper's NM-Faces count (adjacent faces whose normals have a negative dot product)
 /// is reported but does not block: it flags every dihedral sharper than 90° (a clean
 /// tetrahedron has 3), so on real shapes with creases it measures sharpness, not a
 /// defect. A fold that matters, where the discrete solve turns part of the surface over
 /// onto itself, overlaps its neighbours, and the exact self-intersection test sees that.
-pub fn certification_defects(report: &Report, volume: f64) -> Vec<String> {
-    let mut defects = Vec::new();
-    let mut count = |n: usize, what: &str| {
-        if n > 0 {
-            defects.push(format!("{n} {what}"));
-        }
-    };
-    count(report.self_intersecting_faces, "self-intersecting faces");
-    count(report.inconsistent_edges, "edges with inconsistent face orientation");
-    count(report.boundary_edges, "boundary edges");
-    count(report.non_manifold_edges, "non-manifold edges");
-    count(report.non_manifold_vertices, "non-manifold vertices");
-    count(report.degenerate_faces, "zero-area faces");
-    if report.shells != 1 {
-        defects.push(format!("{} shells instead of one", report.shells));
-    }
-    if !(volume > 0.0) {
-        defects.push(format!("the mesh is inside out (signed volume {volume:.3e})"));
-    }
-    defects
+pub fn certification_defects(report: &Report) -> Vec<String> {
+    Certificate::one_shell().failures(report)
 }
 
 /// A point cloud made ready for the network: normalised into the unit sphere and resampled
@@ -336,7 +310,7 @@ pub fn certified_reconstruction(
         let t = Instant::now();
         let report = check(&mesh, &options.check)?;
         let check_ms = ms(t);
-        let defects = certification_defects(&report, signed_volume(&mesh));
+        let defects = certification_defects(&report);
         timings.forward_ms += forward_ms;
         timings.check_ms += check_ms;
         let certified = defects.is_empty();

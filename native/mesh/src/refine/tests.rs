@@ -1,6 +1,7 @@
 use glam::Vec3;
 
 use super::*;
+use crate::certificate::Certificate;
 use crate::icosphere::icosphere;
 use crate::rng::SplitMix64;
 
@@ -74,7 +75,7 @@ fn a_sphere_flows_onto_an_ellipsoid_cloud_certified() {
     let template = scaled(icosphere(3).unwrap(), 1.3);
     let refined = refine(template.clone(), &points, &RefineOptions::default(), &Progress::new()).unwrap();
     assert_eq!(refined.mesh.triangles, template.triangles, "the template's faces and vertex order are kept");
-    assert!(certificate::failures(&refined.check, Some(Topology { genus: 0, shells: 1 })).is_empty());
+    assert!(Certificate::keeping(Topology { genus: 0, shells: 1 }).failures(&refined.check).is_empty());
     let r = &refined.report;
     assert!(r.steps_accepted > 5, "{r:?}");
     assert!(r.energy_end < 0.02 * r.energy_start, "{r:?}");
