@@ -210,6 +210,20 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
         return Err(MeshError::Invalid(format!("point {i} has a non-finite coordinate {:?}", points[i])));
     }
     let input_points = points.len();
+    if !points.is_empty() {
+        // Before thinning: its cell size is computed from the extent.
+        let (lo, hi) = placement::bounds(points);
+        let extent = (hi - lo).max_element();
+        if extent <= 0.0 {
+            return Err(MeshError::Invalid("all points coincide: there is no shape to reconstruct".into()));
+        }
+        if !(MIN_EXTENT..=MAX_EXTENT).contains(&extent) {
+            return Err(MeshError::Invalid(format!(
+                "the points span {extent:e} units, outside the {MIN_EXTENT:e} to {MAX_EXTENT:e} this reconstruction \
+                 computes in single precision: scale the cloud first"
+            )));
+        }
+    }
     let t = Instant::now();
     let thinned = thin(points, thinned_points(options.faces));
     let thinning_ms = if thinned.is_some() { t.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
@@ -220,16 +234,6 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
     span.checkpoint()?;
     let cloud = TargetCloud::new(points, options.seed)?;
     let (lo, hi) = placement::bounds(cloud.points());
-    let extent = (hi - lo).max_element();
-    if extent <= 0.0 {
-        return Err(MeshError::Invalid("all points coincide: there is no shape to reconstruct".into()));
-    }
-    if !(MIN_EXTENT..=MAX_EXTENT).contains(&extent) {
-        return Err(MeshError::Invalid(format!(
-            "the points span {extent:e} units, outside the {MIN_EXTENT:e} to {MAX_EXTENT:e} this reconstruction \
-             computes in single precision: scale the cloud first"
-        )));
-    }
     span.checkpoint()?;
 
     // The template and how many subdivisions reach the budget.
