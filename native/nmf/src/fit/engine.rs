@@ -20,6 +20,7 @@ use rayon::prelude::*;
 use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView};
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
 use super::params::{DynamicsRanges, FlowLayout};
+use super::regularise::MeshRegulariser;
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use meshflow_mesh::rng::SplitMix64;
@@ -27,12 +28,24 @@ use meshflow_mesh::rng::SplitMix64;
 /// Fewest points a chunk gets (below this a thread's share costs more than it saves).
 const MIN_CHUNK_ROWS: usize = 64;
 
-/// What one step draws and weighs: points per surface sample and the loss weights.
+/// What one step draws and weighs: points per surface sample, the loss weights and the
+/// regularisers on M_p2 ([`super::regularise`]).
 #[derive(Clone, Copy, Debug)]
 pub struct LossSettings {
     pub surface_samples: usize,
     /// Weights of L_v, L_p1, L_p2 (divided by their sum).
     pub weights: [f64; 3],
+    /// Weight of the uniform Laplacian of M_p2's vertices (added to the normalised Chamfer).
+    pub laplacian: f64,
+    /// Weight of M_p2's mean squared edge length (added to the normalised Chamfer).
+    pub edge_length: f64,
+}
+
+impl LossSettings {
+    /// The training loss alone: Chamfer terms with `weights`, no regulariser.
+    pub fn chamfer(surface_samples: usize, weights: [f64; 3]) -> Self {
+        LossSettings { surface_samples, weights, laplacian: 0.0, edge_length: 0.0 }
+    }
 }
 
 /// Seconds of the phases of the last [`FitEngine::step`] (for the profile in bench/fit).
@@ -62,6 +75,8 @@ struct Chunk {
 
 /// The engine; see the module documentation.
 pub struct FitEngine {
+    config: NmfConfig,
+    rk4_steps: usize,
     layout: FlowLayout,
     /// The fitted parameters (layout [`FlowLayout`]); read them with [`FitEngine::params`].
     params: Vec<f32>,
@@ -89,6 +104,7 @@ pub struct FitEngine {
     samples: SurfaceSamples,
     chamfer: ChamferGrad,
     vertex_points: Vec<Vec3>,
+    regulariser: MeshRegulariser,
     loss: LossSettings,
     /// Phase times of the last step.
     pub times: StepTimes,
@@ -150,6 +166,9 @@ impl FitEngine {
             .collect();
         let len = layout.len;
         Ok(FitEngine {
+            config: config.clone(),
+            rk4_steps,
+            regulariser: MeshRegulariser::new(faces, n),
             params,
             grad: vec![0.0; len],
             adam_m: vec![0.0; len],
@@ -184,6 +203,23 @@ impl FitEngine {
 
     pub fn params(&self) -> &[f32] {
         &self.params
+    }
+
+    /// Replaces the parameters (same layout and length as [`FitEngine::params`]), e.g. to go
+    /// back to the best iterate; Adam's moments are kept.
+    pub fn set_params(&mut self, params: &[f32]) {
+        self.params.copy_from_slice(params);
+    }
+
+    /// The same network, parameters and Adam state on another template (flat V×3 and its
+    /// faces), with `loss` as its loss settings: the step of coarse-to-fine fitting. The
+    /// buffers are allocated for the new vertex count.
+    pub fn on_template(self, template: &[f32], faces: &[[u32; 3]], loss: LossSettings) -> Result<Self> {
+        let mut next = FitEngine::new(&self.config, self.params, &self.code, template, faces, self.rk4_steps, loss)?;
+        next.adam_m = self.adam_m;
+        next.adam_v = self.adam_v;
+        next.adam_steps = self.adam_steps;
+        Ok(next)
     }
 
     /// The gradient of the last [`FitEngine::loss_and_gradient`].
@@ -225,8 +261,18 @@ impl FitEngine {
     /// update. A non-finite loss changes nothing.
     pub fn step(&mut self, target: &[Vec3], rng: &mut SplitMix64, lr: f64) -> Result<f64> {
         let loss = self.loss_and_gradient(target, rng)?;
-        if !loss.is_finite() || self.grad.iter().any(|g| !g.is_finite()) {
+        if !loss.is_finite() || !self.adam_update(lr) {
             return Ok(f64::NAN);
+        }
+        Ok(loss)
+    }
+
+    /// Adam's update at rate `lr` with the gradient of the last
+    /// [`FitEngine::loss_and_gradient`] (call it only after a finite loss). Returns false and
+    /// changes nothing when the gradient is not finite.
+    pub fn adam_update(&mut self, lr: f64) -> bool {
+        if self.grad.iter().any(|g| !g.is_finite()) {
+            return false;
         }
         let adam_start = std::time::Instant::now();
         self.adam_steps += 1;
@@ -243,7 +289,7 @@ impl FitEngine {
             *p -= update * lr;
         });
         self.times.adam = adam_start.elapsed().as_secs_f64();
-        Ok(loss)
+        true
     }
 
     /// `dst = tanh`-free affine `W x + b` for a `[out, in]` weight.
@@ -426,7 +472,16 @@ impl FitEngine {
             self.samples.scatter(&self.chamfer.grad, &mut self.stage_grads[stage]);
             total += self.loss.weights[stage] * l;
         }
-        let loss = total / wsum;
+        let mut loss = total / wsum;
+        // Regularisers on M_p2, added to the normalised Chamfer.
+        if self.loss.laplacian > 0.0 {
+            let w = self.loss.laplacian;
+            loss += w * self.regulariser.laplacian(&self.stages[2], w as f32, &mut self.stage_grads[2]);
+        }
+        if self.loss.edge_length > 0.0 {
+            let w = self.loss.edge_length;
+            loss += w * self.regulariser.edge_length(&self.stages[2], w as f32, &mut self.stage_grads[2]);
+        }
         Ok(loss.is_finite().then_some(loss))
     }
 

@@ -33,6 +33,8 @@ pub mod params;
 #[cfg(test)]
 mod parity_tests;
 pub mod profile;
+pub mod regularise;
+pub mod schedule;
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -54,6 +56,8 @@ use crate::train::chamfer::{chamfer_distance, chamfer_loss};
 use crate::train::rk4;
 use meshflow_mesh::rng::SplitMix64;
 use crate::train::surface_sampling::sample_surface;
+pub use schedule::RateSchedule;
+use schedule::RateController;
 
 /// The default time budget of a fit, in seconds.
 pub const DEFAULT_TIME_BUDGET: f64 = 30.0;
@@ -78,8 +82,25 @@ pub struct FitOptions {
     pub surface_samples: usize,
     /// RK4 steps per NODE solve while fitting (the shipped model was trained with 2).
     pub rk4_steps: usize,
-    /// Icosphere level of the template the loss is computed on (3, as in training).
+    /// Icosphere level of the template the loss is computed on first (3, as in training).
     pub template_level: u32,
+    /// Coarse-to-fine: the finest level of the loss's template. The fit starts on
+    /// `template_level` and moves one level finer at equal shares of the budget (the larger
+    /// of its time and iteration fractions), carrying the weights and Adam's state over.
+    /// Equal to `template_level` for a single-level fit.
+    pub final_template_level: u32,
+    /// Each level finer multiplies `target_points` and `surface_samples` by this (the
+    /// template's vertex count grows 4× per level).
+    pub points_growth: usize,
+    /// How the rate moves from `learning_rate` during the fit.
+    pub schedule: RateSchedule,
+    /// Finish on the iterate of lowest loss at the finest level reached, not the last one
+    /// (each step's loss is on a fresh draw of the input, so a late step can be worse).
+    pub keep_best: bool,
+    /// Weight of the uniform Laplacian of M_p2 ([`regularise`]; 0: none).
+    pub laplacian_weight: f64,
+    /// Weight of M_p2's mean squared edge length ([`regularise`]; 0: none).
+    pub edge_weight: f64,
     /// Weights of L_v, L_p1, L_p2.
     pub loss_weights: [f64; 3],
     /// Samples per side of the before/after Chamfer ([`surface_chamfer`]).
@@ -114,6 +135,12 @@ impl Default for FitOptions {
             surface_samples: 2048,
             rk4_steps: 2,
             template_level: 3,
+            final_template_level: 3,
+            points_growth: 1,
+            schedule: RateSchedule::Constant,
+            keep_best: false,
+            laplacian_weight: 0.0,
+            edge_weight: 0.0,
             loss_weights: [1.0, 2.0, 7.0],
             chamfer_samples: CHAMFER_SAMPLES,
             seed: 0,
@@ -150,13 +177,72 @@ impl FitOptions {
         if self.rk4_steps > 64 {
             return bad(format!("rk4_steps must be at most 64, got {}", self.rk4_steps));
         }
-        if self.template_level > 5 {
-            return bad(format!("the fitting template level must be at most 5, got {}", self.template_level));
+        if self.template_level > 5 || self.final_template_level > 5 {
+            return bad(format!(
+                "the fitting template levels must be at most 5, got {} and {}",
+                self.template_level, self.final_template_level
+            ));
+        }
+        if self.final_template_level < self.template_level {
+            return bad(format!(
+                "the final template level {} is coarser than the first {}",
+                self.final_template_level, self.template_level
+            ));
+        }
+        if !(1..=16).contains(&self.points_growth) {
+            return bad(format!("points_growth must be in 1..=16, got {}", self.points_growth));
+        }
+        self.schedule.validate()?;
+        for (name, w) in [("laplacian_weight", self.laplacian_weight), ("edge_weight", self.edge_weight)] {
+            if !(w.is_finite() && w >= 0.0) {
+                return bad(format!("{name} must be non-negative and finite, got {w}"));
+            }
+        }
+        if self.backend == FitBackend::Autograd && !self.is_plain_step() {
+            return bad("the autograd backend runs the plain training step only: one template level, a constant rate, \
+                 no best-iterate and no regulariser"
+                .into());
         }
         if self.loss_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || self.loss_weights.iter().sum::<f64>() <= 0.0 {
             return bad(format!("loss weights {:?} must be non-negative and not all 0", self.loss_weights));
         }
         Ok(())
+    }
+}
+
+impl FitOptions {
+    /// The options of the plain training step (today's `FitOptions` before the convergence
+    /// settings): one template level, a constant rate, the last iterate, no regulariser.
+    pub fn is_plain_step(&self) -> bool {
+        self.final_template_level == self.template_level
+            && self.schedule == RateSchedule::Constant
+            && !self.keep_best
+            && self.laplacian_weight == 0.0
+            && self.edge_weight == 0.0
+    }
+
+    /// These options reduced to the plain training step (see [`FitOptions::is_plain_step`]).
+    pub fn plain_step(&self) -> FitOptions {
+        FitOptions {
+            final_template_level: self.template_level,
+            schedule: RateSchedule::Constant,
+            keep_best: false,
+            laplacian_weight: 0.0,
+            edge_weight: 0.0,
+            ..self.clone()
+        }
+    }
+
+    /// The loss settings at `level` (the points grow with the level, see `points_growth`).
+    fn loss_at(&self, level: u32) -> (usize, engine::LossSettings) {
+        let growth = self.points_growth.pow(level - self.template_level);
+        let loss = engine::LossSettings {
+            surface_samples: self.surface_samples * growth,
+            weights: self.loss_weights,
+            laplacian: self.laplacian_weight,
+            edge_length: self.edge_weight,
+        };
+        (self.target_points * growth, loss)
     }
 }
 
@@ -330,6 +416,8 @@ pub fn fit_tensors(
     let mut adam = Adam::new(params)?;
     let template = Template::icosphere(options.template_level)?;
     let faces = template.mesh().triangles.clone();
+    let mut level = options.template_level;
+    let (mut target_points, loss_settings) = options.loss_at(level);
     let mut engine = match options.backend {
         FitBackend::Engine => {
             let layout = params::FlowLayout::new(config);
@@ -340,11 +428,15 @@ pub fn fit_tensors(
                 &template.flat_vertices(),
                 &faces,
                 options.rk4_steps,
-                engine::LossSettings { surface_samples: options.surface_samples, weights: options.loss_weights },
+                loss_settings,
             )?)
         }
         FitBackend::Autograd => None,
     };
+    let levels = (options.final_template_level - options.template_level + 1) as f64;
+    let mut rate = RateController::new(options.schedule, options.learning_rate);
+    // The best iterate at the current level: its loss and its parameters.
+    let mut best: (f64, Vec<f32>) = (f64::INFINITY, Vec::new());
     let template = Tensor::from_vec(template.flat_vertices(), (template.vertex_count(), 3), &Device::Cpu)?;
     let [w0, w1, w2] = options.loss_weights;
     let weight_sum = w0 + w1 + w2;
@@ -367,11 +459,49 @@ pub fn fit_tensors(
             break FitStop::TimeBudget;
         }
         progress.checkpoint()?;
+        let done = (elapsed / options.time_budget).max(iterations as f64 / options.max_iterations as f64).min(1.0);
+        // Coarse-to-fine: the level of this share of the budget.
+        let wanted = options.template_level + ((done * levels) as u32).min(options.final_template_level - options.template_level);
+        if wanted > level {
+            if let Some(current) = engine.take() {
+                let mut current = current;
+                if options.keep_best && !best.1.is_empty() {
+                    current.set_params(&best.1);
+                }
+                let finer = Template::icosphere(wanted)?;
+                let (points, settings) = options.loss_at(wanted);
+                engine = Some(current.on_template(&finer.flat_vertices(), &finer.mesh().triangles, settings)?);
+                target_points = points;
+                best.0 = f64::INFINITY;
+                rate.restart();
+            }
+            level = wanted;
+        }
         let step_start = Instant::now();
         let mut rng = SplitMix64::new(options.seed ^ 0xF17_0000_0000 ^ (iterations as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let target = resample(&input.unit_points, options.target_points, rng.next_u64());
+        let target = resample(&input.unit_points, target_points, rng.next_u64());
         let loss = if let Some(engine) = engine.as_mut() {
-            engine.step(&target, &mut rng, options.learning_rate)?
+            let loss = engine.loss_and_gradient(&target, &mut rng)?;
+            if loss.is_finite() {
+                if options.keep_best && loss < best.0 {
+                    best.0 = loss;
+                    best.1.clear();
+                    best.1.extend_from_slice(engine.params());
+                }
+                let step_rate = rate.rate(done, loss);
+                if rate.take_restore() && options.keep_best && !best.1.is_empty() {
+                    // A plateau: go back to the best iterate; the next steps run at the
+                    // lower rate from there (this step's gradient was taken elsewhere).
+                    engine.set_params(&best.1);
+                    loss
+                } else if engine.adam_update(step_rate) {
+                    loss
+                } else {
+                    f64::NAN
+                }
+            } else {
+                loss
+            }
         } else {
             let target: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
             let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
@@ -408,6 +538,9 @@ pub fn fit_tensors(
 
     // After: the fitted weights, rebuilt as an inference model (the fused kernel copies its
     // weights at construction), through the same certified path.
+    if let (Some(engine), true) = (engine.as_mut(), options.keep_best && !best.1.is_empty()) {
+        engine.set_params(&best.1);
+    }
     let fitted_tensors = match &engine {
         Some(engine) => engine.layout().scatter(engine.params(), tensors)?,
         None => varmap_tensors(&varmap),

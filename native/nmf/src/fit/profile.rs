@@ -1,6 +1,7 @@
 //! Per-phase timings of fit steps, for the benchmark in `bench/fit` (`meshflow-nmf`'s
-//! `fit_step` example). Both backends run the loop of [`super::fit_tensors`]: the same draws
-//! per iteration, the same Adam, from the same pretrained weights and code.
+//! `fit_step` example). Both backends run the plain step of [`super::fit_tensors`]
+//! ([`FitOptions::plain_step`]): the same draws per iteration, the same Adam, from the same
+//! pretrained weights and code.
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -33,6 +34,8 @@ pub fn step_times(
     options: &FitOptions,
     steps: usize,
 ) -> Result<Vec<PhaseTimes>> {
+    // The step itself, at one level and a constant rate, so both backends run the same work.
+    let options = &options.plain_step();
     options.validate()?;
     let input = prepare_input(points, &options.reconstruct)?;
     let pretrained = NeuralMeshFlow::from_tensors(config, tensors.clone())?;
@@ -57,7 +60,7 @@ pub fn step_times(
                 &template.flat_vertices(),
                 &faces,
                 options.rk4_steps,
-                LossSettings { surface_samples: options.surface_samples, weights: options.loss_weights },
+                LossSettings::chamfer(options.surface_samples, options.loss_weights),
             )?;
             for i in 0..steps {
                 let (mut rng, target) = draw(i);

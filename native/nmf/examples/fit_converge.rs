@@ -1,0 +1,70 @@
+//! Convergence study of the per-shape fit (bench/fit/converge.sh): for each cloud, each named
+//! variant of the fit's convergence settings within one time budget, interleaved so that the
+//! machine's load falls on every variant alike. Prints one JSON line per (cloud, variant).
+//! Usage: fit_converge CHECKPOINT SECONDS VARIANTS CLOUD...
+//! VARIANTS is a comma list of the names in `variant` below.
+use meshflow_mesh::progress::Progress;
+use meshflow_nmf::fit::{fit_with_observer, FitOptions, RateSchedule};
+
+/// The settings a variant changes from `FitOptions::default()` (time budget aside).
+fn variant(name: &str) -> FitOptions {
+    let plain = FitOptions::default().plain_step();
+    let cosine = RateSchedule::Cosine { floor: 0.05 };
+    match name {
+        "plain" => plain,
+        "lr1e-3" => FitOptions { learning_rate: 1e-3, ..plain },
+        "cos1e-3" => FitOptions { learning_rate: 1e-3, schedule: cosine, ..plain },
+        "cos3e-3" => FitOptions { learning_rate: 3e-3, schedule: cosine, ..plain },
+        "cos1e-3-best" => FitOptions { learning_rate: 1e-3, schedule: cosine, keep_best: true, ..plain },
+        "plateau1e-3" => FitOptions {
+            learning_rate: 1e-3,
+            schedule: RateSchedule::Plateau { patience: 3, factor: 0.5 },
+            keep_best: true,
+            ..plain
+        },
+        "cos1e-3-lap" => FitOptions { learning_rate: 1e-3, schedule: cosine, laplacian_weight: 1.0, ..plain },
+        "cos1e-3-lap01" => FitOptions { learning_rate: 1e-3, schedule: cosine, laplacian_weight: 0.1, ..plain },
+        "cos1e-3-edge" => FitOptions { learning_rate: 1e-3, schedule: cosine, edge_weight: 0.1, ..plain },
+        "cos1e-3-c2f4" => FitOptions { learning_rate: 1e-3, schedule: cosine, final_template_level: 4, points_growth: 2, ..plain },
+        "cos1e-3-l4" => FitOptions { learning_rate: 1e-3, schedule: cosine, template_level: 4, final_template_level: 4, ..plain },
+        "default" => FitOptions::default(),
+        other => panic!("unknown variant {other}"),
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.len() < 5 {
+        eprintln!("usage: fit_converge CHECKPOINT SECONDS VARIANTS CLOUD...");
+        std::process::exit(2);
+    }
+    let checkpoint = meshflow_nmf::network::checkpoint::load(std::path::Path::new(&args[1])).expect("checkpoint");
+    let seconds: f64 = args[2].parse().expect("seconds");
+    let variants: Vec<&str> = args[3].split(',').collect();
+    for cloud_path in &args[4..] {
+        let cloud = meshflow_mesh::io::read_points(std::path::Path::new(cloud_path)).expect("cloud");
+        for name in &variants {
+            let options = FitOptions { time_budget: seconds, ..variant(name) };
+            let mut losses = Vec::new();
+            let fit = fit_with_observer(&checkpoint, &cloud, &options, &Progress::new(), &mut |it| losses.push(it.loss))
+                .expect("fit");
+            let s = &fit.stats;
+            let climbs = losses.windows(2).filter(|w| w[1] > w[0]).count();
+            let q = &fit.reconstruction.report.triangle_quality;
+            println!(
+                "{{\"cloud\":\"{cloud_path}\",\"variant\":\"{name}\",\"threads\":{},\"iterations\":{},\"seconds\":{:.3},\"chamfer_before\":{:.6e},\"chamfer_after\":{:.6e},\"loss_first\":{:.6e},\"loss_last\":{:.6e},\"loss_min\":{:.6e},\"climbs\":{climbs},\"certified\":{},\"faces_under_10\":{:.5},\"total_seconds\":{:.3}}}",
+                rayon::current_num_threads(),
+                s.iterations,
+                s.seconds,
+                s.chamfer_before,
+                s.chamfer_after,
+                s.loss_first,
+                s.loss_last,
+                losses.iter().cloned().fold(f64::INFINITY, f64::min),
+                fit.reconstruction.certified,
+                q.under_10_deg_percent,
+                s.total_seconds,
+            );
+        }
+    }
+}
