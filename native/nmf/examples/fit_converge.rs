@@ -1,7 +1,8 @@
 //! Convergence study of the per-shape fit (bench/fit/converge.sh): for each cloud, each named
 //! variant of the fit's convergence settings within one time budget, interleaved so that the
 //! machine's load falls on every variant alike. Prints one JSON line per (cloud, variant).
-//! Usage: fit_converge CHECKPOINT SECONDS VARIANTS CLOUD...
+//! Usage: fit_converge CHECKPOINT BUDGET VARIANTS CLOUD...
+//! BUDGET is seconds of fitting (`10`) or a number of steps (`24it`, free of the machine's load).
 //! VARIANTS is a comma list of the names in `variant` below.
 use meshflow_mesh::progress::Progress;
 use meshflow_nmf::fit::{fit_with_observer, FitOptions, RateSchedule};
@@ -35,16 +36,19 @@ fn variant(name: &str) -> FitOptions {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.len() < 5 {
-        eprintln!("usage: fit_converge CHECKPOINT SECONDS VARIANTS CLOUD...");
+        eprintln!("usage: fit_converge CHECKPOINT BUDGET VARIANTS CLOUD...");
         std::process::exit(2);
     }
     let checkpoint = meshflow_nmf::network::checkpoint::load(std::path::Path::new(&args[1])).expect("checkpoint");
-    let seconds: f64 = args[2].parse().expect("seconds");
+    let (time_budget, max_iterations) = match args[2].strip_suffix("it") {
+        Some(steps) => (1e6, steps.parse().expect("steps")),
+        None => (args[2].parse().expect("seconds"), usize::MAX),
+    };
     let variants: Vec<&str> = args[3].split(',').collect();
     for cloud_path in &args[4..] {
         let cloud = meshflow_mesh::io::read_points(std::path::Path::new(cloud_path)).expect("cloud");
         for name in &variants {
-            let options = FitOptions { time_budget: seconds, ..variant(name) };
+            let options = FitOptions { time_budget, max_iterations, ..variant(name) };
             let mut losses = Vec::new();
             let fit = fit_with_observer(&checkpoint, &cloud, &options, &Progress::new(), &mut |it| losses.push(it.loss))
                 .expect("fit");
