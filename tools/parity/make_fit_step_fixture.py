@@ -17,6 +17,7 @@ Run:  .cache/venv-torch/bin/python tools/parity/make_fit_step_fixture.py
 Writes native/nmf/tests/fixtures/fit_step_torch.safetensors:
   template_vertices [V,3] f32, template_faces [F,3] i64, code [Z] f32, target [N,3] f32,
   every fitted parameter under its checkpoint key (f32), its gradient under `grad.<key>` (f32),
+  the code's gradient `grad.code` (what training back-propagates into the encoder),
   stage{0,1,2} [V,3] f32;
   metadata: config (JSON), rk4_steps, seed, surface_samples, weights (JSON), laplacian,
   edge_length, loss (repr of the float64 value)
@@ -174,7 +175,7 @@ def main():
     target32 = (u * np.array([0.9, 0.5, 0.35]) + np.array([0.1, -0.05, 0.0]) + 0.05 * np.sin(4 * u)).astype(np.float32)
 
     params = {k: torch.tensor(v, dtype=torch.float64, requires_grad=True) for k, v in params32.items()}
-    code = torch.tensor(code32, dtype=torch.float64)
+    code = torch.tensor(code32, dtype=torch.float64, requires_grad=True)
     target = torch.tensor(target32, dtype=torch.float64)
     # The engine's time grid: f32 flow time, equal steps in float64, each step size rounded to f32.
     time = float(np.float32(CONFIG["time"]))
@@ -218,6 +219,7 @@ def main():
     }
     for k in range(3):
         tensors[f"stage{k}"] = stages[k].detach().numpy().astype(np.float32)
+    tensors["grad.code"] = code.grad.numpy().astype(np.float32)
     for key, value in params32.items():
         tensors[key] = value
         tensors["grad." + key] = params[key].grad.numpy().astype(np.float32)

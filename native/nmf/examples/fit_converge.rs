@@ -28,6 +28,16 @@ fn variant(name: &str) -> FitOptions {
         "cos1e-3-edge" => FitOptions { learning_rate: 1e-3, schedule: cosine, edge_weight: 0.1, ..plain },
         "cos1e-3-c2f4" => FitOptions { learning_rate: 1e-3, schedule: cosine, final_template_level: 4, points_growth: 2, ..plain },
         "cos1e-3-l4" => FitOptions { learning_rate: 1e-3, schedule: cosine, template_level: 4, final_template_level: 4, ..plain },
+        "lr2e-3" => FitOptions { learning_rate: 2e-3, ..plain },
+        "lr1e-3-best" => FitOptions { learning_rate: 1e-3, keep_best: true, ..plain },
+        "lr1e-3-lap01" => FitOptions { learning_rate: 1e-3, laplacian_weight: 0.1, ..plain },
+        "lr1e-3-edge" => FitOptions { learning_rate: 1e-3, edge_weight: 0.1, ..plain },
+        "plateau2e-3" => FitOptions {
+            learning_rate: 2e-3,
+            schedule: RateSchedule::Plateau { patience: 3, factor: 0.5 },
+            keep_best: true,
+            ..plain
+        },
         "default" => FitOptions::default(),
         other => panic!("unknown variant {other}"),
     }

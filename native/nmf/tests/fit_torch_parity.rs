@@ -1,6 +1,6 @@
 //! The fit engine's loss and gradient against torch autograd (tools/parity/make_fit_step_fixture.py):
 //! one step of the fit loss with both regularisers on seeded random weights, reference in
-//! float64. The engine's dynamics products run on whichever `gemm` kernel this CPU selects
+//! float64; every parameter's gradient and the code's (training's path into the encoder). The engine's dynamics products run on whichever `gemm` kernel this CPU selects
 //! (AVX-512, AVX2+FMA or scalar), so running this test on a machine is the parity check of
 //! that machine's kernel.
 use std::collections::HashMap;
@@ -74,6 +74,7 @@ fn the_engine_gradient_matches_torch_autograd() {
         .iter()
         .map(|(key, _, range)| (key.clone(), relative_error(&engine.gradient()[range.clone()], &f32s(&format!("grad.{key}")))))
         .collect();
+    errors.push(("code".into(), relative_error(engine.code_gradient(), &f32s("grad.code"))));
     errors.sort_by(|a, b| b.1.total_cmp(&a.1));
     eprintln!("worst relative gradient errors against torch float64: {:?}", &errors[..5]);
     // The tolerance: float32 accumulation over 48 dynamics evaluations against a float64

@@ -1,5 +1,5 @@
-//! `meshflow train`: train NMF on the built data set (`make data`) with candle autograd on
-//! the CPU. Resumes from the run directory's latest checkpoint by default, so the
+//! `meshflow train`: train NMF on the built data set (`make data`) on the CPU, through the
+//! fit engine's hand-written backward (`--backend engine`, the default) or candle autograd. Resumes from the run directory's latest checkpoint by default, so the
 //! same command continues an interrupted run. `--bench N` measures training samples/s for a
 //! model size without writing anything; `--export OUT.safetensors` copies a run's best weights.
 use std::path::PathBuf;
@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use meshflow_nmf::train::flow::Arch;
-use meshflow_nmf::train::trainer::export;
+use meshflow_nmf::train::trainer::{export, TrainBackend};
 use meshflow_nmf::train::{TrainConfig, Trainer};
 use meshflow_nmf::NmfConfig;
 
@@ -20,6 +20,8 @@ pub enum ModelSize {
     Small,
     /// hidden 256, latent 512
     Medium,
+    /// hidden 512, latent 1000 (the paper's network, NmfConfig::paper)
+    Paper,
 }
 
 impl ModelSize {
@@ -43,6 +45,7 @@ impl ModelSize {
                 norm_hidden: 128,
                 ..small
             },
+            ModelSize::Paper => NmfConfig::paper(),
         }
     }
 }
@@ -62,6 +65,14 @@ impl From<ArchArg> for Arch {
     }
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum BackendArg {
+    /// The fit engine's forward and hand-written backward per shape, the encoder by candle (NMF only)
+    Engine,
+    /// candle autograd over the batched graph (the MLP baseline's only backend)
+    Autograd,
+}
+
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// The built data set (`make data`)
@@ -76,6 +87,9 @@ pub struct TrainArgs {
     /// networks and parameter count, each block one residual step x + f(x, z), no ODE
     #[arg(long, value_enum, default_value_t = ArchArg::Nmf)]
     pub arch: ArchArg,
+    /// How each step's gradient is computed (default: engine for nmf, autograd for mlp)
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendArg>,
     /// Shapes per Adam step
     #[arg(long)]
     pub batch: Option<usize>,
@@ -117,6 +131,10 @@ fn config_from(args: &TrainArgs) -> TrainConfig {
     let mut c = TrainConfig::cpu_default();
     c.model = args.size.config();
     c.arch = args.arch.into();
+    c.backend = match (args.backend, args.arch) {
+        (Some(BackendArg::Engine), _) | (None, ArchArg::Nmf) => TrainBackend::Engine,
+        (Some(BackendArg::Autograd), _) | (None, ArchArg::Mlp) => TrainBackend::Autograd,
+    };
     if let Some(v) = args.batch {
         c.batch = v;
     }
@@ -185,6 +203,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         let result = serde_json::json!({
             "size": format!("{:?}", args.size).to_lowercase(),
             "arch": format!("{:?}", args.arch).to_lowercase(),
+            "backend": format!("{:?}", config.backend).to_lowercase(),
             "parameters": config.model.parameter_count(),
             "hidden": config.model.hidden,
             "latent": config.model.latent,

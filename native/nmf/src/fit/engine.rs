@@ -85,6 +85,8 @@ pub struct FitEngine {
     adam_v: Vec<f32>,
     adam_steps: i32,
     code: Vec<f32>,
+    /// ∂loss/∂code of the last backward (what training back-propagates into the encoder).
+    code_grad: Vec<f32>,
     template: Vec<f32>,
     faces: Vec<[u32; 3]>,
     n: usize,
@@ -105,6 +107,8 @@ pub struct FitEngine {
     chamfer: ChamferGrad,
     vertex_points: Vec<Vec3>,
     regulariser: MeshRegulariser,
+    /// L_v, L_p1, L_p2 of the last loss (unweighted).
+    terms: [f64; 3],
     loss: LossSettings,
     /// Phase times of the last step.
     pub times: StepTimes,
@@ -169,12 +173,14 @@ impl FitEngine {
             config: config.clone(),
             rk4_steps,
             regulariser: MeshRegulariser::new(faces, n),
+            terms: [f64::NAN; 3],
             params,
             grad: vec![0.0; len],
             adam_m: vec![0.0; len],
             adam_v: vec![0.0; len],
             adam_steps: 0,
             code: code.to_vec(),
+            code_grad: vec![0.0; code.len()],
             template: template.to_vec(),
             faces: faces.to_vec(),
             n,
@@ -225,6 +231,27 @@ impl FitEngine {
     /// The gradient of the last [`FitEngine::loss_and_gradient`].
     pub fn gradient(&self) -> &[f32] {
         &self.grad
+    }
+
+    /// ∂loss/∂code of the last [`FitEngine::loss_and_gradient`]: the code enters through
+    /// every NODE block's `cond` layer and every InstanceNorm's scale MLP.
+    pub fn code_gradient(&self) -> &[f32] {
+        &self.code_grad
+    }
+
+    /// L_v, L_p1, L_p2 (unweighted Chamfer terms) of the last [`FitEngine::loss_and_gradient`].
+    pub fn terms(&self) -> [f64; 3] {
+        self.terms
+    }
+
+    /// Replaces the shape code (length `latent`): the next step is for another shape (training
+    /// runs one engine over every shape of a batch).
+    pub fn set_code(&mut self, code: &[f32]) -> Result<()> {
+        if code.len() != self.code.len() {
+            return Err(NmfError::Input(format!("fit engine: a code of {} values, need {}", code.len(), self.code.len())));
+        }
+        self.code.copy_from_slice(code);
+        Ok(())
     }
 
     /// M_p0, M_p1, M_p2 (flat V×3) of the last forward pass.
@@ -383,6 +410,10 @@ impl FitEngine {
             for (g, &z) in row.iter_mut().zip(&self.code) {
                 *g += pre * z;
             }
+            let weights = &self.params[d.cond_w.start + j * latent..d.cond_w.start + (j + 1) * latent];
+            for (gz, &w) in self.code_grad.iter_mut().zip(weights) {
+                *gz += pre * w;
+            }
         }
     }
 
@@ -431,6 +462,10 @@ impl FitEngine {
             for (g, &z) in row.iter_mut().zip(&self.code) {
                 *g += ga * z;
             }
+            let weights = &self.params[r.w0.start + j * latent..r.w0.start + (j + 1) * latent];
+            for (gz, &w) in self.code_grad.iter_mut().zip(weights) {
+                *gz += ga * w;
+            }
         }
     }
 
@@ -459,6 +494,7 @@ impl FitEngine {
             g.copy_from_slice(&(*d * alpha).to_array());
         }
         total += self.loss.weights[0] * l_v;
+        self.terms = [l_v, f64::NAN, f64::NAN];
         // L_p1, L_p2: points drawn on M_p1 and M_p2.
         for stage in 1..3 {
             if !self.samples.draw(&self.stages[stage], &self.faces, self.loss.surface_samples, rng) {
@@ -471,6 +507,7 @@ impl FitEngine {
             self.chamfer.grad.iter_mut().for_each(|g| *g *= alpha);
             self.samples.scatter(&self.chamfer.grad, &mut self.stage_grads[stage]);
             total += self.loss.weights[stage] * l;
+            self.terms[stage] = l;
         }
         let mut loss = total / wsum;
         // Regularisers on M_p2, added to the normalised Chamfer.
@@ -487,6 +524,7 @@ impl FitEngine {
 
     fn backward(&mut self) {
         self.grad.fill(0.0);
+        self.code_grad.fill(0.0);
         self.state.copy_from_slice(&self.stage_grads[2]);
         for block in (0..3).rev() {
             if block < 2 {

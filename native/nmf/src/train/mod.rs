@@ -12,11 +12,14 @@
 //!   ([`meshflow_mesh::rng::SplitMix64`]) has its state saved too, so an interrupted run resumes exactly.
 //! - [`run_dir`]: checkpoints with an atomic `latest`, `best/`, JSON, the seeded epoch order
 //!   (shared with the single-view trainer).
+//! - [`engine_step`]: the step's gradient through the fit engine's hand-written backward
+//!   (the default [`trainer::TrainBackend`]), the encoder's share by candle.
 //! - [`trainer`]: the loop: loss 1·L_v + 2·L_p1 + 7·L_p2 over 10, step-decay learning rate,
 //!   validation Chamfer, CSV log, checkpoints and resume.
 pub mod adam;
 pub mod chamfer;
 pub mod dataset;
+pub mod engine_step;
 pub mod flow;
 pub mod rk4;
 pub(crate) mod run_dir;

@@ -25,10 +25,12 @@ use serde::{Deserialize, Serialize};
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use crate::network::model::NeuralMeshFlow;
+use crate::fit::engine::LossSettings;
 use crate::template::Template;
 use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::ShapeSet;
+use crate::train::engine_step::EngineStep;
 use crate::train::flow;
 use crate::train::flow::Arch;
 use meshflow_mesh::rng::SplitMix64;
@@ -42,6 +44,9 @@ pub struct TrainConfig {
     /// existed are NMF.
     #[serde(default)]
     pub arch: Arch,
+    /// How a step's gradient is computed; runs before this field existed used autograd.
+    #[serde(default = "autograd")]
+    pub backend: TrainBackend,
     pub model: NmfConfig,
     /// Shapes per Adam step (one batched forward pass).
     pub batch: usize,
@@ -69,11 +74,29 @@ pub struct TrainConfig {
     pub seed: u64,
 }
 
+/// How a training step's gradient is computed. Both minimise the same loss.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrainBackend {
+    /// The fit engine's hand-written backward per shape ([`crate::train::engine_step`]),
+    /// the encoder by candle; NMF only.
+    #[default]
+    Engine,
+    /// candle autograd over the batched graph ([`flow::forward_arch`]); the MLP baseline
+    /// needs it.
+    Autograd,
+}
+
+fn autograd() -> TrainBackend {
+    TrainBackend::Autograd
+}
+
 impl TrainConfig {
     /// The settings this project trains its shipped model with (see models/MODEL_CARD.md).
     pub fn cpu_default() -> Self {
         TrainConfig {
             arch: Arch::Nmf,
+            backend: TrainBackend::Engine,
             model: NmfConfig::small(),
             batch: 8,
             input_points: 2048,
@@ -131,6 +154,9 @@ impl TrainConfig {
                 "loss weights {:?} must be non-negative, not all 0",
                 self.loss_weights
             )));
+        }
+        if self.backend == TrainBackend::Engine && self.arch != Arch::Nmf {
+            return Err(NmfError::Config("the engine backend trains NMF only; the MLP baseline needs backend autograd".into()));
         }
         if self.lr_step == 0 || self.log_every == 0 || self.val_every == 0 {
             return Err(NmfError::Config(
@@ -219,6 +245,7 @@ pub struct Trainer {
     template: Tensor,
     faces: Vec<[u32; 3]>,
     epoch_order: EpochOrder,
+    engine_step: EngineStep,
 }
 
 impl Trainer {
@@ -278,6 +305,13 @@ impl Trainer {
             &Device::Cpu,
         )?;
         let faces = template_mesh.mesh().triangles.clone();
+        let engine_step = EngineStep::new(
+            &config.model,
+            template_mesh.flat_vertices(),
+            faces.clone(),
+            config.rk4_steps,
+            LossSettings::chamfer(config.surface_samples, config.loss_weights),
+        );
         Ok(Trainer {
             config,
             state: TrainState::default(),
@@ -290,6 +324,7 @@ impl Trainer {
             template,
             faces,
             epoch_order: EpochOrder::new(0xE90C_0000),
+            engine_step,
         })
     }
 
@@ -339,6 +374,21 @@ impl Trainer {
             .iter()
             .map(|&i| self.train.draw(i, self.config.input_points, &mut rng))
             .collect();
+        if self.config.backend == TrainBackend::Engine {
+            let lr = self.config.learning_rate_at(step);
+            let losses = match self.engine_step.gradients(&self.model, &self.varmap, &clouds, &mut rng)? {
+                Some((losses, grads)) => {
+                    self.adam.step(&grads, lr)?;
+                    losses
+                }
+                None => {
+                    self.state.skipped_steps += 1;
+                    StepLosses { total: f64::NAN, vertices: f64::NAN, surface1: f64::NAN, surface2: f64::NAN }
+                }
+            };
+            self.state.step += 1;
+            return Ok(losses);
+        }
         let points = batch_tensor(&clouds, &Device::Cpu)?;
         let out = flow::forward_arch(
             &self.model,
