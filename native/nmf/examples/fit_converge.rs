@@ -38,6 +38,9 @@ fn variant(name: &str) -> FitOptions {
             keep_best: true,
             ..plain
         },
+        "lr1e-3-lap10" => FitOptions { learning_rate: 1e-3, laplacian_weight: 10.0, ..plain },
+        "lr1e-3-lap100" => FitOptions { learning_rate: 1e-3, laplacian_weight: 100.0, ..plain },
+        "lr1e-3-edge1" => FitOptions { learning_rate: 1e-3, edge_weight: 1.0, ..plain },
         "default" => FitOptions::default(),
         other => panic!("unknown variant {other}"),
     }

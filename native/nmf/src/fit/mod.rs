@@ -73,8 +73,10 @@ pub struct FitOptions {
     /// Adam steps allowed; `usize::MAX` for no limit. The fit stops at whichever budget
     /// runs out first.
     pub max_iterations: usize,
-    /// Adam's rate: training's initial 3e-4. On the vase, 12 steps at 1e-4 / 3e-4 / 1e-3 / 3e-3
-    /// changed the Chamfer by −16% / −31% / −29% / +16%.
+    /// Adam's initial rate: 1e-3. On 10 validation-split shapes, 20 steps at 1e-3 gave a
+    /// certified Chamfer 0.69× (median) that of training's 3e-4, 2e-3 gave 0.81×, and a
+    /// cosine decay or a plateau schedule from there did worse than the constant rate
+    /// (bench/fit/RESULTS.md, "Convergence").
     pub learning_rate: f64,
     /// Input points drawn each iteration as the Chamfer target (training's `input_points`).
     pub target_points: usize,
@@ -97,7 +99,10 @@ pub struct FitOptions {
     /// Finish on the iterate of lowest loss at the finest level reached, not the last one
     /// (each step's loss is on a fresh draw of the input, so a late step can be worse).
     pub keep_best: bool,
-    /// Weight of the uniform Laplacian of M_p2 ([`regularise`]; 0: none).
+    /// Weight of the uniform Laplacian of M_p2 ([`regularise`]; 0: none). Default 10: on 6
+    /// validation shapes it cut the certified output's faces under 10° from 2.0% to 0.85% at
+    /// 0.98× the Chamfer of the same rate without it; 100 over-smoothed (1.2× plain's
+    /// Chamfer), 0.1 did nothing (bench/fit/RESULTS.md, "Convergence").
     pub laplacian_weight: f64,
     /// Weight of M_p2's mean squared edge length ([`regularise`]; 0: none).
     pub edge_weight: f64,
@@ -130,7 +135,7 @@ impl Default for FitOptions {
             reconstruct: ReconstructOptions::default(),
             time_budget: DEFAULT_TIME_BUDGET,
             max_iterations: usize::MAX,
-            learning_rate: 3e-4,
+            learning_rate: 1e-3,
             target_points: 2048,
             surface_samples: 2048,
             rk4_steps: 2,
@@ -139,7 +144,7 @@ impl Default for FitOptions {
             points_growth: 1,
             schedule: RateSchedule::Constant,
             keep_best: false,
-            laplacian_weight: 0.0,
+            laplacian_weight: 10.0,
             edge_weight: 0.0,
             loss_weights: [1.0, 2.0, 7.0],
             chamfer_samples: CHAMFER_SAMPLES,
