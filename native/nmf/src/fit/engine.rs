@@ -23,6 +23,7 @@ use rayon::prelude::*;
 use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights, VjpScratch};
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
 use super::params::{DynamicsRanges, FlowLayout};
+use super::regularise::MeshRegulariser;
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use meshflow_mesh::rng::SplitMix64;
@@ -35,12 +36,24 @@ const MIN_CHUNK_ROWS: usize = 64;
 /// dynamics FLOPs of a step for memory that a desktop has to spare.
 pub const KEEP_ACTIVATIONS_BYTES: usize = 160 << 20;
 
-/// What one step draws and weighs: points per surface sample and the loss weights.
+/// What one step draws and weighs: points per surface sample, the loss weights and the
+/// regularisers on M_p2 ([`super::regularise`]).
 #[derive(Clone, Copy, Debug)]
 pub struct LossSettings {
     pub surface_samples: usize,
     /// Weights of L_v, L_p1, L_p2 (divided by their sum).
     pub weights: [f64; 3],
+    /// Weight of the uniform Laplacian of M_p2's vertices (added to the normalised Chamfer).
+    pub laplacian: f64,
+    /// Weight of M_p2's mean squared edge length (added to the normalised Chamfer).
+    pub edge_length: f64,
+}
+
+impl LossSettings {
+    /// The training loss alone: Chamfer terms with `weights`, no regulariser.
+    pub fn chamfer(surface_samples: usize, weights: [f64; 3]) -> Self {
+        LossSettings { surface_samples, weights, laplacian: 0.0, edge_length: 0.0 }
+    }
 }
 
 /// Seconds of the phases of the last [`FitEngine::step`] (for the profile in bench/fit).
@@ -77,6 +90,8 @@ struct Chunk {
 
 /// The engine; see the module documentation.
 pub struct FitEngine {
+    config: NmfConfig,
+    rk4_steps: usize,
     layout: FlowLayout,
     /// The fitted parameters (layout [`FlowLayout`]); read them with [`FitEngine::params`].
     params: Vec<f32>,
@@ -85,6 +100,8 @@ pub struct FitEngine {
     adam_v: Vec<f32>,
     adam_steps: i32,
     code: Vec<f32>,
+    /// ∂loss/∂code of the last backward (what training back-propagates into the encoder).
+    code_grad: Vec<f32>,
     template: Vec<f32>,
     faces: Vec<[u32; 3]>,
     n: usize,
@@ -106,6 +123,9 @@ pub struct FitEngine {
     samples: SurfaceSamples,
     chamfer: ChamferGrad,
     vertex_points: Vec<Vec3>,
+    regulariser: MeshRegulariser,
+    /// L_v, L_p1, L_p2 of the last loss (unweighted).
+    terms: [f64; 3],
     loss: LossSettings,
     /// Phase times of the last step.
     pub times: StepTimes,
@@ -173,12 +193,17 @@ impl FitEngine {
             .collect();
         let len = layout.len;
         Ok(FitEngine {
+            config: config.clone(),
+            rk4_steps,
+            regulariser: MeshRegulariser::new(faces, n),
+            terms: [f64::NAN; 3],
             params,
             grad: vec![0.0; len],
             adam_m: vec![0.0; len],
             adam_v: vec![0.0; len],
             adam_steps: 0,
             code: code.to_vec(),
+            code_grad: vec![0.0; code.len()],
             template: template.to_vec(),
             faces: faces.to_vec(),
             n,
@@ -210,9 +235,47 @@ impl FitEngine {
         &self.params
     }
 
+    /// Replaces the parameters (same layout and length as [`FitEngine::params`]), e.g. to go
+    /// back to the best iterate; Adam's moments are kept.
+    pub fn set_params(&mut self, params: &[f32]) {
+        self.params.copy_from_slice(params);
+    }
+
+    /// The same network, parameters and Adam state on another template (flat V×3 and its
+    /// faces), with `loss` as its loss settings: the step of coarse-to-fine fitting. The
+    /// buffers are allocated for the new vertex count.
+    pub fn on_template(self, template: &[f32], faces: &[[u32; 3]], loss: LossSettings) -> Result<Self> {
+        let mut next = FitEngine::new(&self.config, self.params, &self.code, template, faces, self.rk4_steps, loss)?;
+        next.adam_m = self.adam_m;
+        next.adam_v = self.adam_v;
+        next.adam_steps = self.adam_steps;
+        Ok(next)
+    }
+
     /// The gradient of the last [`FitEngine::loss_and_gradient`].
     pub fn gradient(&self) -> &[f32] {
         &self.grad
+    }
+
+    /// ∂loss/∂code of the last [`FitEngine::loss_and_gradient`]: the code enters through
+    /// every NODE block's `cond` layer and every InstanceNorm's scale MLP.
+    pub fn code_gradient(&self) -> &[f32] {
+        &self.code_grad
+    }
+
+    /// L_v, L_p1, L_p2 (unweighted Chamfer terms) of the last [`FitEngine::loss_and_gradient`].
+    pub fn terms(&self) -> [f64; 3] {
+        self.terms
+    }
+
+    /// Replaces the shape code (length `latent`): the next step is for another shape (training
+    /// runs one engine over every shape of a batch).
+    pub fn set_code(&mut self, code: &[f32]) -> Result<()> {
+        if code.len() != self.code.len() {
+            return Err(NmfError::Input(format!("fit engine: a code of {} values, need {}", code.len(), self.code.len())));
+        }
+        self.code.copy_from_slice(code);
+        Ok(())
     }
 
     /// M_p0, M_p1, M_p2 (flat V×3) of the last forward pass.
@@ -255,8 +318,18 @@ impl FitEngine {
     /// update. A non-finite loss changes nothing.
     pub fn step(&mut self, target: &[Vec3], rng: &mut SplitMix64, lr: f64) -> Result<f64> {
         let loss = self.loss_and_gradient(target, rng)?;
-        if !loss.is_finite() || self.grad.iter().any(|g| !g.is_finite()) {
+        if !loss.is_finite() || !self.adam_update(lr) {
             return Ok(f64::NAN);
+        }
+        Ok(loss)
+    }
+
+    /// Adam's update at rate `lr` with the gradient of the last
+    /// [`FitEngine::loss_and_gradient`] (call it only after a finite loss). Returns false and
+    /// changes nothing when the gradient is not finite.
+    pub fn adam_update(&mut self, lr: f64) -> bool {
+        if self.grad.iter().any(|g| !g.is_finite()) {
+            return false;
         }
         let adam_start = std::time::Instant::now();
         self.adam_steps += 1;
@@ -273,7 +346,7 @@ impl FitEngine {
             *p -= update * lr;
         });
         self.times.adam = adam_start.elapsed().as_secs_f64();
-        Ok(loss)
+        true
     }
 
     /// `dst = tanh`-free affine `W x + b` for a `[out, in]` weight.
@@ -371,6 +444,10 @@ impl FitEngine {
             for (g, &z) in row.iter_mut().zip(&self.code) {
                 *g += pre * z;
             }
+            let weights = &self.params[d.cond_w.start + j * latent..d.cond_w.start + (j + 1) * latent];
+            for (gz, &w) in self.code_grad.iter_mut().zip(weights) {
+                *gz += pre * w;
+            }
         }
     }
 
@@ -419,6 +496,10 @@ impl FitEngine {
             for (g, &z) in row.iter_mut().zip(&self.code) {
                 *g += ga * z;
             }
+            let weights = &self.params[r.w0.start + j * latent..r.w0.start + (j + 1) * latent];
+            for (gz, &w) in self.code_grad.iter_mut().zip(weights) {
+                *gz += ga * w;
+            }
         }
     }
 
@@ -447,6 +528,7 @@ impl FitEngine {
             g.copy_from_slice(&(*d * alpha).to_array());
         }
         total += self.loss.weights[0] * l_v;
+        self.terms = [l_v, f64::NAN, f64::NAN];
         // L_p1, L_p2: points drawn on M_p1 and M_p2.
         for stage in 1..3 {
             if !self.samples.draw(&self.stages[stage], &self.faces, self.loss.surface_samples, rng) {
@@ -459,13 +541,24 @@ impl FitEngine {
             self.chamfer.grad.iter_mut().for_each(|g| *g *= alpha);
             self.samples.scatter(&self.chamfer.grad, &mut self.stage_grads[stage]);
             total += self.loss.weights[stage] * l;
+            self.terms[stage] = l;
         }
-        let loss = total / wsum;
+        let mut loss = total / wsum;
+        // Regularisers on M_p2, added to the normalised Chamfer.
+        if self.loss.laplacian > 0.0 {
+            let w = self.loss.laplacian;
+            loss += w * self.regulariser.laplacian(&self.stages[2], w as f32, &mut self.stage_grads[2]);
+        }
+        if self.loss.edge_length > 0.0 {
+            let w = self.loss.edge_length;
+            loss += w * self.regulariser.edge_length(&self.stages[2], w as f32, &mut self.stage_grads[2]);
+        }
         Ok(loss.is_finite().then_some(loss))
     }
 
     fn backward(&mut self) {
         self.grad.fill(0.0);
+        self.code_grad.fill(0.0);
         self.state.copy_from_slice(&self.stage_grads[2]);
         for block in (0..3).rev() {
             if block < 2 {
