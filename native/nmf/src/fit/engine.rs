@@ -125,6 +125,21 @@ impl FitEngine {
         rk4_steps: usize,
         loss: LossSettings,
     ) -> Result<Self> {
+        Self::with_activation_budget(config, params, code, template, faces, rk4_steps, loss, KEEP_ACTIVATIONS_BYTES)
+    }
+
+    /// [`FitEngine::new`] keeping activations only up to `keep_bytes` (0: always recompute).
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_activation_budget(
+        config: &NmfConfig,
+        params: Vec<f32>,
+        code: &[f32],
+        template: &[f32],
+        faces: &[[u32; 3]],
+        rk4_steps: usize,
+        loss: LossSettings,
+        keep_bytes: usize,
+    ) -> Result<Self> {
         let layout = FlowLayout::new(config);
         if params.len() != layout.len || code.len() != config.latent || template.len() % 3 != 0 || rk4_steps == 0 {
             return Err(NmfError::Input(format!(
@@ -150,7 +165,7 @@ impl FitEngine {
         let chunk_rows = n.div_ceil(chunk_count);
         let hidden = config.hidden;
         let evals = 6 * rk4_steps * 4;
-        let keep = evals.saturating_mul(Activations::bytes(n, hidden)) <= KEEP_ACTIVATIONS_BYTES;
+        let keep = evals.saturating_mul(Activations::bytes(n, hidden)) <= keep_bytes;
         let chunks = (0..n.div_ceil(chunk_rows))
             .map(|c| {
                 let rows = chunk_rows.min(n - c * chunk_rows);

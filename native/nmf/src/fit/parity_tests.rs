@@ -159,6 +159,22 @@ fn the_fit_gradient_matches_candle_autograd() {
     .unwrap();
     let mut rng = SplitMix64::new(99);
     let loss = engine.loss_and_gradient(&target, &mut rng).unwrap();
+    assert!(engine.keeps_activations(), "the shipped model's level-3 fit keeps its activations");
+    // The checkpointed path (activations recomputed in the backward) gives the same floats.
+    let mut recompute = FitEngine::with_activation_budget(
+        config,
+        layout.gather(&checkpoint.tensors).unwrap(),
+        &code,
+        &template.flat_vertices(),
+        &faces,
+        2,
+        LossSettings { surface_samples: 2048, weights: [1.0, 2.0, 7.0] },
+        0,
+    )
+    .unwrap();
+    assert!(!recompute.keeps_activations());
+    assert_eq!(recompute.loss_and_gradient(&target, &mut SplitMix64::new(99)).unwrap(), loss);
+    assert_eq!(recompute.gradient(), engine.gradient(), "kept and recomputed activations");
     assert!((loss - loss_candle).abs() < 1e-4 * loss_candle, "loss {loss} vs candle {loss_candle}");
     for (k, stage) in [&s0, &s1, &s2].into_iter().enumerate() {
         assert!(relative_error(&engine.stages()[k], &values(stage)) < 1e-5, "stage {k}");
