@@ -152,7 +152,7 @@ def main():
     generator = torch.Generator().manual_seed(0)
     for i in range(steps):
         target = targets[i]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         s0, s1, s2 = flow(p, code, template, T, K)
         t1 = time.perf_counter()
         loss = (w[0] * chamfer(s0, target)
@@ -167,7 +167,7 @@ def main():
         print(json.dumps({"round": args.round, "backend": "pytorch", "step": i, "threads": args.threads,
                           "forward": round(t1 - t0, 5), "sampling": 0.0, "chamfer": round(t2 - t1, 5),
                           "backward": round(t3 - t2, 5), "adam": round(t4 - t3, 5), "total": round(t4 - t0, 5),
-                          "loss": round(float(loss.detach()), 6)}), flush=True)
+                          "cpu": round(time.process_time() - c0, 3), "loss": round(float(loss.detach()), 6)}), flush=True)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,9 @@ for r in steps:
     if r["step"] > 0:
         groups[(r["threads"], r["backend"])].append(r)
 phases = ["forward", "sampling", "chamfer", "backward", "adam", "total"]
+# CPU seconds per step (process, all threads), where the lines have them.
+if all("cpu" in r for r in steps):
+    phases.append("cpu")
 print("| threads | backend | steps | " + " | ".join(f"{p} (ms)" for p in phases) + " |")
 print("|---|---|---:|" + "---:|" * len(phases))
 order = {"autograd": 0, "engine-portable": 1, "engine": 2, "pytorch": 3}
@@ -48,6 +51,9 @@ for threads in sorted({t for t, _ in groups}):
             if slow == "pytorch":
                 d = same_round_ratios(threads, slow, "engine", "dynamics")
                 line += f"; forward + backward only {[round(x, 2) for x in d]}"
+            if "cpu" in phases:
+                c = same_round_ratios(threads, slow, "engine", "cpu")
+                line += f"; CPU time per step {[round(x, 2) for x in c]}"
             print(line)
 # Same draws: the losses of the candle and engine backends agree step by step.
 by = defaultdict(dict)

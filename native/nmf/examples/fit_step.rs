@@ -76,10 +76,10 @@ fn main() {
             let times = step_times(&checkpoint.config, &checkpoint.tensors, &cloud, &options, steps).expect("fit steps");
             for (i, t) in times.iter().enumerate() {
                 println!(
-                    "{{\"round\":{round},\"backend\":\"{}\",\"step\":{i},\"threads\":{},\"forward\":{:.5},\"sampling\":{:.5},\"chamfer\":{:.5},\"backward\":{:.5},\"adam\":{:.5},\"total\":{:.5},\"loss\":{:.6}}}",
+                    "{{\"round\":{round},\"backend\":\"{}\",\"step\":{i},\"threads\":{},\"forward\":{:.5},\"sampling\":{:.5},\"chamfer\":{:.5},\"backward\":{:.5},\"adam\":{:.5},\"total\":{:.5},\"cpu\":{:.3},\"loss\":{:.6}}}",
                     match backend { FitBackend::Engine => "engine", FitBackend::Autograd => "autograd" },
                     rayon::current_num_threads(),
-                    t.forward, t.sampling, t.chamfer, t.backward, t.adam, t.total, t.loss
+                    t.forward, t.sampling, t.chamfer, t.backward, t.adam, t.total, t.cpu, t.loss
                 );
             }
         }

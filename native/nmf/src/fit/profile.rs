@@ -22,7 +22,20 @@ pub struct PhaseTimes {
     pub backward: f64,
     pub adam: f64,
     pub total: f64,
+    /// CPU seconds of the whole process during the step (all threads; Linux only, else NaN;
+    /// 10 ms ticks). On a machine shared with other jobs it is steadier than wall time.
+    pub cpu: f64,
     pub loss: f64,
+}
+
+/// User + system CPU seconds of this process so far, from /proc (NaN where unavailable).
+fn process_cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the ")" of the command name: utime is field 14, stime 15 (clock ticks,
+    // 100 per second on Linux).
+    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, rest)| rest).split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (ticks(11) + ticks(12)) / 100.0
 }
 
 /// Runs `steps` fit steps with `options.backend` and returns each one's phases.
@@ -61,9 +74,10 @@ pub fn step_times(
             )?;
             for i in 0..steps {
                 let (mut rng, target) = draw(i);
-                let start = Instant::now();
+                let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
                 let loss = engine.step(&target, &mut rng, options.learning_rate)?;
                 let total = start.elapsed().as_secs_f64();
+                let cpu = process_cpu_seconds() - cpu_start;
                 let t = engine.times;
                 out.push(PhaseTimes {
                     forward: t.forward,
@@ -72,6 +86,7 @@ pub fn step_times(
                     backward: t.backward,
                     adam: t.adam,
                     total,
+                    cpu,
                     loss,
                 });
             }
@@ -85,7 +100,7 @@ pub fn step_times(
             let template = Tensor::from_vec(template.flat_vertices(), (template.vertex_count(), 3), &Device::Cpu)?;
             for i in 0..steps {
                 let (mut rng, target) = draw(i);
-                let start = Instant::now();
+                let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
                 let target: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
                 let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
                 let [s0, s1, s2] = flow_stages(&model, &code, &template, options.rk4_steps)?;
@@ -110,6 +125,7 @@ pub fn step_times(
                     backward: (t_backward - t_chamfer).as_secs_f64(),
                     adam: (t_adam - t_backward).as_secs_f64(),
                     total: (t_adam - start).as_secs_f64(),
+                    cpu: process_cpu_seconds() - cpu_start,
                     loss,
                 });
             }
