@@ -168,7 +168,7 @@ fn the_fit_gradient_matches_candle_autograd() {
         &template.flat_vertices(),
         &faces,
         2,
-        LossSettings { surface_samples: 2048, weights: [1.0, 2.0, 7.0] },
+        LossSettings::chamfer(2048, [1.0, 2.0, 7.0]),
         0,
     )
     .unwrap();

@@ -138,7 +138,7 @@ mod tests {
         v.iter_mut().for_each(|x| *x += rng.symmetric(0.05));
         let mut reg = MeshRegulariser::new(&faces, v.len() / 3);
         for term in 0..2 {
-            let mut eval = |reg: &mut MeshRegulariser, v: &[f32], g: &mut [f32]| {
+            let eval = |reg: &mut MeshRegulariser, v: &[f32], g: &mut [f32]| {
                 if term == 0 {
                     reg.laplacian(v, 1.0, g)
                 } else {
