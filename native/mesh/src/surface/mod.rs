@@ -16,7 +16,7 @@ use crate::error::{MeshError, Result};
 use crate::icosphere::{icosphere, sphere_uv, MAX_LEVEL};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
-use crate::wrap::{cloud_template, TemplateOptions};
+use crate::wrap::{cloud_template_within, TemplateOptions};
 use crate::refine::{certify, refine_flow, CertifiedFlow, FieldParams, ProgressSpan, RefineOptions, RefineReport, TargetCloud};
 
 pub mod placement;
@@ -222,7 +222,7 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
             let (target_faces, levels) =
                 if options.faces >= 4 * AUTO_COARSEST { (options.faces / 4, 1) } else { (options.faces, 0) };
             let template_options = TemplateOptions { close_gaps: options.close_gaps, target_faces, ..TemplateOptions::default() };
-            let built = cloud_template(points, &template_options, template_span.progress)?;
+            let built = cloud_template_within(points, &template_options, template_span)?;
             let r = &built.report;
             let mut reason = format!(
                 "the cloud's own topology: {} shell(s) of total genus {} after closing gaps narrower than about {:.4} ({})",

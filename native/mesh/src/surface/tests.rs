@@ -113,3 +113,36 @@ fn auto_topology_finds_a_torus_and_two_separate_balls() {
     let s = reconstruct_surface(&balls, &SurfaceOptions { faces: 4000, ..SurfaceOptions::default() }, &Progress::new()).unwrap();
     assert_eq!((s.report.genus, s.report.shells), (0, 2), "{}", s.report.genus_reason);
 }
+
+#[test]
+fn auto_topology_progress_is_one_monotone_bar() {
+    // The template (its closing, then its remesh) and the flow's stages share one bar: a
+    // watcher polling it while the job runs never sees it go back. The template used to run
+    // the whole bar up to 1 and the flow then started again at 0.15.
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let points = ellipsoid_points(Vec3::new(2.0, 1.0, 0.6), 10_000, 3);
+    let progress = Arc::new(Progress::new());
+    let done = Arc::new(AtomicBool::new(false));
+    let watcher = {
+        let (progress, done) = (progress.clone(), done.clone());
+        std::thread::spawn(move || {
+            let mut seen = Vec::new();
+            while !done.load(Ordering::Relaxed) {
+                seen.push(progress.fraction());
+                std::thread::sleep(std::time::Duration::from_micros(200));
+            }
+            seen
+        })
+    };
+    let options = SurfaceOptions { faces: 6000, ..SurfaceOptions::default() };
+    let s = reconstruct_surface(&points, &options, &progress).unwrap();
+    done.store(true, Ordering::Relaxed);
+    let seen = watcher.join().unwrap();
+    assert!(s.report.stages.len() >= 2, "the template is subdivided once at this budget");
+    assert!(seen.len() > 10, "the watcher saw the job run");
+    for pair in seen.windows(2) {
+        assert!(pair[1] >= pair[0], "progress went back from {} to {}", pair[0], pair[1]);
+    }
+    assert_eq!(progress.fraction(), 1.0);
+}

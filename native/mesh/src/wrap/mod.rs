@@ -30,6 +30,7 @@ use crate::check::{check, CheckOptions};
 use crate::error::{MeshError, Result};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
+use crate::refine::ProgressSpan;
 use crate::Vec3;
 
 pub mod closing;
@@ -132,8 +133,15 @@ pub struct CloudTemplate {
 /// Builds the template of `points` (see the module documentation). Errors: a non-finite
 /// coordinate (`Invalid`), a bad option (`Invalid`), points that bound no volume
 /// (`NoClosedSurface`, saying why), a cancel (`Cancelled`). The returned mesh passes
-/// [`certify`].
+/// [`certify`]. Progress goes from 0 to 1 of the whole bar.
 pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Progress) -> Result<CloudTemplate> {
+    cloud_template_within(points, options, ProgressSpan::whole(progress))
+}
+
+/// [`cloud_template`] as one part of a longer job: progress goes from the start to the end
+/// of `span` and never past it, so the caller's bar stays one monotone bar.
+pub fn cloud_template_within(points: &[Vec3], options: &TemplateOptions, span: ProgressSpan<'_>) -> Result<CloudTemplate> {
+    let progress = span.progress;
     if let Some(gap) = options.close_gaps {
         if !(gap > 0.0) || !gap.is_finite() {
             return Err(MeshError::Invalid(format!("close_gaps must be a positive width, not {gap}")));
@@ -147,7 +155,7 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
 
     let stats = cloud::analyse(points, progress)?;
     timer.lap(&mut report, "cloud");
-    progress.set(0.1);
+    span.set(0.1);
     report.duplicates_merged = stats.duplicates;
     report.outliers_dropped = stats.outliers;
     report.spacing = stats.spacing;
@@ -206,7 +214,7 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     report.grid = grid.dims;
     report.voxel = grid.h;
     timer.lap(&mut report, "closing");
-    progress.set(0.3);
+    span.set(0.3);
 
     let thick = thicken::thicken(&grid, &field.values, grid.h);
     drop(field);
@@ -237,11 +245,11 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     let iso = shells::keep_shells(&iso, &labels, &keep);
     report.iso_faces = iso.triangles.len();
     timer.lap(&mut report, "shells");
-    progress.set(0.5);
+    span.set(0.5);
     progress.checkpoint()?;
 
     let target_length = remesh::target_edge_length(&iso, options.target_faces);
-    let outcome = remesh::remesh(&iso, target_length, options.target_faces, progress)?;
+    let outcome = remesh::remesh(&iso, target_length, options.target_faces, span)?;
     report.notes.extend(outcome.notes);
     report.stage = outcome.stage;
     let mesh = outcome.mesh;
@@ -262,7 +270,7 @@ pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Pro
     report.faces = mesh.triangles.len();
     report.vertices = mesh.positions.len();
     report.quality = quality::triangle_quality(&mesh);
-    progress.set(1.0);
+    span.set(1.0);
     Ok(CloudTemplate { mesh, report })
 }
 

@@ -25,7 +25,7 @@
 use crate::error::Result;
 use crate::kdtree::KdTree;
 use crate::mesh::Mesh;
-use crate::progress::Progress;
+use crate::refine::ProgressSpan;
 use crate::Vec3;
 
 /// Passes of split, collapse, flip, smooth.
@@ -57,7 +57,9 @@ pub fn target_edge_length(mesh: &Mesh, faces: usize) -> f32 {
 
 /// Remeshes the certified closed manifold `iso` towards edge length `target` (see the
 /// module documentation). The returned mesh is `iso` itself (`is_iso`) or a certified pass.
-pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, progress: &Progress) -> Result<Remeshed> {
+/// Progress runs over the second half of `span` (the template's first half is the closing).
+pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, span: ProgressSpan<'_>) -> Result<Remeshed> {
+    let progress = span.progress;
     let reference = Reference::new(iso)?;
     let mut certified = iso.clone();
     let mut stage = "iso-surface".to_string();
@@ -90,7 +92,7 @@ pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, progress: &Progress)
                 current = certified.clone();
                     stage = format!("remeshed ({pass} passes)");
                 pass += 1;
-                progress.set(0.5 + 0.5 * pass as f32 / PASSES as f32);
+                span.set(0.5 + 0.5 * pass as f32 / PASSES as f32);
             }
             Err(why) => {
                 let failing = failing_faces(&mesh);
