@@ -3,7 +3,8 @@
 
     blender -b -P addon/cli.py -- check MESH [MESH ...] [--json] [--report OUT.json]
     blender -b -P addon/cli.py -- reconstruct INPUT [INPUT ... | FOLDER] -o OUT.obj|FOLDER [--model PATH]
-                                                [--topology auto|sphere|preview] [--faces 5000] [--template-level 4] [--fit [--time-budget S] [--iterations N]]
+                                                [--topology auto|sphere|preview] [--faces 5000] [--close-gaps W]
+                                                [--template MESH] [--template-level 4] [--fit [--time-budget S] [--iterations N]]
     blender -b -P addon/cli.py -- image IMAGE -o OUT.obj [--svr-model PATH] [--model PATH]
     blender -b -P addon/cli.py -- droptest MESH [--reference MESH] [--frames N] [--report OUT.json]
     blender -b -P addon/cli.py -- render INPUT [INPUT ...] -o OUT.png [--reconstruct --model PATH]
@@ -111,14 +112,21 @@ def parse(argv):
     rec.add_argument("--topology", choices=["auto", "sphere", "preview"], default="auto",
                      help="auto: the genus and parts the points support (default); sphere: genus 0 from the "
                           "icosphere, one vertex order and sphere UVs; preview: the pretrained network alone")
-    rec.add_argument("--faces", type=int, default=5000, help="face budget of the result (auto and sphere)")
-    rec.add_argument("--template-level", type=int, default=4, help="preview and --fit: icosphere level of the template")
+    rec.add_argument("--faces", type=int, default=5000, help="face budget of the result (auto, sphere, --template)")
+    rec.add_argument("--close-gaps", type=float, metavar="W",
+                     help="auto: close gaps and holes narrower than W (the points' units); default: from the spacing")
+    rec.add_argument("--template", metavar="MESH",
+                     help="a closed mesh (.obj, .ply, .stl) of any genus whose topology the result keeps")
+    rec.add_argument("--template-level", type=int, default=4,
+                     help="preview (with --fit: the network fitted on the icosphere): icosphere level of the template")
     rec.add_argument("--tolerance", type=float, help="solver tolerance (default: the add-on preference)")
     rec.add_argument("--threads", type=int, help="native threads (default: the add-on preference)")
     rec.add_argument("--fit", action="store_true",
-                     help="fit the flow to this cloud first (Fit to Points), then reconstruct")
+                     help="Fit to Points: the same topology fitted for the fit's time budget; with --topology "
+                          "preview, the pretrained network's flow fitted to this cloud on the icosphere")
     rec.add_argument("--time-budget", type=float, help="--fit: seconds of fitting (default: the add-on preference)")
-    rec.add_argument("--iterations", type=int, help="--fit: most optimisation steps (default: the add-on preference)")
+    rec.add_argument("--iterations", type=int,
+                     help="--fit --topology preview: most optimisation steps (default: the add-on preference)")
 
     img = with_json(sub.add_parser("image", help="reconstruct a manifold mesh from one image (PNG/JPEG; alpha is the mask)"))
     img.add_argument("input", help="image: .png or .jpg")
@@ -343,16 +351,30 @@ def read_point_file(path):
         raise CliError(f"cannot read {path}: {error}") from error
 
 
+# --topology as each operator names it: Fit to Points calls the network fitted on the
+# icosphere NETWORK, Reconstruct calls the network alone PREVIEW.
+RECONSTRUCT_TOPOLOGY = {"auto": "AUTO", "sphere": "SPHERE", "preview": "PREVIEW"}
+FIT_TOPOLOGY = {"auto": "AUTO", "sphere": "SPHERE", "preview": "NETWORK"}
+
+
 def run_reconstruct(args, module):
     operator = bpy.ops.meshflow.fit if args.fit else bpy.ops.meshflow.reconstruct
     check_range(operator, "template_level", args.template_level, "--template-level")
-    if not args.fit:
-        check_range(operator, "faces", args.faces, "--faces")
+    check_range(operator, "faces", args.faces, "--faces")
+    check_range(operator, "close_gaps", args.close_gaps, "--close-gaps")
+    if args.close_gaps is not None and (args.topology != "auto" or args.template):
+        raise CliError("--close-gaps applies to --topology auto (the template built from the points) only")
+    if args.template and args.topology != "auto":
+        raise CliError(f"--template sets the topology itself; --topology {args.topology} conflicts with it")
     if args.fit:
         check_range(operator, "time_budget", args.time_budget, "--time-budget")
         check_range(operator, "iterations", args.iterations, "--iterations")
+        if args.iterations is not None and args.topology != "preview":
+            raise CliError("--iterations counts the network's fitting steps: it needs --fit --topology preview")
     elif args.time_budget is not None or args.iterations is not None:
         raise CliError("--time-budget and --iterations need --fit")
+    if args.template:
+        readable_file(args.template, "a mesh file")
     inputs = expand_inputs(args.input, POINT_FILES)
     several = len(inputs) > 1 or any(os.path.isdir(path) for path in args.input)
     if several:
@@ -368,12 +390,15 @@ def run_reconstruct(args, module):
     for path in outputs:
         writable_output(path)
     apply_preferences(args, module)
+    topology = (FIT_TOPOLOGY if args.fit else RECONSTRUCT_TOPOLOGY)[args.topology]
     for path, output, extension in zip(inputs, outputs, extensions):
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-        props = {"filepath": os.path.abspath(path), "template_level": args.template_level}
-        if not args.fit:
-            props["topology"] = args.topology.upper()
-            props["faces"] = args.faces
+        props = {"filepath": os.path.abspath(path), "template_level": args.template_level, "topology": topology,
+                 "faces": args.faces}
+        if args.template:
+            props["topology"], props["template_object"] = "TEMPLATE", import_mesh(args.template).name
+        if args.close_gaps is not None:
+            props["close_gaps"] = args.close_gaps
         if args.fit:
             if args.time_budget is not None:
                 props["time_budget"] = args.time_budget

@@ -5,7 +5,7 @@ import bpy
 
 from . import preferences, report
 from .droptest import cost
-from .operators import droptest
+from .operators import droptest, native_job
 
 
 def _draw_reconstruct(layout, context):
@@ -101,6 +101,9 @@ class VIEW3D_PT_meshflow(bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
+        # Long jobs running now (Reconstruct, Fit, Check, ...), with their progress.
+        for line in native_job.RUNNING.values():
+            layout.label(text=line, icon="TIME")
         _draw_reconstruct(layout, context)
         _draw_check(layout, context)
         _draw_edit(layout, context)

@@ -437,7 +437,7 @@ def test_fit_to_points_headless(factory_scene, native, tmp_path):
     assert prefs.fit_time_budget == pytest.approx(30.0) and prefs.fit_iterations == 0
     prefs.fit_iterations = 2  # the preference is the operator's default
     prefs.fit_time_budget = 900.0  # more than a loaded machine needs for 2 steps: the steps govern
-    assert bpy.ops.meshflow.fit(template_level=3) == {"FINISHED"}
+    assert bpy.ops.meshflow.fit(topology="NETWORK", template_level=3) == {"FINISHED"}
     result = bpy.context.active_object
     assert result is not source and result.name == "Scan_meshflow_fit"
     assert len(result.data.vertices) == 642 and len(result.data.polygons) == 1280
@@ -462,7 +462,7 @@ def test_fit_undo_and_bad_input(factory_scene, native):
     make_object(bpy, "Scan", sampled_ellipsoid_points(native, 1500))
     with undo_context(bpy):
         bpy.ops.ed.undo_push(message="before fit")
-        assert bpy.ops.meshflow.fit("EXEC_DEFAULT", True, template_level=2, iterations=1) == {"FINISHED"}
+        assert bpy.ops.meshflow.fit("EXEC_DEFAULT", True, topology="NETWORK", template_level=2, iterations=1) == {"FINISHED"}
         assert "Scan_meshflow_fit" in bpy.data.objects
         bpy.ops.ed.undo()
     assert "Scan_meshflow_fit" not in bpy.data.objects and "Scan" in bpy.data.objects

@@ -130,8 +130,8 @@ def test_reconstruct_fit_writes_a_certified_mesh(blender, native, tmp_path):
     np.save(points_path, points)
     out = str(tmp_path / "ellipsoid_fit.obj")
     # The shipped model (no --model); a time budget no machine exhausts, so 2 steps governs.
-    run = run_cli("reconstruct", points_path, "-o", out, "--fit", "--iterations", "2", "--time-budget", "600",
-                  "--template-level", "3")
+    run = run_cli("reconstruct", points_path, "-o", out, "--fit", "--topology", "preview", "--iterations", "2",
+                  "--time-budget", "600", "--template-level", "3")
     assert run.returncode == 0, run.stderr
     assert "certified manifold" in run.stdout
     mesh = native.read_mesh(out)
@@ -141,6 +141,71 @@ def test_reconstruct_fit_writes_a_certified_mesh(blender, native, tmp_path):
     # Fit budgets without --fit are a usage error, not silently ignored.
     misuse = run_cli("reconstruct", points_path, "-o", out, "--iterations", "2")
     assert misuse.returncode == 2 and "need --fit" in misuse.stderr
+    # Iterations count the network's steps: with the default path's fit they would be ignored.
+    misuse = run_cli("reconstruct", points_path, "-o", out, "--fit", "--iterations", "2")
+    assert misuse.returncode == 2 and "needs --fit --topology preview" in misuse.stderr
+
+
+def ring_cloud(path, n=6000):
+    angles = np.random.default_rng(3).uniform(0, 2 * np.pi, size=(n, 2))
+    u, v = angles[:, 0], angles[:, 1]
+    points = np.stack([(1.0 + 0.4 * np.cos(v)) * np.cos(u), (1.0 + 0.4 * np.cos(v)) * np.sin(u),
+                       0.4 * np.sin(v)], axis=1).astype(np.float32)
+    np.save(path, points)
+    return path
+
+
+def test_reconstruct_closes_gaps_up_to_the_given_width_and_takes_a_template(blender, native, tmp_path):
+    """--close-gaps decides whether the ring's hole (1.2 wide) stays; --template gives the
+    result the topology of a mesh file (a genus-1 torus here, for an ellipsoid's cloud)."""
+    ring = ring_cloud(str(tmp_path / "ring.npy"))
+    genus = {}
+    for width in ("0.3", "2.0"):
+        out = str(tmp_path / f"ring_{width}.obj")
+        run = run_cli("reconstruct", ring, "-o", out, "--faces", "3000", "--close-gaps", width, "--json")
+        assert run.returncode == 0, run.stderr
+        mesh = native.read_mesh(out)
+        genus[width] = native.check(mesh["vertices"], mesh["faces"])["genus"]
+    assert genus == {"0.3": 1, "2.0": 0}, genus
+
+    template = str(tmp_path / "torus.obj")
+    write_torus_obj(template)
+    sphere = native.icosphere(3)
+    ellipsoid = str(tmp_path / "ellipsoid.npy")
+    np.save(ellipsoid, native.sample_surface(sphere["vertices"] * np.float32(np.array([2.0, 1.0, 1.0], np.float32)),
+                                             sphere["faces"], 4000, seed=1))
+    out = str(tmp_path / "ellipsoid_torus.obj")
+    run = run_cli("reconstruct", ellipsoid, "-o", out, "--template", template, "--faces", "2000")
+    assert run.returncode == 0, run.stderr
+    mesh = native.read_mesh(out)
+    report = native.check(mesh["vertices"], mesh["faces"])
+    assert report["genus"] == 1 and report["shells"] == 1 and report["self_intersecting_faces"] == 0
+    # Usage errors, named: a template with another topology, close-gaps without auto, out of range.
+    bad = run_cli("reconstruct", ellipsoid, "-o", out, "--template", template, "--topology", "sphere")
+    assert bad.returncode == 2 and "--template sets the topology itself" in bad.stderr
+    bad = run_cli("reconstruct", ellipsoid, "-o", out, "--close-gaps", "0.5", "--topology", "sphere")
+    assert bad.returncode == 2 and "--close-gaps applies to --topology auto" in bad.stderr
+    bad = run_cli("reconstruct", ellipsoid, "-o", out, "--close-gaps", "-1")
+    assert bad.returncode == 2 and "--close-gaps -1.0 is out of range" in bad.stderr
+    bad = run_cli("reconstruct", ellipsoid, "-o", out, "--template", str(tmp_path / "missing.obj"))
+    assert bad.returncode == 2 and "no such file" in bad.stderr
+
+
+def write_torus_obj(path, major=1.0, minor=0.4, nu=24, nv=12):
+    """A closed, outward-oriented quad torus (genus 1) as an OBJ file."""
+    lines = []
+    for i in range(nu):
+        for j in range(nv):
+            u, v = 2 * np.pi * i / nu, 2 * np.pi * j / nv
+            r = major + minor * np.cos(v)
+            lines.append(f"v {r * np.cos(u):.6f} {r * np.sin(u):.6f} {minor * np.sin(v):.6f}")
+    for i in range(nu):
+        for j in range(nv):
+            a, b = i * nv + j, ((i + 1) % nu) * nv + j
+            c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+            lines.append(f"f {a + 1} {b + 1} {c + 1} {d + 1}")
+    with open(path, "w", encoding="utf-8") as handle:
+        handle.write("\n".join(lines) + "\n")
 
 
 def test_image_writes_a_certified_mesh(blender, native, tmp_path):

@@ -366,3 +366,23 @@ def test_the_addons_own_reconstruction_simulates_at_vertex_budgets(factory_scene
         assert tested["precheck"]["soft_body_ready"], (budget, tested["precheck"])
         assert not tested["summary"]["exploded"], (budget, tested["summary"])
         assert tested["summary"]["contact_frame"] is not None, budget
+
+
+def test_the_estimate_is_calibrated_robustly(factory_scene, tmp_path):
+    """The cost figure the estimate uses: the warm-up separates a frame's fixed part from the
+    part that grows with the body; a run too short to land does not move the figure (its
+    falling frames are the cheap ones); full runs are pooled."""
+    import sys
+
+    from conftest import ADDON_MODULE
+
+    calibration = sys.modules[ADDON_MODULE + ".droptest.cost"].CALIBRATION
+    drop(make_object("first", sphere), tmp_path, frame_count=4)  # the warm-up runs before it
+    assert calibration.measured[True]
+    assert 0.0 < calibration.overhead_s < calibration.seconds_per_frame(162, True)
+    figure, pooled = calibration.per_vertex2[True], list(calibration.runs[True])
+    drop(make_object("short", sphere), tmp_path, frame_count=10)
+    assert calibration.per_vertex2[True] == figure and calibration.runs[True] == pooled
+    drop(make_object("full", sphere), tmp_path, frame_count=30)
+    assert len(calibration.runs[True]) == min(len(pooled) + 1, 3)
+    assert calibration.per_vertex2[True] != figure

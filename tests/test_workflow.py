@@ -26,7 +26,7 @@ def test_fit_after_reconstruct_fits_the_cloud_the_result_came_from(factory_scene
     assert blob.name == "Scan_meshflow" and blob["meshflow_source_object"] == cloud
     capfd.readouterr()
     # The obvious next click, with the reconstruction active.
-    assert bpy.ops.meshflow.fit(template_level=2, iterations=1, time_budget=600) == {"FINISHED"}
+    assert bpy.ops.meshflow.fit(topology="NETWORK", template_level=2, iterations=1, time_budget=600) == {"FINISHED"}
     fitted = bpy.context.active_object
     out = capfd.readouterr().out
     # It fitted the cloud (1,500 points), not a re-mesh of the blob, and is named after it;
@@ -39,7 +39,7 @@ def test_fit_after_reconstruct_fits_the_cloud_the_result_came_from(factory_scene
     bpy.data.objects.remove(cloud)
     bpy.context.view_layer.objects.active = blob
     with pytest.raises(RuntimeError, match="is a reconstruction.*select the point cloud"):
-        bpy.ops.meshflow.fit(template_level=2, iterations=1)
+        bpy.ops.meshflow.fit(topology="NETWORK", template_level=2, iterations=1)
 
 
 # --- 6. far from the origin -----------------------------------------------------------------
@@ -196,7 +196,7 @@ def test_make_simulation_ready_gives_the_papers_rubber_body_and_a_ground(factory
     set_model(bpy)
     cloud = make_object(bpy, "Scan", sampled_ellipsoid_points(native))
     before = vertex_buffer(cloud.data).copy()
-    assert bpy.ops.meshflow.make_simulation_ready(vertex_count="3") == {"FINISHED"}
+    assert bpy.ops.meshflow.make_simulation_ready(topology="SPHERE", vertex_count="3") == {"FINISHED"}
     body = bpy.context.active_object
     assert body.name == "Scan_softbody" and len(body.data.vertices) == 642
     assert body.get("meshflow_certified") is True
@@ -235,3 +235,84 @@ def test_a_long_job_does_not_rerun_synchronously_from_redo(factory_scene, native
         # (it used to reconstruct the result itself, "Scan_meshflow_meshflow", freezing Blender).
         bpy.ops.screen.repeat_last()
     assert set(bpy.data.objects.keys()) == objects
+
+
+# --- the default path's options in the operators ---------------------------------------------
+
+def ring_points(n=6000, seed=3):
+    angles = np.random.default_rng(seed).uniform(0, 2 * np.pi, size=(n, 2))
+    u, v = angles[:, 0], angles[:, 1]
+    return np.stack([(1.0 + 0.4 * np.cos(v)) * np.cos(u), (1.0 + 0.4 * np.cos(v)) * np.sin(u),
+                     0.4 * np.sin(v)], axis=1).astype(np.float32)
+
+
+def test_close_gaps_up_to_decides_whether_the_hole_stays(factory_scene, native):
+    """The ring's hole is 1.2 wide: closing gaps up to 0.3 keeps it (genus 1), up to 2.0
+    closes it (genus 0); 0 decides from the spacing (genus 1)."""
+    bpy = factory_scene
+    set_model(bpy, "")
+    make_object(bpy, "ring", ring_points())
+    genus = {}
+    for width in (0.0, 0.3, 2.0):
+        bpy.context.view_layer.objects.active = bpy.data.objects["ring"]
+        assert bpy.ops.meshflow.reconstruct(faces=3000, close_gaps=width) == {"FINISHED"}
+        result = bpy.context.active_object
+        assert result.get("meshflow_certified") is True
+        genus[width] = result["meshflow_genus"]
+    assert genus == {0.0: 1, 0.3: 1, 2.0: 0}, genus
+
+
+def test_a_template_mesh_of_the_artists_own_sets_the_topology(factory_scene, native):
+    """Topology Template Mesh: a torus object (genus 1) as the template of an ellipsoid's
+    cloud gives a genus-1 result; the template is not changed; without a template, or with an
+    open one, the operator says what to choose and creates nothing."""
+    bpy = factory_scene
+    set_model(bpy, "")
+    bpy.ops.mesh.primitive_torus_add(major_radius=1.0, minor_radius=0.4)
+    torus = bpy.context.active_object
+    torus_before = vertex_buffer(torus.data).copy()
+    cloud = make_object(bpy, "Scan", sampled_ellipsoid_points(native))
+    assert bpy.ops.meshflow.reconstruct(topology="TEMPLATE", template_object=torus.name, faces=2000) == {"FINISHED"}
+    result = bpy.context.active_object
+    assert result.name == "Scan_meshflow" and result["meshflow_topology"] == "TEMPLATE"
+    assert result["meshflow_genus"] == 1 and result.get("meshflow_certified") is True
+    np.testing.assert_array_equal(vertex_buffer(torus.data), torus_before)
+
+    objects = set(bpy.data.objects.keys())
+    bpy.context.view_layer.objects.active = cloud
+    with pytest.raises(RuntimeError, match="Topology is Template Mesh: choose the template mesh object"):
+        bpy.ops.meshflow.reconstruct(topology="TEMPLATE")
+    with pytest.raises(RuntimeError, match='no object named "nowhere"'):
+        bpy.ops.meshflow.reconstruct(topology="TEMPLATE", template_object="nowhere")
+    bpy.ops.mesh.primitive_plane_add()
+    plane = bpy.context.active_object
+    bpy.context.view_layer.objects.active = cloud
+    with pytest.raises(RuntimeError, match="template mesh is not closed"):
+        bpy.ops.meshflow.reconstruct(topology="TEMPLATE", template_object=plane.name)
+    assert set(bpy.data.objects.keys()) == objects | {plane.name}
+
+
+def test_fit_to_points_fits_the_default_path_for_its_time_budget(factory_scene, native, capfd):
+    """Fit to Points' default is the fitted surface of the cloud's own topology (a ring stays
+    a ring), with the fit's time budget; Network (Icosphere) is the sphere option."""
+    bpy = factory_scene
+    set_model(bpy, "")
+    make_object(bpy, "ring", ring_points())
+    capfd.readouterr()
+    assert bpy.ops.meshflow.fit(time_budget=4.0, faces=3000) == {"FINISHED"}
+    fitted = bpy.context.active_object
+    assert fitted.name == "ring_meshflow_fit" and fitted["meshflow_topology"] == "AUTO"
+    assert fitted["meshflow_genus"] == 1 and fitted.get("meshflow_certified") is True
+    out = capfd.readouterr().out
+    assert 'Fitted "ring_meshflow_fit": genus 1' in out and "of 4 s" in out, out
+
+
+def test_make_simulation_ready_keeps_the_clouds_topology_by_default(factory_scene, native):
+    bpy = factory_scene
+    set_model(bpy, "")
+    make_object(bpy, "ring", ring_points())
+    assert bpy.ops.meshflow.make_simulation_ready(vertex_count="3") == {"FINISHED"}
+    body = bpy.context.active_object
+    assert body.name == "ring_softbody" and body["meshflow_genus"] == 1
+    assert 0.8 * 642 <= len(body.data.vertices) <= 1.25 * 642, len(body.data.vertices)
+    assert [m.type for m in body.modifiers] == ["SOFT_BODY"]

@@ -12,6 +12,16 @@ vertex squared. Every finished run records its measured figure here, per self-co
 setting, and the next estimate before a run uses it; before the first run of a process a
 short warm-up (a 162-vertex sphere through its landing) measures it. During a run the
 estimate is the recent frames' cost times the frames left.
+
+What keeps the figure robust:
+- A frame also costs a fixed part that does not grow with the body (depsgraph evaluation,
+  the floor's collision data): at 162 vertices it is a noticeable share of the frame, and
+  counted as vertex-squared cost it would be multiplied by (V / 162)^2 at a large body. The
+  warm-up measures it on the scene without the body, and the figure is what remains.
+- A run too short to reach the landing (fewer than WARMUP_DROP_FRAMES frames) measured only
+  the cheap falling frames, and is not recorded.
+- The figure pools the last RECORDED_RUNS recorded runs (their seconds over their frames x
+  vertices^2), so one run disturbed by a load spike on a shared machine does not decide it.
 """
 from dataclasses import dataclass, field
 
@@ -23,6 +33,10 @@ DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2 = {True: 7.8e-7, False: 2.7e-6}
 # The warm-up before a process's first estimate (run.DropTest.warm_up): a 162-vertex sphere
 # dropped this many frames, through its landing at frame ~22 (the dearest frames). About 1-3 s.
 WARMUP_DROP_FRAMES = 26
+# Frames of the warm-up scene without its body, to measure the fixed part of a frame.
+OVERHEAD_FRAMES = 5
+# Recorded runs pooled into the figure, newest first.
+RECORDED_RUNS = 3
 
 # Frames measured before a running estimate is given, and how many recent frames it averages:
 # the solver's cost per frame climbs as the body falls faster, then settles after contact.
@@ -32,24 +46,34 @@ RECENT_FRAMES = 4
 
 @dataclass
 class Calibration:
-    """Seconds per frame per vertex squared, by self-collision setting, and whether each was
-    measured on this machine."""
+    """Seconds per frame: a fixed part plus a part per vertex squared, by self-collision
+    setting, and whether each was measured on this machine."""
 
     per_vertex2: dict = field(default_factory=lambda: dict(DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2))
     measured: dict = field(default_factory=lambda: {True: False, False: False})
+    # Seconds of a frame that do not depend on the body (measured by the warm-up).
+    overhead_s: float = 0.0
+    # The recorded runs pooled into per_vertex2: (seconds net of overhead, frames x vertices^2).
+    runs: dict = field(default_factory=lambda: {True: [], False: []})
 
     def seconds_per_frame(self, vertices, self_collision):
-        return self.per_vertex2[bool(self_collision)] * float(vertices) ** 2
+        return self.overhead_s + self.per_vertex2[bool(self_collision)] * float(vertices) ** 2
 
     def estimate_s(self, vertices, frames, self_collision):
         return self.seconds_per_frame(vertices, self_collision) * frames
 
     def record(self, vertices, frame_seconds, self_collision):
-        """Take a finished run's measured cost as this machine's figure."""
-        if vertices <= 0 or not frame_seconds:
-            return
-        self.per_vertex2[bool(self_collision)] = sum(frame_seconds) / (len(frame_seconds) * float(vertices) ** 2)
+        """Take a run's measured frame times into this machine's figure. Returns whether it
+        was taken: runs shorter than the landing, or with no vertices, are not."""
+        if vertices <= 0 or len(frame_seconds) < WARMUP_DROP_FRAMES:
+            return False
+        net = max(sum(frame_seconds) - self.overhead_s * len(frame_seconds), 0.1 * sum(frame_seconds))
+        runs = self.runs[bool(self_collision)]
+        runs.insert(0, (net, len(frame_seconds) * float(vertices) ** 2))
+        del runs[RECORDED_RUNS:]
+        self.per_vertex2[bool(self_collision)] = sum(r[0] for r in runs) / sum(r[1] for r in runs)
         self.measured[bool(self_collision)] = True
+        return True
 
     def describe(self, vertices, frames, self_collision):
         """One line for the panel: the estimate and where its figure comes from."""

@@ -181,6 +181,15 @@ class DropTest:
         try:
             window.scene = scratch
             drop_scene.add_floor(scratch, settings, "meshflow warm-up floor")
+            # The fixed part of a frame: the same scene without the body (median of a few).
+            empty = []
+            for frame in range(1, cost.OVERHEAD_FRAMES + 1):
+                tick = time.perf_counter()
+                scratch.frame_set(frame)
+                self.context.evaluated_depsgraph_get()
+                empty.append(time.perf_counter() - tick)
+            cost.CALIBRATION.overhead_s = sorted(empty)[len(empty) // 2]
+            scratch.frame_set(1)
             mesh = bpy.data.meshes.new("meshflow warm-up")
             bm = bmesh.new()
             bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)

@@ -8,6 +8,7 @@ import bpy
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 
 from .. import lib, report
+from . import native_job
 from .native_job import NativeJob, NativeJobOperator
 
 # Object types whose evaluated geometry is a surface the checker can look at.
@@ -123,14 +124,11 @@ class MESHFLOW_OT_check(NativeJobOperator, bpy.types.Operator):
         return job
 
     def _finish(self, context, job):
-        native = lib.native()
         name = job.fields["object_name"]
-        if isinstance(job.error, native.Cancelled):
-            self.report({"WARNING"}, f'Check of "{name}" cancelled; nothing was changed')
-            return {"CANCELLED"}
-        if job.error is not None:
-            self.report({"ERROR"}, f'Check failed on "{name}": {job.error}')
-            return {"CANCELLED"}
+        status = native_job.failed(self, job, f'Check of "{name}" cancelled; nothing was changed',
+                                   lambda kind: f'Check failed on "{name}"')
+        if status:
+            return status
         result = job.result
         polygons = job.polygons
         defects = result.pop("defects")

@@ -138,6 +138,8 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
     def execute(self, context):
         if native_job.refuse_repeat(self):
             return {"CANCELLED"}
+        if bpy.app.background and native_job.runs_modal(context):
+            return self.invoke(context, None)
         test = self._start(context)
         if test is None:
             return {"CANCELLED"}
@@ -161,6 +163,8 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         return self._finish(context, test)
 
     def invoke(self, context, event):
+        if not native_job.runs_modal(context):
+            return self.execute(context)
         self._test = self._start(context)
         if self._test is None:
             return {"CANCELLED"}
@@ -179,7 +183,12 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         RUNNING.pop(self._test.source.name, None)
         if context.workspace is not None:
             context.workspace.status_text_set(None)
-        _redraw_sidebars(context)
+        native_job.redraw_sidebars(context)
+
+    def cancel(self, context):
+        """Blender ends the run (a file is loaded, Blender quits): nothing is kept."""
+        self._stop(context)
+        self._test.discard()
 
     def modal(self, context, event):
         test = self._test
@@ -204,18 +213,11 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         RUNNING[test.source.name] = line + " (Esc stops)"
         if context.workspace is not None:
             context.workspace.status_text_set(f"Drop test: {line}; Esc stops")
-        _redraw_sidebars(context)
+        native_job.redraw_sidebars(context)
         if not test.done:
             return {"RUNNING_MODAL"}
         self._stop(context)
         return self._finish(context, test)
-
-
-def _redraw_sidebars(context):
-    screen = context.screen
-    for area in (screen.areas if screen is not None else ()):
-        if area.type == "VIEW_3D":
-            area.tag_redraw()
 
 
 class MESHFLOW_OT_drop_test_show_scene(bpy.types.Operator):

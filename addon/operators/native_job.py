@@ -9,14 +9,44 @@ which reads the input and returns a job with `run()`, `progress` and the result,
 `lib.InputError`, and `_finish(context, job)`, which creates the result on the main thread.
 With several suitable objects selected, one run gathers a job for each (`_input_object`
 names the one being gathered), runs them one after another on the worker under one
-progress bar, finishes each, and reports a summary."""
+progress bar, finishes each, and reports a summary.
+
+While a job runs in the UI, the sidebar panel shows its progress line (RUNNING). Headless
+Blender (the pip `bpy` module, `blender -b`) has no event loop, so there `execute()` runs the
+job to the end; a host that delivers window events itself (timer ticks and Esc, as the tests
+do) sets the window manager's `MODAL_HEADLESS` property and gets the UI's modal run."""
 import os
 import threading
 import time
 
 import bpy
+import numpy as np
+from mathutils import Matrix
 
-from .. import lib
+from .. import lib, report
+
+
+# Window-manager property: set (True) by a host that delivers window events to modal
+# operators itself; headless runs then go modal as in the UI instead of running to the end.
+MODAL_HEADLESS = "meshflow_modal_headless"
+
+# The long jobs running in the UI, for the sidebar panel: operator run -> progress line.
+RUNNING = {}
+
+
+def runs_modal(context):
+    """True when a job should run on the worker thread with a timer and Esc: in the UI, or
+    headless when the host delivers events itself (MODAL_HEADLESS)."""
+    if context.window is None:
+        return False
+    return not bpy.app.background or bool(context.window_manager.get(MODAL_HEADLESS))
+
+
+def redraw_sidebars(context):
+    screen = context.screen
+    for area in (screen.areas if screen is not None else ()):
+        if area.type == "VIEW_3D":
+            area.tag_redraw()
 
 
 # Loaded models, one per kind (`Model`, `SvrModel`), keyed by (path, modification time), so a
@@ -69,6 +99,62 @@ def refuse_repeat(operator):
     operator.report({"WARNING"}, f"{label} does not re-run from Adjust Last Operation or Repeat Last (a long job would freeze "
                     f"Blender without progress or Esc): press {label} again with the new settings")
     return True
+
+
+def failed(operator, job, cancelled, failure):
+    """Reports a job that was cancelled or failed and returns {'CANCELLED'}; None when it
+    produced a result. `cancelled`: the warning after Esc; `failure(kind)`: the error's lead
+    words, where kind is '' for bad input (OSError, ValueError: the message names the
+    problem) and ' (ErrorType)' for anything else. The one place every `_finish` starts."""
+    if job.error is None:
+        return None
+    if isinstance(job.error, lib.native().Cancelled):
+        operator.report({"WARNING"}, cancelled)
+        return {"CANCELLED"}
+    kind = "" if isinstance(job.error, (OSError, ValueError)) else f" ({type(job.error).__name__})"
+    operator.report({"ERROR"}, f"{failure(kind)}: {job.error}")
+    return {"CANCELLED"}
+
+
+def result_object(context, base_name, result, source=None, matrix_world=None, location=None):
+    """The new object of a native result dict ("vertices", "faces", optional "uvs",
+    "certified", "report"): a triangle mesh named `base_name` (or base_name.001, ...), linked
+    in `source`'s collections (else the active one), parented like `source` and placed at
+    `matrix_world` (identity when None) or `location`, recorded as certified or not, its
+    check report stored for the panel, and made the selected active object, except beside a
+    source in Edit Mode (which stays active, as the artist left it). The one place every
+    `_finish` builds its object."""
+    name = lib.unique_name(base_name)
+    mesh = lib.new_mesh(name, result["vertices"], result["faces"], uvs=result.get("uvs"))
+    obj = bpy.data.objects.new(name, mesh)
+    lib.link_like(obj, source, context)
+    if location is not None:
+        obj.location = location
+    else:
+        lib.place_like(obj, source, matrix_world if matrix_world is not None else Matrix.Identity(4))
+    obj["meshflow_certified"] = bool(result["certified"])
+    if source is not None and source.mode == "EDIT":
+        obj.select_set(False)
+    else:
+        for other in context.view_layer.objects.selected:
+            other.select_set(False)
+        obj.select_set(True)
+        context.view_layer.objects.active = obj
+    _store_report(obj, mesh, result)
+    return obj
+
+
+def _store_report(obj, mesh, result):
+    """The checker's report of a new result, stored as a check of its base mesh."""
+    checked = dict(result["report"])
+    defects = checked.pop("defects")
+    checked["polygons"] = len(mesh.polygons)
+    checked["triangles"] = checked.get("faces")
+    fingerprint = lib.mesh_fingerprint(mesh)
+    report.store(report.StoredCheck(
+        object_name=obj.name, report=checked, defects=defects, source="BASE",
+        checked_fingerprint=fingerprint, base_fingerprint=fingerprint, indices_match_base=True,
+        polygon_of_triangle=np.arange(len(result["faces"]), dtype=np.int32)))
 
 
 class BatchProgress:
@@ -151,8 +237,8 @@ class NativeJobOperator:
             return self._finish(context, job)
         made, failed, skipped = [], [], 0
         for single in job.jobs:
-            if single.result is None and single.error is None:
-                skipped += 1  # cancelled before it started
+            if (single.result is None and single.error is None) or isinstance(single.error, lib.native().Cancelled):
+                skipped += 1  # cancelled before it started, or while it ran
                 continue
             before = set(bpy.data.objects)
             status = self._finish(context, single)
@@ -170,7 +256,7 @@ class NativeJobOperator:
         if failed:
             summary += f"; failed: {', '.join(failed)}"
         if skipped:
-            summary += f"; {skipped} not started (cancelled)"
+            summary += f"; {skipped} cancelled"
         self.report({"INFO"} if made and not failed else {"WARNING"}, summary)
         return {"FINISHED"} if made else {"CANCELLED"}
 
@@ -181,6 +267,8 @@ class NativeJobOperator:
     def execute(self, context):
         if refuse_repeat(self):
             return {"CANCELLED"}
+        if bpy.app.background and runs_modal(context):
+            return self.invoke(context, None)
         try:
             job = self._gather_all(context)
         except lib.InputError as error:
@@ -196,7 +284,7 @@ class NativeJobOperator:
 
     # --- UI: worker thread + timer, Esc cancels ------------------------------------------
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
+        if not runs_modal(context):
             return self.execute(context)
         try:
             self._job = self._gather_all(context)
@@ -209,20 +297,45 @@ class NativeJobOperator:
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.modal_handler_add(self)
         self._thread.start()
+        self._show_progress(context)
         self.report({"INFO"}, self.running_message())
         return {"RUNNING_MODAL"}
 
-    def modal(self, context, event):
-        if event.type == "ESC":
-            # The worker stops at its next checkpoint; the timer below then finishes.
-            self._job.progress.cancel()
-            return {"RUNNING_MODAL"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
+    def progress_line(self):
+        """What the panel shows while this run works: its label, percent and how to stop it."""
+        state = "cancelling..." if self._job.progress.cancelled else "Esc cancels"
+        return f"{self.bl_label}: {100.0 * self._job.progress.fraction:.0f}% ({state})"
+
+    def _show_progress(self, context):
         context.window_manager.progress_update(100.0 * self._job.progress.fraction)
-        if self._thread.is_alive():
-            return {"PASS_THROUGH"}
+        RUNNING[self.as_pointer()] = self.progress_line()
+        redraw_sidebars(context)
+
+    def _stop(self, context):
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
         wm.progress_end()
+        RUNNING.pop(self.as_pointer(), None)
+        redraw_sidebars(context)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            # The worker stops at its next checkpoint; the timer below then finishes, and
+            # _finish reports the cancel without creating anything.
+            self._job.progress.cancel()
+            self._show_progress(context)
+            return {"RUNNING_MODAL"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        self._show_progress(context)
+        if self._thread.is_alive():
+            return {"PASS_THROUGH"}
+        self._stop(context)
         return self._finish_all(context, self._job)
+
+    def cancel(self, context):
+        """Blender ends the run (a file is loaded, Blender quits): stop the worker, wait for it,
+        create nothing."""
+        self._job.progress.cancel()
+        self._thread.join()
+        self._stop(context)

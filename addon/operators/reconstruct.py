@@ -8,10 +8,10 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 from mathutils import Matrix, Vector
 
-from .. import lib, preferences, report
+from .. import lib, preferences
 from . import native_job
 
 def load_model(path):
@@ -33,16 +33,28 @@ def input_poll(cls, context, verb):
     return True
 
 
+# Topologies that run the pretrained network (and so need the model file); every other one
+# is the default path, meshflow_native.reconstruct.
+NETWORK_TOPOLOGIES = frozenset({"PREVIEW", "NETWORK"})
+
+
 class Job(native_job.NativeJob):
     """Everything a reconstruction needs, gathered on the main thread."""
 
     def __init__(self, points, source, name, matrix, note, model_path, rtol, threads, template_level,
-                 centre=(0.0, 0.0, 0.0), filepath="", topology="PREVIEW", faces=5000):
+                 centre=(0.0, 0.0, 0.0), filepath="", topology="PREVIEW", faces=5000, template=None,
+                 close_gaps=None, time_budget=None):
         super().__init__()
-        # AUTO / SPHERE: the default path (meshflow_native.reconstruct, a template carried onto
-        # the points by the certified flow); PREVIEW: the pretrained network alone.
+        # AUTO / SPHERE / TEMPLATE: the default path (meshflow_native.reconstruct, a template
+        # carried onto the points by the certified flow); PREVIEW: the pretrained network alone.
         self.topology = topology
         self.faces = faces
+        # TEMPLATE: (vertices float32 [V,3], triangles int32 [T,3]) of the artist's mesh.
+        self.template = template
+        # AUTO: gaps narrower than this (the points' units) are closed; None: from the spacing.
+        self.close_gaps = close_gaps
+        # Seconds for the flow; None: the native default.
+        self.time_budget = time_budget
         self.points = points
         # The points are relative to `centre` (source object space); the result's transform
         # adds it back (lib.centred says why).
@@ -58,13 +70,54 @@ class Job(native_job.NativeJob):
         self.template_level = template_level
 
     def call(self):
-        if self.topology != "PREVIEW":
+        if self.topology not in NETWORK_TOPOLOGIES:
+            options = {}
+            if self.time_budget is not None:
+                options["time_budget"] = self.time_budget
+            topology = "auto" if self.topology == "TEMPLATE" else self.topology.lower()
             return lib.native().reconstruct(
-                self.points, faces=self.faces, topology=self.topology.lower(), progress=self.progress,
-                threads=self.threads)
+                self.points, faces=self.faces, topology=topology, template=self.template,
+                close_gaps=self.close_gaps, progress=self.progress, threads=self.threads, **options)
         return lib.native().preview(
             load_model(self.model_path), self.points, template_level=self.template_level, rtol=self.rtol,
             progress=self.progress, threads=self.threads)
+
+
+def _mesh_object_names(self, context, edit_text):
+    return [obj.name for obj in bpy.data.objects
+            if obj.type == "MESH" and edit_text.lower() in obj.name.lower()]
+
+
+def template_arrays(context, name):
+    """(vertices, triangles) of the mesh object `name` with its modifiers, for the TEMPLATE
+    topology. Raises lib.InputError naming what is wrong."""
+    if not name:
+        raise lib.InputError("Topology is Template Mesh: choose the template mesh object (any genus, closed)")
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        raise lib.InputError(f'There is no object named "{name}" to use as the template mesh')
+    if obj.type != "MESH":
+        raise lib.InputError(f'The template "{name}" is {lib.kind_of(obj)}; choose a closed mesh object')
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
+    with lib.EvaluatedMesh(obj, context.evaluated_depsgraph_get()) as mesh:
+        vertices, triangles, _ = lib.triangle_arrays(mesh)
+    if len(triangles) == 0:
+        raise lib.InputError(f'The template "{name}" has no faces; choose a closed mesh object')
+    # Only its shape matters: the flow fits the template into the cloud's bounding box.
+    return np.ascontiguousarray(vertices, dtype=np.float32), np.ascontiguousarray(triangles, dtype=np.int32)
+
+
+# The properties the default path adds to Reconstruct (and that Fit to Points and Make
+# Simulation Ready share by annotation).
+TEMPLATE_OBJECT = StringProperty(
+    name="Template Mesh", default="", search=_mesh_object_names,
+    description="Topology Template Mesh: a closed mesh object of your own, of any genus, whose topology the "
+                "result keeps (it is fitted into the points' bounds and carried onto them); it is not changed")
+CLOSE_GAPS = FloatProperty(
+    name="Close Gaps Up To", default=0.0, min=0.0, soft_max=10.0, subtype="DISTANCE", unit="LENGTH", precision=4,
+    description="Topology Auto: gaps and holes narrower than this width (the object's own units) are closed, wider "
+                "ones stay open as real holes; 0 decides from the points' spacing")
 
 
 class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
@@ -85,13 +138,17 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
              "carried onto the points by the certified flow"),
             ("SPHERE", "Sphere", "Genus 0 from the icosphere, carried onto the points by the certified flow: "
              "every result shares one vertex order and the sphere UV map"),
+            ("TEMPLATE", "Template Mesh", "The topology of a closed mesh object of your own (any genus), carried "
+             "onto the points by the certified flow"),
             ("PREVIEW", "Network Preview", "The pretrained network alone: an instant genus-0 preview from the "
              "icosphere of the template level"),
         ],
         description="Which surface is fitted to the points")
     faces: IntProperty(
         name="Faces", default=5000, min=80, max=2_000_000,
-        description="Face budget of the result (Auto and Sphere)")
+        description="Face budget of the result (Auto, Sphere and Template Mesh)")
+    template_object: TEMPLATE_OBJECT
+    close_gaps: CLOSE_GAPS
     template_level: IntProperty(
         name="Template Level", default=4, min=2, max=6,
         description="Network Preview: icosphere subdivision of the template: 4 gives 2562 vertices, as in the paper")
@@ -121,10 +178,11 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         offset = np.zeros(3)  # where the points' frame sits in the source's object space
         prefs = preferences.get(context)
         model_path = preferences.model_path(context)
-        # Fit and Make Simulation Ready gather through this method without a topology
-        # property: they flow the network's icosphere. Only the network needs the model file.
-        topology = getattr(self, "topology", "PREVIEW")
-        if topology == "PREVIEW":
+        # Fit to Points and Make Simulation Ready gather through this method too. Only the
+        # network needs the model file.
+        topology = self.topology
+        template = template_arrays(context, self.template_object) if topology == "TEMPLATE" else None
+        if topology in NETWORK_TOPOLOGIES:
             if not model_path:
                 raise lib.InputError("No NMF model file: set one in Preferences > Add-ons > Mesh Flow "
                                      "(this build of the extension has no models/ folder)")
@@ -167,50 +225,42 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         return Job(points, source, name, matrix, note, model_path,
                    prefs.solver_tolerance, prefs.threads, self.template_level, centre=centre,
                    filepath=bpy.path.abspath(self.filepath) if self.filepath else "",
-                   topology=topology, faces=getattr(self, "faces", 5000))
+                   topology=topology, faces=self._face_budget(), template=template,
+                   close_gaps=self.close_gaps if topology == "AUTO" and self.close_gaps > 0.0 else None,
+                   time_budget=self._time_budget())
+
+    def _face_budget(self):
+        return self.faces
+
+    def _time_budget(self):
+        """Seconds for the default path's flow; None: the native default."""
+        return None
 
     # --- output -----------------------------------------------------------------------
     def _finish(self, context, job):
-        native = lib.native()
-        if isinstance(job.error, native.Cancelled):
-            self.report({"WARNING"}, "Reconstruction cancelled; nothing was created")
-            return {"CANCELLED"}
-        if isinstance(job.error, (OSError, ValueError)):
-            self.report({"ERROR"}, f"Reconstruction failed: {job.error}")
-            return {"CANCELLED"}
-        if job.error is not None:
-            self.report({"ERROR"}, f"Reconstruction failed ({type(job.error).__name__}): {job.error}")
-            return {"CANCELLED"}
+        status = native_job.failed(self, job, "Reconstruction cancelled; nothing was created",
+                                   lambda kind: f"Reconstruction failed{kind}")
+        if status:
+            return status
         result = job.result
-        base = job.name + self._result_suffix
-        mesh = lib.new_mesh(lib.unique_name(base), result["vertices"], result["faces"], uvs=result.get("uvs"))
-        obj = bpy.data.objects.new(lib.unique_name(base), mesh)
         source = bpy.data.objects.get(job.source_name) if job.source_name else None
-        lib.link_like(obj, source, context)
         matrix = job.matrix if job.matrix is not None else Matrix.Identity(4)
-        lib.place_like(obj, source, matrix @ Matrix.Translation(Vector(job.centre)))
+        obj = native_job.result_object(context, job.name + self._result_suffix, result, source=source,
+                                       matrix_world=matrix @ Matrix.Translation(Vector(job.centre)))
         obj["meshflow_source"] = job.name
         lib.record_source(obj, source, job.filepath)
-        if job.topology == "PREVIEW":
+        if job.topology in NETWORK_TOPOLOGIES:
             obj["meshflow_template_level"] = job.template_level
         else:
             obj["meshflow_topology"] = job.topology
             obj["meshflow_genus"] = int(result["surface"]["genus"])
-        obj["meshflow_certified"] = bool(result["certified"])
-        if source is not None and source.mode == "EDIT":
-            # The source stays active in Edit Mode, as the artist left it; the result is beside it.
-            obj.select_set(False)
-        else:
-            for other in context.view_layer.objects.selected:
-                other.select_set(False)
-            obj.select_set(True)
-            context.view_layer.objects.active = obj
-        self._store_report(obj, mesh, result)
 
         summary = (f'"{obj.name}" from {len(job.points):,} points: {len(result["vertices"])} vertices, '
                    f'{len(result["faces"])} faces in {job.seconds:.1f} s')
         if job.note:
             summary += f" ({job.note})"
+        if job.topology not in NETWORK_TOPOLOGIES:
+            summary += f', genus {int(result["surface"]["genus"])}'
         if result["certified"]:
             rounds = result.get("certification_rounds", 0)
             self.report({"INFO"}, summary + ", certified manifold"
@@ -218,18 +268,6 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
         else:
             self.report({"WARNING"}, summary + ", NOT certified: " + "; ".join(result.get("defects", [])))
         return {"FINISHED"}
-
-    @staticmethod
-    def _store_report(obj, mesh, result):
-        checked = dict(result["report"])
-        defects = checked.pop("defects")
-        checked["polygons"] = len(mesh.polygons)
-        checked["triangles"] = checked.get("faces")
-        fingerprint = lib.mesh_fingerprint(mesh)
-        report.store(report.StoredCheck(
-            object_name=obj.name, report=checked, defects=defects, source="BASE",
-            checked_fingerprint=fingerprint, base_fingerprint=fingerprint, indices_match_base=True,
-            polygon_of_triangle=np.arange(len(result["faces"]), dtype=np.int32)))
 
 
 classes = (MESHFLOW_OT_reconstruct,)

@@ -15,7 +15,7 @@ from bpy.props import IntProperty, StringProperty
 
 from .. import lib, preferences
 from . import native_job
-from .reconstruct import MESHFLOW_OT_reconstruct, load_model
+from .reconstruct import load_model
 
 SHIPPED_SVR_MODEL = os.path.join(os.path.dirname(os.path.dirname(__file__)), "models", "svr-small.safetensors")
 
@@ -122,28 +122,14 @@ class MESHFLOW_OT_reconstruct_image(native_job.NativeJobOperator, bpy.types.Oper
                         prefs.solver_tolerance, prefs.threads, self.template_level)
 
     def _finish(self, context, job):
-        native = lib.native()
-        if isinstance(job.error, native.Cancelled):
-            self.report({"WARNING"}, "Reconstruction cancelled; nothing was created")
-            return {"CANCELLED"}
-        if job.error is not None:
-            kind = "" if isinstance(job.error, (OSError, ValueError)) else f" ({type(job.error).__name__})"
-            self.report({"ERROR"}, f"Reconstruction from {job.name} failed{kind}: {job.error}")
-            return {"CANCELLED"}
+        status = native_job.failed(self, job, "Reconstruction cancelled; nothing was created",
+                                   lambda kind: f"Reconstruction from {job.name} failed{kind}")
+        if status:
+            return status
         result = job.result
-        base = job.name + "_meshflow"
-        mesh = lib.new_mesh(base, result["vertices"], result["faces"], uvs=result["uvs"])
-        obj = bpy.data.objects.new(lib.unique_name(base), mesh)
-        lib.link_like(obj, None, context)
-        obj.location = job.location
+        obj = native_job.result_object(context, job.name + "_meshflow", result, location=job.location)
         obj["meshflow_source"] = job.name
         obj["meshflow_template_level"] = job.template_level
-        obj["meshflow_certified"] = bool(result["certified"])
-        for other in context.view_layer.objects.selected:
-            other.select_set(False)
-        obj.select_set(True)
-        context.view_layer.objects.active = obj
-        MESHFLOW_OT_reconstruct._store_report(obj, mesh, result)
         summary = (f'"{obj.name}" from the image {job.name} ({len(result["points"])} predicted points): '
                    f'{len(result["vertices"])} vertices, {len(result["faces"])} faces in {job.seconds:.1f} s')
         if result["certified"]:

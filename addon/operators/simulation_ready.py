@@ -1,6 +1,8 @@
 """Make Simulation Ready: the paper's experiment in one click. The selected point cloud or
-mesh becomes a certified manifold mesh at a chosen vertex count (Reconstruct, at the
-template level with that many vertices), which gets a Soft Body with the paper's rubber
+mesh becomes a certified manifold mesh at a chosen vertex count (Reconstruct's default path
+with the face budget of that many vertices, so the body keeps the cloud's shape and holes;
+Sphere gives exactly the icosphere's vertex count, Network Preview the pretrained network at
+the template level of that count), which gets a Soft Body with the paper's rubber
 settings (pull 0.9, push 0.9, bending 10; the other values are the drop test's, in
 droptest/settings.py), and, when no object in the scene collides yet, a ground plane with a
 Collision modifier one body size below it. Pressing Play then drops it as the paper did.
@@ -60,16 +62,19 @@ class MESHFLOW_OT_make_simulation_ready(native_job.NativeJobOperator, bpy.types.
 
     filepath: _Reconstruct.__annotations__["filepath"]
     surface_samples: _Reconstruct.__annotations__["surface_samples"]
+    topology: _Reconstruct.__annotations__["topology"]
+    template_object: _Reconstruct.__annotations__["template_object"]
+    close_gaps: _Reconstruct.__annotations__["close_gaps"]
     vertex_count: EnumProperty(
         name="Vertices", default="4",
-        items=[(level, f"{count:,}", f"Template level {level}: {count:,} vertices") for level, count in VERTEX_COUNTS],
-        description="Vertex count of the soft body (the reconstruction's template level); "
-                    "2,562 is the paper's")
+        items=[(level, f"{count:,}", f"{count:,} vertices (icosphere level {level}; Auto and Template Mesh land "
+                "near it)") for level, count in VERTEX_COUNTS],
+        description="Vertex count of the soft body; 2,562 is the paper's")
 
     _thread_name = "meshflow-simulation-ready"
     _result_suffix = "_softbody"
     _input_object = _Reconstruct._input_object
-    _store_report = staticmethod(_Reconstruct._store_report)
+    _time_budget = _Reconstruct._time_budget
 
     @classmethod
     def poll(cls, context):
@@ -78,6 +83,11 @@ class MESHFLOW_OT_make_simulation_ready(native_job.NativeJobOperator, bpy.types.
     @property
     def template_level(self):
         return int(self.vertex_count)
+
+    def _face_budget(self):
+        """Faces of a closed genus-0 triangle mesh with the chosen vertex count (F = 2V - 4);
+        the icosphere of that level has exactly them."""
+        return 2 * dict(VERTEX_COUNTS)[self.vertex_count] - 4
 
     def running_message(self):
         return "Reconstructing for the soft body... (Esc cancels)"
