@@ -65,7 +65,7 @@ def ring_points(n=20000):
                      0.4 * np.sin(v)], axis=1).astype(np.float32)
 
 
-def test_reconstruct_runs_on_a_worker_with_progress_and_finishes(modal, capfd):
+def test_reconstruct_runs_on_a_worker_with_progress_and_finishes(modal):
     bpy = modal
     set_model(bpy, "")
     source = make_object(bpy, "ring", ring_points())
@@ -84,7 +84,7 @@ def test_reconstruct_runs_on_a_worker_with_progress_and_finishes(modal, capfd):
     assert bpy.context.active_object == result and source.name in bpy.data.objects
 
 
-def test_esc_cancels_reconstruct_mid_job_and_leaves_the_scene_as_it_was(modal, capfd):
+def test_esc_cancels_reconstruct_mid_job_and_leaves_the_scene_as_it_was(modal):
     bpy = modal
     set_model(bpy, "")
     source = make_object(bpy, "ring", ring_points())
@@ -107,7 +107,7 @@ def test_esc_cancels_reconstruct_mid_job_and_leaves_the_scene_as_it_was(modal, c
     print(f"reconstruct stopped {stopped:.2f} s after Esc")
 
 
-def test_esc_cancels_a_batch_and_creates_nothing(modal, native, capfd):
+def test_esc_cancels_a_batch_and_creates_nothing(modal):
     bpy = modal
     set_model(bpy, "")
     clouds = [make_object(bpy, f"Scan{index}", ring_points() + np.float32(4 * index)) for index in range(3)]
@@ -122,7 +122,7 @@ def test_esc_cancels_a_batch_and_creates_nothing(modal, native, capfd):
     assert set(bpy.data.objects.keys()) == objects and panel_lines() == []
 
 
-def test_esc_stops_the_drop_test_mid_run_and_removes_its_scene(modal, tmp_path, capfd):
+def test_esc_stops_the_drop_test_mid_run_and_removes_its_scene(modal, tmp_path):
     import bmesh
 
     bpy = modal
