@@ -9,16 +9,32 @@ ROOT := $(abspath .)
 export CARGO_HOME ?= $(ROOT)/.cache/cargo
 export PIP_CACHE_DIR := $(ROOT)/.cache/pip
 export PATH := $(HOME)/.cargo/bin:$(PATH)
+# The venv's layout and the interpreter's name differ on Windows (Git Bash / MSYS make).
+ifeq ($(OS),Windows_NT)
+PYTHON ?= python
+VENV_BIN := Scripts
+EXE := .exe
+else
 PYTHON ?= python3
+VENV_BIN := bin
+EXE :=
+endif
 VENV := $(ROOT)/.venv
-PY := $(VENV)/bin/python
-MESHFLOW := $(ROOT)/target/release/meshflow
-# Blender's own extension CLI, shipped inside the pip bpy module (no Blender binary needed).
-BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
-ADDON_VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' addon/blender_manifest.toml)
-ADDON_ZIP := $(ROOT)/dist/meshflow-$(ADDON_VERSION).zip
+PY := $(VENV)/$(VENV_BIN)/python$(EXE)
+MESHFLOW := $(ROOT)/target/release/meshflow$(EXE)
+# The build tools of the wheels (maturin, the zig toolchain from PyPI's ziglang, auditwheel)
+# live in their own venv, pinned in tools/release/requirements.txt.
+RELEASE_VENV := $(ROOT)/.cache/venv-release
+RELEASE_PY := $(RELEASE_VENV)/$(VENV_BIN)/python$(EXE)
+MATURIN := $(RELEASE_PY) -m maturin
+# maturin's zig support (cargo-zigbuild inside it) runs `python -m ziglang` with this interpreter.
+export CARGO_ZIGBUILD_PYTHON_PATH := $(RELEASE_PY)
+export CARGO_ZIGBUILD_CACHE_DIR := $(ROOT)/.cache/cargo-zigbuild
+# This machine's extension zip (dist/meshflow-VERSION-PLATFORM.zip), asked of the packaging
+# script so that no shell tool (GNU sed) is needed; evaluated when a recipe uses it.
+ADDON_ZIP = $(shell $(PY) tools/release/package_addon.py --print-host-zip)
 
-.PHONY: all build test test-rust test-python venv demo addon wheel data clean
+.PHONY: all build test test-rust test-python venv release-venv demo addon wheel release release-check data clean
 
 all: build
 
@@ -36,37 +52,59 @@ build:
 test-rust: build
 	cargo test --release --locked
 
-# The pyo3 module, an abi3 (CPython 3.11+) wheel, built by maturin into target/wheels/ with
-# the same target/ and CARGO_HOME as `build` (the crate is left out of the workspace's
-# default members, so plain cargo builds and tests never need libpython).
-WHEEL_DIR := $(ROOT)/target/wheels
-wheel: venv
-	rm -f $(WHEEL_DIR)/meshflow_native-*.whl
-	$(PY) -m maturin build --release --locked --strip --quiet -m native/python/Cargo.toml -i $(PY) -o $(WHEEL_DIR)
+release-venv: $(RELEASE_VENV)/.installed
+$(RELEASE_VENV)/.installed: tools/release/requirements.txt
+	$(PYTHON) -m venv $(RELEASE_VENV)
+	$(RELEASE_PY) -m pip install -q --upgrade pip
+	$(RELEASE_PY) -m pip install -q -r tools/release/requirements.txt
+	touch $@
 
-# The extension zip in dist/, built and validated by Blender's own `extension` CLI from a
-# staged copy of addon/ (target/addon-stage), so the build never edits a tracked file: the
-# stage gets the wheel just built, its manifest's wheels line is rewritten to that wheel (the
-# platform tag depends on the build machine), and the shipped models travel with their card
-# and the CC-BY attributions their training data's licences ask for.
-ADDON_STAGE := $(ROOT)/target/addon-stage
+# The pyo3 module, an abi3 (CPython 3.11+) wheel, built by maturin into target/wheels/ for
+# this machine. On x86_64 Linux it links through zig against glibc 2.28's symbols, so the
+# wheel is manylinux_2_28 (Rocky/RHEL 8 and every newer Linux Blender runs on) whatever glibc
+# the build machine has; maturin refuses to tag it if a newer symbol slips in. That build goes
+# to target/x86_64-unknown-linux-gnu/ (an explicit --target), beside the CLI's target/release/.
+# Elsewhere (a macOS or Windows maintainer's machine, the release workflow) it is a native build.
+WHEEL_DIR := $(ROOT)/target/wheels
+HOST_TRIPLE = $(shell rustc -vV | $(PY) -c "import sys; print([l.split()[1] for l in sys.stdin if l.startswith('host:')][0])")
+wheel: venv release-venv
+	rm -f $(WHEEL_DIR)/meshflow_native-*.whl
+	$(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml -o $(WHEEL_DIR) \
+		$(if $(filter x86_64-unknown-linux-gnu,$(HOST_TRIPLE)),--zig --target x86_64-unknown-linux-gnu --compatibility manylinux_2_28,-i $(PY))
+	$(RELEASE_PY) tools/release/binary_check.py --auditwheel $(WHEEL_DIR)/meshflow_native-*.whl
+
+# This machine's extension zip in dist/, built with Blender's own `extension build
+# --split-platforms` and validated with `extension validate` (tools/release/package_addon.py,
+# which stages a copy of addon/ in target/addon-stage, so no tracked file is edited).
 addon: wheel
-	rm -rf $(ADDON_STAGE) && mkdir -p $(ADDON_STAGE)
-	tar -C addon --exclude=__pycache__ --exclude='*.pyc' --exclude=wheels --exclude=models -cf - . | tar -C $(ADDON_STAGE) -xf -
-	mkdir -p $(ADDON_STAGE)/wheels $(ADDON_STAGE)/models
-	cp $(WHEEL_DIR)/meshflow_native-*.whl $(ADDON_STAGE)/wheels/
-	cp models/*.safetensors models/*.json models/MODEL_CARD.md models/ATTRIBUTION.md $(ADDON_STAGE)/models/
-	@wheel=$$(cd $(ADDON_STAGE) && ls wheels/meshflow_native-*.whl); \
-	sed -i "s|^wheels = .*|wheels = [\"./$$wheel\"]|" $(ADDON_STAGE)/blender_manifest.toml
-	@mkdir -p dist
-	rm -f $(ADDON_ZIP)
-	$(PY) $(BLENDER_EXT) build --source-dir $(ADDON_STAGE) --output-filepath $(ADDON_ZIP)
-	$(PY) $(BLENDER_EXT) validate $(ADDON_ZIP)
+	$(PY) tools/release/package_addon.py --out $(ROOT)/dist $(WHEEL_DIR)/meshflow_native-*.whl
+
+# The four release zips (Windows x64, macOS arm64 and x64, Linux x64), cross-built on this
+# x86_64 Linux machine (docs/platforms.md): each wheel by maturin with zig as linker, one
+# target at a time, into target/<triple>/; then the zips, Blender's validation, the structural
+# checks of every wheel (tools/release/binary_check.py) and auditwheel on the Linux one.
+RELEASE_DIR := $(ROOT)/target/wheels-release
+RELEASE_TARGETS := x86_64-unknown-linux-gnu x86_64-pc-windows-gnu aarch64-apple-darwin x86_64-apple-darwin
+release: venv release-venv
+	rm -rf $(RELEASE_DIR) && mkdir -p $(RELEASE_DIR)
+	for target in $(RELEASE_TARGETS); do \
+		rustup target add $$target >/dev/null || exit 1; \
+		compat=$$(case $$target in *linux*) echo --compatibility manylinux_2_28;; esac); \
+		$(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml \
+			--zig --target $$target $$compat -o $(RELEASE_DIR) || exit 1; \
+	done
+	$(PY) tools/release/package_addon.py --out $(ROOT)/dist $(RELEASE_DIR)/meshflow_native-*.whl
+	$(MAKE) release-check
+
+# What can be checked here of artefacts that cannot run here (also part of `make test`,
+# tests/test_release_artifacts.py, for whichever zips exist).
+release-check: release-venv
+	$(RELEASE_PY) tools/release/binary_check.py --auditwheel $(RELEASE_DIR)/meshflow_native-*.whl
 
 # The Python module and the add-on, in the real bpy module, installed from the zip into a
 # clean Blender profile (tests/conftest.py).
 test-python: addon build
-	MESHFLOW_ADDON_ZIP=$(ADDON_ZIP) MESHFLOW_CLI=$(MESHFLOW) $(PY) -m pytest -q tests data/test_dataset.py
+	MESHFLOW_ADDON_ZIP="$(ADDON_ZIP)" MESHFLOW_CLI=$(MESHFLOW) $(PY) -m pytest -q tests data/test_dataset.py
 
 test: test-rust test-python
 	@echo "make test: all suites passed"

@@ -14,7 +14,7 @@ so stdout carries only what this script prints.
 
 The same works with the pip `bpy` module: `python addon/cli.py -- check MESH`. Arguments
 after `--` are ours. The extension must be installed in the Blender profile (or pass
-`--install dist/meshflow-X.zip`); this script enables it and calls `bpy.ops.meshflow.*`,
+`--install dist/meshflow-X-PLATFORM.zip`); this script enables it and calls `bpy.ops.meshflow.*`,
 never the add-on's modules directly. Exit codes: 0 when the input was read and the job
 ran, 1 when the job itself failed (including a drop test whose verdict is not PASS: FAIL, or a
 run too short to judge), 2 for unusable arguments or input (a missing, unreadable or corrupt
@@ -170,7 +170,7 @@ def enable_extension(install_zip):
                 raise CliError(f"the Mesh Flow extension {module.__name__} is installed but failed to enable")
             return module.__name__
     raise CliError("the Mesh Flow extension is not installed in this Blender profile: install the zip "
-                   "(Preferences > Get Extensions > Install from Disk) or pass --install dist/meshflow-X.zip")
+                   "(Preferences > Get Extensions > Install from Disk) or pass --install dist/meshflow-X-PLATFORM.zip")
 
 
 # --- argument checks: the operators' own property ranges, named in the error -------------

@@ -7,7 +7,6 @@ zip's wheel.
 bpy can be imported once per process, so every Blender test shares this one session; the
 `factory_scene` fixture resets the scene (factory startup) before each test.
 """
-import glob
 import os
 import subprocess
 import sys
@@ -35,11 +34,12 @@ def addon_zip():
         if not os.path.isfile(path):
             pytest.fail(f"MESHFLOW_ADDON_ZIP={path} does not exist")
         return path
-    found = sorted(glob.glob(os.path.join(ROOT, "dist", "meshflow-*.zip")))
-    if not found:
+    # `make release` leaves one zip per platform in dist/: take this machine's.
+    host = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "release", "package_addon.py"),
+                           "--print-host-zip"], check=True, capture_output=True, text=True).stdout.strip()
+    if not os.path.isfile(host):
         subprocess.run(["make", "-C", ROOT, "addon"], check=True)
-        found = sorted(glob.glob(os.path.join(ROOT, "dist", "meshflow-*.zip")))
-    return found[-1]
+    return host
 
 
 @pytest.fixture(scope="session")

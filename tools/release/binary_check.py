@@ -6,6 +6,7 @@ links one). For Linux it also checks the glibc symbol versions against the wheel
 tag. Pure Python (ELF, PE and Mach-O are read by hand), so it runs in any venv on any OS.
 
     python tools/release/binary_check.py WHEEL...
+    python tools/release/binary_check.py --auditwheel WHEEL...   # also auditwheel's verdict
 
 Each check returns a list of problems (empty: sound); `check_wheel` is what the tests and
 `make release` call.
@@ -296,13 +297,32 @@ def check_wheel(path: str) -> list[str]:
     return problems + [f"{name}: {module} {p}" for p in check_binary(binary, tag)]
 
 
+def auditwheel_problems(path: str) -> list[str]:
+    """auditwheel's own verdict on a manylinux wheel (needs auditwheel in this Python): the most
+    compatible tag it finds must be at least as old as the wheel's tag."""
+    import subprocess
+    tag = wheel_platform(path)
+    if not tag.startswith("manylinux_"):
+        return []
+    shown = subprocess.run([sys.executable, "-m", "auditwheel", "show", path], capture_output=True, text=True)
+    text = " ".join(shown.stdout.split())
+    m = re.search(r'consistent with the following platform tag: "manylinux_(\d+)_(\d+)_', text)
+    if shown.returncode != 0 or not m:
+        return [f"auditwheel show failed: {shown.stderr.strip() or text}"]
+    found = (int(m.group(1)), int(m.group(2)))
+    wanted = tuple(int(x) for x in tag.split("_")[1:3])
+    return [] if found <= wanted else [f"auditwheel: consistent only with manylinux_{found[0]}_{found[1]}"]
+
+
 def main(argv: list[str]) -> int:
+    use_auditwheel = "--auditwheel" in argv
+    argv = [a for a in argv if a != "--auditwheel"]
     if not argv:
         print(__doc__)
         return 2
     failed = False
     for path in argv:
-        problems = check_wheel(path)
+        problems = check_wheel(path) + (auditwheel_problems(path) if use_auditwheel else [])
         failed |= bool(problems)
         print(f"{'FAIL' if problems else 'ok  '} {path}")
         for p in problems:
