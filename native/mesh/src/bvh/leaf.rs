@@ -116,7 +116,8 @@ impl Leaf {
 
 /// A lane mask built `WIDTH` lanes at a time by `block(offset)` (the mask of lanes
 /// `offset..offset + WIDTH`), skipping blocks with no lane among `candidates`, and
-/// kept to those.
+/// kept to those. Only the x86 SIMD paths use it; other targets run the scalar loops.
+#[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn by_blocks<const WIDTH: usize>(candidates: u32, mut block: impl FnMut(usize) -> u32) -> u32 {
     let block_lanes = (1u32 << WIDTH) - 1;
