@@ -89,7 +89,9 @@ fn ctrl_c_stops_every_phase_with_exit_130_and_no_output() {
     interrupt("check", &["check", copies], "", Duration::from_millis(700));
     interrupt("check --weld", &["check", copies, "--weld"], "", Duration::from_millis(700));
 
-    // A point cloud whose fit runs for its whole time budget (60 s here).
+    // A point cloud: the default surface path takes about 1.5 s on it on an idle 2-core
+    // machine, so it is signalled as soon as its first progress line appears; the network fit
+    // runs for its whole time budget (60 s here), so it is signalled mid-fit.
     let mut xyz = String::new();
     let mut rng = meshflow_mesh::rng::SplitMix64::new(3);
     for _ in 0..20_000 {
@@ -100,8 +102,11 @@ fn ctrl_c_stops_every_phase_with_exit_130_and_no_output() {
     let cloud = write("sphere.xyz", xyz.as_bytes());
     let out = dir().join("out.obj");
     let reconstruct = ["reconstruct", cloud.to_str().unwrap(), "-o", out.to_str().unwrap(), "--time-budget", "60"];
-    interrupt("reconstruct", &reconstruct, "", Duration::from_millis(1500));
+    interrupt("reconstruct", &reconstruct, "%", Duration::ZERO);
     assert!(!out.exists(), "a cancelled reconstruction wrote {}", out.display());
+    let fit = [&reconstruct[..], &["--mode", "network-fit"]].concat();
+    interrupt("reconstruct --mode network-fit", &fit, "", Duration::from_millis(1500));
+    assert!(!out.exists(), "a cancelled network fit wrote {}", out.display());
 
     // While a large file is still being read (no checkpoints there): the process exits at once.
     let big = write("big.obj", "v 0.5 0.25 0.125\n".repeat(4_000_000).as_bytes());
