@@ -102,7 +102,10 @@ for cond in clean noisy; do
         ids=()
         [ -f "$ROOT/$cond-subset.txt" ] && ids=(--ids "$ROOT/$cond-subset.txt")
         mkdir -p "$out/surface-meshes"
-        $NICE "$MESHFLOW" eval --method surface --faces 5000 --label surface "${ids[@]}" "${inputs[@]}" \
+        # SURFACE_ARGS="--time-budget 60": a wall budget out of reach, so that on a loaded machine
+        # the flow still runs its iterations (the default 8 s budget cuts it there).
+        # shellcheck disable=SC2086
+        $NICE "$MESHFLOW" eval --method surface --faces 5000 --label surface ${SURFACE_ARGS:-} "${ids[@]}" "${inputs[@]}" \
             --save-meshes "$out/surface-meshes" --out "$out/surface.jsonl" > /dev/null
     fi
     if has fit; then
