@@ -495,7 +495,7 @@ def cmd_tables(args):
         table(lines, entries, group)
     lines += ["", "## Fidelity, topology and triangle quality against Poisson and Alpha Wrap", ""]
     lines += fidelity_tables(root, all_ids)
-    lines += ["", "### Goals of the default path (same shapes, same run)", ""]
+    lines += ["", "### Goals of the default path (same shapes; when each row was run: see 'What the fidelity tables say')", ""]
     lines += fidelity_goals(root, all_ids)
     lines += ["", "### Per-shape fitting on the test split", ""]
     lines += fit_table(root)
