@@ -6,6 +6,9 @@
 //! any genus (`Template`, checked first) — then refines it coarse to fine: a certified
 //! flow ([`crate::refine`]) at each level, midpoint subdivision between levels, until the
 //! face budget is met. Every stage's answer is certified; the result is the last stage's.
+//! Clouds of more than [`thinned_points`] (at least [`crate::thinning::THINNED_POINTS`]) points are first thinned to one real point per
+//! voxel-grid cell ([`crate::thinning`]): the template and the flow then cost what a few
+//! hundred thousand points cost, at the detail they can resolve.
 use std::time::Instant;
 
 use glam::Vec3;
@@ -16,6 +19,7 @@ use crate::error::{MeshError, Result};
 use crate::icosphere::{icosphere, sphere_uv, MAX_LEVEL};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
+use crate::thinning::{thin, thinned_points, ThinningReport};
 use crate::wrap::{cloud_template, TemplateOptions};
 use crate::refine::{certify, refine_flow, CertifiedFlow, FieldParams, ProgressSpan, RefineOptions, RefineReport, TargetCloud};
 
@@ -35,6 +39,12 @@ pub const MIN_FACES: usize = 80;
 pub const MAX_FACES: usize = 2_000_000;
 /// Auto topology: the coarse template has at least this many faces before it is subdivided.
 pub const AUTO_COARSEST: usize = 1500;
+/// The extents of a cloud (its bounding box's longest side) reconstructed: squared distances
+/// in single precision overflow past about 1e19 and underflow below about 1e-19, and then
+/// spacing and closing radii come out as infinity or zero; far inside both ends, so that
+/// sums of squares over a neighbourhood stay exact enough.
+pub const MIN_EXTENT: f32 = 1e-9;
+pub const MAX_EXTENT: f32 = 1e12;
 /// Default wall-clock budget of all flow stages together, seconds.
 pub const DEFAULT_TIME_BUDGET: f64 = 8.0;
 
@@ -95,6 +105,8 @@ pub struct Stage {
 
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct SurfaceTimings {
+    /// Thinning of a large cloud (0 when the cloud was used as it is).
+    pub thinning_ms: f64,
     pub template_ms: f64,
     pub refine_ms: f64,
     pub total_ms: f64,
@@ -117,8 +129,13 @@ pub struct SurfaceReport {
     pub stages: Vec<Stage>,
     pub quality: TriangleQuality,
     pub timings: SurfaceTimings,
-    /// The cloud template's own report (Auto only).
+    /// The cloud template's own report (Auto only); its point counts, spacing and noise
+    /// are those of the thinned cloud when the input was thinned.
     pub template: Option<serde_json::Value>,
+    /// Points given, and how a cloud of more than [`thinned_points`] was thinned (`None`:
+    /// every point was used).
+    pub input_points: usize,
+    pub thinning: Option<ThinningReport>,
 }
 
 /// A certified reconstruction.
@@ -165,9 +182,11 @@ fn stage_options(stage: usize, stages: usize, time_budget: f64) -> RefineOptions
     }
 }
 
-/// Reconstructs a certified closed mesh of `points` (world units, any scale) as `options`
+/// Reconstructs a certified closed mesh of `points` (world units, any extent in
+/// [`MIN_EXTENT`, `MAX_EXTENT`]) as `options`
 /// say. Progress goes from 0 to 1; a cancel request ends it with `MeshError::Cancelled`.
-/// Errors, each naming the problem: no points or a non-finite one, a face budget out of
+/// Errors, each naming the problem: no points or a non-finite one, a cloud whose extent is
+/// outside [`MIN_EXTENT`, `MAX_EXTENT`], a face budget out of
 /// [`MIN_FACES`, `MAX_FACES`], a template that is not a certified closed mesh, a cloud
 /// that supports no closed surface (Auto), a non-positive time budget.
 pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: &Progress) -> Result<Surface> {
@@ -187,10 +206,29 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
         }
     }
     let span = ProgressSpan::whole(progress);
+    if let Some(i) = points.iter().position(|p| !p.is_finite()) {
+        return Err(MeshError::Invalid(format!("point {i} has a non-finite coordinate {:?}", points[i])));
+    }
+    let input_points = points.len();
+    let t = Instant::now();
+    let thinned = thin(points, thinned_points(options.faces));
+    let thinning_ms = if thinned.is_some() { t.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
+    let (points, thinning) = match &thinned {
+        Some(t) => (t.points.as_slice(), Some(t.report.clone())),
+        None => (points, None),
+    };
+    span.checkpoint()?;
     let cloud = TargetCloud::new(points, options.seed)?;
     let (lo, hi) = placement::bounds(cloud.points());
-    if (hi - lo).max_element() <= 0.0 {
+    let extent = (hi - lo).max_element();
+    if extent <= 0.0 {
         return Err(MeshError::Invalid("all points coincide: there is no shape to reconstruct".into()));
+    }
+    if !(MIN_EXTENT..=MAX_EXTENT).contains(&extent) {
+        return Err(MeshError::Invalid(format!(
+            "the points span {extent:e} units, outside the {MIN_EXTENT:e} to {MAX_EXTENT:e} this reconstruction \
+             computes in single precision: scale the cloud first"
+        )));
     }
     span.checkpoint()?;
 
@@ -280,8 +318,10 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
         spacing: cloud.spacing(),
         stages: reports,
         quality: triangle_quality(&mesh),
-        timings: SurfaceTimings { template_ms, refine_ms, total_ms: start.elapsed().as_secs_f64() * 1e3 },
+        timings: SurfaceTimings { thinning_ms, template_ms, refine_ms, total_ms: start.elapsed().as_secs_f64() * 1e3 },
         template: template_report,
+        input_points,
+        thinning,
     };
     Ok(Surface { mesh, uvs, check, report })
 }
