@@ -4,6 +4,8 @@
 //!
 //! `cargo run --release -p meshflow-mesh --example genus_sweep -- LIST.tsv DIR COND`
 //! reads `DIR/<id>.<COND>.npy` for each line `id<TAB>genus<TAB>category` of LIST.tsv.
+//! Each line also gives the default rule's choice (`chosen`: radius in spacings, genus,
+//! components of the rung `persistence::choose_radius` takes).
 use std::path::Path;
 
 use meshflow_mesh::io::read_points;
@@ -30,11 +32,17 @@ fn main() {
         let (grid, _) = Grid::fit_for_range(stats.bounds, base, *radii.last().unwrap(), MAX_GRID_NODES).unwrap();
         let distance = distance::band_distance(&grid, &stats.points, *radii.last().unwrap());
         let curve = persistence::genus_curve(&grid, &distance, &radii, LEAK_RATIO, &progress).unwrap();
+        let chosen = persistence::choose_radius(&stats, MAX_GRID_NODES, &progress)
+            .map(|c| {
+                let s = &c.ladder[c.ladder.iter().position(|s| s.radius == c.radius).unwrap()];
+                format!("[{},{},{}]", c.radius / d, s.genus, s.components)
+            })
+            .unwrap_or_else(|_| "null".into());
         let g: Vec<String> = curve.iter().map(|s| if s.encloses { format!("{}", s.genus) } else { "null".into() }).collect();
         let c: Vec<String> = curve.iter().map(|s| format!("{}", s.components)).collect();
         println!(
-            "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"ms\":{}}}",
-            f[0], f[1], f[2], args[2], d, stats.noise, grid.h, base, ladder, g.join(","), c.join(","),
+            "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"chosen\":{},\"ms\":{}}}",
+            f[0], f[1], f[2], args[2], d, stats.noise, grid.h, base, ladder, g.join(","), c.join(","), chosen,
             t.elapsed().as_millis()
         );
     }

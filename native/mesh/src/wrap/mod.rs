@@ -7,7 +7,8 @@
 //! 1. [`cloud`]: merge repeats, drop outliers, measure spacing `d` and noise `σ`, reject
 //!    clouds on a point, a line or a plane;
 //! 2. closing radius `r`: half the user's `close_gaps`, or by default the smallest radius
-//!    of a ladder (2.5 d to 12 d) whose genus the next radii keep ([`persistence`]: the
+//!    of a ladder (3 d to 12 d, quarter steps to 5 d) whose genus the next radii keep
+//!    (read through a median of three rungs, so one odd rung does not count) ([`persistence`]: the
 //!    sampling's gaps close right after the closing stops leaking, real holes survive);
 //!    each rung's genus is counted on the grid ([`euler`]) without a surface;
 //! 3. [`grid`] with voxel from [`auto_radius`] (capped node count), [`distance`] to the

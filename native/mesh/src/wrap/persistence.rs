@@ -10,7 +10,7 @@
 //! cheaply ([`super::euler`]), and takes the smallest radius whose genus then stays the
 //! same over a wide enough range: tunnels that die right after the sampling scale are
 //! gaps, the ones that outlive the range are holes.
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 
 use super::closing;
 use super::cloud::CloudStats;
@@ -21,16 +21,23 @@ use super::thicken::{self, Thickened};
 use crate::error::{MeshError, Result};
 use crate::progress::Progress;
 
-/// The default ladder of closing radii, in spacings `d`. It starts just below the
-/// sampling's largest empty discs (about 3.2 d at 2,500 points, 3.4 d at 10,000), where
-/// most clouds still leak, and ends at 12 d (about the widest default closing of the
-/// single-radius rule it replaced, `3 · (4 d + 2 σ)`). Measured on the training and
-/// validation splits (78 closed one-shell shapes of known genus, 67 of them genus > 0,
-/// clean 10,000 points and noisy 2,500): starting at 2.5 d changed nothing, at 4 d one
-/// shape; 3 agreeing rungs beat 2 and 4 by one or two shapes (docs/cloud-template.md).
-pub const LADDER_SPACINGS: [f32; 10] = [3.0, 3.5, 4.0, 4.5, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0];
-/// Rungs in a row that must agree on the genus for it to be the cloud's.
+/// The default ladder of closing radii, in spacings `d`: quarter steps from 3 d to 5 d,
+/// where the sampling's gaps close and holes a few spacings wide still stand, then
+/// coarser to 12 d. It starts just below the sampling's largest empty discs (about
+/// 3.2 d at 2,500 points, 3.4 d at 10,000), where most clouds still leak, and ends at
+/// 12 d (about the widest default closing of the single-radius rule it replaced,
+/// `3 · (4 d + 2 σ)`). Measured on the training and validation splits (78 closed
+/// one-shell shapes of known genus, 67 of them genus > 0, clean 10,000 points and noisy
+/// 2,500; docs/cloud-template.md): right genus on 68/78 clean and 65/78 noisy with
+/// [`MEDIAN_FILTERED`] runs of [`STABLE_RUNGS`], against 67 and 64 with half steps
+/// (3, 3.5, .., 5 d) and raw runs.
+pub const LADDER_SPACINGS: [f32; 14] = [3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0];
+/// Rungs in a row that must agree on the (filtered) genus for it to be the cloud's.
 pub const STABLE_RUNGS: usize = 3;
+/// Whether the run test reads the genus curve through a median of three neighbouring
+/// enclosing rungs, so that one odd rung (knot strands touching, a pore at one radius:
+/// the stone lantern's 7, 9, 7) does not break a run.
+pub const MEDIAN_FILTERED: bool = true;
 /// Largest default closing radius, as a share of the cloud's largest extent, that still
 /// describes the points' surface: beyond it the shape would be the closing's balls, not
 /// the points (a handful of points closes into a blob).
@@ -89,9 +96,10 @@ pub struct Chosen {
     pub notes: Vec<String>,
 }
 
-/// The default closing radius of a cloud (see the module documentation): the smallest
-/// rung of [`LADDER_SPACINGS`] `· d` that encloses a volume and whose genus the next
-/// [`STABLE_RUNGS`]` − 1` rungs share; when no such run exists, the enclosing rung of the
+/// The default closing radius of a cloud (see the module documentation): the first run
+/// of [`STABLE_RUNGS`] enclosing rungs of [`LADDER_SPACINGS`] `· d` that agree on their
+/// number of pieces and genus (median-filtered, [`filtered_genus`]), at its first rung of that genus; when no
+/// such run exists, the enclosing rung of the
 /// most frequent genus (the smallest such). The grid is the one the old single-radius
 /// rule `4 d + 2 σ` used ([`super::auto_radius`]), so the cost per rung is that of one
 /// closing. Errors: no rung encloses (`NoClosedSurface`: a flat or open patch, or gaps
@@ -118,41 +126,42 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
     }
     let distance = distance::band_distance(&grid, &stats.points, radii[radii.len() - 1]);
     let mut ladder: Vec<RadiusSample> = Vec::with_capacity(radii.len());
-    let mut recent: VecDeque<Thickened> = VecDeque::with_capacity(STABLE_RUNGS);
     let mut deepest = 0.0f32;
-    let mut decided: Option<(usize, Thickened)> = None;
-    for &radius in &radii {
+    let mut decided: Option<usize> = None;
+    for (k, &radius) in radii.iter().enumerate() {
         progress.checkpoint()?;
         let field = closing::close(&grid, &distance, radius);
         deepest = deepest.max(field.max_depth);
         let closed = encloses(&field, &grid, super::LEAK_RATIO);
-        let (topology, thick) = if closed {
+        let topology = if closed {
             let thick = thicken::thicken(&grid, &field.values, grid.h);
-            (euler::topology(&grid, &thick.values), Some(thick))
+            euler::topology(&grid, &thick.values)
         } else {
-            (euler::Topology { components: 0, genus: 0 }, None)
+            euler::Topology { components: 0, genus: 0 }
         };
         drop(field);
         ladder.push(RadiusSample { radius, encloses: closed, components: topology.components, genus: topology.genus });
-        match thick {
-            Some(thick) => {
-                if recent.len() == STABLE_RUNGS {
-                    recent.pop_front();
-                }
-                recent.push_back(thick);
-            }
-            None => recent.clear(),
+        // The filtered value of rung k - 1 is final now that rung k is known (and that of
+        // the last rung once it is computed).
+        if k >= 1 {
+            decided = stable_run(&ladder, k - 1);
         }
-        if recent.len() == STABLE_RUNGS {
-            let run = &ladder[ladder.len() - STABLE_RUNGS..];
-            if run.iter().all(|s| s.genus == run[0].genus) {
-                decided = recent.pop_front().map(|t| (ladder.len() - STABLE_RUNGS, t));
-                break;
-            }
+        if decided.is_none() && k + 1 == radii.len() {
+            decided = stable_run(&ladder, k);
+        }
+        if decided.is_some() {
+            break;
         }
     }
-    let (index, field, why) = match decided {
-        Some((index, field)) => (index, field, format!("the first genus that {STABLE_RUNGS} radii in a row agree on")),
+    let (index, why) = match decided {
+        Some(index) => (
+            index,
+            if MEDIAN_FILTERED {
+                format!("the first genus that {STABLE_RUNGS} radii in a row agree on, each read as the median of it and its neighbours")
+            } else {
+                format!("the first genus that {STABLE_RUNGS} radii in a row agree on")
+            },
+        ),
         None => {
             let mut count: BTreeMap<i64, usize> = BTreeMap::new();
             for s in ladder.iter().filter(|s| s.encloses) {
@@ -168,11 +177,11 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
                 )));
             };
             let index = ladder.iter().position(|s| s.encloses && count[&s.genus] == most).unwrap_or(0);
-            let field = closing::close(&grid, &distance, radii[index]);
-            let thick = thicken::thicken(&grid, &field.values, grid.h);
-            (index, thick, format!("no {STABLE_RUNGS} radii in a row agreed; the most frequent genus"))
+            (index, format!("no {STABLE_RUNGS} radii in a row agreed; the most frequent genus"))
         }
     };
+    // The chosen rung's field again (one closing; cheaper than keeping a field per rung).
+    let field = thicken::thicken(&grid, &closing::close(&grid, &distance, radii[index]).values, grid.h);
     let radius = radii[index];
     let extent = (stats.bounds.1 - stats.bounds.0).max_element();
     if radius > MAX_RADIUS_SHARE * extent {
@@ -194,4 +203,80 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
             .join(", ")
     );
     Ok(Chosen { grid, radius, field, rule, ladder, notes })
+}
+
+/// The genus of enclosing rung `i` as the run test reads it: with [`MEDIAN_FILTERED`],
+/// the median of rungs `i - 1`, `i`, `i + 1` when all three exist (`i + 1 < len`) and
+/// enclose, else rung `i`'s own. `None` when rung `i` does not enclose.
+fn filtered_genus(ladder: &[RadiusSample], i: usize) -> Option<i64> {
+    let s = &ladder[i];
+    if !s.encloses {
+        return None;
+    }
+    if MEDIAN_FILTERED && i >= 1 && i + 1 < ladder.len() && ladder[i - 1].encloses && ladder[i + 1].encloses {
+        let mut w = [ladder[i - 1].genus, s.genus, ladder[i + 1].genus];
+        w.sort_unstable();
+        return Some(w[1]);
+    }
+    Some(s.genus)
+}
+
+/// Whether the [`STABLE_RUNGS`] rungs ending at `last` all enclose and agree on their
+/// number of pieces and their filtered genus ([`filtered_genus`], read on `ladder` as computed so far: the caller
+/// passes `last` only once its neighbour above is known or it is the ladder's top). The
+/// answer is the run's first rung whose own genus is the run's (one exists: a median of
+/// three is one of them), so the field extracted there has the genus reported.
+fn stable_run(ladder: &[RadiusSample], last: usize) -> Option<usize> {
+    if last + 1 < STABLE_RUNGS {
+        return None;
+    }
+    let first = last + 1 - STABLE_RUNGS;
+    let genus = filtered_genus(ladder, first)?;
+    for i in first + 1..=last {
+        // The same number of pieces too: a rung where one of several objects still leaks
+        // counts one piece fewer and is not the cloud's topology.
+        if filtered_genus(ladder, i)? != genus || ladder[i].components != ladder[first].components {
+            return None;
+        }
+    }
+    (first..=last).find(|&j| ladder[j].genus == genus)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ladder(genus: &[Option<i64>]) -> Vec<RadiusSample> {
+        genus
+            .iter()
+            .enumerate()
+            .map(|(i, g)| RadiusSample { radius: 3.0 + i as f32, encloses: g.is_some(), components: 1, genus: g.unwrap_or(0) })
+            .collect()
+    }
+
+    fn first_run(l: &[RadiusSample]) -> Option<usize> {
+        (0..l.len()).find_map(|k| stable_run(&l[..(k + 2).min(l.len())], k))
+    }
+
+    #[test]
+    fn one_odd_rung_does_not_break_a_run() {
+        // The stone lantern's curve: genus 7 with one rung of 9 between, then its openings close.
+        let l = ladder(&[None, Some(7), Some(9), Some(7), Some(0), Some(0), Some(0)]);
+        assert_eq!(first_run(&l), Some(1));
+        // Two odd rungs in a row are a genus of their own, not an outlier.
+        let l = ladder(&[None, Some(7), Some(9), Some(9), Some(9), Some(0), Some(0)]);
+        assert_eq!(l[first_run(&l).unwrap()].genus, 9);
+    }
+
+    #[test]
+    fn an_open_rung_breaks_a_run_and_pieces_must_agree() {
+        let l = ladder(&[Some(1), Some(1), None, Some(1), Some(1), Some(1)]);
+        assert_eq!(first_run(&l), Some(3));
+        let mut l = ladder(&[Some(0), Some(0), Some(0), Some(0)]);
+        l[0].components = 1;
+        for s in &mut l[1..] {
+            s.components = 2;
+        }
+        assert_eq!(first_run(&l), Some(1));
+    }
 }
