@@ -29,11 +29,9 @@ use crate::progress::Progress;
 /// `3 · (4 d + 2 σ)`). Measured on the training and validation splits (78 closed
 /// one-shell shapes of known genus, 67 of them genus > 0, clean 10,000 points and noisy
 /// 2,500; docs/cloud-template.md): right genus on 68/78 clean and 65/78 noisy with
-/// [`MEDIAN_FILTERED`] runs of [`STABLE_RUNGS`] (59/67 noisy genus > 0, was 56), against 67 and 64 with half steps
-/// (3, 3.5, .., 5 d) and raw runs.
-pub const LADDER_SPACINGS: [f32; 14] = [
-    3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0,
-];
+/// [`MEDIAN_FILTERED`] runs of [`STABLE_RUNGS`] (noisy genus > 0: 59/67, was 56),
+/// against 67 and 64 with half steps (3, 3.5, .., 5 d) and raw runs.
+pub const LADDER_SPACINGS: [f32; 14] = [3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0];
 /// Rungs in a row that must agree on the (filtered) genus for it to be the cloud's.
 pub const STABLE_RUNGS: usize = 3;
 /// Whether the run test reads the genus curve through a median of three neighbouring
@@ -58,9 +56,7 @@ pub struct RadiusSample {
 /// Least inside volume, as a share of the volume within two voxels of the points, for a
 /// closing to count as closed (see `super::LEAK_RATIO`).
 pub fn encloses(field: &closing::ClosedField, grid: &Grid, leak_ratio: f64) -> bool {
-    field.inside_nodes > 0
-        && field.max_depth >= grid.h
-        && field.inside_nodes as f64 >= leak_ratio * field.band_nodes as f64
+    field.inside_nodes > 0 && field.max_depth >= grid.h && field.inside_nodes as f64 >= leak_ratio * field.band_nodes as f64
 }
 
 /// The closing's topology at each of `radii` on `grid` (whose margin must hold the
@@ -83,17 +79,9 @@ pub fn genus_curve(
             let thick = thicken::thicken(grid, &field.values, grid.h);
             euler::topology(grid, &thick.values)
         } else {
-            euler::Topology {
-                components: 0,
-                genus: 0,
-            }
+            euler::Topology { components: 0, genus: 0 }
         };
-        samples.push(RadiusSample {
-            radius,
-            encloses: closed,
-            components: topology.components,
-            genus: topology.genus,
-        });
+        samples.push(RadiusSample { radius, encloses: closed, components: topology.components, genus: topology.genus });
     }
     Ok(samples)
 }
@@ -129,10 +117,7 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
         let floor = NODES_PER_RADIUS * grid.h;
         radii.retain(|&r| r >= floor);
         if radii.is_empty() {
-            radii = LADDER_SPACINGS
-                .iter()
-                .map(|s| s / LADDER_SPACINGS[0] * floor)
-                .collect();
+            radii = LADDER_SPACINGS.iter().map(|s| s / LADDER_SPACINGS[0] * floor).collect();
         }
         notes.push(format!(
             "closing radius widened to at least {floor:.4} (narrower rungs skipped): a finer grid than {:?} would exceed {max_nodes} nodes",
@@ -152,18 +137,10 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
             let thick = thicken::thicken(&grid, &field.values, grid.h);
             euler::topology(&grid, &thick.values)
         } else {
-            euler::Topology {
-                components: 0,
-                genus: 0,
-            }
+            euler::Topology { components: 0, genus: 0 }
         };
         drop(field);
-        ladder.push(RadiusSample {
-            radius,
-            encloses: closed,
-            components: topology.components,
-            genus: topology.genus,
-        });
+        ladder.push(RadiusSample { radius, encloses: closed, components: topology.components, genus: topology.genus });
         // The filtered value of rung k - 1 is final now that rung k is known (and that of
         // the last rung once it is computed).
         if k >= 1 {
@@ -199,22 +176,12 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
                     grid.h
                 )));
             };
-            let index = ladder
-                .iter()
-                .position(|s| s.encloses && count[&s.genus] == most)
-                .unwrap_or(0);
-            (
-                index,
-                format!("no {STABLE_RUNGS} radii in a row agreed; the most frequent genus"),
-            )
+            let index = ladder.iter().position(|s| s.encloses && count[&s.genus] == most).unwrap_or(0);
+            (index, format!("no {STABLE_RUNGS} radii in a row agreed; the most frequent genus"))
         }
     };
     // The chosen rung's field again (one closing; cheaper than keeping a field per rung).
-    let field = thicken::thicken(
-        &grid,
-        &closing::close(&grid, &distance, radii[index]).values,
-        grid.h,
-    );
+    let field = thicken::thicken(&grid, &closing::close(&grid, &distance, radii[index]).values, grid.h);
     let radius = radii[index];
     let extent = (stats.bounds.1 - stats.bounds.0).max_element();
     if radius > MAX_RADIUS_SHARE * extent {
@@ -231,22 +198,11 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
         radius / d,
         ladder
             .iter()
-            .map(|s| if s.encloses {
-                format!("{:.1}d {}", s.radius / d, s.genus)
-            } else {
-                format!("{:.1}d open", s.radius / d)
-            })
+            .map(|s| if s.encloses { format!("{:.1}d {}", s.radius / d, s.genus) } else { format!("{:.1}d open", s.radius / d) })
             .collect::<Vec<_>>()
             .join(", ")
     );
-    Ok(Chosen {
-        grid,
-        radius,
-        field,
-        rule,
-        ladder,
-        notes,
-    })
+    Ok(Chosen { grid, radius, field, rule, ladder, notes })
 }
 
 /// The genus of enclosing rung `i` as the run test reads it: with [`MEDIAN_FILTERED`],
@@ -257,12 +213,7 @@ fn filtered_genus(ladder: &[RadiusSample], i: usize) -> Option<i64> {
     if !s.encloses {
         return None;
     }
-    if MEDIAN_FILTERED
-        && i >= 1
-        && i + 1 < ladder.len()
-        && ladder[i - 1].encloses
-        && ladder[i + 1].encloses
-    {
+    if MEDIAN_FILTERED && i >= 1 && i + 1 < ladder.len() && ladder[i - 1].encloses && ladder[i + 1].encloses {
         let mut w = [ladder[i - 1].genus, s.genus, ladder[i + 1].genus];
         w.sort_unstable();
         return Some(w[1]);
@@ -306,12 +257,7 @@ mod tests {
         genus
             .iter()
             .enumerate()
-            .map(|(i, g)| RadiusSample {
-                radius: 3.0 + i as f32,
-                encloses: g.is_some(),
-                components: 1,
-                genus: g.unwrap_or(0),
-            })
+            .map(|(i, g)| RadiusSample { radius: 3.0 + i as f32, encloses: g.is_some(), components: 1, genus: g.unwrap_or(0) })
             .collect()
     }
 
@@ -326,17 +272,7 @@ mod tests {
         assert_eq!(first_run(&l), Some(1));
         // Its curve on quarter steps: medians of the noisy start agree on 9, which only
         // one rung has; the run of 7 after it is the answer.
-        let l = ladder(&[
-            Some(23),
-            Some(9),
-            Some(7),
-            Some(17),
-            Some(9),
-            Some(7),
-            Some(7),
-            Some(7),
-            Some(0),
-        ]);
+        let l = ladder(&[Some(23), Some(9), Some(7), Some(17), Some(9), Some(7), Some(7), Some(7), Some(0)]);
         assert_eq!(first_run(&l), Some(5));
         // Two odd rungs in a row are a genus of their own, not an outlier.
         let l = ladder(&[None, Some(7), Some(9), Some(9), Some(9), Some(0), Some(0)]);
