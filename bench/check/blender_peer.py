@@ -1,6 +1,6 @@
 """Blender's checks (bpy 5.0.1 from PyPI), as a worker that peers.BlenderPeer drives.
 
-Run with the dev venv: /work/main/.venv/bin/python bench/check/blender_peer.py
+Run with the dev venv: .venv/bin/python bench/check/blender_peer.py (from the repository root)
 Reads one JSON request per line on stdin and answers one line on stdout, prefixed so
 that anything bpy itself prints is skipped.
 

@@ -22,7 +22,7 @@ import numpy as np
 
 import peers
 
-MESHES = pathlib.Path("/work/main/.cache/bench/meshes")
+MESHES = pathlib.Path(__file__).resolve().parents[2] / ".cache" / "bench" / "meshes"
 # run.sh passes a copy of the binary, so a rebuild by someone else mid-run changes nothing.
 MESHFLOW = pathlib.Path(os.environ.get("MESHFLOW", peers.REPO / "target" / "release" / "meshflow"))
 OPEN3D_SELF_INTERSECTION_MAX_FACES = 21000   # all-pairs: ~4 s at 20k, 65 s at 80k

@@ -4,7 +4,7 @@
 Everything here is plain numpy, written independently of meshflow's own icosphere
 and writers, so the meshes do not share bugs with the code under test.
 
-Written to OUT (default /work/main/.cache/bench/meshes/, not committed):
+Written to OUT (default .cache/bench/meshes/ in the repository, not committed):
   ico{K}_clean.ply                K = 5, 6, 7, 8 -> 20480, 81920, 327680, 1310720 faces
   ico{K}_{defect}.ply             one planted defect each (K = 5, 6)
   ico{K}_all.ply                  every defect at once, in separate regions (K = 5..8)
@@ -27,7 +27,7 @@ import pathlib
 
 import numpy as np
 
-DEFAULT_OUT = pathlib.Path("/work/main/.cache/bench/meshes")
+DEFAULT_OUT = pathlib.Path(__file__).resolve().parents[2] / ".cache" / "bench" / "meshes"
 
 
 # ----------------------------------------------------------------------------- geometry

@@ -25,8 +25,8 @@ import time
 
 import peers
 
-MESHES = pathlib.Path("/work/main/.cache/bench/meshes")
-OUT = pathlib.Path("/work/main/.cache/bench")
+MESHES = pathlib.Path(__file__).resolve().parents[2] / ".cache" / "bench" / "meshes"
+OUT = pathlib.Path(__file__).resolve().parents[2] / ".cache" / "bench"
 # run.sh passes a copy of the binary, so a rebuild by someone else mid-run changes nothing.
 MESHFLOW = pathlib.Path(os.environ.get("MESHFLOW", peers.REPO / "target" / "release" / "meshflow"))
 OPEN3D_SELF_INTERSECTION_MAX_FACES = 21000  # all-pairs: 65 s at 80k faces, hours at 1.3M
