@@ -77,12 +77,9 @@ def poisson_mesh(xyz, normals, depth):
     return mesh
 
 
-def cmd_poisson(args):
-    import open3d as o3d
-
-    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+def peer_ids_and_times(args, out):
+    """The shapes a peer stage runs on (the split, filtered by --ids, cut by --limit) and the
+    seconds already recorded in out/times.json, so that an interrupted run resumes."""
     times_path = out / "times.json"
     times = json.loads(times_path.read_text()) if times_path.is_file() else {}
     ids = split_ids(args.data, args.split)
@@ -91,6 +88,23 @@ def cmd_poisson(args):
         ids = [s for s in ids if s in wanted]
     if args.limit:
         ids = ids[: args.limit]
+    return ids, times
+
+
+def save_times(out, times):
+    """Writes out/times.json whole (through a temporary file, so a kill never leaves half)."""
+    tmp = out / "times.json.tmp"
+    tmp.write_text(json.dumps(times))
+    os.replace(tmp, out / "times.json")
+
+
+def cmd_poisson(args):
+    import open3d as o3d
+
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ids, times = peer_ids_and_times(args, out)
     for k, sid in enumerate(ids):
         if (out / f"{sid}.ply").is_file() and sid in times:
             continue
@@ -103,9 +117,7 @@ def cmd_poisson(args):
         seconds = time.perf_counter() - start
         o3d.io.write_triangle_mesh(str(out / f"{sid}.ply"), mesh)
         times[sid] = seconds
-        tmp = out / "times.json.tmp"
-        tmp.write_text(json.dumps(times))
-        os.replace(tmp, times_path)
+        save_times(out, times)
         print(f"poisson [{k + 1}/{len(ids)}] {sid}: {len(mesh.triangles)} faces {seconds:.2f}s", file=sys.stderr)
 
 
@@ -115,14 +127,7 @@ def cmd_alpha_wrap(args):
     (setting, faces, seconds) is kept per shape in wraps.jsonl; times.json holds the seconds."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    times_path = out / "times.json"
-    times = json.loads(times_path.read_text()) if times_path.is_file() else {}
-    ids = split_ids(args.data, args.split)
-    if args.ids:
-        wanted = {l.strip() for l in open(args.ids) if l.strip()}
-        ids = [s for s in ids if s in wanted]
-    if args.limit:
-        ids = ids[: args.limit]
+    ids, times = peer_ids_and_times(args, out)
     if not Path(args.binary).is_file():
         sys.exit(f"eval.py alpha-wrap: {args.binary} missing (build it: tools/eval/alpha_wrap/build.sh)")
     setting = ["--k", str(args.k), "--alpha-factor", str(args.alpha_factor), "--offset-factor", str(args.offset_factor)]
@@ -143,9 +148,7 @@ def cmd_alpha_wrap(args):
         with open(out / "wraps.jsonl", "a") as f:
             f.write(json.dumps({"id": sid, **report}) + "\n")
         times[sid] = report["seconds"]
-        tmp = out / "times.json.tmp"
-        tmp.write_text(json.dumps(times))
-        os.replace(tmp, times_path)
+        save_times(out, times)
         print(f"alpha-wrap [{k + 1}/{len(ids)}] {sid}: {report['faces']} faces {report['seconds']:.2f}s", file=sys.stderr)
 
 
