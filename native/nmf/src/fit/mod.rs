@@ -43,7 +43,7 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::sample::sample_surface as sample_mesh_surface;
-use meshflow_mesh::{Mesh, PointCloud};
+use meshflow_mesh::{Mesh, PointCloud, Vec3};
 
 use crate::network::checkpoint::LoadedCheckpoint;
 use crate::network::config::NmfConfig;
@@ -314,6 +314,15 @@ pub fn is_fitted_parameter(key: &str) -> bool {
     key.starts_with("db") || key.starts_with("norm")
 }
 
+/// Step `step`'s draw of a fit seeded with `seed`: `count` target points resampled from the
+/// input, and the generator the step's surface samples then come from. Every fit loop and the
+/// profile's backends use it, so the same seed gives each of them the same targets and samples.
+pub(crate) fn step_draw(input: &PreparedInput, seed: u64, step: usize, count: usize) -> (SplitMix64, Vec<Vec3>) {
+    let mut rng = SplitMix64::new(seed ^ 0xF17_0000_0000 ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let target = resample(&input.unit_points, count, rng.next_u64());
+    (rng, target)
+}
+
 /// Chamfer-L2 (squared distances, mean per direction, summed; the training definition)
 /// between `samples` area-weighted points of `mesh` and `samples` points of the input
 /// (all of them when it has fewer), both in the input's unit sphere.
@@ -483,8 +492,7 @@ pub fn fit_tensors(
             level = wanted;
         }
         let step_start = Instant::now();
-        let mut rng = SplitMix64::new(options.seed ^ 0xF17_0000_0000 ^ (iterations as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let target = resample(&input.unit_points, target_points, rng.next_u64());
+        let (mut rng, target) = step_draw(&input, options.seed, iterations, target_points);
         let loss = if let Some(engine) = engine.as_mut() {
             let loss = engine.loss_and_gradient(&target, &mut rng)?;
             if loss.is_finite() {

@@ -58,11 +58,7 @@ pub fn step_times(
     let [w0, w1, w2] = options.loss_weights;
     let weight_sum = w0 + w1 + w2;
     let mut out = Vec::with_capacity(steps);
-    let draw = |i: usize| {
-        let mut rng = SplitMix64::new(options.seed ^ 0xF17_0000_0000 ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let target = resample(&input.unit_points, options.target_points, rng.next_u64());
-        (rng, target)
-    };
+    let draw = |i: usize| step_draw(&input, options.seed, i, options.target_points);
     match options.backend {
         FitBackend::Engine => {
             let layout = FlowLayout::new(config);
@@ -169,8 +165,7 @@ pub fn step_inputs(
     let faces = template.mesh().triangles.clone();
     let targets = (0..steps)
         .map(|i| {
-            let mut rng = SplitMix64::new(options.seed ^ 0xF17_0000_0000 ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            let target = resample(&input.unit_points, options.target_points, rng.next_u64());
+            let (_, target) = step_draw(&input, options.seed, i, options.target_points);
             target.iter().flat_map(|p| p.to_array()).collect()
         })
         .collect();
