@@ -122,10 +122,10 @@ def test_esc_cancels_a_batch_and_creates_nothing(modal):
     assert set(bpy.data.objects.keys()) == objects and panel_lines() == []
 
 
-def test_esc_stops_the_drop_test_mid_run_and_removes_its_scene(modal, tmp_path):
+def add_active_ball(bpy):
+    """A level-3 icosphere mesh object named "ball", linked to the scene and made active."""
     import bmesh
 
-    bpy = modal
     mesh = bpy.data.meshes.new("ball")
     bm = bmesh.new()
     bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)
@@ -134,6 +134,12 @@ def test_esc_stops_the_drop_test_mid_run_and_removes_its_scene(modal, tmp_path):
     ball = bpy.data.objects.new("ball", mesh)
     bpy.context.scene.collection.objects.link(ball)
     bpy.context.view_layer.objects.active = ball
+    return ball
+
+
+def test_esc_stops_the_drop_test_mid_run_and_removes_its_scene(modal, tmp_path):
+    bpy = modal
+    add_active_ball(bpy)
     scene = bpy.context.window.scene
     scenes = set(bpy.data.scenes.keys())
     report = tmp_path / "ball.json"
@@ -155,17 +161,8 @@ def test_esc_stops_the_drop_test_mid_run_and_removes_its_scene(modal, tmp_path):
 
 
 def test_the_drop_test_runs_modal_to_its_verdict(modal, tmp_path):
-    import bmesh
-
     bpy = modal
-    mesh = bpy.data.meshes.new("ball")
-    bm = bmesh.new()
-    bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)
-    bm.to_mesh(mesh)
-    bm.free()
-    ball = bpy.data.objects.new("ball", mesh)
-    bpy.context.scene.collection.objects.link(ball)
-    bpy.context.view_layer.objects.active = ball
+    add_active_ball(bpy)
     report = tmp_path / "ball.json"
     assert bpy.ops.meshflow.drop_test(report_path=str(report), frame_count=48) == {"RUNNING_MODAL"}
     operator = running_operator(bpy, "MESHFLOW_OT_drop_test")
