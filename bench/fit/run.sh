@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Fit-step benchmark: the candle-autograd step, the fit engine on its portable path (the
 # `gemm` crate), the fit engine on the CPU's fused path (AVX2 + FMA here), and the same step
-# in PyTorch autograd (bench_pytorch.py), in interleaved rounds on the same cloud, weights,
+# in PyTorch autograd (tools/parity/torch_fit_step.py, the same definition the parity fixture
+# of the engine's gradients is written with), in interleaved rounds on the same cloud, weights,
 # code, template and targets, at 1 and 2 threads. Prints the per-phase medians
 # (summarize.py) and keeps the raw JSON lines in results/.
 # Usage: bench/fit/run.sh [CLOUD] [ROUNDS] [STEPS_PER_ROUND]
@@ -28,7 +29,7 @@ for round in $(seq 0 $((ROUNDS - 1))); do
     MESHFLOW_DYNAMICS_KERNEL=portable step engine \
       | sed "s/\"round\":0/\"round\":$round/; s/\"backend\":\"engine\"/\"backend\":\"engine-portable\"/" | tee -a "$out"
     step engine | sed "s/\"round\":0/\"round\":$round/" | tee -a "$out"
-    $PY bench/fit/bench_pytorch.py "$MODEL" "$FIXTURE" --steps "$STEPS" --threads "$threads" --round "$round" | tee -a "$out"
+    $PY tools/parity/torch_fit_step.py "$MODEL" "$FIXTURE" --steps "$STEPS" --threads "$threads" --round "$round" | tee -a "$out"
   done
   uptime >> "bench/fit/results/$stamp.machine"
 done

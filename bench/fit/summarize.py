@@ -1,4 +1,4 @@
-"""Medians per backend and thread count of the fit_step / bench_pytorch.py JSON lines
+"""Medians per backend and thread count of the fit_step / tools/parity/torch_fit_step.py JSON lines
 (bench/fit/run.sh). The first step of each round is left out (it pays the first-touch of
 fresh buffers, and PyTorch's first-call set-up)."""
 import json

@@ -4,7 +4,7 @@
 //! BACKENDS is a comma list of `autograd` / `engine` (default both).
 //! `fit_step --fixture DIR CHECKPOINT CLOUD STEPS` instead writes what those steps consume
 //! (code, template, targets; raw little-endian f32/u32 files and meta.json) for
-//! bench/fit/bench_pytorch.py.
+//! tools/parity/torch_fit_step.py, the PyTorch peer.
 use meshflow_nmf::fit::profile::{step_inputs, step_times};
 use meshflow_nmf::fit::{FitBackend, FitOptions};
 
