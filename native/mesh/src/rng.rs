@@ -34,6 +34,14 @@ impl SplitMix64 {
         ((self.next_u64() >> 32) * n as u64 >> 32) as usize
     }
 
+    /// Uniform integer in 0..n (n > 0) from all 64 bits: ⌊x · n / 2⁶⁴⌋ (the widening
+    /// multiply-shift). For the same state it draws other numbers than [`SplitMix64::below`];
+    /// the reconstruction's resampling (`meshflow_nmf::reconstruct::resample`) is seeded with
+    /// it, so its seeded results and the fixtures made from them keep their values.
+    pub fn below_wide(&mut self, n: usize) -> usize {
+        ((self.next_u64() as u128 * n as u128) >> 64) as usize
+    }
+
     /// Uniform in (−bound, bound).
     pub fn symmetric(&mut self, bound: f32) -> f32 {
         (self.next_f32() * 2.0 - 1.0) * bound
@@ -70,5 +78,8 @@ mod tests {
         );
         let f = a.next_f32();
         assert!((0.0..1.0).contains(&f));
+        // The widening draw, against splitmix64's published first output for seed 0
+        // (0xE220A8397B1DCDAF): ⌊x · 10 / 2⁶⁴⌋ = 8.
+        assert_eq!(SplitMix64::new(0).below_wide(10), 8);
     }
 }

@@ -14,6 +14,7 @@ use serde::{Serialize, Serializer};
 use meshflow_mesh::certificate::Certificate;
 use meshflow_mesh::check::{check, CheckOptions, Report};
 use meshflow_mesh::progress::Progress;
+use meshflow_mesh::rng::SplitMix64;
 use meshflow_mesh::{Mesh, PointCloud, Vec3};
 
 use crate::error::{NmfError, Result};
@@ -174,37 +175,21 @@ pub fn unit_sphere_normalisation(points: &[Vec3]) -> Result<(Vec3, f32)> {
 /// Exactly `n` of `points`, deterministic in `seed`: distinct points when there are enough,
 /// otherwise every point once plus draws with replacement.
 pub fn resample(points: &[Vec3], n: usize, seed: u64) -> Vec<Vec3> {
-    let mut rng = SplitMix64(seed ^ 0x6d65_7368_666c_6f77);
+    let mut rng = SplitMix64::new(seed ^ 0x6d65_7368_666c_6f77);
     if points.len() >= n {
         // Partial Fisher–Yates over indices.
         let mut index: Vec<usize> = (0..points.len()).collect();
         for i in 0..n {
-            let j = i + rng.below(points.len() - i);
+            let j = i + rng.below_wide(points.len() - i);
             index.swap(i, j);
         }
         index[..n].iter().map(|&i| points[i]).collect()
     } else {
         let mut out = points.to_vec();
         while out.len() < n {
-            out.push(points[rng.below(points.len())]);
+            out.push(points[rng.below_wide(points.len())]);
         }
         out
-    }
-}
-
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    fn below(&mut self, bound: usize) -> usize {
-        ((self.next() as u128 * bound as u128) >> 64) as usize
     }
 }
 

@@ -190,19 +190,8 @@ pub fn fit<'py>(
             threads::run(c.threads, || fit_points(&weights, &c.cloud, &options, &c.progress))?.map_err(nmf_error)
         })?;
         let dict = reconstruction_dict(py, &fitted.reconstruction)?;
-        let stats = &fitted.stats;
-        let summary = PyDict::new(py);
-        summary.set_item("iterations", stats.iterations)?;
-        summary.set_item("seconds", stats.seconds)?;
-        summary.set_item("chamfer_before", stats.chamfer_before)?;
-        summary.set_item("chamfer_after", stats.chamfer_after)?;
-        summary.set_item("improvement_per_second", stats.improvement_per_second)?;
-        summary.set_item("loss_first", stats.loss_first)?;
-        summary.set_item("loss_last", stats.loss_last)?;
-        summary.set_item("skipped_steps", stats.skipped_steps)?;
-        summary.set_item("stopped_by", stats.stopped_by.as_str())?;
-        summary.set_item("total_seconds", stats.total_seconds)?;
-        dict.set_item("fit", summary)?;
+        let stats = serde_json::to_value(&fitted.stats).map_err(|e| value_error(format!("fit statistics: {e}")))?;
+        dict.set_item("fit", convert::json_to_py(py, &stats)?)?;
         Ok(dict)
     })
 }

@@ -327,7 +327,6 @@ pub fn announce_certification(result: &Reconstruction, json: bool, require_certi
     }
 }
 
-/// The fit statistics in the JSON report (Chamfer-L2 in the input's unit sphere).
 /// Adds the fields of `extra` (a JSON object) to `summary` (another), replacing equal keys.
 pub fn merge(summary: &mut serde_json::Value, extra: serde_json::Value) {
     if let (Some(summary), serde_json::Value::Object(extra)) = (summary.as_object_mut(), extra) {
@@ -335,19 +334,9 @@ pub fn merge(summary: &mut serde_json::Value, extra: serde_json::Value) {
     }
 }
 
+/// The fit statistics in the JSON report (Chamfer-L2 in the input's unit sphere).
 fn fit_json(stats: &FitStats) -> serde_json::Value {
-    serde_json::json!({
-        "iterations": stats.iterations,
-        "seconds": stats.seconds,
-        "chamfer_before": stats.chamfer_before,
-        "chamfer_after": stats.chamfer_after,
-        "improvement_per_second": stats.improvement_per_second,
-        "loss_first": stats.loss_first,
-        "loss_last": stats.loss_last,
-        "skipped_steps": stats.skipped_steps,
-        "stopped_by": stats.stopped_by.as_str(),
-        "total_seconds": stats.total_seconds,
-    })
+    serde_json::to_value(stats).expect("fit statistics serialise")
 }
 
 fn fit_summary(stats: &FitStats) -> String {

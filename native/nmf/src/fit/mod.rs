@@ -277,7 +277,16 @@ impl FitStop {
     }
 }
 
-#[derive(Debug, Clone)]
+/// Serialised as [`FitStop::as_str`]'s words, as the reports print it.
+impl serde::Serialize for FitStop {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.as_str())
+    }
+}
+
+/// What a fit did, as the CLI's `--json` report (`"fit"`) and the Python module's result
+/// dict carry it: both serialise this one derive (non-finite numbers become null / None).
+#[derive(Debug, Clone, serde::Serialize)]
 pub struct FitStats {
     /// Adam steps taken.
     pub iterations: usize,

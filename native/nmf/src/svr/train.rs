@@ -7,6 +7,9 @@
 //! `<data>/points/<id>.npy` (the frame the renders were made in). Only the train split is
 //! trained on and the val split validated on; the test renders are never read here.
 //!
+//! The loop, run folder and resume are the shared [`Training`]; this file is what the SVR
+//! network brings to it ([`SingleViewTask`]) and its settings ([`SvrTrainConfig`]).
+//!
 //! Run directory (as the NMF trainer's): `train_config.json`, `latest` → `ckpt-<step>/`
 //! (`weights.safetensors` + `weights.json`, `adam.safetensors`, `state.json`), `best/`,
 //! `train_log.csv`, `val_log.csv`. Randomness: the shape order of epoch e is a permutation
@@ -14,8 +17,8 @@
 //! number is the whole RNG state and a resumed run makes the draws an uninterrupted one would.
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
@@ -25,11 +28,11 @@ use super::image_encoder::SMALL_FIRST_KERNEL;
 use super::model::SvrModel;
 use super::INPUT_SIZE;
 use crate::error::{NmfError, Result};
-use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::load_points;
 use meshflow_mesh::rng::SplitMix64;
-use crate::train::run_dir::{self, io_error, EpochOrder, RunConfig, TrainState};
+use crate::train::run_dir::{self, io_error};
+use crate::train::training::{LogPoint, Training, TrainingConfig, TrainingTask};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SvrTrainConfig {
@@ -100,7 +103,7 @@ impl SvrTrainConfig {
     }
 }
 
-impl RunConfig for SvrTrainConfig {
+impl TrainingConfig for SvrTrainConfig {
     fn max_steps(&self) -> u64 {
         self.max_steps
     }
@@ -109,6 +112,24 @@ impl RunConfig for SvrTrainConfig {
     }
     fn validate(&self) -> Result<()> {
         SvrTrainConfig::validate(self)
+    }
+    fn batch(&self) -> usize {
+        self.batch
+    }
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    fn log_every(&self) -> u64 {
+        self.log_every
+    }
+    fn val_every(&self) -> u64 {
+        self.val_every
+    }
+    fn checkpoint_seconds(&self) -> f64 {
+        self.checkpoint_seconds
+    }
+    fn learning_rate_at(&self, step: u64) -> f64 {
+        SvrTrainConfig::learning_rate_at(self, step)
     }
 }
 
@@ -288,201 +309,146 @@ pub fn save_weights(path: &Path, config: &SvrConfig, tensors: &HashMap<String, T
     std::fs::write(&json, config.to_json() + "\n").map_err(|e| io_error(&json, e))
 }
 
-pub struct SvrTrainer {
-    pub config: SvrTrainConfig,
-    pub state: TrainState,
-    run_dir: Option<PathBuf>,
+/// What the single-view network brings to the training loop ([`Training`]): the network and
+/// its variables, the train renders and the fixed validation renders.
+pub struct SingleViewTask {
     varmap: VarMap,
     model: SvrModel,
-    adam: Adam,
     train: RenderSet,
-    /// (shape, render row) pairs of the fixed validation subset.
     val: RenderSet,
+    /// (shape, render row) pairs of the fixed validation subset.
     val_rows: Vec<(usize, usize)>,
-    epoch_order: EpochOrder,
 }
+
+/// The SVR trainer: the shared loop over [`SingleViewTask`].
+pub type SvrTrainer = Training<SingleViewTask>;
 
 impl SvrTrainer {
     /// Open `run_dir`: resume from its latest checkpoint when there is one (its saved settings
     /// win, except `max_steps`), else start fresh with `config`.
     pub fn open(run_dir: &Path, data_dir: &Path, config: SvrTrainConfig) -> Result<Self> {
-        let config = run_dir::open_config(run_dir, config, "train-svr")?;
+        let config = Self::open_config(run_dir, config)?;
         let train = RenderSet::load(data_dir, "train")?;
         let val = RenderSet::load(data_dir, "val")?;
-        let mut trainer = SvrTrainer::new(config, train, val, Some(run_dir.to_path_buf()))?;
-        if run_dir::has_checkpoint(run_dir) {
-            trainer.state = run_dir::resume(run_dir, &mut trainer.varmap, &mut trainer.adam, "train-svr")?;
-        }
-        Ok(trainer)
+        let task = SingleViewTask::new(&config, train, val)?;
+        Self::open_with(run_dir, config, task)
     }
 
     /// A trainer over given sets; `run_dir` None writes nothing.
     pub fn new(config: SvrTrainConfig, train: RenderSet, val: RenderSet, run_dir: Option<PathBuf>) -> Result<Self> {
         config.validate()?;
+        let task = SingleViewTask::new(&config, train, val)?;
+        Training::start(config, task, run_dir)
+    }
+
+    pub fn model(&self) -> &SvrModel {
+        &self.task().model
+    }
+}
+
+impl SingleViewTask {
+    /// The initial weights (seeded by `config.seed`) and the validation subset:
+    /// `config.val_images` shapes spread evenly over `val`, each by its first view.
+    fn new(config: &SvrTrainConfig, train: RenderSet, val: RenderSet) -> Result<Self> {
         if train.is_empty() || val.is_empty() {
             return Err(NmfError::Input("SVR training needs train and val renders".into()));
         }
         let mut rng = SplitMix64::new(config.seed);
         let varmap = initial_varmap(&config.model, &mut rng)?;
         let model = SvrModel::new(&config.model, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
-        let params: Vec<(String, Var)> =
-            varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-        let adam = Adam::new(params)?;
         let count = config.val_images.min(val.len());
         let val_rows = (0..count).map(|i| i * val.len() / count).map(|s| (s, val.views[s][0])).collect();
-        Ok(SvrTrainer { config, state: TrainState::default(), run_dir, varmap, model, adam, train, val, val_rows, epoch_order: EpochOrder::new(0x5F20_0000) })
-    }
-
-    pub fn train_shapes(&self) -> usize {
-        self.train.len()
-    }
-
-    pub fn model(&self) -> &SvrModel {
-        &self.model
+        Ok(SingleViewTask { varmap, model, train, val, val_rows })
     }
 
     fn tensors(&self) -> HashMap<String, Tensor> {
         self.varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect()
     }
+}
 
-    /// Write the weights (f32 safetensors + JSON config) to `path`.
-    pub fn save_weights(&self, path: &Path) -> Result<()> {
-        save_weights(path, &self.config.model, &self.tensors(), DType::F32)
+impl TrainingTask for SingleViewTask {
+    type Config = SvrTrainConfig;
+    type Losses = f64;
+    type Validation = f64;
+    const COMMAND: &'static str = "train-svr";
+    const EPOCH_SALT: u64 = 0x5F20_0000;
+    const STEP_SALT: u64 = 0x5B12_0000_0000;
+    const LOSS_COLUMNS: &'static str = "loss";
+    const VAL_LOG_HEADER: &'static str = "step,epoch,val_chamfer,train_seconds";
+
+    fn varmap_mut(&mut self) -> &mut VarMap {
+        &mut self.varmap
     }
 
-    /// A complete checkpoint in a new folder, then `latest` is renamed onto it.
-    pub fn checkpoint(&self) -> Result<()> {
-        run_dir::checkpoint(self.run_dir.as_deref(), &self.state, &self.adam, |path| self.save_weights(path))
+    fn trained(&self) -> Vec<(String, Var)> {
+        self.varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.clone())).collect()
     }
 
-    fn save_best(&self) -> Result<()> {
-        run_dir::save_best(self.run_dir.as_deref(), &self.state, |path| self.save_weights(path))
+    fn train_len(&self) -> usize {
+        self.train.len()
     }
 
-    fn batch_shapes(&mut self, step: u64) -> Vec<usize> {
-        self.epoch_order.batch(self.config.seed, step, self.config.batch, self.train.len())
-    }
-
-    pub fn epoch(&self) -> f64 {
-        (self.state.step * self.config.batch as u64) as f64 / self.train.len() as f64
-    }
-
-    /// One Adam step on the next batch; returns its Chamfer loss.
-    pub fn step(&mut self) -> Result<f64> {
-        let step = self.state.step;
-        let shapes = self.batch_shapes(step);
-        let mut rng = SplitMix64::new(self.config.seed ^ 0x5B12_0000_0000 ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    /// The Chamfer loss of one random view of each shape against points drawn from it.
+    fn step(&mut self, config: &SvrTrainConfig, shapes: &[usize], rng: &mut SplitMix64) -> Result<(f64, Option<GradStore>)> {
         let rows: Vec<usize> = shapes.iter().map(|&s| self.train.views[s][rng.below(self.train.views[s].len())]).collect();
-        let clouds: Vec<Vec<f32>> = shapes.iter().map(|&s| self.train.draw(s, self.config.target_points, &mut rng)).collect();
-        let images = self.train.images(&rows, self.config.model.background)?;
+        let clouds: Vec<Vec<f32>> = shapes.iter().map(|&s| self.train.draw(s, config.target_points, rng)).collect();
+        let images = self.train.images(&rows, config.model.background)?;
         let target = batch_tensor(&clouds, &Device::Cpu)?;
         let predicted = self.model.forward(&images)?;
         let loss = chamfer_loss(&predicted, &target)?;
         let value = loss.to_scalar::<f32>()? as f64;
-        if value.is_finite() {
-            let mut grads = loss.backward()?;
-            // candle leaves a variable's gradient attached to the forward graph (only inner
-            // nodes' gradients are detached), and Adam's moments are built from it, so each
-            // step's whole graph stayed alive through the moment chain (~80 MB a step).
-            for (_, var) in self.adam.params() {
-                if let Some(g) = grads.remove(var.as_tensor()) {
-                    grads.insert(var.as_tensor(), g.detach());
-                }
-            }
-            self.adam.step(&grads, self.config.learning_rate_at(step))?;
-        } else {
-            self.state.skipped_steps += 1;
-        }
-        self.state.step += 1;
-        Ok(value)
+        let grads = if value.is_finite() { Some(loss.backward()?) } else { None };
+        Ok((value, grads))
     }
 
     /// Mean Chamfer (×1, squared L2, both directions) over the fixed val renders, against
     /// each shape's first `target_points` points.
-    pub fn validate(&self) -> Result<f64> {
+    fn validate(&self, config: &SvrTrainConfig) -> Result<f64> {
         let mut sum = 0.0;
         for chunk in self.val_rows.chunks(32) {
             let rows: Vec<usize> = chunk.iter().map(|&(_, r)| r).collect();
-            let predicted = self.model.forward(&self.val.images(&rows, self.config.model.background)?)?;
+            let predicted = self.model.forward(&self.val.images(&rows, config.model.background)?)?;
             for (k, &(shape, _)) in chunk.iter().enumerate() {
                 let p = predicted.get(k)?.flatten_all()?.to_vec1::<f32>()?;
-                sum += chamfer_distance(&p, &self.val.first(shape, self.config.target_points));
+                sum += chamfer_distance(&p, &self.val.first(shape, config.target_points));
             }
         }
         Ok(sum / self.val_rows.len() as f64)
     }
 
-    fn append(&self, file: &str, header: &str, row: String) -> Result<()> {
-        run_dir::append_csv(self.run_dir.as_deref(), file, header, row)
+    /// f32 safetensors + JSON config.
+    fn save_weights(&self, config: &SvrTrainConfig, path: &Path) -> Result<()> {
+        save_weights(path, &config.model, &self.tensors(), DType::F32)
     }
 
-    fn run_validation(&mut self) -> Result<f64> {
-        let chamfer = self.validate()?;
-        let improved = self.state.best_val.is_none_or(|b| chamfer < b);
-        if improved {
-            self.state.best_val = Some(chamfer);
-            self.state.best_step = Some(self.state.step);
-            self.save_best()?;
-        }
-        self.append("val_log.csv", "step,epoch,val_chamfer,train_seconds", format!("{},{:.4},{:.6e},{:.1}", self.state.step, self.epoch(), chamfer, self.state.train_seconds))?;
-        eprintln!(
-            "meshflow train-svr: step {} val Chamfer {:.3}e-3{}",
-            self.state.step,
-            chamfer * 1e3,
-            if improved { " (best)" } else { "" }
-        );
-        Ok(chamfer)
+    fn loss_terms(loss: &f64) -> Vec<f64> {
+        vec![*loss]
     }
 
-    /// Train until `max_steps`, logging, validating and checkpointing on the way.
-    pub fn run(&mut self) -> Result<()> {
-        eprintln!(
-            "meshflow train-svr: {} train shapes ({} views), {} val images, batch {}, from step {}",
+    fn describe_losses(mean: &[f64]) -> String {
+        format!("loss {:.3}e-3", mean[0] * 1e3)
+    }
+
+    fn score(chamfer: &f64) -> f64 {
+        *chamfer
+    }
+
+    fn val_log_row(chamfer: &f64, at: LogPoint) -> String {
+        format!("{},{:.4},{:.6e},{:.1}", at.step, at.epoch, chamfer, at.train_seconds)
+    }
+
+    fn describe_validation(chamfer: &f64) -> String {
+        format!("{:.3}e-3", chamfer * 1e3)
+    }
+
+    fn describe(&self, config: &SvrTrainConfig) -> String {
+        format!(
+            "{} train shapes ({} views), {} val images, batch {}",
             self.train.len(),
             self.train.views.iter().map(Vec::len).sum::<usize>(),
             self.val_rows.len(),
-            self.config.batch,
-            self.state.step
-        );
-        if self.state.step == 0 {
-            self.run_validation()?;
-        }
-        let mut last_checkpoint = Instant::now();
-        let (mut window_start, mut window_steps, mut window_loss) = (Instant::now(), 0u64, 0.0);
-        while self.state.step < self.config.max_steps {
-            let started = Instant::now();
-            let loss = self.step()?;
-            self.state.train_seconds += started.elapsed().as_secs_f64();
-            window_steps += 1;
-            window_loss += loss;
-            if self.state.step % self.config.log_every == 0 {
-                let rate = (window_steps * self.config.batch as u64) as f64 / window_start.elapsed().as_secs_f64();
-                let lr = self.config.learning_rate_at(self.state.step - 1);
-                let mean = window_loss / window_steps as f64;
-                self.append(
-                    "train_log.csv",
-                    "step,epoch,lr,loss,samples_per_s,train_seconds",
-                    format!("{},{:.4},{:.3e},{:.6e},{:.3},{:.1}", self.state.step, self.epoch(), lr, mean, rate, self.state.train_seconds),
-                )?;
-                eprintln!(
-                    "meshflow train-svr: step {} epoch {:.2} lr {:.2e} loss {:.3}e-3 {:.1} samples/s",
-                    self.state.step,
-                    self.epoch(),
-                    lr,
-                    mean * 1e3,
-                    rate
-                );
-                (window_start, window_steps, window_loss) = (Instant::now(), 0, 0.0);
-            }
-            if self.state.step % self.config.val_every == 0 {
-                self.run_validation()?;
-            }
-            if last_checkpoint.elapsed().as_secs_f64() >= self.config.checkpoint_seconds {
-                self.checkpoint()?;
-                last_checkpoint = Instant::now();
-            }
-        }
-        self.checkpoint()
+            config.batch
+        )
     }
 }
 
@@ -617,7 +583,7 @@ mod tests {
     }
 
     fn weights(trainer: &SvrTrainer) -> Vec<f32> {
-        let mut keys: Vec<(String, Tensor)> = trainer.tensors().into_iter().collect();
+        let mut keys: Vec<(String, Tensor)> = trainer.task().tensors().into_iter().collect();
         keys.sort_by(|a, b| a.0.cmp(&b.0));
         keys.iter().flat_map(|(_, t)| t.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect()
     }

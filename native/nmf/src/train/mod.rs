@@ -14,8 +14,11 @@
 //!   (shared with the single-view trainer).
 //! - [`engine_step`]: the step's gradient through the fit engine's hand-written backward
 //!   (the default [`trainer::TrainBackend`]), the encoder's share by candle.
-//! - [`trainer`]: the loop: loss 1·L_v + 2·L_p1 + 7·L_p2 over 10, step-decay learning rate,
-//!   validation Chamfer, CSV log, checkpoints and resume.
+//! - [`training`]: the one training loop, shared with the single-view trainer: seeded
+//!   batches and draws, Adam with step-decay learning rate, CSV logs, validation and `best/`,
+//!   checkpoints and resume; each model brings a [`training::TrainingTask`].
+//! - [`trainer`]: NMF's task: loss 1·L_v + 2·L_p1 + 7·L_p2 over 10 (engine or autograd),
+//!   validation Chamfer of M_p0 and M_p2.
 pub mod adam;
 pub mod chamfer;
 pub mod dataset;
@@ -25,5 +28,6 @@ pub mod rk4;
 pub(crate) mod run_dir;
 pub mod surface_sampling;
 pub mod trainer;
+pub mod training;
 
 pub use trainer::{TrainConfig, Trainer};

@@ -3,18 +3,17 @@
 //! with `latest` naming the newest complete one (`weights.safetensors` + `.json`,
 //! `adam.safetensors`, `state.json`), `best/` for the lowest validation score, the CSV logs,
 //! and the seeded epoch order that makes a resumed run draw exactly the batches an
-//! uninterrupted one would. Each trainer supplies only what differs: its settings type, how
-//! its weights are written, its losses and validation.
+//! uninterrupted one would. The loop that writes it is [`crate::train::training`].
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use candle_nn::VarMap;
 use meshflow_mesh::rng::SplitMix64;
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{NmfError, Result};
 use crate::train::adam::Adam;
+use crate::train::training::TrainingConfig;
 
 /// Where a run stands; saved as `state.json` in every checkpoint.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -29,17 +28,10 @@ pub struct TrainState {
     pub skipped_steps: u64,
 }
 
-/// A trainer's settings as the run folder needs them.
-pub(crate) trait RunConfig: Clone + PartialEq + Serialize + DeserializeOwned {
-    fn max_steps(&self) -> u64;
-    fn set_max_steps(&mut self, steps: u64);
-    fn validate(&self) -> Result<()>;
-}
-
 /// The settings of the run in `run_dir` (created if missing): its saved `train_config.json`
 /// when there is one (said on stderr when it differs from `config`), with `config`'s
 /// `max_steps`, so a run can be extended; else `config`. Validated, then saved.
-pub(crate) fn open_config<C: RunConfig>(run_dir: &Path, config: C, command: &str) -> Result<C> {
+pub(crate) fn open_config<C: TrainingConfig>(run_dir: &Path, config: C, command: &str) -> Result<C> {
     std::fs::create_dir_all(run_dir).map_err(|e| io_error(run_dir, e))?;
     let config_file = run_dir.join("train_config.json");
     let config = if config_file.is_file() {

@@ -1,6 +1,8 @@
-//! The training loop (the authors' losses: docs/nmf-training.md): loss (1·L_v + 2·L_p1 + 7·L_p2)/10,
-//! Adam, step-decay learning rate, validation Chamfer on a fixed val subset, CSV logs, and
-//! checkpoints that a restarted process resumes from exactly.
+//! Training the point-cloud NMF (the authors' losses: docs/nmf-training.md): loss
+//! (1·L_v + 2·L_p1 + 7·L_p2)/10, Adam, step-decay learning rate, validation Chamfer on a fixed
+//! val subset, CSV logs, and checkpoints that a restarted process resumes from exactly. The
+//! loop, run folder and resume are the shared [`Training`]; this file is what NMF brings to
+//! it ([`PointCloudTask`]) and its settings ([`TrainConfig`]).
 //!
 //! Run directory layout:
 //! - `train_config.json`: the [`TrainConfig`] (fixed for the life of the run);
@@ -16,27 +18,27 @@
 //! and a resumed run continues with the draws an uninterrupted one would make.
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
+use meshflow_mesh::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
 
-use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
-use crate::network::model::NeuralMeshFlow;
 use crate::fit::engine::LossSettings;
+use crate::network::config::NmfConfig;
+use crate::network::model::NeuralMeshFlow;
 use crate::template::Template;
-use crate::train::adam::Adam;
 use crate::train::chamfer::{batch_tensor, chamfer_distance, chamfer_loss};
 use crate::train::dataset::ShapeSet;
 use crate::train::engine_step::EngineStep;
 use crate::train::flow;
 use crate::train::flow::Arch;
-use meshflow_mesh::rng::SplitMix64;
-use crate::train::run_dir::{self, EpochOrder, RunConfig};
-pub use crate::train::run_dir::TrainState;
+use crate::train::run_dir;
 use crate::train::surface_sampling::sample_surface;
+use crate::train::training::{LogPoint, Training, TrainingConfig, TrainingTask};
+pub use crate::train::training::TrainState;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
@@ -172,7 +174,7 @@ impl TrainConfig {
     }
 }
 
-impl RunConfig for TrainConfig {
+impl TrainingConfig for TrainConfig {
     fn max_steps(&self) -> u64 {
         self.max_steps
     }
@@ -181,6 +183,24 @@ impl RunConfig for TrainConfig {
     }
     fn validate(&self) -> Result<()> {
         TrainConfig::validate(self)
+    }
+    fn batch(&self) -> usize {
+        self.batch
+    }
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    fn log_every(&self) -> u64 {
+        self.log_every
+    }
+    fn val_every(&self) -> u64 {
+        self.val_every
+    }
+    fn checkpoint_seconds(&self) -> f64 {
+        self.checkpoint_seconds
+    }
+    fn learning_rate_at(&self, step: u64) -> f64 {
+        TrainConfig::learning_rate_at(self, step)
     }
 }
 
@@ -232,78 +252,50 @@ pub fn initial_varmap(config: &NmfConfig, rng: &mut SplitMix64) -> Result<VarMap
     Ok(varmap)
 }
 
-pub struct Trainer {
-    pub config: TrainConfig,
-    pub state: TrainState,
-    /// None for an in-memory run (benchmarks).
-    run_dir: Option<PathBuf>,
+/// What the point-cloud NMF brings to the training loop ([`Training`]): the network and its
+/// variables, the train and val shapes, the template, and the engine's step.
+pub struct PointCloudTask {
     varmap: VarMap,
     model: NeuralMeshFlow,
-    adam: Adam,
     train: ShapeSet,
     val: ShapeSet,
     template: Tensor,
     faces: Vec<[u32; 3]>,
-    epoch_order: EpochOrder,
     engine_step: EngineStep,
 }
+
+/// The NMF trainer: the shared loop over [`PointCloudTask`].
+pub type Trainer = Training<PointCloudTask>;
 
 impl Trainer {
     /// Open `run_dir`: resume from its latest checkpoint if there is one (keeping its saved
     /// config, except `max_steps`, which `config` may raise), else start fresh with `config`.
     pub fn open(run_dir: &Path, data_dir: &Path, config: TrainConfig) -> Result<Self> {
-        let config = run_dir::open_config(run_dir, config, "train")?;
-        let mut trainer = Self::build(config, data_dir, Some(run_dir.to_path_buf()))?;
-        if run_dir::has_checkpoint(run_dir) {
-            trainer.state = run_dir::resume(run_dir, &mut trainer.varmap, &mut trainer.adam, "train")?;
-        }
-        Ok(trainer)
+        let config = Self::open_config(run_dir, config)?;
+        let task = PointCloudTask::new(&config, data_dir, None)?;
+        Self::open_with(run_dir, config, task)
     }
 
     /// A fresh run that writes nothing (the training speed benchmark).
-    pub fn in_memory(
-        data_dir: &Path,
-        config: TrainConfig,
-        train_limit: Option<usize>,
-    ) -> Result<Self> {
+    pub fn in_memory(data_dir: &Path, config: TrainConfig, train_limit: Option<usize>) -> Result<Self> {
         config.validate()?;
-        Self::build_with_limit(config, data_dir, None, train_limit)
+        let task = PointCloudTask::new(&config, data_dir, train_limit)?;
+        Training::start(config, task, None)
     }
+}
 
-    fn build(config: TrainConfig, data_dir: &Path, run_dir: Option<PathBuf>) -> Result<Self> {
-        Self::build_with_limit(config, data_dir, run_dir, None)
-    }
-
-    fn build_with_limit(
-        config: TrainConfig,
-        data_dir: &Path,
-        run_dir: Option<PathBuf>,
-        train_limit: Option<usize>,
-    ) -> Result<Self> {
+impl PointCloudTask {
+    /// The initial weights (seeded by `config.seed`), the data set's train split (its first
+    /// `train_limit` shapes when given) and the fixed val subset, the template.
+    fn new(config: &TrainConfig, data_dir: &Path, train_limit: Option<usize>) -> Result<Self> {
         let mut rng = SplitMix64::new(config.seed);
         let varmap = initial_varmap(&config.model, &mut rng)?;
-        let model = NeuralMeshFlow::new(
-            &config.model,
-            VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
-        )?;
-        // BatchNorm running statistics are fixed (see `flow`), so they are not optimised.
-        let params: Vec<(String, Var)> = varmap
-            .data()
-            .lock()
-            .expect("varmap lock")
-            .iter()
-            .filter(|(k, _)| !k.contains("running_"))
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        let adam = Adam::new(params)?;
+        let model = NeuralMeshFlow::new(&config.model, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
         let train = ShapeSet::load(data_dir, "train", train_limit)?;
         let val = ShapeSet::load_spread(data_dir, "val", config.val_shapes)?;
         let template_mesh = Template::icosphere(config.template_level)?;
-        let template = Tensor::from_vec(
-            template_mesh.flat_vertices(),
-            (template_mesh.vertex_count(), 3),
-            &Device::Cpu,
-        )?;
+        let template =
+            Tensor::from_vec(template_mesh.flat_vertices(), (template_mesh.vertex_count(), 3), &Device::Cpu)?;
         let faces = template_mesh.mesh().triangles.clone();
         let engine_step = EngineStep::new(
             &config.model,
@@ -312,107 +304,24 @@ impl Trainer {
             config.rk4_steps,
             LossSettings::chamfer(config.surface_samples, config.loss_weights),
         );
-        Ok(Trainer {
-            config,
-            state: TrainState::default(),
-            run_dir,
-            varmap,
-            model,
-            adam,
-            train,
-            val,
-            template,
-            faces,
-            epoch_order: EpochOrder::new(0xE90C_0000),
-            engine_step,
-        })
+        Ok(PointCloudTask { varmap, model, train, val, template, faces, engine_step })
     }
 
-    pub fn train_shapes(&self) -> usize {
-        self.train.len()
-    }
-
-    /// Write the weights (our format: safetensors + JSON config) to `path`.
-    pub fn save_weights(&self, path: &Path) -> Result<()> {
-        let tensors: HashMap<String, Tensor> = self
-            .varmap
-            .data()
-            .lock()
-            .expect("varmap lock")
-            .iter()
-            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-            .collect();
-        crate::network::checkpoint::save_safetensors(path, &self.config.model, &tensors)
-    }
-
-    /// A complete checkpoint in a new folder, then `latest` is pointed at it.
-    pub fn checkpoint(&self) -> Result<()> {
-        run_dir::checkpoint(self.run_dir.as_deref(), &self.state, &self.adam, |path| self.save_weights(path))
-    }
-
-    fn save_best(&self) -> Result<()> {
-        run_dir::save_best(self.run_dir.as_deref(), &self.state, |path| self.save_weights(path))
-    }
-
-    /// The training shapes of `step`'s batch: epochs are seeded permutations.
-    fn batch_indices(&mut self, step: u64) -> Vec<usize> {
-        self.epoch_order.batch(self.config.seed, step, self.config.batch, self.train.len())
-    }
-
-    pub fn epoch(&self) -> f64 {
-        (self.state.step * self.config.batch as u64) as f64 / self.train.len() as f64
-    }
-
-    /// One Adam step on the next batch.
-    pub fn step(&mut self) -> Result<StepLosses> {
-        let step = self.state.step;
-        let indices = self.batch_indices(step);
-        let mut rng = SplitMix64::new(
-            self.config.seed ^ 0x5EED_0000_0000 ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15),
-        );
-        let clouds: Vec<Vec<f32>> = indices
-            .iter()
-            .map(|&i| self.train.draw(i, self.config.input_points, &mut rng))
-            .collect();
-        if self.config.backend == TrainBackend::Engine {
-            let lr = self.config.learning_rate_at(step);
-            let losses = match self.engine_step.gradients(&self.model, &self.varmap, &clouds, &mut rng)? {
-                Some((losses, grads)) => {
-                    self.adam.step(&grads, lr)?;
-                    losses
-                }
-                None => {
-                    self.state.skipped_steps += 1;
-                    StepLosses { total: f64::NAN, vertices: f64::NAN, surface1: f64::NAN, surface2: f64::NAN }
-                }
-            };
-            self.state.step += 1;
-            return Ok(losses);
-        }
-        let points = batch_tensor(&clouds, &Device::Cpu)?;
-        let out = flow::forward_arch(
-            &self.model,
-            &points,
-            &self.template,
-            self.config.rk4_steps,
-            self.config.arch,
-        )?;
+    /// The autograd step: the batched graph, its loss and candle's backward.
+    fn autograd_step(
+        &self,
+        config: &TrainConfig,
+        clouds: &[Vec<f32>],
+        rng: &mut SplitMix64,
+    ) -> Result<(StepLosses, Option<GradStore>)> {
+        let points = batch_tensor(clouds, &Device::Cpu)?;
+        let out = flow::forward_arch(&self.model, &points, &self.template, config.rk4_steps, config.arch)?;
         let l_v = chamfer_loss(&out.stages[0], &points)?;
-        let p1 = sample_surface(
-            &out.stages[1],
-            &self.faces,
-            self.config.surface_samples,
-            &mut rng,
-        )?;
+        let p1 = sample_surface(&out.stages[1], &self.faces, config.surface_samples, rng)?;
         let l_p1 = chamfer_loss(&p1, &points)?;
-        let p2 = sample_surface(
-            &out.stages[2],
-            &self.faces,
-            self.config.surface_samples,
-            &mut rng,
-        )?;
+        let p2 = sample_surface(&out.stages[2], &self.faces, config.surface_samples, rng)?;
         let l_p2 = chamfer_loss(&p2, &points)?;
-        let [w0, w1, w2] = self.config.loss_weights;
+        let [w0, w1, w2] = config.loss_weights;
         let total = ((((&l_v * w0)? + (&l_p1 * w1)?)? + (&l_p2 * w2)?)? / (w0 + w1 + w2))?;
         let value = |t: &Tensor| -> Result<f64> { Ok(t.to_scalar::<f32>()? as f64) };
         let losses = StepLosses {
@@ -421,40 +330,62 @@ impl Trainer {
             surface1: value(&l_p1)?,
             surface2: value(&l_p2)?,
         };
-        if losses.total.is_finite() {
-            let grads = total.backward()?;
-            self.adam.step(&grads, self.config.learning_rate_at(step))?;
-        } else {
-            self.state.skipped_steps += 1;
+        let grads = if losses.total.is_finite() { Some(total.backward()?) } else { None };
+        Ok((losses, grads))
+    }
+}
+
+impl TrainingTask for PointCloudTask {
+    type Config = TrainConfig;
+    type Losses = StepLosses;
+    type Validation = Validation;
+    const COMMAND: &'static str = "train";
+    const EPOCH_SALT: u64 = 0xE90C_0000;
+    const STEP_SALT: u64 = 0x5EED_0000_0000;
+    const LOSS_COLUMNS: &'static str = "loss,l_v,l_p1,l_p2";
+    const VAL_LOG_HEADER: &'static str = "step,epoch,train_seconds,val_chamfer_p0,val_chamfer_p2";
+
+    fn varmap_mut(&mut self) -> &mut VarMap {
+        &mut self.varmap
+    }
+
+    /// Every variable but BatchNorm's running statistics, which are fixed (see `flow`).
+    fn trained(&self) -> Vec<(String, Var)> {
+        let data = self.varmap.data().lock().expect("varmap lock");
+        data.iter().filter(|(k, _)| !k.contains("running_")).map(|(k, v)| (k.clone(), v.clone())).collect()
+    }
+
+    fn train_len(&self) -> usize {
+        self.train.len()
+    }
+
+    fn step(
+        &mut self,
+        config: &TrainConfig,
+        items: &[usize],
+        rng: &mut SplitMix64,
+    ) -> Result<(StepLosses, Option<GradStore>)> {
+        let clouds: Vec<Vec<f32>> = items.iter().map(|&i| self.train.draw(i, config.input_points, rng)).collect();
+        if config.backend == TrainBackend::Autograd {
+            return self.autograd_step(config, &clouds, rng);
         }
-        self.state.step += 1;
-        Ok(losses)
+        Ok(match self.engine_step.gradients(&self.model, &self.varmap, &clouds, rng)? {
+            Some((losses, grads)) => (losses, Some(grads)),
+            None => (StepLosses { total: f64::NAN, vertices: f64::NAN, surface1: f64::NAN, surface2: f64::NAN }, None),
+        })
     }
 
     /// Mean Chamfer on the fixed val subset (same template, solver and sample counts as training).
-    pub fn validate(&self) -> Result<Validation> {
+    fn validate(&self, config: &TrainConfig) -> Result<Validation> {
         let mut rng = SplitMix64::new(0x7A1_1DA7E);
         let (mut sum0, mut sum2) = (0.0, 0.0);
-        let b = self.config.batch;
+        let b = config.batch;
         for start in (0..self.val.len()).step_by(b) {
             let end = (start + b).min(self.val.len());
-            let clouds: Vec<Vec<f32>> = (start..end)
-                .map(|i| self.val.first(i, self.config.input_points))
-                .collect();
+            let clouds: Vec<Vec<f32>> = (start..end).map(|i| self.val.first(i, config.input_points)).collect();
             let points = batch_tensor(&clouds, &Device::Cpu)?;
-            let out = flow::forward_arch(
-            &self.model,
-            &points,
-            &self.template,
-            self.config.rk4_steps,
-            self.config.arch,
-        )?;
-            let p2 = sample_surface(
-                &out.stages[2],
-                &self.faces,
-                self.config.surface_samples,
-                &mut rng,
-            )?;
+            let out = flow::forward_arch(&self.model, &points, &self.template, config.rk4_steps, config.arch)?;
+            let p2 = sample_surface(&out.stages[2], &self.faces, config.surface_samples, &mut rng)?;
             for (k, cloud) in clouds.iter().enumerate() {
                 let v0 = out.stages[0].get(k)?.flatten_all()?.to_vec1::<f32>()?;
                 let s2 = p2.get(k)?.flatten_all()?.to_vec1::<f32>()?;
@@ -463,114 +394,55 @@ impl Trainer {
             }
         }
         let n = self.val.len() as f64;
-        Ok(Validation {
-            chamfer_p0: sum0 / n,
-            chamfer_p2: sum2 / n,
-        })
+        Ok(Validation { chamfer_p0: sum0 / n, chamfer_p2: sum2 / n })
     }
 
-    fn append(&self, file: &str, header: &str, row: String) -> Result<()> {
-        run_dir::append_csv(self.run_dir.as_deref(), file, header, row)
+    /// Our format: safetensors + JSON config.
+    fn save_weights(&self, config: &TrainConfig, path: &Path) -> Result<()> {
+        let tensors: HashMap<String, Tensor> = self
+            .varmap
+            .data()
+            .lock()
+            .expect("varmap lock")
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+            .collect();
+        crate::network::checkpoint::save_safetensors(path, &config.model, &tensors)
     }
 
-    fn run_validation(&mut self) -> Result<Validation> {
-        let v = self.validate()?;
-        self.append(
-            "val_log.csv",
-            "step,epoch,train_seconds,val_chamfer_p0,val_chamfer_p2",
-            format!(
-                "{},{:.4},{:.1},{:.6e},{:.6e}",
-                self.state.step,
-                self.epoch(),
-                self.state.train_seconds,
-                v.chamfer_p0,
-                v.chamfer_p2
-            ),
-        )?;
-        if self.state.best_val.is_none_or(|b| v.chamfer_p2 < b) {
-            self.state.best_val = Some(v.chamfer_p2);
-            self.state.best_step = Some(self.state.step);
-            self.save_best()?;
-        }
-        eprintln!(
-            "meshflow train: step {} val Chamfer M_p0 {:.3}e-3, M_p2 {:.3}e-3 (best {:.3}e-3 at step {})",
-            self.state.step,
-            v.chamfer_p0 * 1e3,
-            v.chamfer_p2 * 1e3,
-            self.state.best_val.unwrap_or(f64::NAN) * 1e3,
-            self.state.best_step.unwrap_or(0)
-        );
-        Ok(v)
+    fn loss_terms(l: &StepLosses) -> Vec<f64> {
+        vec![l.total, l.vertices, l.surface1, l.surface2]
     }
 
-    /// Train until `max_steps`, logging, validating and checkpointing on the way.
-    pub fn run(&mut self) -> Result<()> {
-        eprintln!(
-            "meshflow train: {} train shapes, {} val shapes, {} parameters, step {} of {}",
+    fn describe_losses(m: &[f64]) -> String {
+        format!(
+            "loss {:.3}e-3 (L_v {:.3}e-3 L_p1 {:.3}e-3 L_p2 {:.3}e-3)",
+            m[0] * 1e3,
+            m[1] * 1e3,
+            m[2] * 1e3,
+            m[3] * 1e3
+        )
+    }
+
+    fn score(v: &Validation) -> f64 {
+        v.chamfer_p2
+    }
+
+    fn val_log_row(v: &Validation, at: LogPoint) -> String {
+        format!("{},{:.4},{:.1},{:.6e},{:.6e}", at.step, at.epoch, at.train_seconds, v.chamfer_p0, v.chamfer_p2)
+    }
+
+    fn describe_validation(v: &Validation) -> String {
+        format!("M_p0 {:.3}e-3, M_p2 {:.3}e-3", v.chamfer_p0 * 1e3, v.chamfer_p2 * 1e3)
+    }
+
+    fn describe(&self, config: &TrainConfig) -> String {
+        format!(
+            "{} train shapes, {} val shapes, {} parameters",
             self.train.len(),
             self.val.len(),
-            self.config.model.parameter_count(),
-            self.state.step,
-            self.config.max_steps
-        );
-        if self.state.step == 0 && self.state.best_val.is_none() {
-            self.run_validation()?;
-        }
-        let mut last_checkpoint = Instant::now();
-        let mut window_start = Instant::now();
-        let mut window_samples = 0usize;
-        let mut sums = [0.0f64; 4];
-        let mut window_steps = 0usize;
-        while self.state.step < self.config.max_steps {
-            let t = Instant::now();
-            let l = self.step()?;
-            self.state.train_seconds += t.elapsed().as_secs_f64();
-            window_samples += self.config.batch;
-            window_steps += 1;
-            for (s, v) in sums
-                .iter_mut()
-                .zip([l.total, l.vertices, l.surface1, l.surface2])
-            {
-                *s += v;
-            }
-            if self.state.step % self.config.log_every == 0 {
-                let rate = window_samples as f64 / window_start.elapsed().as_secs_f64();
-                let m = sums.map(|s| s / window_steps as f64);
-                let lr = self.config.learning_rate_at(self.state.step - 1);
-                self.append(
-                    "train_log.csv",
-                    "step,epoch,lr,loss,l_v,l_p1,l_p2,samples_per_s,train_seconds",
-                    format!(
-                        "{},{:.4},{:.3e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3},{:.1}",
-                        self.state.step,
-                        self.epoch(),
-                        lr,
-                        m[0],
-                        m[1],
-                        m[2],
-                        m[3],
-                        rate,
-                        self.state.train_seconds
-                    ),
-                )?;
-                eprintln!(
-                    "meshflow train: step {} epoch {:.2} lr {:.2e} loss {:.3}e-3 (L_v {:.3}e-3 L_p1 {:.3}e-3 L_p2 {:.3}e-3) {:.2} samples/s",
-                    self.state.step, self.epoch(), lr, m[0] * 1e3, m[1] * 1e3, m[2] * 1e3, m[3] * 1e3, rate
-                );
-                window_start = Instant::now();
-                window_samples = 0;
-                window_steps = 0;
-                sums = [0.0; 4];
-            }
-            if self.state.step % self.config.val_every == 0 {
-                self.run_validation()?;
-            }
-            if last_checkpoint.elapsed().as_secs_f64() >= self.config.checkpoint_seconds {
-                self.checkpoint()?;
-                last_checkpoint = Instant::now();
-            }
-        }
-        self.checkpoint()
+            config.model.parameter_count()
+        )
     }
 }
 
