@@ -2,7 +2,8 @@
 //! hand-written backward instead of candle autograd.
 //!
 //! - Forward: InstanceNorm 0, then for each deform block its two NODE blocks by RK4 (3/8
-//!   rule, as `train::rk4`) and its InstanceNorm. The backward runs the dynamics'
+//!   rule, as `train::rk4`; or the cheaper midpoint or Euler rule, [`super::scheme`]) and
+//!   its InstanceNorm. The backward runs the dynamics'
 //!   vector-Jacobian product ([`super::dynamics_grad`]) through each RK4 stage. Where the
 //!   activations of every stage of every solve fit in [`KEEP_ACTIVATIONS_BYTES`] (the
 //!   level-3 template of the shipped model: 95 MB), the forward keeps them and the backward
@@ -24,6 +25,7 @@ use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, Packed
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
 use super::params::{DynamicsRanges, FlowLayout};
 use super::regularise::MeshRegulariser;
+use super::scheme::Scheme;
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use meshflow_mesh::rng::SplitMix64;
@@ -69,12 +71,13 @@ pub struct StepTimes {
 /// One chunk of points: its share of every buffer the dynamics need.
 struct Chunk {
     rows: usize,
-    /// RK4 steps per solve.
+    /// RK steps per solve.
     steps: usize,
+    scheme: Scheme,
     /// Whether `act` holds every stage of every solve ([`KEEP_ACTIVATIONS_BYTES`]).
     keep: bool,
     /// Kept: the activations of every stage, `[node][step][stage]`. Otherwise those of the
-    /// four stages of one step, recomputed by the backward from the step's checkpoint.
+    /// stages of one step, recomputed by the backward from the step's checkpoint.
     act: Vec<Activations>,
     /// Kept: every stage's input state, `[node][step][stage][rows × 3]`; otherwise empty.
     kept_stages: Vec<f32>,
@@ -92,6 +95,7 @@ struct Chunk {
 pub struct FitEngine {
     config: NmfConfig,
     rk4_steps: usize,
+    scheme: Scheme,
     layout: FlowLayout,
     /// The fitted parameters (layout [`FlowLayout`]); read them with [`FitEngine::params`].
     params: Vec<f32>,
@@ -160,6 +164,23 @@ impl FitEngine {
         loss: LossSettings,
         keep_bytes: usize,
     ) -> Result<Self> {
+        Self::with_scheme(config, params, code, template, faces, Scheme::Rk4, rk4_steps, loss, keep_bytes)
+    }
+
+    /// [`FitEngine::with_activation_budget`] integrating with `scheme` in `rk4_steps` steps
+    /// per solve ([`Scheme`]; the buffers hold its stages).
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_scheme(
+        config: &NmfConfig,
+        params: Vec<f32>,
+        code: &[f32],
+        template: &[f32],
+        faces: &[[u32; 3]],
+        scheme: Scheme,
+        rk4_steps: usize,
+        loss: LossSettings,
+        keep_bytes: usize,
+    ) -> Result<Self> {
         let layout = FlowLayout::new(config);
         if params.len() != layout.len || code.len() != config.latent || template.len() % 3 != 0 || rk4_steps == 0 {
             return Err(NmfError::Input(format!(
@@ -184,7 +205,8 @@ impl FitEngine {
         let chunk_count = threads.min(n / MIN_CHUNK_ROWS).max(1);
         let chunk_rows = n.div_ceil(chunk_count);
         let hidden = config.hidden;
-        let evals = 6 * rk4_steps * 4;
+        let stages = scheme.stages();
+        let evals = 6 * rk4_steps * stages;
         let keep = evals.saturating_mul(Activations::bytes(n, hidden)) <= keep_bytes;
         let chunks = (0..n.div_ceil(chunk_rows))
             .map(|c| {
@@ -193,8 +215,9 @@ impl FitEngine {
                 Chunk {
                     rows,
                     steps: rk4_steps,
+                    scheme,
                     keep,
-                    act: (0..if keep { evals } else { 4 }).map(|_| Activations::new(rows, hidden)).collect(),
+                    act: (0..if keep { evals } else { stages }).map(|_| Activations::new(rows, hidden)).collect(),
                     kept_stages: if keep { vec![0.0; evals * rows * 3] } else { Vec::new() },
                     scratch: VjpScratch::new(rows, hidden),
                     grad: DynamicsGrad::zeros(hidden),
@@ -210,6 +233,7 @@ impl FitEngine {
         Ok(FitEngine {
             config: config.clone(),
             rk4_steps,
+            scheme,
             regulariser: MeshRegulariser::new(faces, n),
             terms: [f64::NAN; 3],
             params,
@@ -242,6 +266,11 @@ impl FitEngine {
         })
     }
 
+    /// The scheme each NODE block is integrated with.
+    pub fn scheme(&self) -> Scheme {
+        self.scheme
+    }
+
     pub fn layout(&self) -> &FlowLayout {
         &self.layout
     }
@@ -260,7 +289,17 @@ impl FitEngine {
     /// faces), with `loss` as its loss settings: the step of coarse-to-fine fitting. The
     /// buffers are allocated for the new vertex count.
     pub fn on_template(self, template: &[f32], faces: &[[u32; 3]], loss: LossSettings) -> Result<Self> {
-        let mut next = FitEngine::new(&self.config, self.params, &self.code, template, faces, self.rk4_steps, loss)?;
+        let mut next = FitEngine::with_scheme(
+            &self.config,
+            self.params,
+            &self.code,
+            template,
+            faces,
+            self.scheme,
+            self.rk4_steps,
+            loss,
+            KEEP_ACTIVATIONS_BYTES,
+        )?;
         next.adam_m = self.adam_m;
         next.adam_v = self.adam_v;
         next.adam_steps = self.adam_steps;
@@ -609,7 +648,7 @@ fn mean3(points: &[f32]) -> [f32; 3] {
 impl Chunk {
     /// Index into `act` of stage 0 of RK4 step `step` of NODE block `node`.
     fn act_base(&self, node: usize, step: usize) -> usize {
-        if self.keep { (node * self.steps + step) * 4 } else { 0 }
+        if self.keep { (node * self.steps + step) * self.scheme.stages() } else { 0 }
     }
 
     /// `k[s] = f(stage[s])`, activations into `act[base + s]`.
@@ -619,9 +658,29 @@ impl Chunk {
         dynamics_grad::forward(view, packed, stage, &mut self.act[base + s], k);
     }
 
+    /// Every stage state and slope of one RK step of the chunk's scheme from `self.stage[0]`:
+    /// `stage[s]` and `k[s]` for each of its stages.
+    fn step_stages(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, dt: f32) {
+        match self.scheme {
+            Scheme::Rk4 => {
+                self.rk4_stages(view, packed, base, dt);
+                self.eval(view, packed, base, 3);
+            }
+            Scheme::Midpoint => {
+                self.eval(view, packed, base, 0);
+                let [y, y2, ..] = &mut self.stage;
+                for ((o, &y), &k1) in y2.iter_mut().zip(y.iter()).zip(&self.k[0]) {
+                    *o = y + k1 * (dt * 0.5);
+                }
+                self.eval(view, packed, base, 1);
+            }
+            Scheme::Euler => self.eval(view, packed, base, 0),
+        }
+    }
+
     /// The stage states of one RK4 (3/8 rule) step from `self.stage[0]`, with `k[0..3]`
     /// (the expression order of `train::rk4`, so both give the same floats).
-    fn stages(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, dt: f32) {
+    fn rk4_stages(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, dt: f32) {
         let third = (1.0f64 / 3.0) as f32;
         self.eval(view, packed, base, 0);
         let [y, y2, ..] = &mut self.stage;
@@ -648,16 +707,21 @@ impl Chunk {
             self.checkpoints[at..at + n].copy_from_slice(y);
             self.stage[0].copy_from_slice(y);
             let base = self.act_base(node, step);
-            self.stages(view, packed, base, dt);
-            self.eval(view, packed, base, 3);
+            self.step_stages(view, packed, base, dt);
             if self.keep {
-                for s in 0..4 {
+                for s in 0..self.scheme.stages() {
                     self.kept_stages[(base + s) * n..(base + s + 1) * n].copy_from_slice(&self.stage[s]);
                 }
             }
             let [k1, k2, k3, k4] = &self.k;
-            for i in 0..n {
-                y[i] += ((k2[i] + k3[i]) * 3.0 + (k1[i] + k4[i])) * (dt * 0.125);
+            match self.scheme {
+                Scheme::Rk4 => {
+                    for i in 0..n {
+                        y[i] += ((k2[i] + k3[i]) * 3.0 + (k1[i] + k4[i])) * (dt * 0.125);
+                    }
+                }
+                Scheme::Midpoint => y.iter_mut().zip(&k2[..n]).for_each(|(y, &k)| *y += k * dt),
+                Scheme::Euler => y.iter_mut().zip(&k1[..n]).for_each(|(y, &k)| *y += k * dt),
             }
         }
     }
@@ -670,14 +734,43 @@ impl Chunk {
         for (step, &dt) in dts.iter().enumerate().rev() {
             let base = self.act_base(node, step);
             if self.keep {
-                for s in 0..4 {
+                for s in 0..self.scheme.stages() {
                     self.stage[s].copy_from_slice(&self.kept_stages[(base + s) * n..(base + s + 1) * n]);
                 }
             } else {
                 let at = (node * dts.len() + step) * n;
                 self.stage[0].copy_from_slice(&self.checkpoints[at..at + n]);
-                self.stages(view, packed, base, dt);
-                self.eval(view, packed, base, 3);
+                self.step_stages(view, packed, base, dt);
+            }
+            match self.scheme {
+                Scheme::Rk4 => {}
+                Scheme::Midpoint => {
+                    // y' = y + dt k2, stage 2 = y + dt/2 k1.
+                    for i in 0..n {
+                        self.gk[1][i] = g[i] * dt;
+                    }
+                    self.vjp(view, packed, base, 1);
+                    for i in 0..n {
+                        let d = self.gtmp[i];
+                        g[i] += d;
+                        self.gk[0][i] = (dt * 0.5) * d;
+                    }
+                    self.vjp(view, packed, base, 0);
+                    for i in 0..n {
+                        g[i] += self.gtmp[i];
+                    }
+                    continue;
+                }
+                Scheme::Euler => {
+                    for i in 0..n {
+                        self.gk[0][i] = g[i] * dt;
+                    }
+                    self.vjp(view, packed, base, 0);
+                    for i in 0..n {
+                        g[i] += self.gtmp[i];
+                    }
+                    continue;
+                }
             }
             let c = dt * 0.125;
             for i in 0..n {

@@ -35,6 +35,7 @@ mod parity_tests;
 pub mod profile;
 pub mod regularise;
 pub mod schedule;
+pub mod scheme;
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -53,10 +54,10 @@ use crate::reconstruct::{certified_reconstruction, prepare_input, resample, Prep
 use crate::template::Template;
 use crate::train::adam::Adam;
 use crate::train::chamfer::{chamfer_distance, chamfer_loss};
-use crate::train::rk4;
 use meshflow_mesh::rng::SplitMix64;
 use crate::train::surface_sampling::sample_surface;
 pub use schedule::RateSchedule;
+pub use scheme::Scheme;
 use schedule::RateController;
 
 /// The default time budget of a fit, in seconds.
@@ -82,8 +83,12 @@ pub struct FitOptions {
     pub target_points: usize,
     /// Points sampled on M_p1 and M_p2 for L_p1, L_p2.
     pub surface_samples: usize,
-    /// RK4 steps per NODE solve while fitting (the shipped model was trained with 2).
+    /// RK steps per NODE solve while fitting (the shipped model was trained with 2 of RK4).
     pub rk4_steps: usize,
+    /// The scheme of those steps ([`Scheme`]): RK4 by default; midpoint and Euler do a half
+    /// and a quarter of its dynamics work per step (bench/fit/RESULTS.md, "Fewer FLOPs per
+    /// step", for what that buys).
+    pub scheme: Scheme,
     /// Icosphere level of the template the loss is computed on first (3, as in training).
     pub template_level: u32,
     /// Coarse-to-fine: the finest level of the loss's template. The fit starts on
@@ -139,6 +144,7 @@ impl Default for FitOptions {
             target_points: 2048,
             surface_samples: 2048,
             rk4_steps: 2,
+            scheme: Scheme::Rk4,
             template_level: 3,
             final_template_level: 3,
             points_growth: 1,
@@ -368,15 +374,22 @@ fn varmap_tensors(varmap: &VarMap) -> HashMap<String, Tensor> {
 }
 
 /// M_p0, M_p1, M_p2 ([V, 3] each) of `template` for the fixed code `code` ([1, latent]):
-/// the training forward pass of one shape, with z given instead of encoded.
-fn flow_stages(model: &NeuralMeshFlow, code: &Tensor, template: &Tensor, rk4_steps: usize) -> Result<[Tensor; 3]> {
+/// the training forward pass of one shape, with z given instead of encoded, each NODE block
+/// integrated by `scheme`.
+fn flow_stages(
+    model: &NeuralMeshFlow,
+    code: &Tensor,
+    template: &Tensor,
+    scheme: Scheme,
+    rk4_steps: usize,
+) -> Result<[Tensor; 3]> {
     let time = model.solve_time();
     let stages = model.flow(
         template.clone(),
         |_, node, x| {
             let dynamics = node.odefunc();
             let s = dynamics.shape_condition(code)?;
-            rk4::integrate(|y| dynamics.velocity(y, &s), &x, time, rk4_steps)
+            scheme::integrate(scheme, |y| dynamics.velocity(y, &s), &x, time, rk4_steps)
         },
         |norm, x| norm.forward(&x, code),
     )?;
@@ -435,14 +448,16 @@ pub fn fit_tensors(
     let mut engine = match options.backend {
         FitBackend::Engine => {
             let layout = params::FlowLayout::new(config);
-            Some(engine::FitEngine::new(
+            Some(engine::FitEngine::with_scheme(
                 config,
                 layout.gather(tensors)?,
                 &code.flatten_all()?.to_vec1::<f32>()?,
                 &template.flat_vertices(),
                 &faces,
+                options.scheme,
                 options.rk4_steps,
                 loss_settings,
+                engine::KEEP_ACTIVATIONS_BYTES,
             )?)
         }
         FitBackend::Autograd => None,
@@ -518,7 +533,7 @@ pub fn fit_tensors(
         } else {
             let target: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
             let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
-            let [s0, s1, s2] = flow_stages(&model, &code, &template, options.rk4_steps)?;
+            let [s0, s1, s2] = flow_stages(&model, &code, &template, options.scheme, options.rk4_steps)?;
             let l_v = chamfer_loss(&s0.unsqueeze(0)?, &target)?;
             let p1 = sample_surface(&s1.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
             let l_p1 = chamfer_loss(&p1, &target)?;

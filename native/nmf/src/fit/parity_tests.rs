@@ -114,6 +114,17 @@ fn the_dynamics_vjp_matches_candle_autograd() {
 /// on the shipped model and the bundled vase, same target and same surface draws.
 #[test]
 fn the_fit_gradient_matches_candle_autograd() {
+    fit_gradient_matches_candle_autograd(Scheme::Rk4);
+}
+
+/// The same for the cheaper schemes (their backward is its own code in the engine).
+#[test]
+fn the_midpoint_and_euler_fit_gradients_match_candle_autograd() {
+    fit_gradient_matches_candle_autograd(Scheme::Midpoint);
+    fit_gradient_matches_candle_autograd(Scheme::Euler);
+}
+
+fn fit_gradient_matches_candle_autograd(scheme: Scheme) {
     let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/nmf-small.safetensors");
     let checkpoint = crate::network::checkpoint::load(&path).unwrap();
     let cloud_path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../blend-scenes/samples/vase.ply");
@@ -135,7 +146,7 @@ fn the_fit_gradient_matches_candle_autograd() {
     let target_flat: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
     let target_t = Tensor::from_vec(target_flat, (1, 2048, 3), &Device::Cpu).unwrap();
     let mut rng = SplitMix64::new(99);
-    let [s0, s1, s2] = flow_stages(&model, &code_t, &template_t, 2).unwrap();
+    let [s0, s1, s2] = flow_stages(&model, &code_t, &template_t, scheme, 2).unwrap();
     let l_v = chamfer_loss(&s0.unsqueeze(0).unwrap(), &target_t).unwrap();
     let p1 = sample_surface(&s1.unsqueeze(0).unwrap(), &faces, 2048, &mut rng).unwrap();
     let l_p1 = chamfer_loss(&p1, &target_t).unwrap();
@@ -147,26 +158,29 @@ fn the_fit_gradient_matches_candle_autograd() {
 
     // The engine.
     let layout = FlowLayout::new(config);
-    let mut engine = FitEngine::new(
+    let mut engine = FitEngine::with_scheme(
         config,
         layout.gather(&checkpoint.tensors).unwrap(),
         &code,
         &template.flat_vertices(),
         &faces,
+        scheme,
         2,
         LossSettings::chamfer(2048, [1.0, 2.0, 7.0]),
+        crate::fit::engine::KEEP_ACTIVATIONS_BYTES,
     )
     .unwrap();
     let mut rng = SplitMix64::new(99);
     let loss = engine.loss_and_gradient(&target, &mut rng).unwrap();
     assert!(engine.keeps_activations(), "the shipped model's level-3 fit keeps its activations");
     // The checkpointed path (activations recomputed in the backward) gives the same floats.
-    let mut recompute = FitEngine::with_activation_budget(
+    let mut recompute = FitEngine::with_scheme(
         config,
         layout.gather(&checkpoint.tensors).unwrap(),
         &code,
         &template.flat_vertices(),
         &faces,
+        scheme,
         2,
         LossSettings::chamfer(2048, [1.0, 2.0, 7.0]),
         0,
@@ -175,9 +189,9 @@ fn the_fit_gradient_matches_candle_autograd() {
     assert!(!recompute.keeps_activations());
     assert_eq!(recompute.loss_and_gradient(&target, &mut SplitMix64::new(99)).unwrap(), loss);
     assert_eq!(recompute.gradient(), engine.gradient(), "kept and recomputed activations");
-    assert!((loss - loss_candle).abs() < 1e-4 * loss_candle, "loss {loss} vs candle {loss_candle}");
+    assert!((loss - loss_candle).abs() < 1e-4 * loss_candle, "{scheme:?}: loss {loss} vs candle {loss_candle}");
     for (k, stage) in [&s0, &s1, &s2].into_iter().enumerate() {
-        assert!(relative_error(&engine.stages()[k], &values(stage)) < 1e-5, "stage {k}");
+        assert!(relative_error(&engine.stages()[k], &values(stage)) < 1e-5, "{scheme:?}: stage {k}");
     }
     let data = varmap.data().lock().unwrap();
     let mut worst: HashMap<String, f32> = HashMap::new();
@@ -190,7 +204,7 @@ fn the_fit_gradient_matches_candle_autograd() {
     // (db3.l2's first layer, whose gradient is a sum with heavy cancellation).
     let mut sorted: Vec<_> = worst.iter().collect();
     sorted.sort_by(|a, b| b.1.total_cmp(a.1));
-    eprintln!("worst relative gradient errors: {:?}", &sorted[..6]);
+    eprintln!("{scheme:?}: worst relative gradient errors: {:?}", &sorted[..6]);
     let bad: Vec<_> = worst.iter().filter(|(_, &e)| e > 5e-3).collect();
-    assert!(bad.is_empty(), "gradients off: {bad:?}");
+    assert!(bad.is_empty(), "{scheme:?}: gradients off: {bad:?}");
 }

@@ -62,14 +62,16 @@ pub fn step_times(
     match options.backend {
         FitBackend::Engine => {
             let layout = FlowLayout::new(config);
-            let mut engine = FitEngine::new(
+            let mut engine = FitEngine::with_scheme(
                 config,
                 layout.gather(tensors)?,
                 &code,
                 &template.flat_vertices(),
                 &faces,
+                options.scheme,
                 options.rk4_steps,
                 LossSettings::chamfer(options.surface_samples, options.loss_weights),
+                crate::fit::engine::KEEP_ACTIVATIONS_BYTES,
             )?;
             for i in 0..steps {
                 let (mut rng, target) = draw(i);
@@ -102,7 +104,7 @@ pub fn step_times(
                 let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
                 let target: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
                 let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
-                let [s0, s1, s2] = flow_stages(&model, &code, &template, options.rk4_steps)?;
+                let [s0, s1, s2] = flow_stages(&model, &code, &template, options.scheme, options.rk4_steps)?;
                 let t_forward = Instant::now();
                 let p1 = sample_surface(&s1.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
                 let p2 = sample_surface(&s2.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
