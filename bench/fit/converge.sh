@@ -4,7 +4,9 @@
 # cloud, with the same budget in steps (the runs are seeded and single-threaded, so they
 # reproduce exactly whatever the machine's load). Two processes share the clouds.
 # Writes bench/fit/results/converge-<stamp>.jsonl and prints the summary (converge_summary.py).
-# Usage: bench/fit/converge.sh [BUDGET] [VARIANTS] [CLOUD_IDS...]
+# Usage: [REFERENCE=variant] bench/fit/converge.sh [BUDGET] [VARIANTS] [CLOUD_IDS...]
+# (a variant may carry its own budget, `mid2@43it`; REFERENCE is the one the others are
+# paired with, `plain` by default).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BUDGET=${1:-20it}
@@ -31,4 +33,4 @@ run $(paths "${IDS[@]:$half}") > "$out.b" &
 wait
 cat "$out.a" "$out.b" > "$out" && rm "$out.a" "$out.b"
 uptime >> "bench/fit/results/converge-$stamp.machine"
-python3 bench/fit/converge_summary.py "$out"
+python3 bench/fit/converge_summary.py --reference "${REFERENCE:-plain}" "$out"

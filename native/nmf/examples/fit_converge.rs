@@ -3,9 +3,10 @@
 //! machine's load falls on every variant alike. Prints one JSON line per (cloud, variant).
 //! Usage: fit_converge CHECKPOINT BUDGET VARIANTS CLOUD...
 //! BUDGET is seconds of fitting (`10`) or a number of steps (`24it`, free of the machine's load).
-//! VARIANTS is a comma list of the names in `variant` below.
+//! VARIANTS is a comma list of the names in `variant` below, each optionally with its own
+//! budget after an `@` (`mid2@43it`): equal-cost comparisons of steps of different cost.
 use meshflow_mesh::progress::Progress;
-use meshflow_nmf::fit::{fit_with_observer, FitOptions, RateSchedule};
+use meshflow_nmf::fit::{fit_with_observer, FitOptions, RateSchedule, Scheme};
 
 /// The settings a variant changes from `FitOptions::default()` (time budget aside).
 fn variant(name: &str) -> FitOptions {
@@ -42,6 +43,21 @@ fn variant(name: &str) -> FitOptions {
         "lr1e-3-lap100" => FitOptions { learning_rate: 1e-3, laplacian_weight: 100.0, ..plain },
         "lr1e-3-edge1" => FitOptions { learning_rate: 1e-3, edge_weight: 1.0, ..plain },
         "default" => FitOptions::default(),
+        // Fewer FLOPs per step, from the defaults (bench/fit/RESULTS.md, "Fewer FLOPs per step").
+        "mid2" => FitOptions { scheme: Scheme::Midpoint, ..FitOptions::default() },
+        "mid1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, ..FitOptions::default() },
+        "euler2" => FitOptions { scheme: Scheme::Euler, ..FitOptions::default() },
+        "euler1" => FitOptions { scheme: Scheme::Euler, rk4_steps: 1, ..FitOptions::default() },
+        "rk4-1" => FitOptions { rk4_steps: 1, ..FitOptions::default() },
+        "c2f34" => FitOptions { final_template_level: 4, points_growth: 2, ..FitOptions::default() },
+        "c2f345" => FitOptions { final_template_level: 5, points_growth: 2, ..FitOptions::default() },
+        "mid1-c2f34" => FitOptions {
+            scheme: Scheme::Midpoint,
+            rk4_steps: 1,
+            final_template_level: 4,
+            points_growth: 2,
+            ..FitOptions::default()
+        },
         other => panic!("unknown variant {other}"),
     }
 }
@@ -53,15 +69,21 @@ fn main() {
         std::process::exit(2);
     }
     let checkpoint = meshflow_nmf::network::checkpoint::load(std::path::Path::new(&args[1])).expect("checkpoint");
-    let (time_budget, max_iterations) = match args[2].strip_suffix("it") {
-        Some(steps) => (1e6, steps.parse().expect("steps")),
-        None => (args[2].parse().expect("seconds"), usize::MAX),
+    let budget = |text: &str| -> (f64, usize) {
+        match text.strip_suffix("it") {
+            Some(steps) => (1e6, steps.parse().expect("steps")),
+            None => (text.parse().expect("seconds"), usize::MAX),
+        }
     };
     let variants: Vec<&str> = args[3].split(',').collect();
     for cloud_path in &args[4..] {
         let cloud = meshflow_mesh::io::read_points(std::path::Path::new(cloud_path)).expect("cloud");
         for name in &variants {
-            let options = FitOptions { time_budget, max_iterations, ..variant(name) };
+            let (base, (time_budget, max_iterations)) = match name.split_once('@') {
+                Some((base, own)) => (base, budget(own)),
+                None => (*name, budget(&args[2])),
+            };
+            let options = FitOptions { time_budget, max_iterations, ..variant(base) };
             let mut losses = Vec::new();
             let fit = fit_with_observer(&checkpoint, &cloud, &options, &Progress::new(), &mut |it| losses.push(it.loss))
                 .expect("fit");

@@ -1,12 +1,14 @@
 //! Fit-step benchmark (bench/fit/run.sh): interleaved rounds of the autograd step and the
 //! engine step on one cloud, same seeds, printing one JSON line per step.
-//! Usage: fit_step CHECKPOINT CLOUD [ROUNDS] [STEPS_PER_ROUND] [BACKENDS]
-//! BACKENDS is a comma list of `autograd` / `engine` (default both).
+//! Usage: fit_step CHECKPOINT CLOUD [ROUNDS] [STEPS_PER_ROUND] [BACKENDS] [SETTINGS]
+//! BACKENDS is a comma list of `autograd` / `engine` (default both). SETTINGS (default
+//! `rk4:2:3`) is SCHEME:RK_STEPS:LEVEL, the integration scheme ([`Scheme`]), its steps per
+//! solve and the template level, for timing the cheaper steps of bench/fit/RESULTS.md.
 //! `fit_step --fixture DIR CHECKPOINT CLOUD STEPS` instead writes what those steps consume
 //! (code, template, targets; raw little-endian f32/u32 files and meta.json) for
 //! bench/fit/bench_pytorch.py.
 use meshflow_nmf::fit::profile::{step_inputs, step_times};
-use meshflow_nmf::fit::{FitBackend, FitOptions};
+use meshflow_nmf::fit::{FitBackend, FitOptions, Scheme};
 
 fn write_f32(path: std::path::PathBuf, values: &[f32]) {
     let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -70,13 +72,26 @@ fn main() {
             other => panic!("unknown backend {other}"),
         })
         .collect();
+    let settings = args.get(6).map_or("rk4:2:3", String::as_str);
+    let parts: Vec<&str> = settings.split(':').collect();
+    let [scheme, rk_steps, level] = parts[..] else { panic!("SETTINGS is SCHEME:RK_STEPS:LEVEL, got {settings}") };
+    let scheme = Scheme::parse(scheme).unwrap_or_else(|| panic!("unknown scheme {scheme}"));
+    let rk4_steps: usize = rk_steps.parse().expect("RK steps");
+    let template_level: u32 = level.parse().expect("level");
     for round in 0..rounds {
         for &backend in &backends {
-            let options = FitOptions { backend, ..FitOptions::default() };
+            let options = FitOptions {
+                backend,
+                scheme,
+                rk4_steps,
+                template_level,
+                final_template_level: template_level,
+                ..FitOptions::default()
+            };
             let times = step_times(&checkpoint.config, &checkpoint.tensors, &cloud, &options, steps).expect("fit steps");
             for (i, t) in times.iter().enumerate() {
                 println!(
-                    "{{\"round\":{round},\"backend\":\"{}\",\"step\":{i},\"threads\":{},\"forward\":{:.5},\"sampling\":{:.5},\"chamfer\":{:.5},\"backward\":{:.5},\"adam\":{:.5},\"total\":{:.5},\"cpu\":{:.3},\"loss\":{:.6}}}",
+                    "{{\"round\":{round},\"backend\":\"{}\",\"settings\":\"{settings}\",\"step\":{i},\"threads\":{},\"forward\":{:.5},\"sampling\":{:.5},\"chamfer\":{:.5},\"backward\":{:.5},\"adam\":{:.5},\"total\":{:.5},\"cpu\":{:.3},\"loss\":{:.6}}}",
                     match backend { FitBackend::Engine => "engine", FitBackend::Autograd => "autograd" },
                     rayon::current_num_threads(),
                     t.forward, t.sampling, t.chamfer, t.backward, t.adam, t.total, t.cpu, t.loss
