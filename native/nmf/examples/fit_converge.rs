@@ -49,6 +49,14 @@ fn variant(name: &str) -> FitOptions {
         "euler2" => FitOptions { scheme: Scheme::Euler, ..FitOptions::default() },
         "euler1" => FitOptions { scheme: Scheme::Euler, rk4_steps: 1, ..FitOptions::default() },
         "rk4-1" => FitOptions { rk4_steps: 1, ..FitOptions::default() },
+        // The normal term where the input has normals (every validation cloud has them).
+        "normal0.001" => FitOptions { normal_weight: 0.001, ..FitOptions::default() },
+        "normal0.01" => FitOptions { normal_weight: 0.01, ..FitOptions::default() },
+        "normal0.1" => FitOptions { normal_weight: 0.1, ..FitOptions::default() },
+        "normal1" => FitOptions { normal_weight: 1.0, ..FitOptions::default() },
+        "mid1-normal0.1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, normal_weight: 0.1, ..FitOptions::default() },
+        "mid1-normal1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, normal_weight: 1.0, ..FitOptions::default() },
+        "rk4-1-normal0.1" => FitOptions { rk4_steps: 1, normal_weight: 0.1, ..FitOptions::default() },
         "c2f34" => FitOptions { final_template_level: 4, points_growth: 2, ..FitOptions::default() },
         "c2f345" => FitOptions { final_template_level: 5, points_growth: 2, ..FitOptions::default() },
         "mid1-c2f34" => FitOptions {

@@ -174,19 +174,26 @@ pub fn unit_sphere_normalisation(points: &[Vec3]) -> Result<(Vec3, f32)> {
 /// Exactly `n` of `points`, deterministic in `seed`: distinct points when there are enough,
 /// otherwise every point once plus draws with replacement.
 pub fn resample(points: &[Vec3], n: usize, seed: u64) -> Vec<Vec3> {
+    resample_indices(points.len(), n, seed).into_iter().map(|i| points[i]).collect()
+}
+
+/// The indices [`resample`] picks from `len` points (so that per-point data, e.g. normals,
+/// can be drawn alongside). `len` must be positive when `n` is.
+pub fn resample_indices(len: usize, n: usize, seed: u64) -> Vec<usize> {
     let mut rng = SplitMix64(seed ^ 0x6d65_7368_666c_6f77);
-    if points.len() >= n {
+    if len >= n {
         // Partial Fisher–Yates over indices.
-        let mut index: Vec<usize> = (0..points.len()).collect();
+        let mut index: Vec<usize> = (0..len).collect();
         for i in 0..n {
-            let j = i + rng.below(points.len() - i);
+            let j = i + rng.below(len - i);
             index.swap(i, j);
         }
-        index[..n].iter().map(|&i| points[i]).collect()
+        index.truncate(n);
+        index
     } else {
-        let mut out = points.to_vec();
+        let mut out: Vec<usize> = (0..len).collect();
         while out.len() < n {
-            out.push(points[rng.below(points.len())]);
+            out.push(rng.below(len));
         }
         out
     }
@@ -232,6 +239,9 @@ pub struct PreparedInput {
     pub encoder_input: Vec<f32>,
     pub centre: Vec3,
     pub scale: f32,
+    /// The input's normals scaled to unit length (a zero normal stays zero), where it has
+    /// them: the per-shape fit's normal term reads them.
+    pub unit_normals: Option<Vec<Vec3>>,
 }
 
 /// Validate `points` and the options, normalise and resample (the first step of [`reconstruct`]).
@@ -248,7 +258,8 @@ pub fn prepare_input(points: &PointCloud, options: &ReconstructOptions) -> Resul
     let unit_points: Vec<Vec3> = points.positions.iter().map(|&p| (p - centre) / scale).collect();
     let encoder_input: Vec<f32> =
         resample(&unit_points, options.encoder_points, options.seed).iter().flat_map(|p| p.to_array()).collect();
-    Ok(PreparedInput { unit_points, encoder_input, centre, scale })
+    let unit_normals = points.normals.as_ref().map(|normals| normals.iter().map(|n| n.normalize_or_zero()).collect());
+    Ok(PreparedInput { unit_points, encoder_input, centre, scale, unit_normals })
 }
 
 /// Reconstruct a mesh from `points` with `model`. Honours `progress` (fractions and

@@ -57,6 +57,7 @@ fn the_engine_gradient_matches_torch_autograd() {
             weights: [weights[0], weights[1], weights[2]],
             laplacian: text("laplacian").parse().unwrap(),
             edge_length: text("edge_length").parse().unwrap(),
+            normal: 0.0,
         },
     )
     .unwrap();

@@ -23,6 +23,7 @@ use rayon::prelude::*;
 
 use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights, VjpScratch};
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
+use super::normal_term::NormalTerm;
 use super::params::{DynamicsRanges, FlowLayout};
 use super::regularise::MeshRegulariser;
 use super::scheme::Scheme;
@@ -49,12 +50,15 @@ pub struct LossSettings {
     pub laplacian: f64,
     /// Weight of M_p2's mean squared edge length (added to the normalised Chamfer).
     pub edge_length: f64,
+    /// Weight of the normal term on M_p2's samples ([`super::normal_term`]; added to the
+    /// normalised Chamfer), applied when the step is given the target's normals.
+    pub normal: f64,
 }
 
 impl LossSettings {
     /// The training loss alone: Chamfer terms with `weights`, no regulariser.
     pub fn chamfer(surface_samples: usize, weights: [f64; 3]) -> Self {
-        LossSettings { surface_samples, weights, laplacian: 0.0, edge_length: 0.0 }
+        LossSettings { surface_samples, weights, laplacian: 0.0, edge_length: 0.0, normal: 0.0 }
     }
 }
 
@@ -128,6 +132,11 @@ pub struct FitEngine {
     chamfer: ChamferGrad,
     vertex_points: Vec<Vec3>,
     regulariser: MeshRegulariser,
+    normal_term: NormalTerm,
+    /// The input normals paired with M_p2's samples, reused between steps.
+    paired_normals: Vec<Vec3>,
+    /// L_n of the last loss (NaN when it had no normals).
+    normal_loss: f64,
     /// L_v, L_p1, L_p2 of the last loss (unweighted).
     terms: [f64; 3],
     loss: LossSettings,
@@ -235,6 +244,9 @@ impl FitEngine {
             rk4_steps,
             scheme,
             regulariser: MeshRegulariser::new(faces, n),
+            normal_term: NormalTerm::default(),
+            paired_normals: Vec::new(),
+            normal_loss: f64::NAN,
             terms: [f64::NAN; 3],
             params,
             grad: vec![0.0; len],
@@ -322,6 +334,11 @@ impl FitEngine {
         self.terms
     }
 
+    /// The normal term L_n (unweighted) of the last loss; NaN when it had none.
+    pub fn normal_loss(&self) -> f64 {
+        self.normal_loss
+    }
+
     /// Replaces the shape code (length `latent`): the next step is for another shape (training
     /// runs one engine over every shape of a batch).
     pub fn set_code(&mut self, code: &[f32]) -> Result<()> {
@@ -352,10 +369,29 @@ impl FitEngine {
     /// `rng`, and its gradient (left in [`FitEngine::gradient`]). A non-finite loss (a
     /// degenerate or exploded flow) returns NaN and leaves the gradient undefined.
     pub fn loss_and_gradient(&mut self, target: &[Vec3], rng: &mut SplitMix64) -> Result<f64> {
+        self.loss_and_gradient_with_normals(target, None, rng)
+    }
+
+    /// [`FitEngine::loss_and_gradient`] with the target's unit normals (one per target point)
+    /// where the input has them: the loss then includes the normal term at the weight
+    /// `LossSettings::normal` (nothing when that is 0).
+    pub fn loss_and_gradient_with_normals(
+        &mut self,
+        target: &[Vec3],
+        normals: Option<&[Vec3]>,
+        rng: &mut SplitMix64,
+    ) -> Result<f64> {
+        if normals.is_some_and(|n| n.len() != target.len()) {
+            return Err(NmfError::Input(format!(
+                "fit engine: {} target normals for {} target points",
+                normals.map_or(0, |n| n.len()),
+                target.len()
+            )));
+        }
         let start = std::time::Instant::now();
         self.forward();
         let forward_done = std::time::Instant::now();
-        let loss = self.loss(target, rng)?;
+        let loss = self.loss(target, normals, rng)?;
         let loss_done = std::time::Instant::now();
         self.times.forward = (forward_done - start).as_secs_f64();
         self.times.loss = (loss_done - forward_done).as_secs_f64();
@@ -559,7 +595,7 @@ impl FitEngine {
 
     /// The loss of the last forward and ∂loss/∂stage in `self.stage_grads`; `None` when a
     /// stage is degenerate (not finite, or no area to sample).
-    fn loss(&mut self, target: &[Vec3], rng: &mut SplitMix64) -> Result<Option<f64>> {
+    fn loss(&mut self, target: &[Vec3], normals: Option<&[Vec3]>, rng: &mut SplitMix64) -> Result<Option<f64>> {
         if target.is_empty() {
             return Err(NmfError::Input("fit engine: the target has no points".into()));
         }
@@ -583,6 +619,8 @@ impl FitEngine {
         }
         total += self.loss.weights[0] * l_v;
         self.terms = [l_v, f64::NAN, f64::NAN];
+        self.normal_loss = f64::NAN;
+        let mut normal_loss = 0.0f64;
         // L_p1, L_p2: points drawn on M_p1 and M_p2.
         for stage in 1..3 {
             if !self.samples.draw(&self.stages[stage], &self.faces, self.loss.surface_samples, rng) {
@@ -591,13 +629,27 @@ impl FitEngine {
             let Some(l) = self.chamfer.evaluate(&self.samples.points, &target_tree, target) else {
                 return Ok(None);
             };
+            if let (2, Some(normals), true) = (stage, normals, self.loss.normal > 0.0) {
+                self.paired_normals.clear();
+                self.paired_normals.extend(self.chamfer.nearest_target().iter().map(|&(j, _)| normals[j as usize]));
+                let w = self.loss.normal;
+                let l_n = self.normal_term.evaluate(
+                    &self.stages[2],
+                    &self.samples.corners,
+                    &self.paired_normals,
+                    w as f32,
+                    &mut self.stage_grads[2],
+                );
+                self.normal_loss = l_n;
+                normal_loss = w * l_n;
+            }
             let alpha = (self.loss.weights[stage] / wsum) as f32;
             self.chamfer.grad.iter_mut().for_each(|g| *g *= alpha);
             self.samples.scatter(&self.chamfer.grad, &mut self.stage_grads[stage]);
             total += self.loss.weights[stage] * l;
             self.terms[stage] = l;
         }
-        let mut loss = total / wsum;
+        let mut loss = total / wsum + normal_loss;
         // Regularisers on M_p2, added to the normalised Chamfer.
         if self.loss.laplacian > 0.0 {
             let w = self.loss.laplacian;

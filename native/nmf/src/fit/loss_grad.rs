@@ -83,6 +83,12 @@ pub struct ChamferGrad {
 }
 
 impl ChamferGrad {
+    /// For each predicted point of the last [`ChamferGrad::evaluate`], its nearest target
+    /// point's index and squared distance.
+    pub fn nearest_target(&self) -> &[(u32, f32)] {
+        &self.nearest_target
+    }
+
     /// The loss of `predicted` against the target (given as its tree and its points);
     /// `None` when a predicted point is not finite. The gradient is left in `self.grad`.
     /// Ties between equally near points go to either one (as with all pairs, the loss is the same).

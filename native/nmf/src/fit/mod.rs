@@ -29,6 +29,7 @@
 pub mod dynamics_grad;
 pub mod engine;
 pub mod loss_grad;
+pub mod normal_term;
 pub mod params;
 #[cfg(test)]
 mod parity_tests;
@@ -50,7 +51,7 @@ use crate::network::checkpoint::LoadedCheckpoint;
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use crate::network::model::{NeuralMeshFlow, ProgressSpan};
-use crate::reconstruct::{certified_reconstruction, prepare_input, resample, PreparedInput, Reconstruction, ReconstructOptions};
+use crate::reconstruct::{certified_reconstruction, prepare_input, resample, resample_indices, PreparedInput, Reconstruction, ReconstructOptions};
 use crate::template::Template;
 use crate::train::adam::Adam;
 use crate::train::chamfer::{chamfer_distance, chamfer_loss};
@@ -111,6 +112,9 @@ pub struct FitOptions {
     pub laplacian_weight: f64,
     /// Weight of M_p2's mean squared edge length ([`regularise`]; 0: none).
     pub edge_weight: f64,
+    /// Weight of the normal term ([`normal_term`]) where the input has normals (0: none;
+    /// inputs without normals are fitted without it).
+    pub normal_weight: f64,
     /// Weights of L_v, L_p1, L_p2.
     pub loss_weights: [f64; 3],
     /// Samples per side of the before/after Chamfer ([`surface_chamfer`]).
@@ -152,6 +156,7 @@ impl Default for FitOptions {
             keep_best: false,
             laplacian_weight: 10.0,
             edge_weight: 0.0,
+            normal_weight: 0.0,
             loss_weights: [1.0, 2.0, 7.0],
             chamfer_samples: CHAMFER_SAMPLES,
             seed: 0,
@@ -204,14 +209,18 @@ impl FitOptions {
             return bad(format!("points_growth must be in 1..=16, got {}", self.points_growth));
         }
         self.schedule.validate()?;
-        for (name, w) in [("laplacian_weight", self.laplacian_weight), ("edge_weight", self.edge_weight)] {
+        for (name, w) in [
+            ("laplacian_weight", self.laplacian_weight),
+            ("edge_weight", self.edge_weight),
+            ("normal_weight", self.normal_weight),
+        ] {
             if !(w.is_finite() && w >= 0.0) {
                 return bad(format!("{name} must be non-negative and finite, got {w}"));
             }
         }
         if self.backend == FitBackend::Autograd && !self.is_plain_step() {
             return bad("the autograd backend runs the plain training step only: one template level, a constant rate, \
-                 no best-iterate and no regulariser"
+                 no best-iterate, no regulariser and no normal term"
                 .into());
         }
         if self.loss_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || self.loss_weights.iter().sum::<f64>() <= 0.0 {
@@ -230,6 +239,7 @@ impl FitOptions {
             && !self.keep_best
             && self.laplacian_weight == 0.0
             && self.edge_weight == 0.0
+            && self.normal_weight == 0.0
     }
 
     /// These options reduced to the plain training step (see [`FitOptions::is_plain_step`]).
@@ -240,6 +250,7 @@ impl FitOptions {
             keep_best: false,
             laplacian_weight: 0.0,
             edge_weight: 0.0,
+            normal_weight: 0.0,
             ..self.clone()
         }
     }
@@ -252,6 +263,7 @@ impl FitOptions {
             weights: self.loss_weights,
             laplacian: self.laplacian_weight,
             edge_length: self.edge_weight,
+            normal: self.normal_weight,
         };
         (self.target_points * growth, loss)
     }
@@ -324,9 +336,22 @@ pub fn is_fitted_parameter(key: &str) -> bool {
 /// input, and the generator the step's surface samples then come from. Every fit loop and the
 /// profile's backends use it, so the same seed gives each of them the same targets and samples.
 pub(crate) fn step_draw(input: &PreparedInput, seed: u64, step: usize, count: usize) -> (SplitMix64, Vec<Vec3>) {
-    let mut rng = SplitMix64::new(seed ^ 0xF17_0000_0000 ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let target = resample(&input.unit_points, count, rng.next_u64());
+    let (rng, target, _) = step_draw_with_normals(input, seed, step, count);
     (rng, target)
+}
+
+/// [`step_draw`] with the drawn points' unit normals where the input has normals.
+pub(crate) fn step_draw_with_normals(
+    input: &PreparedInput,
+    seed: u64,
+    step: usize,
+    count: usize,
+) -> (SplitMix64, Vec<Vec3>, Option<Vec<Vec3>>) {
+    let mut rng = SplitMix64::new(seed ^ 0xF17_0000_0000 ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let picked = resample_indices(input.unit_points.len(), count, rng.next_u64());
+    let target = picked.iter().map(|&i| input.unit_points[i]).collect();
+    let normals = input.unit_normals.as_ref().map(|n| picked.iter().map(|&i| n[i]).collect());
+    (rng, target, normals)
 }
 
 /// Chamfer-L2 (squared distances, mean per direction, summed; the training definition)
@@ -507,9 +532,9 @@ pub fn fit_tensors(
             level = wanted;
         }
         let step_start = Instant::now();
-        let (mut rng, target) = step_draw(&input, options.seed, iterations, target_points);
+        let (mut rng, target, normals) = step_draw_with_normals(&input, options.seed, iterations, target_points);
         let loss = if let Some(engine) = engine.as_mut() {
-            let loss = engine.loss_and_gradient(&target, &mut rng)?;
+            let loss = engine.loss_and_gradient_with_normals(&target, normals.as_deref(), &mut rng)?;
             if loss.is_finite() {
                 if options.keep_best && loss < best.0 {
                     best.0 = loss;
