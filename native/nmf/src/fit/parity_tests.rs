@@ -208,3 +208,42 @@ fn fit_gradient_matches_candle_autograd(scheme: Scheme) {
     let bad: Vec<_> = worst.iter().filter(|(_, &e)| e > 5e-3).collect();
     assert!(bad.is_empty(), "{scheme:?}: gradients off: {bad:?}");
 }
+
+/// The normal term is added to the loss only when the step is given the target's normals
+/// and its weight is positive, by exactly `weight · L_n`, and it changes the gradient.
+#[test]
+fn the_normal_term_enters_only_with_normals() {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let checkpoint = crate::network::checkpoint::load(&root.join("models/nmf-small.safetensors")).unwrap();
+    let cloud = meshflow_mesh::io::read_points(&root.join("blend-scenes/samples/vase.ply")).unwrap();
+    let input = prepare_input(&cloud, &FitOptions::default().reconstruct).unwrap();
+    let normals_all = input.unit_normals.as_ref().expect("the sample vase has normals");
+    let config = &checkpoint.config;
+    let code = NeuralMeshFlow::from_tensors(config, checkpoint.tensors.clone()).unwrap().encode(&input.encoder_input).unwrap();
+    let template = Template::icosphere(3).unwrap();
+    let picked = resample_indices(input.unit_points.len(), 1024, 3);
+    let target: Vec<_> = picked.iter().map(|&i| input.unit_points[i]).collect();
+    let normals: Vec<_> = picked.iter().map(|&i| normals_all[i]).collect();
+    let layout = FlowLayout::new(config);
+    let settings = LossSettings { normal: 0.1, ..LossSettings::chamfer(1024, [1.0, 2.0, 7.0]) };
+    let mut engine = FitEngine::new(
+        config,
+        layout.gather(&checkpoint.tensors).unwrap(),
+        &code,
+        &template.flat_vertices(),
+        &template.mesh().triangles,
+        2,
+        settings,
+    )
+    .unwrap();
+    let without = engine.loss_and_gradient_with_normals(&target, None, &mut SplitMix64::new(7)).unwrap();
+    assert!(engine.normal_loss().is_nan());
+    let grad_without = engine.gradient().to_vec();
+    let with = engine.loss_and_gradient_with_normals(&target, Some(&normals), &mut SplitMix64::new(7)).unwrap();
+    let l_n = engine.normal_loss();
+    assert!(l_n > 0.0 && l_n < 1.0, "L_n = {l_n}");
+    assert!((with - without - 0.1 * l_n).abs() < 1e-9, "{with} − {without} vs 0.1 · {l_n}");
+    assert!(relative_error(engine.gradient(), &grad_without) > 1e-4, "the normal term moved no gradient");
+    let err = engine.loss_and_gradient_with_normals(&target, Some(&normals[1..]), &mut SplitMix64::new(7)).unwrap_err();
+    assert!(err.to_string().contains("normals"), "{err}");
+}
