@@ -8,9 +8,12 @@
 use meshflow_mesh::progress::Progress;
 use meshflow_nmf::fit::{fit_with_observer, FitOptions, RateSchedule, Scheme};
 
-/// The settings a variant changes from `FitOptions::default()` (time budget aside).
+/// The settings of a variant (time budget aside).
 fn variant(name: &str) -> FitOptions {
-    let plain = FitOptions::default().plain_step();
+    // Training's integration (RK4, 2 steps per solve): what every variant but `default`
+    // started from when it was measured.
+    let rk4x2 = FitOptions { scheme: Scheme::Rk4, rk4_steps: 2, ..FitOptions::default() };
+    let plain = rk4x2.plain_step();
     let cosine = RateSchedule::Cosine { floor: 0.05 };
     match name {
         "plain" => plain,
@@ -43,28 +46,31 @@ fn variant(name: &str) -> FitOptions {
         "lr1e-3-lap100" => FitOptions { learning_rate: 1e-3, laplacian_weight: 100.0, ..plain },
         "lr1e-3-edge1" => FitOptions { learning_rate: 1e-3, edge_weight: 1.0, ..plain },
         "default" => FitOptions::default(),
-        // Fewer FLOPs per step, from the defaults (bench/fit/RESULTS.md, "Fewer FLOPs per step").
-        "mid2" => FitOptions { scheme: Scheme::Midpoint, ..FitOptions::default() },
-        "mid1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, ..FitOptions::default() },
-        "euler2" => FitOptions { scheme: Scheme::Euler, ..FitOptions::default() },
-        "euler1" => FitOptions { scheme: Scheme::Euler, rk4_steps: 1, ..FitOptions::default() },
-        "rk4-1" => FitOptions { rk4_steps: 1, ..FitOptions::default() },
+        // The defaults with training's RK4 × 2 steps: the defaults before the midpoint rule
+        // (called `default` in the results of 2026-12-22 06:03–06:45 UTC).
+        "rk4-2" => rk4x2,
+        // Fewer FLOPs per step, from rk4-2 (bench/fit/RESULTS.md, "Fewer FLOPs per step").
+        "mid2" => FitOptions { scheme: Scheme::Midpoint, ..rk4x2.clone() },
+        "mid1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, ..rk4x2.clone() },
+        "euler2" => FitOptions { scheme: Scheme::Euler, ..rk4x2.clone() },
+        "euler1" => FitOptions { scheme: Scheme::Euler, rk4_steps: 1, ..rk4x2.clone() },
+        "rk4-1" => FitOptions { rk4_steps: 1, ..rk4x2.clone() },
         // The normal term where the input has normals (every validation cloud has them).
-        "normal0.001" => FitOptions { normal_weight: 0.001, ..FitOptions::default() },
-        "normal0.01" => FitOptions { normal_weight: 0.01, ..FitOptions::default() },
-        "normal0.1" => FitOptions { normal_weight: 0.1, ..FitOptions::default() },
-        "normal1" => FitOptions { normal_weight: 1.0, ..FitOptions::default() },
-        "mid1-normal0.1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, normal_weight: 0.1, ..FitOptions::default() },
-        "mid1-normal1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, normal_weight: 1.0, ..FitOptions::default() },
-        "rk4-1-normal0.1" => FitOptions { rk4_steps: 1, normal_weight: 0.1, ..FitOptions::default() },
-        "c2f34" => FitOptions { final_template_level: 4, points_growth: 2, ..FitOptions::default() },
-        "c2f345" => FitOptions { final_template_level: 5, points_growth: 2, ..FitOptions::default() },
+        "normal0.001" => FitOptions { normal_weight: 0.001, ..rk4x2.clone() },
+        "normal0.01" => FitOptions { normal_weight: 0.01, ..rk4x2.clone() },
+        "normal0.1" => FitOptions { normal_weight: 0.1, ..rk4x2.clone() },
+        "normal1" => FitOptions { normal_weight: 1.0, ..rk4x2.clone() },
+        "mid1-normal0.1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, normal_weight: 0.1, ..rk4x2.clone() },
+        "mid1-normal1" => FitOptions { scheme: Scheme::Midpoint, rk4_steps: 1, normal_weight: 1.0, ..rk4x2.clone() },
+        "rk4-1-normal0.1" => FitOptions { rk4_steps: 1, normal_weight: 0.1, ..rk4x2.clone() },
+        "c2f34" => FitOptions { final_template_level: 4, points_growth: 2, ..rk4x2.clone() },
+        "c2f345" => FitOptions { final_template_level: 5, points_growth: 2, ..rk4x2.clone() },
         "mid1-c2f34" => FitOptions {
             scheme: Scheme::Midpoint,
             rk4_steps: 1,
             final_template_level: 4,
             points_growth: 2,
-            ..FitOptions::default()
+            ..rk4x2.clone()
         },
         other => panic!("unknown variant {other}"),
     }

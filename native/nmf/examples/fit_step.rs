@@ -20,7 +20,9 @@ fn fixture(args: &[String]) {
     let checkpoint = meshflow_nmf::network::checkpoint::load(std::path::Path::new(&args[3])).expect("checkpoint");
     let cloud = meshflow_mesh::io::read_points(std::path::Path::new(&args[4])).expect("cloud");
     let steps: usize = args.get(5).map_or(8, |s| s.parse().expect("steps"));
-    let options = FitOptions::default();
+    // The benchmark's step (RK4, 2 steps per solve: the training setting bench_pytorch.py
+    // implements), whatever the fit's defaults are.
+    let options = FitOptions { scheme: Scheme::Rk4, rk4_steps: 2, ..FitOptions::default() };
     let inputs = step_inputs(&checkpoint.config, &checkpoint.tensors, &cloud, &options, steps).expect("step inputs");
     std::fs::create_dir_all(&dir).expect("fixture dir");
     write_f32(dir.join("code.f32"), &inputs.code);

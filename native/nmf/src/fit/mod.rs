@@ -85,10 +85,13 @@ pub struct FitOptions {
     /// Points sampled on M_p1 and M_p2 for L_p1, L_p2.
     pub surface_samples: usize,
     /// RK steps per NODE solve while fitting (the shipped model was trained with 2 of RK4).
+    /// Default 1, with `scheme` midpoint: see there.
     pub rk4_steps: usize,
-    /// The scheme of those steps ([`Scheme`]): RK4 by default; midpoint and Euler do a half
-    /// and a quarter of its dynamics work per step (bench/fit/RESULTS.md, "Fewer FLOPs per
-    /// step", for what that buys).
+    /// The scheme of those steps ([`Scheme`]). Default: the explicit midpoint rule, 1 step
+    /// per solve, 0.27× the dynamics work of training's RK4 with 2 steps. On 10 validation
+    /// shapes at equal cost (75 such steps against 20 of RK4 × 2) the certified output's
+    /// Chamfer was 0.42× (median) that of RK4 × 2, better on 10 of 10, with 2.0% of faces
+    /// under 10° against 2.5% (bench/fit/RESULTS.md, "Fewer FLOPs per step").
     pub scheme: Scheme,
     /// Icosphere level of the template the loss is computed on first (3, as in training).
     pub template_level: u32,
@@ -113,7 +116,10 @@ pub struct FitOptions {
     /// Weight of M_p2's mean squared edge length ([`regularise`]; 0: none).
     pub edge_weight: f64,
     /// Weight of the normal term ([`normal_term`]) where the input has normals (0: none;
-    /// inputs without normals are fitted without it).
+    /// inputs without normals are fitted without it). Default 0: at 0.1 with the default
+    /// scheme it lowered the Chamfer on 7 of 10 validation shapes (0.81× median, 0.90× mean)
+    /// but raised it by 37–47% on the two with thin parts (a stool, an airliner); 1
+    /// over-constrained (bench/fit/RESULTS.md, "The normal term").
     pub normal_weight: f64,
     /// Weights of L_v, L_p1, L_p2.
     pub loss_weights: [f64; 3],
@@ -147,8 +153,8 @@ impl Default for FitOptions {
             learning_rate: 1e-3,
             target_points: 2048,
             surface_samples: 2048,
-            rk4_steps: 2,
-            scheme: Scheme::Rk4,
+            rk4_steps: 1,
+            scheme: Scheme::Midpoint,
             template_level: 3,
             final_template_level: 3,
             points_growth: 1,
@@ -661,12 +667,14 @@ mod tests {
         let before: HashMap<String, Vec<f32>> =
             model.tensors.iter().map(|(k, t)| (k.clone(), t.flatten_all().unwrap().to_vec1().unwrap())).collect();
         let mut seen = Vec::new();
-        let result = fit_with_observer(&model, &vase(), &quick(3), &Progress::new(), &mut |it| seen.push(it.iteration))
+        // 8 steps of the default midpoint rule cost about as much as 2 of RK4 × 2 (a step of
+        // it is 0.27× one of those); its first 3 did not yet lower the vase's Chamfer.
+        let result = fit_with_observer(&model, &vase(), &quick(8), &Progress::new(), &mut |it| seen.push(it.iteration))
             .unwrap();
         let stats = &result.stats;
-        assert_eq!(stats.iterations, 3, "the iteration budget is the limit here");
+        assert_eq!(stats.iterations, 8, "the iteration budget is the limit here");
         assert_eq!(stats.stopped_by, FitStop::Iterations);
-        assert_eq!(seen, (1..=3).collect::<Vec<_>>());
+        assert_eq!(seen, (1..=8).collect::<Vec<_>>());
         assert!(
             stats.chamfer_after < stats.chamfer_before,
             "Chamfer {} -> {}",
