@@ -196,6 +196,25 @@ def test_vertex_budget_runs_on_a_remeshed_copy(factory_scene, tmp_path):
     assert np.array_equal(vertex_buffer(source), before)
 
 
+@pytest.mark.parametrize("offset", [1e6, 1e7])
+def test_a_georeferenced_body_keeps_its_shape(factory_scene, tmp_path, offset):
+    """A 100-unit sphere 10^6 / 10^7 units from the origin, the offset in its transform (as
+    Reconstruct stores a georeferenced result): the dropped body is the sphere's own shape
+    scaled to the body size, not float32 world coordinates rounded to 0.06 / 1 unit."""
+    source = make_object("far", sphere)
+    source.scale = (50.0, 50.0, 50.0)
+    source.location = (offset, -offset / 2, 25.0)
+    report = drop(source, tmp_path, frame_count=2, keep_scene=True)
+    scene = bpy.data.scenes[report["scene"]]
+    body = scene.objects[report["tested"]["body_object"]]
+    local = vertex_buffer(source).reshape(-1, 3).astype(np.float64)
+    dropped = vertex_buffer(body).reshape(-1, 3).astype(np.float64)
+    # Same shape up to the drop test's scale to 2 m and its placement over the floor.
+    expected = (local - (local.min(axis=0) + local.max(axis=0)) / 2) * (2.0 / np.ptp(local, axis=0).max())
+    placed = dropped - (dropped.min(axis=0) + dropped.max(axis=0)) / 2
+    assert np.abs(placed - expected).max() < 1e-5
+    assert report["tested"]["precheck"]["soft_body_ready"]
+
 def _no_active_object():
     bpy.context.view_layer.objects.active = None
 

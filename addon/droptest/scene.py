@@ -36,7 +36,13 @@ def validate_source(obj):
 
 
 def world_mesh_copy(context, obj, name):
-    """A new mesh datablock: `obj` with its modifiers applied, in world space."""
+    """A new mesh datablock: `obj` with its modifiers applied, in world orientation and scale
+    but about the object's own origin (its world translation is left out).
+
+    Why not the full world matrix: vertices are float32, and a georeferenced object 10^7
+    units from the world origin (the offset in its transform, as Reconstruct stores it)
+    would come out rounded to whole units, a mangled body. The drop test re-centres every
+    body over its floor anyway (place_body), so the translation carries nothing it needs."""
     validate_source(obj)
     depsgraph = context.evaluated_depsgraph_get()
     mesh = bpy.data.meshes.new_from_object(obj.evaluated_get(depsgraph), preserve_all_data_layers=False, depsgraph=depsgraph)
@@ -46,7 +52,9 @@ def world_mesh_copy(context, obj, name):
             raise ValueError(f"'{obj.name}' has no vertices")
         if len(mesh.polygons) == 0:
             raise ValueError(f"'{obj.name}' has no faces: a soft body needs a surface (reconstruct it first)")
-        mesh.transform(obj.matrix_world)
+        linear = obj.matrix_world.copy()
+        linear.translation = (0.0, 0.0, 0.0)
+        mesh.transform(linear)
         positions, _, _ = mesh_arrays(mesh)
         if not np.isfinite(positions).all():
             raise ValueError(f"'{obj.name}' has NaN or infinite vertex coordinates")
