@@ -138,6 +138,9 @@ def test_welded_sphere_passes(factory_scene, tmp_path):
         assert (pixels == color).all(axis=2).sum() > 100
     # The cost was estimated before the run and measured during it.
     assert report["cost"]["estimated_before_s"] > 0 and report["cost"]["measured_s_per_frame"] > 0
+    frame_seconds = report["cost"]["frame_seconds"]
+    assert len(frame_seconds) == FRAMES and all(s > 0 for s in frame_seconds)
+    assert abs(sum(frame_seconds) / FRAMES - report["cost"]["measured_s_per_frame"]) < 1e-9
 
 
 def test_triangle_soup_collapses_and_fails(factory_scene, tmp_path):

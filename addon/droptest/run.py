@@ -343,6 +343,9 @@ class DropTest:
             "estimated_after_warmup_s_per_frame": warm[0] if warm else None,
             "measured_s_per_frame": measured_per_frame,
             "measured_s": sum(self.frame_seconds),
+            # Per frame: the solver's cost climbs as the body speeds up and lands, then falls as
+            # it settles, so the mean alone hides where a long run spends its time.
+            "frame_seconds": list(self.frame_seconds),
             "estimated_before_s_per_frame": (self.estimate_before_s / self.settings.frame_count
                                              if self.estimate_before_s is not None else None),
             "measured_s_per_frame_per_vertex2": (measured_per_frame / self.vertex_count ** 2
