@@ -221,6 +221,27 @@ def test_make_simulation_ready_gives_the_papers_rubber_body_and_a_ground(factory
     assert len([o for o in bpy.context.scene.objects if any(m.type == "COLLISION" for m in o.modifiers)]) == 1
 
 
+@pytest.mark.parametrize("offset, warned", [(0.0, False), (1e7, True)])
+def test_make_simulation_ready_warns_where_the_solver_cannot_resolve_the_body(factory_scene, native, capfd,
+                                                                               offset, warned):
+    """Blender's soft body integrates in single-precision world coordinates: 10^7 units out
+    its points move in steps of one unit, 0.5% of this 200-unit scan. The mesh is certified
+    there (stored about its centre), but pressing Play would not show the paper's drop, so
+    the operator says so; near the origin it does not."""
+    bpy = factory_scene
+    set_model(bpy)
+    local = sampled_ellipsoid_points(native) * np.float32(100.0)
+    make_object(bpy, "Lidar", (local + np.array([offset, -offset / 2, 25.0])).astype(np.float32))
+    capfd.readouterr()
+    assert bpy.ops.meshflow.make_simulation_ready(topology="SPHERE", vertex_count="2") == {"FINISHED"}
+    out = capfd.readouterr().out
+    body = bpy.context.active_object
+    assert body.get("meshflow_certified") is True and body.soft_body is not None
+    assert ("from the world origin" in out) == warned, out
+    if warned:
+        assert "steps of 1 (0.5% of its size)" in out, out
+
+
 def test_a_long_job_does_not_rerun_synchronously_from_redo(factory_scene, native, capfd):
     from conftest import undo_context
 

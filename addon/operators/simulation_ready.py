@@ -11,7 +11,9 @@ Everything else is Reconstruct's (it reuses Reconstruct's input gathering and re
 creation through the same mixin, as Fit to Points does): the source is never changed, and
 a result that the checker did not certify gets no soft body."""
 import bpy
+import numpy as np
 from bpy.props import EnumProperty
+from mathutils import Vector
 
 from .. import lib
 from ..droptest import DropTestSettings
@@ -22,6 +24,27 @@ _Reconstruct = reconstruct.MESHFLOW_OT_reconstruct
 
 # Template levels and their vertex counts (an icosphere of level L has 10 * 4^L + 2).
 VERTEX_COUNTS = (("2", 162), ("3", 642), ("4", 2562), ("5", 10242))
+
+
+# A soft body's springs are about a fiftieth of its size at 2,562 vertices: a position step
+# of a thousandth of the size is 5% of a spring, where the simulation stops being smooth.
+_WORLD_PRECISION_OF_SIZE = 1e-3
+
+
+def world_precision_warning(body):
+    """A warning when `body` is so far from the world origin that Blender's soft body, which
+    integrates its points in single-precision world coordinates, moves them in steps coarser
+    than _WORLD_PRECISION_OF_SIZE of its size (a georeferenced scan 10^7 units out: steps of
+    one unit); None otherwise. The mesh itself is fine there: Reconstruct stores it about
+    its own centre, with the offset in its transform."""
+    corners = np.array([body.matrix_world @ Vector(corner) for corner in body.bound_box], dtype=np.float64)
+    size = float(np.ptp(corners, axis=0).max())
+    step = float(np.spacing(np.float32(np.abs(corners).max())))
+    if not size > 0.0 or step <= _WORLD_PRECISION_OF_SIZE * size:
+        return None
+    return (f'"{body.name}" is {np.abs(corners).max():,.0f} units from the world origin, where Blender\'s soft body '
+            f"moves its points in steps of {step:g} ({step / size:.1%} of its size): move it (and its ground) near the "
+            "origin before pressing Play")
 
 
 def has_collider(scene):
@@ -120,6 +143,9 @@ class MESHFLOW_OT_make_simulation_ready(native_job.NativeJobOperator, bpy.types.
                     f"Soft Body (pull {material.pull}, push {material.push}, bending {material.bend})"
                     + (f' over the new ground "{ground.name}"' if ground else " (the scene's collider is the ground)")
                     + ": press Play")
+        far = world_precision_warning(body)
+        if far:
+            self.report({"WARNING"}, far)
         return {"FINISHED"}
 
 
