@@ -408,3 +408,16 @@ def test_the_estimate_is_calibrated_robustly(factory_scene, tmp_path):
     drop(make_object("full", sphere), tmp_path, frame_count=30)
     assert len(calibration.runs[True]) == min(len(pooled) + 1, 3)
     assert calibration.per_vertex2[True] != figure
+
+
+def test_the_running_estimate_leaves_out_the_start_frame(blender):
+    """Frame 1 is the point cache's start frame: Blender does not integrate it, so it costs
+    next to nothing and would halve the first running estimate."""
+    import sys
+
+    from conftest import ADDON_MODULE
+
+    cost = sys.modules[ADDON_MODULE + ".droptest.cost"]
+    assert cost.running_estimate([0.1, 2.0], 10) is None
+    assert cost.running_estimate([0.1, 2.0, 2.0], 10) == (2.0, 20.0)
+    assert cost.running_estimate([0.1, 1.0, 1.0, 1.0, 1.0, 3.0], 2) == (1.5, 3.0)

@@ -40,6 +40,9 @@ RECORDED_RUNS = 3
 
 # Frames measured before a running estimate is given, and how many recent frames it averages:
 # the solver's cost per frame climbs as the body falls faster, then settles after contact.
+# Neither counts the first frame: it is the point cache's start frame, which Blender does not
+# integrate (0.1 s against 1.6-2.0 s for each later frame of a 642-vertex body), so counting
+# it halved the first running estimate ("~4 min left" 2 frames into a 35-minute drop).
 WARMUP_FRAMES = 2
 RECENT_FRAMES = 4
 
@@ -87,10 +90,12 @@ CALIBRATION = Calibration()
 
 
 def running_estimate(frame_seconds, frames_left):
-    """(seconds per frame, seconds left) from the frames measured so far, or None during warm-up."""
-    if len(frame_seconds) < WARMUP_FRAMES:
+    """(seconds per frame, seconds left) from the frames measured so far (frame_seconds[0] is
+    the start frame, not integrated, and left out), or None during warm-up."""
+    integrated = frame_seconds[1:]
+    if len(integrated) < WARMUP_FRAMES:
         return None
-    recent = frame_seconds[-RECENT_FRAMES:]
+    recent = integrated[-RECENT_FRAMES:]
     per_frame = sum(recent) / len(recent)
     return per_frame, per_frame * frames_left
 

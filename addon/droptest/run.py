@@ -334,7 +334,7 @@ class DropTest:
         """Estimated against measured solver time, and this run recorded as the calibration."""
         simulated = len(self.frame_seconds)
         measured_per_frame = sum(self.frame_seconds) / simulated if simulated else None
-        warm = cost.running_estimate(self.frame_seconds[:cost.WARMUP_FRAMES], 0)
+        warm = cost.running_estimate(self.frame_seconds[:1 + cost.WARMUP_FRAMES], 0)
         self_collision = self.settings.material.use_self_collision
         result = {
             "vertices": self.vertex_count,
