@@ -421,3 +421,28 @@ def test_the_running_estimate_leaves_out_the_start_frame(blender):
     assert cost.running_estimate([0.1, 2.0], 10) is None
     assert cost.running_estimate([0.1, 2.0, 2.0], 10) == (2.0, 20.0)
     assert cost.running_estimate([0.1, 1.0, 1.0, 1.0, 1.0, 3.0], 2) == (1.5, 3.0)
+
+
+def test_a_body_the_checker_rejects_is_announced_before_the_first_frame(factory_scene, tmp_path, capfd):
+    """The voxel remesh of the shipped vase reconstruction at a budget breaks its thin walls
+    into separate shells: the checker rejects the body, so the run can only FAIL, and the
+    operator says so before simulating (a 5,000-vertex run of it costs hours)."""
+    import os
+
+    from conftest import ADDON_MODULE, ROOT
+
+    bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = ""
+    assert bpy.ops.meshflow.reconstruct(filepath=os.path.join(ROOT, "blend-scenes", "samples", "vase.ply")) == {"FINISHED"}
+    result = bpy.context.active_object
+    capfd.readouterr()
+    report = drop(result, tmp_path, frame_count=2, resolution="VERTEX_BUDGET", vertex_budget=400, self_collision=False)
+    captured = capfd.readouterr()
+    said = captured.out + captured.err
+    assert not report["tested"]["precheck"]["soft_body_ready"]
+    assert "not soft-body ready" in said and "separate shells" in said and "drop it at Original resolution" in said, said
+    assert "checker" in report["tested"]["verdict"]["failed"] and report["status"] == "FAIL"
+    # A body the checker accepts gets no such line.
+    capfd.readouterr()
+    drop(make_object("fine", sphere), tmp_path, frame_count=2)
+    captured = capfd.readouterr()
+    assert "not soft-body ready" not in captured.out + captured.err

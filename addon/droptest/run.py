@@ -209,6 +209,24 @@ class DropTest:
         self.timing["warm_up_s"] = time.perf_counter() - start
         return self.timing["warm_up_s"]
 
+    def precheck_warning(self):
+        """One line when the checker already rejects the tested body before its first frame
+        (its verdict will be FAIL whatever the solver does), else None. For a remeshed body
+        the line says what broke it: a voxel remesh loses walls thinner than its voxel, and
+        the islands and slivers it leaves also make the solver crawl, so the artist can stop
+        a run of hours at once."""
+        body = self.bodies[0] if self.bodies else None
+        if body is None or not body.precheck.get("available") or \
+                (body.precheck["soft_body_ready"] and body.precheck["self_intersecting_faces"] == 0):
+            return None
+        reasons = "; ".join(body.precheck["reasons"]) or "not soft-body ready"
+        line = f"the body to drop is not soft-body ready ({reasons}): the verdict will be FAIL"
+        if body.resolution.get("mode") == "VERTEX_BUDGET":
+            voxel = body.resolution["voxel_size"]
+            line += (f". The voxel remesh at {body.resolution['vertex_budget']:,} vertices (voxel {voxel:.2g} of the size) "
+                     "broke it, as it does walls thinner than a voxel: drop it at Original resolution")
+        return line
+
     @property
     def vertex_count(self):
         """Vertices the solver moves: every dropped body's."""

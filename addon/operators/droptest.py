@@ -134,6 +134,11 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         self.report({"INFO"}, message)
         if bpy.app.background:
             print(f"meshflow: {message}", file=sys.stderr, flush=True)
+        warning = test.precheck_warning()
+        if warning:
+            self.report({"WARNING"}, f"Drop test of '{test.source.name}': {warning}")
+            if bpy.app.background:
+                print(f"meshflow: {warning}", file=sys.stderr, flush=True)
 
     def execute(self, context):
         if native_job.refuse_repeat(self):
