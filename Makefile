@@ -83,6 +83,9 @@ addon: wheel
 # x86_64 Linux machine (docs/platforms.md): each wheel by maturin with zig as linker, one
 # target at a time, into target/<triple>/; then the zips, Blender's validation, the structural
 # checks of every wheel (tools/release/binary_check.py) and auditwheel on the Linux one.
+# The macOS minimum versions are set, not left to rustc's defaults: 11.0 is the first macOS on
+# Apple silicon, 10.13 the oldest Intel macOS the build claims (Blender 4.2 itself needs 11.2);
+# zig links each module for exactly that version and maturin writes it into the wheel tag.
 RELEASE_DIR := $(ROOT)/target/wheels-release
 RELEASE_TARGETS := x86_64-unknown-linux-gnu x86_64-pc-windows-gnu aarch64-apple-darwin x86_64-apple-darwin
 release: venv release-venv
@@ -90,7 +93,9 @@ release: venv release-venv
 	for target in $(RELEASE_TARGETS); do \
 		rustup target add $$target >/dev/null || exit 1; \
 		compat=$$(case $$target in *linux*) echo --compatibility manylinux_2_28;; esac); \
-		$(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml \
+		macos=$$(case $$target in aarch64-apple-*) echo MACOSX_DEPLOYMENT_TARGET=11.0;; \
+			x86_64-apple-*) echo MACOSX_DEPLOYMENT_TARGET=10.13;; esac); \
+		env $$macos $(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml \
 			--zig --target $$target $$compat -o $(RELEASE_DIR) || exit 1; \
 	done
 	$(PY) tools/release/package_addon.py --out $(ROOT)/dist $(RELEASE_DIR)/meshflow_native-*.whl

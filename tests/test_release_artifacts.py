@@ -61,18 +61,22 @@ def test_platform_zip_is_sound(platform):
     assert binary_check.check_wheel(os.path.join(extracted, wheels[0])) == []
 
 
-def _linux_module():
-    """The native module of this machine's Linux wheel, parsed."""
-    path = package_addon.zip_path(os.path.join(ROOT, "dist"), _manifest(), "linux-x64")
+def _zip_module(platform):
+    """The native module of a platform's zip in dist/, parsed, and its wheel's platform tag."""
+    path = package_addon.zip_path(os.path.join(ROOT, "dist"), _manifest(), platform)
     if not os.path.isfile(path):
-        pytest.skip("no Linux zip (the checker's own tests read its real module)")
+        pytest.skip(f"no {platform} zip (the checker's own tests read its real module)")
     with zipfile.ZipFile(path) as zf:
         wheel_name = next(n for n in zf.namelist() if n.endswith(".whl"))
-        extracted = os.path.join(ROOT, "target", "release-check", "checker")
+        extracted = os.path.join(ROOT, "target", "release-check", "checker-" + platform)
         zf.extract(wheel_name, extracted)
     with zipfile.ZipFile(os.path.join(extracted, wheel_name)) as wf:
-        module = next(n for n in wf.namelist() if n.endswith(".so"))
+        module = next(n for n in wf.namelist() if n.endswith((".so", ".pyd")))
         return binary_check.read_binary(wf.read(module)), binary_check.wheel_platform(wheel_name)
+
+
+def _linux_module():
+    return _zip_module("linux-x64")
 
 
 def test_linux_module_is_manylinux_2_28_or_older():
@@ -93,3 +97,19 @@ def test_checker_rejects_what_a_platform_lacks():
     no_entry = binary_check.Binary(**{**binary.__dict__, "exports": binary.exports - {binary_check.ENTRY}})
     assert any("PyInit_meshflow_native" in p for p in binary_check.check_binary(no_entry, tag))
     assert any("needs pe/x86_64" in p for p in binary_check.check_binary(binary, "win_amd64"))
+
+
+@pytest.mark.parametrize("platform", ["macos-arm64", "macos-x64"])
+def test_checker_rejects_what_macos_lacks(platform):
+    """The Mach-O checks can fail: the real macOS module with one fact changed at a time."""
+    binary, tag = _zip_module(platform)
+    assert binary.format == "macho" and binary.macos_min is not None
+    assert binary.macos_min[:2] <= binary_check.MACOS_MIN_SUPPORTED
+    too_new = binary_check.Binary(**{**binary.__dict__, "macos_min": (14, 0, 0)})
+    assert any("newer than its tag" in p for p in binary_check.check_binary(too_new, tag))
+    framework = "/Library/Frameworks/Python.framework/Versions/3.11/Python"
+    linked = binary_check.Binary(**{**binary.__dict__, "needed": binary.needed + [framework]})
+    assert any("Python.framework" in p for p in binary_check.check_binary(linked, tag))
+    no_entry = binary_check.Binary(**{**binary.__dict__, "exports": binary.exports - {binary_check.ENTRY}})
+    assert any("PyInit_meshflow_native" in p for p in binary_check.check_binary(no_entry, tag))
+    assert any("excludes macOS" in p for p in binary_check.check_binary(binary, "macosx_12_0_" + tag.split("_", 3)[3]))

@@ -48,8 +48,9 @@ jobs:
           - { os: windows-2022, platform: windows_x64, bpy: "5.0.1" }
           - { os: macos-14, platform: macos_arm64, bpy: "5.0.1" }
           # Blender 5 runs on Apple silicon only; Intel Macs run Blender 4.2 LTS, the
-          # add-on's blender_version_min.
-          - { os: macos-13, platform: macos_x64, bpy: "4.2.0" }
+          # add-on's blender_version_min. macos-15-intel is GitHub's last Intel image
+          # (macos-13 was retired in December 2025).
+          - { os: macos-15-intel, platform: macos_x64, bpy: "4.2.0" }
     runs-on: ${{ matrix.os }}
     container: ${{ matrix.container }}
     defaults:
@@ -77,6 +78,19 @@ jobs:
           EXE=$([ "$RUNNER_OS" = Windows ] && echo .exe || true)
           MESHFLOW_ADDON_ZIP="$PWD/dist/meshflow-0.1.0-${{ matrix.platform }}.zip" \
           MESHFLOW_CLI="$PWD/target/release/meshflow$EXE" "$PY" -m pytest -q tests
+
+  arm64-linux:
+    # The Rust suites natively on an ARM CPU (the project's machine runs them for aarch64 only
+    # under qemu-user): the non-x86 code paths (the BVH's scalar leaf tests, the dynamics on
+    # the gemm crate's NEON kernels) on real hardware. No zip is made for Linux arm64 (the four
+    # zips are listed in docs/platforms.md); this job tests the code, not an artefact.
+    name: cargo test (aarch64 Linux, native)
+    runs-on: ubuntu-24.04-arm
+    steps:
+      - uses: actions/checkout@v4
+      - uses: dtolnay/rust-toolchain@stable
+      - uses: Swatinem/rust-cache@v2
+      - run: cargo build --release --locked && cargo test --release --locked
 
   publish:
     needs: test

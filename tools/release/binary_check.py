@@ -175,6 +175,8 @@ def read_macho(data: bytes) -> Binary:
         raise FormatError(f"Mach-O file type {filetype} is not a dylib or bundle")
     machine = {0x01000007: "x86_64", 0x0100000C: "aarch64"}.get(cputype, f"macho-cpu-{cputype:#x}")
     binary = Binary("macho", machine)
+    symtab_exports: set[str] = set()
+    trie = None
     pos = 32
     for _ in range(ncmds):
         cmd, cmdsize = struct.unpack_from("<II", data, pos)
@@ -192,10 +194,58 @@ def read_macho(data: bytes) -> Binary:
             for i in range(nsyms):
                 strx, ntype, sect, _desc, _value = struct.unpack_from("<IBBHQ", data, symoff + 16 * i)
                 if ntype & 0xE0 == 0 and ntype & 0x0E == 0x0E and ntype & 0x01:  # N_SECT | N_EXT
-                    name = _cstr(data, stroff + strx)
-                    binary.exports.add(name[1:] if name.startswith("_") else name)
+                    symtab_exports.add(_strip_underscore(_cstr(data, stroff + strx)))
+        elif cmd == 0x80000033:  # LC_DYLD_EXPORTS_TRIE
+            trie = struct.unpack_from("<II", data, pos + 8)
+        elif cmd in (0x22, 0x80000022):  # LC_DYLD_INFO(_ONLY): the export trie is its last pair
+            trie = struct.unpack_from("<II", data, pos + 40)
         pos += cmdsize
+    # dyld (and so CPython's dlsym of PyInit_*) finds symbols through the export trie; the
+    # symbol table is only a fallback for files that have no trie.
+    if trie is not None and trie[1]:
+        binary.exports = {_strip_underscore(n) for n in _export_trie(data, trie[0], trie[1])}
+    else:
+        binary.exports = symtab_exports
     return binary
+
+
+def _strip_underscore(name: str) -> str:
+    return name[1:] if name.startswith("_") else name
+
+
+def _uleb128(data: bytes, pos: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        byte = data[pos]
+        pos += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if byte < 0x80:
+            return value, pos
+
+
+def _export_trie(data: bytes, offset: int, size: int) -> list[str]:
+    """Names in a Mach-O export trie (dyld's prefix tree: each node holds its terminal
+    information, then its edges as a label and the child's offset in the trie)."""
+    names, stack, seen = [], [(0, "")], set()
+    while stack:
+        node, prefix = stack.pop()
+        if node >= size or node in seen:
+            raise FormatError("malformed export trie")
+        seen.add(node)
+        pos = offset + node
+        terminal, pos = _uleb128(data, pos)
+        if terminal:
+            names.append(prefix)
+        pos += terminal
+        children = data[pos]
+        pos += 1
+        for _ in range(children):
+            label = _cstr(data, pos)
+            pos += len(label.encode()) + 1
+            child, pos = _uleb128(data, pos)
+            stack.append((child, prefix + label))
+    return names
 
 
 def read_binary(data: bytes) -> Binary:
