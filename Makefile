@@ -86,6 +86,9 @@ addon: wheel
 # The macOS minimum versions are set, not left to rustc's defaults: 11.0 is the first macOS on
 # Apple silicon, 10.13 the oldest Intel macOS the build claims (Blender 4.2 itself needs 11.2);
 # zig links each module for exactly that version and maturin writes it into the wheel tag.
+# `-dead_strip_dylibs` (for the module's own link only, after `--`) drops the libiconv that
+# Rust's libc links on Apple targets and nothing calls; zig's linker would otherwise also load
+# the libcharset that libiconv re-exports, two needless load commands.
 RELEASE_DIR := $(ROOT)/target/wheels-release
 RELEASE_TARGETS := x86_64-unknown-linux-gnu x86_64-pc-windows-gnu aarch64-apple-darwin x86_64-apple-darwin
 release: venv release-venv
@@ -95,8 +98,9 @@ release: venv release-venv
 		compat=$$(case $$target in *linux*) echo --compatibility manylinux_2_28;; esac); \
 		macos=$$(case $$target in aarch64-apple-*) echo MACOSX_DEPLOYMENT_TARGET=11.0;; \
 			x86_64-apple-*) echo MACOSX_DEPLOYMENT_TARGET=10.13;; esac); \
+		link=$$(case $$target in *-apple-*) echo -- -C link-arg=-Wl,-dead_strip_dylibs;; esac); \
 		env $$macos $(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml \
-			--zig --target $$target $$compat -o $(RELEASE_DIR) || exit 1; \
+			--zig --target $$target $$compat -o $(RELEASE_DIR) $$link || exit 1; \
 	done
 	$(PY) tools/release/package_addon.py --out $(ROOT)/dist $(RELEASE_DIR)/meshflow_native-*.whl
 	$(MAKE) release-check

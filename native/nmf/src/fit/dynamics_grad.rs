@@ -94,7 +94,10 @@ impl DynamicsGrad {
 pub struct PackedWeights {
     hidden: usize,
     fast: bool,
+    // The AVX2 panels of l2/l3 (empty on the portable path); read only by the x86_64 path.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     l2_t: Vec<f32>,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     l3_t: Vec<f32>,
     /// `l1.weight` columns: `[c][j] = W1[j][c]`.
     l1_cols: Vec<f32>,
@@ -178,7 +181,9 @@ pub struct VjpScratch {
     hidden: usize,
     ga: Vec<f32>,
     gh: Vec<f32>,
-    /// ∂W1 of one backward in column layout `[c][j]`, added into `DynamicsGrad::l1_w` at its end.
+    /// ∂W1 of one backward in column layout `[c][j]`, added into `DynamicsGrad::l1_w` at its end
+    /// (by the x86_64 AVX2 backward; the portable backward accumulates it directly).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     gw1: Vec<f32>,
 }
 

@@ -264,7 +264,8 @@ impl ResidualLinear {
 struct Scratch {
     ping: Vec<f32>,
     pong: Vec<f32>,
-    /// One k-major 14-row tile for the AVX-512 micro-kernel.
+    /// One k-major 14-row tile for the AVX-512 micro-kernel (x86_64 only, like that kernel).
+    #[cfg(target_arch = "x86_64")]
     tile: Vec<f32>,
     /// AMX: the block's activations split into bf16 tiles, the input of each residual layer.
     #[cfg(target_arch = "x86_64")]
@@ -337,6 +338,7 @@ impl FusedDynamics {
             .map(|_| Scratch {
                 ping: vec![0.0; block_rows * padded],
                 pong: vec![0.0; block_rows * padded],
+                #[cfg(target_arch = "x86_64")]
                 tile: if matches!(kernel, Kernel::Avx512) { vec![0.0; TILE_ROWS * hidden] } else { Vec::new() },
                 #[cfg(target_arch = "x86_64")]
                 split_in: vec![amx::ZERO_LINE; split_len],
@@ -778,6 +780,20 @@ mod tests {
         }
     }
 
+    /// What runs on aarch64: the portable kernel, whose residual layers are the `gemm`
+    /// crate's NEON micro-kernels (gemm takes them when it detects `neon` at run time, which
+    /// every aarch64 Linux and macOS CPU has; without it gemm would fall back to scalar code).
+    #[cfg(target_arch = "aarch64")]
+    #[test]
+    fn aarch64_runs_the_portable_kernel_on_neon() {
+        assert_eq!(Kernel::default_for_cpu(), Kernel::Portable);
+        assert!(std::arch::is_aarch64_feature_detected!("neon"), "no NEON: gemm runs its scalar kernels");
+        let w = OdeFuncWeights::random(64, 8, 5);
+        let f = FusedDynamics::try_new(&w, &[0.25; 8], 10).unwrap();
+        assert_eq!(f.kernel_name(), "portable");
+        eprintln!("aarch64: dynamics kernel `portable`, residual layers on gemm's NEON micro-kernels");
+    }
+
     #[test]
     fn kernel_names_are_checked() {
         assert_eq!(Kernel::named("portable"), Ok(Kernel::Portable));
@@ -798,6 +814,8 @@ mod tests {
         // A partial last tile (15 rows) evaluated many times: nothing carries over.
         let w = OdeFuncWeights::random(64, 8, 5);
         let x = points(15, 2);
+        // Only x86_64 has kernels to add to the list.
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
         let mut kernels = vec![Kernel::default_for_cpu(), Kernel::Portable];
         #[cfg(target_arch = "x86_64")]
         if avx2::available() {
