@@ -3,18 +3,22 @@
 //! process's peak memory.
 //!
 //! `cargo run --release -p meshflow-mesh --example wrap_bench -- CLOUD OUT.obj [--faces N]
-//!  [--close-gaps W] [--repeat R] [--resample N]`
+//!  [--close-gaps W] [--repeat R] [--resample N] [--thin 1]`
 //!
 //! `--resample N` draws N points from a mesh input's surface instead of using its
 //! vertices (seed 1), for clouds of any size from one shape. With `--repeat R` the
 //! template is built R times and the median wall time is printed beside each run's.
+//! `--thin 1` thins a large cloud first as the default reconstruction does
+//! (`meshflow_mesh::thinning`, to `thinned_points(faces)` points).
 use std::path::Path;
 use std::time::Instant;
 
 use meshflow_mesh::io::{read_mesh, read_points, write_mesh};
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::sample::sample_surface;
-use meshflow_mesh::wrap::{certify, cloud_template, TemplateOptions};
+use meshflow_mesh::thinning;
+use meshflow_mesh::certificate::Certificate;
+use meshflow_mesh::wrap::{cloud_template, TemplateOptions};
 
 fn peak_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
@@ -40,7 +44,7 @@ fn main() {
         std::process::exit(2);
     }
     let mut options = TemplateOptions::default();
-    let (mut repeat, mut resample) = (1usize, 0usize);
+    let (mut repeat, mut resample, mut thin) = (1usize, 0usize, false);
     let mut i = 2;
     while i + 1 < args.len() {
         let value = &args[i + 1];
@@ -49,6 +53,7 @@ fn main() {
             "--close-gaps" => options.close_gaps = Some(value.parse().expect("--close-gaps W")),
             "--repeat" => repeat = value.parse().expect("--repeat R"),
             "--resample" => resample = value.parse().expect("--resample N"),
+            "--thin" => thin = value == "1",
             other => panic!("unknown option {other}"),
         }
         i += 2;
@@ -61,6 +66,13 @@ fn main() {
         read_points(Path::new(&args[0])).unwrap_or_else(|e| panic!("{e}")).positions
     };
     println!("read {} points in {:.1} ms", points.len(), t.elapsed().as_secs_f64() * 1e3);
+    let points = match thin.then(|| thinning::thin(&points, thinning::thinned_points(options.target_faces))).flatten() {
+        Some(thinned) => {
+            println!("thinned to {} points in {:.1} ms", thinned.points.len(), thinned.report.seconds * 1e3);
+            thinned.points
+        }
+        None => points,
+    };
 
     let mut walls = Vec::new();
     let mut last = None;
@@ -85,7 +97,7 @@ fn main() {
     let template = last.expect("at least one run");
     walls.sort_by(f64::total_cmp);
     println!("median wall {:.0} ms over {repeat} runs; peak memory {:.0} MiB", walls[walls.len() / 2], peak_rss_mib());
-    let certified = certify(&template.mesh);
+    let certified = Certificate::TEMPLATE.judge(&template.mesh, &Progress::new()).map(|v| v.map(|_| ()).map_err(|f| f.reasons));
     println!("certified: {certified:?}");
     println!("{}", serde_json::to_string_pretty(&template.report).unwrap());
     write_mesh(Path::new(&args[1]), &template.mesh).unwrap_or_else(|e| panic!("{e}"));

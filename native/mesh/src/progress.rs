@@ -51,6 +51,45 @@ impl Progress {
     }
 }
 
+/// A fraction `[from, to]` of a caller's progress bar, with the bar's cancel: what a
+/// stage of a longer job reports into, so that the caller's bar stays one monotone bar.
+#[derive(Clone, Copy)]
+pub struct ProgressSpan<'a> {
+    pub progress: &'a Progress,
+    pub from: f32,
+    pub to: f32,
+}
+
+impl<'a> ProgressSpan<'a> {
+    pub fn whole(progress: &'a Progress) -> Self {
+        ProgressSpan { progress, from: 0.0, to: 1.0 }
+    }
+
+    /// `progress`'s cancel without its bar: [`ProgressSpan::set`] leaves the bar where it
+    /// is. For a check inside a stage that reports its own progress (the certification of
+    /// a remeshing pass or a flow step), which must stop on cancel but not move the bar.
+    pub fn cancel_only(progress: &'a Progress) -> Self {
+        // Progress::set ignores NaN, and every fraction of this span is NaN.
+        ProgressSpan { progress, from: f32::NAN, to: f32::NAN }
+    }
+
+    /// Sets the bar to `fraction` (clamped to [0, 1]) of the way through this span.
+    pub fn set(&self, fraction: f32) {
+        self.progress.set(self.from + (self.to - self.from) * fraction.clamp(0.0, 1.0));
+    }
+
+    /// The part `[from, to]` (fractions of this span) of this span.
+    pub fn part(&self, from: f32, to: f32) -> ProgressSpan<'a> {
+        let width = self.to - self.from;
+        ProgressSpan { progress: self.progress, from: self.from + width * from, to: self.from + width * to }
+    }
+
+    /// [`Progress::checkpoint`] of the whole bar, as the crate's error.
+    pub fn checkpoint(&self) -> crate::error::Result<()> {
+        self.progress.checkpoint().map_err(|_| crate::error::MeshError::Cancelled)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -65,5 +104,19 @@ mod tests {
         assert!(p.checkpoint().is_ok());
         p.cancel();
         assert_eq!(p.checkpoint(), Err(Cancelled));
+    }
+
+    #[test]
+    fn spans_map_into_the_bar_and_cancel_only_leaves_it() {
+        let p = Progress::new();
+        let span = ProgressSpan::whole(&p).part(0.5, 1.0);
+        span.part(0.5, 1.0).set(0.5);
+        assert_eq!(p.fraction(), 0.875);
+        ProgressSpan::cancel_only(&p).set(0.1);
+        ProgressSpan::cancel_only(&p).part(0.0, 0.5).set(1.0);
+        assert_eq!(p.fraction(), 0.875);
+        assert!(ProgressSpan::cancel_only(&p).checkpoint().is_ok());
+        p.cancel();
+        assert!(matches!(ProgressSpan::cancel_only(&p).checkpoint(), Err(crate::error::MeshError::Cancelled)));
     }
 }

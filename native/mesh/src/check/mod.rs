@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::error::Result;
 use crate::mesh::Mesh;
-use crate::progress::Progress;
+use crate::progress::{Progress, ProgressSpan};
 
 pub mod geometry;
 pub mod nm_faces;
@@ -145,6 +145,14 @@ pub fn check(mesh: &Mesh, options: &CheckOptions) -> Result<Report> {
 /// self-intersection search (the only stage whose time can grow faster than the
 /// mesh). The mesh is only read, so a cancelled check leaves nothing behind.
 pub fn check_with(mesh: &Mesh, options: &CheckOptions, progress: &Progress) -> Result<Report> {
+    check_within(mesh, options, ProgressSpan::whole(progress))
+}
+
+/// [`check_with`] as one part of a longer job: the fraction moves from the start to the
+/// end of `span` (not at all for [`ProgressSpan::cancel_only`]), the cancel is the same.
+/// What certification runs ([`crate::certificate::Certificate::judge`]).
+pub fn check_within(mesh: &Mesh, options: &CheckOptions, span: ProgressSpan<'_>) -> Result<Report> {
+    let progress = span.progress;
     mesh.validate()?;
     let mut timings = BTreeMap::new();
     let mut timed = |name: &str, start: Instant| {
@@ -153,7 +161,7 @@ pub fn check_with(mesh: &Mesh, options: &CheckOptions, progress: &Progress) -> R
     // The linear stages take about half of a clean mesh's check, the
     // self-intersection search the rest.
     let stage = |fraction: f32| {
-        progress.set(fraction);
+        span.set(fraction);
         progress.checkpoint()
     };
     stage(0.0)?;
@@ -228,13 +236,13 @@ pub fn check_with(mesh: &Mesh, options: &CheckOptions, progress: &Progress) -> R
     let intersections = if options.self_intersections {
         let t = Instant::now();
         let max_listed = if options.collect_indices { options.max_listed_pairs } else { 0 };
-        let found = self_intersection::search(mesh, &exactly_degenerate, canonical_vertices.as_deref(), max_listed, progress, 0.5)?;
+        let found = self_intersection::search(mesh, &exactly_degenerate, canonical_vertices.as_deref(), max_listed, span.part(0.5, 1.0))?;
         timed("self_intersection", t);
         found
     } else {
         self_intersection::Intersections::default()
     };
-    progress.set(1.0);
+    span.set(1.0);
     let intersecting_pairs = usize::try_from(intersections.pairs).unwrap_or(usize::MAX);
 
     let faces = mesh.triangles.len();

@@ -3,11 +3,11 @@
 //! certified one stays.
 use glam::Vec3;
 
+use crate::certificate::{topology_of, Certificate, Failure, Topology};
 use crate::check::Report;
 use crate::error::{MeshError, Result};
 use crate::mesh::Mesh;
-
-use super::certificate::{certify, certify_or_blame, topology_of, Topology};
+use crate::progress::Progress;
 
 #[derive(Debug, Clone)]
 pub struct CertifiedFlow {
@@ -30,14 +30,15 @@ pub enum StepOutcome {
 impl CertifiedFlow {
     /// Starts a flow at `template`, which must itself be certified (closed, manifold,
     /// oriented outward, no self-intersections): otherwise an `Invalid` error lists why.
-    /// Its genus and shell count are the topology every later iterate must keep.
-    pub fn new(template: Mesh) -> Result<CertifiedFlow> {
-        let report = match certify(&template, None)? {
+    /// Its genus and shell count are the topology every later iterate must keep. A cancel
+    /// of `progress` during the check is `Err(Cancelled)`.
+    pub fn new(template: Mesh, progress: &Progress) -> Result<CertifiedFlow> {
+        let report = match Certificate::CLOSED_MANIFOLD.judge(&template, progress)? {
             Ok(report) => report,
-            Err(why) => {
+            Err(failure) => {
                 return Err(MeshError::Invalid(format!(
                     "the template is not a closed, outward-oriented, self-intersection-free manifold: {}",
-                    why.join(", ")
+                    failure.reasons.join(", ")
                 )))
             }
         };
@@ -66,8 +67,9 @@ impl CertifiedFlow {
     /// Tries `x <- x + h · displacement` (one vector per vertex). The new iterate replaces
     /// the current mesh only when it is certified with the same genus and shells; otherwise
     /// nothing changes and the reasons come back. A displacement of the wrong length or
-    /// with a non-finite entry is an `Invalid` error.
-    pub fn try_step(&mut self, displacement: &[Vec3], h: f32) -> Result<StepOutcome> {
+    /// with a non-finite entry is an `Invalid` error; a cancel of `progress` during the
+    /// check is `Err(Cancelled)`, and the flow keeps its certified mesh then too.
+    pub fn try_step(&mut self, displacement: &[Vec3], h: f32, progress: &Progress) -> Result<StepOutcome> {
         if displacement.len() != self.mesh.vertex_count() {
             return Err(MeshError::Invalid(format!(
                 "{} displacements for {} vertices",
@@ -81,15 +83,19 @@ impl CertifiedFlow {
             return Err(MeshError::Invalid(format!("the step moves vertex {i} to a non-finite position")));
         }
         std::mem::swap(&mut self.mesh.positions, &mut self.trial);
-        match certify_or_blame(&self.mesh, Some(self.topology))? {
-            Ok(report) => {
+        match Certificate::keeping(self.topology).judge(&self.mesh, progress) {
+            Ok(Ok(report)) => {
                 self.report = report;
                 self.mesh.normals = None;
                 Ok(StepOutcome::Accepted)
             }
-            Err((reasons, faces)) => {
+            Ok(Err(Failure { reasons, faces })) => {
                 std::mem::swap(&mut self.mesh.positions, &mut self.trial);
                 Ok(StepOutcome::Rejected { reasons, faces })
+            }
+            Err(e) => {
+                std::mem::swap(&mut self.mesh.positions, &mut self.trial);
+                Err(e)
             }
         }
     }

@@ -19,17 +19,17 @@ use serde::Serialize;
 use crate::check::Report;
 use crate::error::{MeshError, Result};
 use crate::mesh::Mesh;
+pub use crate::progress::ProgressSpan;
 use crate::progress::Progress;
 use crate::rings::VertexRings;
 
-pub mod certificate;
 pub mod field;
 pub mod flow;
 pub mod target;
 #[cfg(test)]
 pub(crate) mod tests;
 
-pub use certificate::{certify, Topology};
+pub use crate::certificate::Topology;
 pub use field::FieldParams;
 pub use flow::{CertifiedFlow, StepOutcome};
 pub use target::TargetCloud;
@@ -91,33 +91,6 @@ pub struct RefineReport {
     pub seconds: f64,
 }
 
-/// A fraction `[from, to]` of a caller's progress bar.
-#[derive(Clone, Copy)]
-pub struct ProgressSpan<'a> {
-    pub progress: &'a Progress,
-    pub from: f32,
-    pub to: f32,
-}
-
-impl<'a> ProgressSpan<'a> {
-    pub fn whole(progress: &'a Progress) -> Self {
-        ProgressSpan { progress, from: 0.0, to: 1.0 }
-    }
-
-    pub fn set(&self, fraction: f32) {
-        self.progress.set(self.from + (self.to - self.from) * fraction.clamp(0.0, 1.0));
-    }
-
-    pub fn part(&self, from: f32, to: f32) -> ProgressSpan<'a> {
-        let width = self.to - self.from;
-        ProgressSpan { progress: self.progress, from: self.from + width * from, to: self.from + width * to }
-    }
-
-    pub fn checkpoint(&self) -> Result<()> {
-        self.progress.checkpoint().map_err(|_| MeshError::Cancelled)
-    }
-}
-
 /// Runs up to `options.iterations` certified steps of the flow toward `cloud`, leaving in
 /// `flow` the certified iterate with the lowest fit energy. Progress advances over `span`
 /// each step; a cancel request ends it with `MeshError::Cancelled` (the flow then holds a
@@ -176,7 +149,7 @@ pub fn refine_flow(
         for _ in 0..=options.retries {
             let lip = field::lipschitz(&flow.mesh().positions, &displacement, &rings);
             let h = if lip > 0.0 { options.max_step.min(options.contraction / lip) } else { options.max_step };
-            match flow.try_step(&displacement, h)? {
+            match flow.try_step(&displacement, h, span.progress)? {
                 StepOutcome::Accepted => {
                     accepted += 1;
                     moved = true;
@@ -235,7 +208,7 @@ pub struct Refined {
 /// template's genus and shell count.
 pub fn refine(template: Mesh, points: &[Vec3], options: &RefineOptions, progress: &Progress) -> Result<Refined> {
     let cloud = TargetCloud::new(points, 0)?;
-    let mut flow = CertifiedFlow::new(template)?;
+    let mut flow = CertifiedFlow::new(template, progress)?;
     let report = refine_flow(&mut flow, &cloud, options, ProgressSpan::whole(progress))?;
     let (mesh, check) = flow.into_parts();
     Ok(Refined { mesh, check, report })

@@ -108,12 +108,12 @@ fn a_torus_template_keeps_genus_one_and_fits_a_thinner_torus() {
 
 #[test]
 fn a_folding_step_is_rejected_and_the_certified_iterate_kept() {
-    let mut flow = CertifiedFlow::new(icosphere(2).unwrap()).unwrap();
+    let mut flow = CertifiedFlow::new(icosphere(2).unwrap(), &Progress::new()).unwrap();
     let before = flow.mesh().positions.clone();
     // Push one vertex through the sphere to the far side: its fan pierces the surface.
     let mut d = vec![Vec3::ZERO; before.len()];
     d[0] = -2.5 * before[0];
-    match flow.try_step(&d, 1.0).unwrap() {
+    match flow.try_step(&d, 1.0, &Progress::new()).unwrap() {
         StepOutcome::Rejected { reasons, faces } => {
             assert!(reasons.iter().any(|w| w.contains("self-intersecting")), "{reasons:?}");
             let m = flow.mesh();
@@ -124,22 +124,22 @@ fn a_folding_step_is_rejected_and_the_certified_iterate_kept() {
     assert_eq!(flow.mesh().positions, before);
     // A mild step is accepted.
     d[0] = 0.1 * before[0];
-    assert_eq!(flow.try_step(&d, 1.0).unwrap(), StepOutcome::Accepted);
+    assert_eq!(flow.try_step(&d, 1.0, &Progress::new()).unwrap(), StepOutcome::Accepted);
     assert!((flow.mesh().positions[0] - before[0] * 1.1).length() < 1e-6);
     // Wrong length and non-finite steps are errors, not panics.
-    assert!(flow.try_step(&d[1..], 1.0).is_err());
+    assert!(flow.try_step(&d[1..], 1.0, &Progress::new()).is_err());
     d[3] = Vec3::splat(f32::NAN);
-    assert!(flow.try_step(&d, 1.0).is_err());
+    assert!(flow.try_step(&d, 1.0, &Progress::new()).is_err());
 }
 
 #[test]
 fn an_uncertified_template_is_refused_with_reasons() {
     let mut open = icosphere(1).unwrap();
     open.triangles.pop();
-    let err = CertifiedFlow::new(open).unwrap_err().to_string();
+    let err = CertifiedFlow::new(open, &Progress::new()).unwrap_err().to_string();
     assert!(err.contains("boundary edges"), "{err}");
     let inward = Mesh::new(icosphere(1).unwrap().positions, icosphere(1).unwrap().triangles.iter().map(|t| [t[0], t[2], t[1]]).collect());
-    let err = CertifiedFlow::new(inward).unwrap_err().to_string();
+    let err = CertifiedFlow::new(inward, &Progress::new()).unwrap_err().to_string();
     assert!(err.contains("inward"), "{err}");
 }
 

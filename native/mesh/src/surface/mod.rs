@@ -21,7 +21,8 @@ use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::thinning::{thin, thinned_points, ThinningReport};
 use crate::wrap::{cloud_template_within, TemplateOptions};
-use crate::refine::{certify, refine_flow, CertifiedFlow, FieldParams, ProgressSpan, RefineOptions, RefineReport, TargetCloud};
+use crate::certificate::Certificate;
+use crate::refine::{refine_flow, CertifiedFlow, FieldParams, ProgressSpan, RefineOptions, RefineReport, TargetCloud};
 
 pub mod placement;
 pub mod subdivide;
@@ -248,10 +249,10 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
         }
         TopologyChoice::Template(user) => {
             user.validate()?;
-            if let Err(why) = certify(user, None)? {
+            if let Err(failure) = Certificate::CLOSED_MANIFOLD.judge(user, progress)? {
                 return Err(MeshError::Invalid(format!(
                     "the template mesh is not closed, outward-oriented and free of self-intersections: {}",
-                    why.join(", ")
+                    failure.reasons.join(", ")
                 )));
             }
             let mesh = placement::fit_box(user, lo, hi, 1.0);
@@ -284,7 +285,7 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
     span.checkpoint()?;
 
     let t = Instant::now();
-    let mut flow = CertifiedFlow::new(template)?;
+    let mut flow = CertifiedFlow::new(template, progress)?;
     let topology = flow.topology();
     let genus_reason = if genus_reason.is_empty() {
         format!("the given template has genus {} and {} shell(s); the flow keeps them", topology.genus, topology.shells)
@@ -296,7 +297,7 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
     let flow_span = span.part(0.15, 1.0);
     for stage in 0..stages {
         if stage > 0 {
-            flow = CertifiedFlow::new(subdivide::midpoint(flow.mesh()))?;
+            flow = CertifiedFlow::new(subdivide::midpoint(flow.mesh()), progress)?;
         }
         let part = flow_span.part(stage as f32 / stages as f32, (stage + 1) as f32 / stages as f32);
         let mut stage_opts = stage_options(stage, stages, options.time_budget);

@@ -23,17 +23,18 @@
 //!    The iso-surface itself is certified only when it is what is returned (checking
 //!    its ~100k faces would take most of the time budget, and it is certified by
 //!    construction).
-//! The result always passes [`certify`]; when it cannot, no mesh is returned.
+//! The result always earns [`Certificate::TEMPLATE`] (closed, oriented, intersection-free,
+//! every shell outward); when it cannot, no mesh is returned.
 use std::collections::BTreeMap;
 use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::check::{check, CheckOptions};
+use crate::certificate::Certificate;
 use crate::error::{MeshError, Result};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
-use crate::refine::ProgressSpan;
+use crate::progress::ProgressSpan;
 use crate::Vec3;
 
 pub mod closing;
@@ -136,8 +137,8 @@ pub struct CloudTemplate {
 
 /// Builds the template of `points` (see the module documentation). Errors: a non-finite
 /// coordinate (`Invalid`), a bad option (`Invalid`), points that bound no volume
-/// (`NoClosedSurface`, saying why), a cancel (`Cancelled`). The returned mesh passes
-/// [`certify`]. Progress goes from 0 to 1 of the whole bar.
+/// (`NoClosedSurface`, saying why), a cancel (`Cancelled`). The returned mesh earns
+/// [`Certificate::TEMPLATE`]. Progress goes from 0 to 1 of the whole bar.
 pub fn cloud_template(points: &[Vec3], options: &TemplateOptions, progress: &Progress) -> Result<CloudTemplate> {
     cloud_template_within(points, options, ProgressSpan::whole(progress))
 }
@@ -246,8 +247,11 @@ pub fn cloud_template_within(points: &[Vec3], options: &TemplateOptions, span: P
     if outcome.is_iso {
         // Every remeshing pass failed: the iso-surface (certified by construction) is
         // returned, so it is the one that must pass the checker now.
-        if let Err(why) = certify(&mesh) {
-            return Err(MeshError::Invalid(format!("the iso-surface failed certification ({why}); no template returned")));
+        if let Err(failure) = Certificate::TEMPLATE.judge(&mesh, progress)? {
+            return Err(MeshError::Invalid(format!(
+                "the iso-surface failed certification ({}); no template returned",
+                failure.reasons.join(", ")
+            )));
         }
         timer.lap(&mut report, "certify_iso");
     }
@@ -271,40 +275,6 @@ pub fn cloud_template_within(points: &[Vec3], options: &TemplateOptions, span: P
 /// radius up to about `2·sqrt(ln n / π)·d`: 3.2 d at 2,500 points, 3.4 d at 10,000.)
 pub fn auto_radius(spacing: f32, noise: f32) -> f32 {
     CLOSE_SPACINGS * spacing + CLOSE_NOISES * noise
-}
-
-/// The template's promise, checked exactly by [`crate::check`]: faces present, every
-/// edge with exactly two faces, no non-manifold vertex, consistent orientation, every
-/// shell of positive volume (outward), no degenerate or duplicate face, no two faces
-/// intersecting. `Err` lists what failed.
-pub fn certify(mesh: &Mesh) -> std::result::Result<(), String> {
-    let report = check(mesh, &CheckOptions { collect_indices: false, ..Default::default() }).map_err(|e| e.to_string())?;
-    let mut failures = Vec::new();
-    if report.faces == 0 {
-        failures.push("no faces".to_string());
-    }
-    let counts = [
-        (report.boundary_edges, "boundary edges"),
-        (report.non_manifold_edges, "non-manifold edges"),
-        (report.non_manifold_vertices, "non-manifold vertices"),
-        (report.inconsistent_edges, "inconsistently oriented edges"),
-        (report.degenerate_faces, "degenerate faces"),
-        (report.duplicate_faces, "duplicate faces"),
-        (report.self_intersecting_faces, "self-intersecting faces"),
-    ];
-    for (count, what) in counts {
-        if count > 0 {
-            failures.push(format!("{count} {what}"));
-        }
-    }
-    if failures.is_empty() {
-        let (_, measures) = shells::measure(mesh);
-        let inverted = measures.iter().filter(|s| s.volume <= 0.0).count();
-        if inverted > 0 {
-            failures.push(format!("{inverted} shells inside out"));
-        }
-    }
-    if failures.is_empty() { Ok(()) } else { Err(failures.join(", ")) }
 }
 
 /// Wall time per stage, into the report.

@@ -13,19 +13,39 @@
 //!    new edge exists already or a face would turn or fold;
 //! 4. move every vertex towards the mean of its neighbours within its tangent plane,
 //!    then onto the closest point of the iso-surface (projection keeps the shape), undone
-//!    per vertex if a face around it would turn too far.
-//! After each pass the mesh is certified ([`super::certify`]), except passes still more
+//!    per vertex if a face around it would turn too far;
+//! 5. undo the moves of step 4 that made faces intersect: the turn test only sees the
+//!    faces around the moved vertex, while on a thin part (a vase's wall, a rim) a move
+//!    can push a face through the other side, which is not around it. The exact
+//!    self-intersection search finds the faces; the moved corners of every face it finds
+//!    go back to where they were, and the search runs again, until it finds none or
+//!    none of its faces moved ([`UNDO_ROUNDS`] at most).
+//! After each pass the mesh is certified ([`Certificate::TEMPLATE`]), except passes still more
 //! than [`CERTIFY_ABOVE`] times over the budget (checking a 1M-face intermediate costs
-//! more than redoing it). A pass that fails is undone back to the last certified mesh
-//! and redone with the region around the faces that failed frozen (no edit
-//! touches a vertex within `2L` of them), up to [`RETRIES`] times in all; thin parts,
-//! where the two sides are closer than `L`, then keep their finer iso-surface
-//! triangles. When retries run out, remeshing stops at the last certified mesh. The
-//! report says which.
+//! more than redoing it). A pass that fails all the same is undone back to the last
+//! certified mesh and redone with the region around the faces that failed frozen (no
+//! edit touches a vertex within `2L` of them), up to [`RETRIES`] times in all; the frozen
+//! region keeps its finer iso-surface triangles, so the face budget is overrun there.
+//! When retries run out, remeshing stops at the last certified mesh. The report says
+//! which.
+//!
+//! Why step 5 and not only the freezing: measured on a 2,000,000-point scan of a vase
+//! (thinned to 100,000 points, 341k iso-surface faces, budget 5,000), the smoothing of
+//! pass 2 pushed 8 faces through the thin wall; the pass was redone with their
+//! surroundings frozen from the iso-surface on, and the template came out with 8,568
+//! faces. Every pass's failures there came from the smoothing; step 5 undoes a handful of
+//! vertex moves instead and the frozen fallback is left for what it cannot mend.
+//!
+//! Every sweep polls the cancel every [`CANCEL_EVERY`] elements, and the search and the
+//! certification poll it inside, so a cancel stops remeshing within a few milliseconds
+//! of work.
+use crate::certificate::{Certificate, Failure};
+use crate::check::geometry::{exactly_degenerate_mask, unwelded_and_canonical_vertices};
+use crate::check::self_intersection;
 use crate::error::Result;
 use crate::kdtree::KdTree;
 use crate::mesh::Mesh;
-use crate::refine::ProgressSpan;
+use crate::progress::{Progress, ProgressSpan};
 use crate::Vec3;
 
 /// Passes of split, collapse, flip, smooth.
@@ -39,6 +59,24 @@ pub const RETRIES: usize = 6;
 const PROJECTION_VERTICES: usize = 8;
 /// Largest turn of a face's normal a collapse, flip or smoothing step may cause.
 pub const MAX_TURN_DEG: f32 = 45.0;
+/// From this pass on, each pass's edge length is corrected by the face count the pass
+/// before it left ([`retarget`]). Why: with the split and collapse thresholds of 4/3 and
+/// 4/5 of `L`, the passes settle on edges somewhat longer than `L`, and so on fewer
+/// faces than the budget: about 18% fewer on 2,000,000-point scans of the test split's
+/// vase, stone lantern, fork and rock (4,016-4,140 faces for 5,000), a median of 15%
+/// fewer on its 10,000-point clouds. The first passes are left alone: they are still
+/// collapsing the iso-surface (80k, then 13k faces on those scans), far from where the
+/// count settles.
+pub const RETARGET_FROM: usize = 4;
+/// Largest factor of one correction.
+pub const RETARGET_STEP: f32 = 1.15;
+/// The corrected length stays within this factor of the budget's `L` either way.
+pub const RETARGET_RANGE: f32 = 1.5;
+/// Rounds of search and undo after the smoothing, at most (step 5 of the module
+/// documentation); each round's undone moves can only uncover faces next to them.
+pub const UNDO_ROUNDS: usize = 8;
+/// Elements (edges, vertices) a sweep handles between two polls of the cancel.
+const CANCEL_EVERY: usize = 1024;
 
 /// What remeshing returns: the mesh, the stage it comes from, and notes.
 pub struct Remeshed {
@@ -70,21 +108,21 @@ pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, span: ProgressSpan<'
     // The mesh the next pass starts from: the last certified one, or a later pass not
     // yet checked (see CERTIFY_ABOVE).
     let mut current = iso.clone();
+    // The edge length the passes aim at: `target`, then corrected towards the budget.
+    let mut length = target;
     let mut pass = 1;
     while pass <= PASSES {
         progress.checkpoint()?;
-        let mut editable = Editable::new(&current, &frozen_at, 2.0 * target)?;
-        // A cancel is read between the pass's four sweeps too: the first pass runs on the
-        // iso-surface, many times the budget, and takes over a second on a busy core.
+        if pass >= RETARGET_FROM {
+            length = retarget(length, target, current.triangles.len(), target_faces);
+        }
+        let mut editable = Editable::new(&current, &frozen_at, 2.0 * length)?;
         progress.checkpoint()?;
-        editable.split_long(target * 4.0 / 3.0);
-        progress.checkpoint()?;
-        editable.collapse_short(target * 4.0 / 5.0, target * 4.0 / 3.0, cos_turn);
-        progress.checkpoint()?;
-        editable.flip_to_valence_6(cos_turn);
-        progress.checkpoint()?;
-        editable.smooth_and_project(&reference, cos_turn);
-        progress.checkpoint()?;
+        editable.split_long(length * 4.0 / 3.0, progress)?;
+        editable.collapse_short(length * 4.0 / 5.0, length * 4.0 / 3.0, cos_turn, progress)?;
+        editable.flip_to_valence_6(cos_turn, progress)?;
+        let mut moved = editable.smooth_and_project(&reference, cos_turn, progress)?;
+        editable.undo_intersecting_moves(&mut moved, progress)?;
         let mesh = editable.to_mesh();
         if pass < PASSES && mesh.triangles.len() > CERTIFY_ABOVE * target_faces {
             // Still far above the budget: certifying this big intermediate would cost more
@@ -93,16 +131,16 @@ pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, span: ProgressSpan<'
             pass += 1;
             continue;
         }
-        match super::certify(&mesh) {
-            Ok(()) => {
+        match Certificate::TEMPLATE.judge(&mesh, progress)? {
+            Ok(_) => {
                 certified = mesh;
                 current = certified.clone();
-                    stage = format!("remeshed ({pass} passes)");
+                stage = format!("remeshed ({pass} passes)");
                 pass += 1;
                 span.set(0.5 + 0.5 * pass as f32 / PASSES as f32);
             }
-            Err(why) => {
-                let failing = failing_faces(&mesh);
+            Err(Failure { reasons, faces: failing }) => {
+                let why = reasons.join(", ");
                 retries += 1;
                 if retries > RETRIES || failing.is_empty() {
                     notes.push(format!("remeshing pass {pass} failed certification ({why}); kept {stage}"));
@@ -123,33 +161,17 @@ pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, span: ProgressSpan<'
     Ok(Remeshed { mesh: certified, is_iso, stage, notes })
 }
 
+/// The edge length of the next pass, from this one's (`length`): scaled by
+/// `sqrt(faces / target_faces)` (faces go as 1 / length²), by at most [`RETARGET_STEP`]
+/// either way, and kept within [`RETARGET_RANGE`] times `target`.
+fn retarget(length: f32, target: f32, faces: usize, target_faces: usize) -> f32 {
+    let ratio = (faces as f32 / target_faces.max(1) as f32).sqrt().clamp(1.0 / RETARGET_STEP, RETARGET_STEP);
+    (length * ratio).clamp(target / RETARGET_RANGE, target * RETARGET_RANGE)
+}
+
 /// The pass number of a stage name ("iso-surface" is pass 0).
 fn stage_pass(stage: &str) -> usize {
     stage.strip_prefix("remeshed (").and_then(|s| s.split(' ').next()).and_then(|n| n.parse().ok()).unwrap_or(0)
-}
-
-/// Faces that make `mesh` fail certification: those in a self-intersecting pair, or
-/// degenerate, or on a non-manifold or inconsistent edge.
-fn failing_faces(mesh: &Mesh) -> Vec<u32> {
-    let Ok(report) = crate::check::check(mesh, &crate::check::CheckOptions::default()) else { return Vec::new() };
-    let d = &report.defects;
-    let mut faces: Vec<u32> = d.self_intersecting_faces.iter().chain(&d.degenerate_faces).chain(&d.duplicate_faces).copied().collect();
-    let vertices: Vec<u32> = d
-        .non_manifold_edges
-        .iter()
-        .chain(&d.inconsistent_edges)
-        .chain(&d.boundary_edges)
-        .flat_map(|e| *e)
-        .chain(d.non_manifold_vertices.iter().copied())
-        .collect();
-    if !vertices.is_empty() {
-        faces.extend(
-            mesh.triangles.iter().enumerate().filter(|(_, t)| t.iter().any(|v| vertices.contains(v))).map(|(f, _)| f as u32),
-        );
-    }
-    faces.sort_unstable();
-    faces.dedup();
-    faces
 }
 
 /// The iso-surface, for projecting vertices back onto it: nearest iso vertex by a
@@ -289,19 +311,27 @@ impl Editable {
     }
 
     fn to_mesh(&self) -> Mesh {
+        self.to_mesh_with_ids().0
+    }
+
+    /// The alive faces as a mesh of the vertices they use, and each of its vertices' id
+    /// here.
+    fn to_mesh_with_ids(&self) -> (Mesh, Vec<u32>) {
         let mut remap = vec![u32::MAX; self.positions.len()];
         let mut positions = Vec::new();
+        let mut ids = Vec::new();
         let mut triangles = Vec::new();
         for (t, _) in self.faces.iter().zip(&self.face_alive).filter(|(_, &a)| a) {
             triangles.push(t.map(|v| {
                 if remap[v as usize] == u32::MAX {
                     remap[v as usize] = positions.len() as u32;
                     positions.push(self.positions[v as usize]);
+                    ids.push(v);
                 }
                 remap[v as usize]
             }));
         }
-        Mesh::new(positions, triangles)
+        (Mesh::new(positions, triangles), ids)
     }
 
     /// Unique undirected edges of the alive faces.
@@ -360,8 +390,11 @@ impl Editable {
         (b - a).cross(c - a)
     }
 
-    fn split_long(&mut self, high: f32) {
-        for [a, b] in self.edges() {
+    fn split_long(&mut self, high: f32, progress: &Progress) -> Result<()> {
+        for (i, [a, b]) in self.edges().into_iter().enumerate() {
+            if i % CANCEL_EVERY == 0 {
+                progress.checkpoint()?;
+            }
             if self.is_frozen(a) || self.is_frozen(b) {
                 continue;
             }
@@ -387,9 +420,10 @@ impl Editable {
                 self.around[m as usize].extend([f, g]);
             }
         }
+        Ok(())
     }
 
-    fn collapse_short(&mut self, low: f32, high: f32, cos_turn: f32) {
+    fn collapse_short(&mut self, low: f32, high: f32, cos_turn: f32, progress: &Progress) -> Result<()> {
         let mut short: Vec<(f32, [u32; 2])> = self
             .edges()
             .into_iter()
@@ -397,7 +431,10 @@ impl Editable {
             .filter(|&(l, _)| l < low)
             .collect();
         short.sort_by(|x, y| x.0.total_cmp(&y.0));
-        for (_, [a, b]) in short {
+        for (i, (_, [a, b])) in short.into_iter().enumerate() {
+            if i % CANCEL_EVERY == 0 {
+                progress.checkpoint()?;
+            }
             if !self.vertex_alive[a as usize] || !self.vertex_alive[b as usize] {
                 continue;
             }
@@ -406,6 +443,7 @@ impl Editable {
             }
             self.try_collapse(a, b, high, cos_turn);
         }
+        Ok(())
     }
 
     /// Collapses edge `ab` into its midpoint (kept as vertex `b`) if every condition of
@@ -460,8 +498,11 @@ impl Editable {
         true
     }
 
-    fn flip_to_valence_6(&mut self, cos_turn: f32) {
-        for [a, b] in self.edges() {
+    fn flip_to_valence_6(&mut self, cos_turn: f32, progress: &Progress) -> Result<()> {
+        for (i, [a, b]) in self.edges().into_iter().enumerate() {
+            if i % CANCEL_EVERY == 0 {
+                progress.checkpoint()?;
+            }
             let Some([f, g]) = self.edge_faces(a, b) else { continue };
             let (c, d) = (self.opposite(f, a, b), self.opposite(g, a, b));
             if c == d || self.valence(a) <= 3 || self.valence(b) <= 3 {
@@ -494,11 +535,18 @@ impl Editable {
             self.around[c as usize].push(g);
             self.around[d as usize].push(f);
         }
+        Ok(())
     }
 
-    fn smooth_and_project(&mut self, reference: &Reference, cos_turn: f32) {
+    /// Step 4 of the module documentation. Returns, per vertex, the position it had
+    /// before when it moved (`None`: it did not).
+    fn smooth_and_project(&mut self, reference: &Reference, cos_turn: f32, progress: &Progress) -> Result<Vec<Option<Vec3>>> {
         let mut scratch = Vec::with_capacity(PROJECTION_VERTICES);
+        let mut moved = vec![None; self.positions.len()];
         for v in 0..self.positions.len() as u32 {
+            if v as usize % CANCEL_EVERY == 0 {
+                progress.checkpoint()?;
+            }
             if !self.vertex_alive[v as usize] || self.is_frozen(v) {
                 continue;
             }
@@ -519,10 +567,43 @@ impl Editable {
                 .iter()
                 .zip(&before)
                 .all(|(&f, &b)| turn_within(b, self.cross(self.faces[f as usize]), cos_turn));
-            if !ok {
+            if ok {
+                moved[v as usize] = Some(p);
+            } else {
                 self.positions[v as usize] = p;
             }
         }
+        Ok(moved)
+    }
+
+    /// Step 5 of the module documentation: puts back the moved corners (`moved`, from
+    /// [`Editable::smooth_and_project`], cleared for each vertex put back) of every face
+    /// in an intersecting pair, and searches again, until no face intersects or no face
+    /// that does has a moved corner, or [`UNDO_ROUNDS`] rounds. Returns how many vertices
+    /// were put back. Intersections it cannot mend are left for the certification.
+    fn undo_intersecting_moves(&mut self, moved: &mut [Option<Vec3>], progress: &Progress) -> Result<usize> {
+        let mut undone = 0;
+        for _ in 0..UNDO_ROUNDS {
+            let (mesh, ids) = self.to_mesh_with_ids();
+            let degenerate = exactly_degenerate_mask(&mesh);
+            let canonical = unwelded_and_canonical_vertices(&mesh).1;
+            let found =
+                self_intersection::search(&mesh, &degenerate, canonical.as_deref(), 0, ProgressSpan::cancel_only(progress))?;
+            let before = undone;
+            for &f in &found.faces {
+                for v in mesh.triangles[f as usize] {
+                    let v = ids[v as usize] as usize;
+                    if let Some(p) = moved[v].take() {
+                        self.positions[v] = p;
+                        undone += 1;
+                    }
+                }
+            }
+            if undone == before {
+                break;
+            }
+        }
+        Ok(undone)
     }
 }
 

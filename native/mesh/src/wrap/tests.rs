@@ -51,7 +51,9 @@ fn build(points: &[Vec3]) -> CloudTemplate {
 
 fn build_with(points: &[Vec3], options: &TemplateOptions) -> CloudTemplate {
     let t = cloud_template(points, options, &Progress::new()).unwrap_or_else(|e| panic!("{e}"));
-    certify(&t.mesh).unwrap_or_else(|e| panic!("returned an uncertified template: {e}"));
+    if let Err(failure) = Certificate::TEMPLATE.judge(&t.mesh, &Progress::new()).unwrap() {
+        panic!("returned an uncertified template: {}", failure.reasons.join(", "));
+    }
     assert_eq!(t.report.faces, t.mesh.triangles.len());
     t
 }

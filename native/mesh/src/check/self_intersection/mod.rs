@@ -16,7 +16,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::progress::{Cancelled, Progress};
+use crate::progress::{Cancelled, Progress, ProgressSpan};
 
 use crate::bvh::{morton_sorted_within, Aabb, Bvh, MortonOrder};
 use crate::mesh::Mesh;
@@ -64,25 +64,24 @@ const DEGENERATE: u32 = u32::MAX;
 /// memory. On the benchmark's icospheres, whose vertex order comes from numpy's edge
 /// sort, that halves the time against working on the file's order.
 pub fn find_with(mesh: &Mesh, degenerate: &[bool], canonical: Option<&[u32]>) -> Vec<[u32; 2]> {
-    match search(mesh, degenerate, canonical, usize::MAX, &Progress::new(), 0.0) {
+    match search(mesh, degenerate, canonical, usize::MAX, ProgressSpan::whole(&Progress::new())) {
         Ok(found) => found.listed,
         Err(Cancelled) => unreachable!("nobody else holds this Progress"),
     }
 }
 
 /// [`find_with`] in memory bounded by the mesh's size: the pairs are counted
-/// exactly but listed only up to `max_listed`. `progress` is polled for cancel
-/// before every BVH node pair and every vertex, so a cancel stops the search within
-/// one fan's tests; its fraction moves from `progress_start` to 1 as the per-vertex
-/// pass goes.
+/// exactly but listed only up to `max_listed`. `span`'s cancel is polled before
+/// every BVH node pair and every vertex, so a cancel stops the search within one
+/// fan's tests; its fraction moves through `span` as the per-vertex pass goes.
 pub fn search(
     mesh: &Mesh,
     degenerate: &[bool],
     canonical: Option<&[u32]>,
     max_listed: usize,
-    progress: &Progress,
-    progress_start: f32,
+    span: ProgressSpan<'_>,
 ) -> Result<Intersections, Cancelled> {
+    let progress = span.progress;
     assert_eq!(degenerate.len(), mesh.triangles.len(), "degenerate mask has the wrong length");
     if let Some(map) = canonical {
         assert_eq!(map.len(), mesh.positions.len(), "canonical vertex map has the wrong length");
@@ -137,7 +136,7 @@ pub fn search(
         || distant::intersecting_distant(&bvh, &ids, &local_positions, &sink, progress.cancel_flag()),
         || {
             let fans = neighbours::CornerFans::build(&ids, local_positions.len());
-            neighbours::intersecting_neighbours(&fans, &ids, &local_positions, &sink, progress, progress_start)
+            neighbours::intersecting_neighbours(&fans, &ids, &local_positions, &sink, span)
         },
     );
     progress.checkpoint()?;

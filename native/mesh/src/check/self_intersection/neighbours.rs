@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use super::{exact_test, PairSink, DEGENERATE};
 use crate::bvh::{Aabb, Bvh};
 use crate::check::topology::corner_and_others;
-use crate::progress::Progress;
+use crate::progress::{Progress, ProgressSpan};
 
 /// Faces around each canonical vertex, as corners `3f + k` (a counting sort, CSR).
 pub(super) struct CornerFans {
@@ -85,17 +85,16 @@ const BIG_FAN: usize = 64;
 /// Records in `sink` every intersecting pair among faces sharing at least one
 /// canonical corner. `ids` and `positions` as for [`CornerFans::build`]; corner
 /// positions are read through the canonical ids. Stops early (leaving the sink
-/// partial) once `progress` is cancelled, which it polls before every vertex; its
-/// fraction moves from `progress_start` to 1 as the vertices go.
+/// partial) once `span`'s bar is cancelled, which it polls before every vertex; the
+/// fraction moves through `span` as the vertices go.
 pub(super) fn intersecting_neighbours(
     fans: &CornerFans,
     ids: &[[u32; 3]],
     positions: &[Vec3],
     sink: &PairSink,
-    progress: &Progress,
-    progress_start: f32,
+    span: ProgressSpan<'_>,
 ) {
-    intersecting_neighbours_with(fans, ids, positions, sink, progress, progress_start, true, BIG_FAN)
+    intersecting_neighbours_with(fans, ids, positions, sink, span, true, BIG_FAN)
 }
 
 /// [`intersecting_neighbours`], with (`certify`) or without the whole-fan
@@ -107,11 +106,11 @@ fn intersecting_neighbours_with(
     ids: &[[u32; 3]],
     positions: &[Vec3],
     sink: &PairSink,
-    progress: &Progress,
-    progress_start: f32,
+    span: ProgressSpan<'_>,
     certify: bool,
     big_fan: usize,
 ) {
+    let progress = span.progress;
     let chunks = fans.vertex_count().div_ceil(VERTEX_CHUNK);
     let done = AtomicUsize::new(0);
     (0..chunks).into_par_iter().for_each_init(
@@ -128,7 +127,7 @@ fn intersecting_neighbours_with(
                 }
             }
             let done = done.fetch_add(1, Ordering::Relaxed) + 1;
-            progress.set(progress_start + (1.0 - progress_start) * done as f32 / chunks as f32);
+            span.set(done as f32 / chunks as f32);
         },
     );
 }
@@ -396,7 +395,7 @@ mod tests {
         let fans = CornerFans::build(&mesh.triangles, mesh.positions.len());
         let sink = PairSink::new(mesh.triangles.len(), usize::MAX);
         let progress = Progress::new();
-        intersecting_neighbours_with(&fans, &mesh.triangles, &mesh.positions, &sink, &progress, 0.0, certify, big_fan);
+        intersecting_neighbours_with(&fans, &mesh.triangles, &mesh.positions, &sink, ProgressSpan::whole(&progress), certify, big_fan);
         let (count, _, mut listed) = sink.finish();
         listed.sort_unstable();
         assert_eq!(count, listed.len() as u64);
