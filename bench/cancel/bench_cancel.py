@@ -1,7 +1,8 @@
 """How fast a cancel stops each long operation: Ctrl-C on the `meshflow` CLI and
 `Progress.cancel()` on the Python module (what the add-on's Esc calls).
 
-    .venv/bin/python bench/cancel/bench_cancel.py [--runs 5] [--out bench/cancel/RESULTS.md]
+    .venv/bin/python bench/cancel/bench_cancel.py [--runs 5] [--out bench/cancel/RESULTS.md] [--only cli|python]
+        [--case NAME-PART]
 
 The native module is the wheel `make wheel` built (target/wheels/), installed with pip into
 .cache/bench-cancel/ (no network: the local wheel only). Every case starts a real job on
@@ -235,6 +236,7 @@ def main():
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--out", default=os.path.join(REPO, "bench", "cancel", "RESULTS.md"))
     parser.add_argument("--only", choices=["cli", "python"], help="run one half")
+    parser.add_argument("--case", help="run only the operations whose name contains this")
     args = parser.parse_args()
     native = native_module() if args.only != "cli" else None
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
@@ -244,6 +246,9 @@ def main():
     with tempfile.TemporaryDirectory() as folder:
         paths = write_inputs(folder)
         cli, python = cases(native, paths, folder)
+        if args.case:
+            cli = [c for c in cli if args.case in c[0]]
+            python = [c for c in python if args.case in c[0]]
         if args.only != "python":
             for name, cli_args, delays in cli:
                 rows["cli"].append(measure(name, lambda d, a=cli_args: cli_latency(a, d), delays, args.runs))
