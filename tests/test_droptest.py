@@ -138,6 +138,9 @@ def test_welded_sphere_passes(factory_scene, tmp_path):
         assert (pixels == color).all(axis=2).sum() > 100
     # The cost was estimated before the run and measured during it.
     assert report["cost"]["estimated_before_s"] > 0 and report["cost"]["measured_s_per_frame"] > 0
+    frame_seconds = report["cost"]["frame_seconds"]
+    assert len(frame_seconds) == FRAMES and all(s > 0 for s in frame_seconds)
+    assert abs(sum(frame_seconds) / FRAMES - report["cost"]["measured_s_per_frame"]) < 1e-9
 
 
 def test_triangle_soup_collapses_and_fails(factory_scene, tmp_path):
@@ -195,6 +198,25 @@ def test_vertex_budget_runs_on_a_remeshed_copy(factory_scene, tmp_path):
     assert report["tested"]["vertex_count"] == resolution["vertex_count"]
     assert np.array_equal(vertex_buffer(source), before)
 
+
+@pytest.mark.parametrize("offset", [1e6, 1e7])
+def test_a_georeferenced_body_keeps_its_shape(factory_scene, tmp_path, offset):
+    """A 100-unit sphere 10^6 / 10^7 units from the origin, the offset in its transform (as
+    Reconstruct stores a georeferenced result): the dropped body is the sphere's own shape
+    scaled to the body size, not float32 world coordinates rounded to 0.06 / 1 unit."""
+    source = make_object("far", sphere)
+    source.scale = (50.0, 50.0, 50.0)
+    source.location = (offset, -offset / 2, 25.0)
+    report = drop(source, tmp_path, frame_count=2, keep_scene=True)
+    scene = bpy.data.scenes[report["scene"]]
+    body = scene.objects[report["tested"]["body_object"]]
+    local = vertex_buffer(source).reshape(-1, 3).astype(np.float64)
+    dropped = vertex_buffer(body).reshape(-1, 3).astype(np.float64)
+    # Same shape up to the drop test's scale to 2 m and its placement over the floor.
+    expected = (local - (local.min(axis=0) + local.max(axis=0)) / 2) * (2.0 / np.ptp(local, axis=0).max())
+    placed = dropped - (dropped.min(axis=0) + dropped.max(axis=0)) / 2
+    assert np.abs(placed - expected).max() < 1e-5
+    assert report["tested"]["precheck"]["soft_body_ready"]
 
 def _no_active_object():
     bpy.context.view_layer.objects.active = None
@@ -386,3 +408,41 @@ def test_the_estimate_is_calibrated_robustly(factory_scene, tmp_path):
     drop(make_object("full", sphere), tmp_path, frame_count=30)
     assert len(calibration.runs[True]) == min(len(pooled) + 1, 3)
     assert calibration.per_vertex2[True] != figure
+
+
+def test_the_running_estimate_leaves_out_the_start_frame(blender):
+    """Frame 1 is the point cache's start frame: Blender does not integrate it, so it costs
+    next to nothing and would halve the first running estimate."""
+    import sys
+
+    from conftest import ADDON_MODULE
+
+    cost = sys.modules[ADDON_MODULE + ".droptest.cost"]
+    assert cost.running_estimate([0.1, 2.0], 10) is None
+    assert cost.running_estimate([0.1, 2.0, 2.0], 10) == (2.0, 20.0)
+    assert cost.running_estimate([0.1, 1.0, 1.0, 1.0, 1.0, 3.0], 2) == (1.5, 3.0)
+
+
+def test_a_body_the_checker_rejects_is_announced_before_the_first_frame(factory_scene, tmp_path, capfd):
+    """The voxel remesh of the shipped vase reconstruction at a budget breaks its thin walls
+    into separate shells: the checker rejects the body, so the run can only FAIL, and the
+    operator says so before simulating (a 5,000-vertex run of it costs hours)."""
+    import os
+
+    from conftest import ADDON_MODULE, ROOT
+
+    bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = ""
+    assert bpy.ops.meshflow.reconstruct(filepath=os.path.join(ROOT, "blend-scenes", "samples", "vase.ply")) == {"FINISHED"}
+    result = bpy.context.active_object
+    capfd.readouterr()
+    report = drop(result, tmp_path, frame_count=2, resolution="VERTEX_BUDGET", vertex_budget=400, self_collision=False)
+    captured = capfd.readouterr()
+    said = captured.out + captured.err
+    assert not report["tested"]["precheck"]["soft_body_ready"]
+    assert "not soft-body ready" in said and "separate shells" in said and "drop it at Original resolution" in said, said
+    assert "checker" in report["tested"]["verdict"]["failed"] and report["status"] == "FAIL"
+    # A body the checker accepts gets no such line.
+    capfd.readouterr()
+    drop(make_object("fine", sphere), tmp_path, frame_count=2)
+    captured = capfd.readouterr()
+    assert "not soft-body ready" not in captured.out + captured.err

@@ -209,6 +209,24 @@ class DropTest:
         self.timing["warm_up_s"] = time.perf_counter() - start
         return self.timing["warm_up_s"]
 
+    def precheck_warning(self):
+        """One line when the checker already rejects the tested body before its first frame
+        (its verdict will be FAIL whatever the solver does), else None. For a remeshed body
+        the line says what broke it: a voxel remesh loses walls thinner than its voxel, and
+        the islands and slivers it leaves also make the solver crawl, so the artist can stop
+        a run of hours at once."""
+        body = self.bodies[0] if self.bodies else None
+        if body is None or not body.precheck.get("available") or \
+                (body.precheck["soft_body_ready"] and body.precheck["self_intersecting_faces"] == 0):
+            return None
+        reasons = "; ".join(body.precheck["reasons"]) or "not soft-body ready"
+        line = f"the body to drop is not soft-body ready ({reasons}): the verdict will be FAIL"
+        if body.resolution.get("mode") == "VERTEX_BUDGET":
+            voxel = body.resolution["voxel_size"]
+            line += (f". The voxel remesh at {body.resolution['vertex_budget']:,} vertices (voxel {voxel:.2g} of the size) "
+                     "broke it, as it does walls thinner than a voxel: drop it at Original resolution")
+        return line
+
     @property
     def vertex_count(self):
         """Vertices the solver moves: every dropped body's."""
@@ -334,7 +352,7 @@ class DropTest:
         """Estimated against measured solver time, and this run recorded as the calibration."""
         simulated = len(self.frame_seconds)
         measured_per_frame = sum(self.frame_seconds) / simulated if simulated else None
-        warm = cost.running_estimate(self.frame_seconds[:cost.WARMUP_FRAMES], 0)
+        warm = cost.running_estimate(self.frame_seconds[:1 + cost.WARMUP_FRAMES], 0)
         self_collision = self.settings.material.use_self_collision
         result = {
             "vertices": self.vertex_count,
@@ -343,6 +361,9 @@ class DropTest:
             "estimated_after_warmup_s_per_frame": warm[0] if warm else None,
             "measured_s_per_frame": measured_per_frame,
             "measured_s": sum(self.frame_seconds),
+            # Per frame: the solver's cost climbs as the body speeds up and lands, then falls as
+            # it settles, so the mean alone hides where a long run spends its time.
+            "frame_seconds": list(self.frame_seconds),
             "estimated_before_s_per_frame": (self.estimate_before_s / self.settings.frame_count
                                              if self.estimate_before_s is not None else None),
             "measured_s_per_frame_per_vertex2": (measured_per_frame / self.vertex_count ** 2
