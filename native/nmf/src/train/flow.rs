@@ -10,8 +10,8 @@ use candle_core::{Result, Tensor};
 
 use crate::network::instance_norm::InstanceNorm;
 use crate::network::model::NeuralMeshFlow;
+use crate::fit::scheme::{self, Scheme};
 use crate::network::node_block::NodeBlock;
-use crate::train::rk4;
 
 /// How each of the six deformation blocks moves the vertices.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -40,12 +40,13 @@ fn normalise(norm: &InstanceNorm, x: &Tensor, code: &Tensor) -> Result<Tensor> {
     x.broadcast_sub(&x.mean_keepdim(1)?)?.broadcast_mul(&scale)
 }
 
-/// One NODE block over [0, time]: `x` [B, V, 3], `code` [B, latent].
+/// One NODE block over [0, time] in `steps` steps of `scheme`: `x` [B, V, 3], `code` [B, latent].
 fn solve(
     block: &NodeBlock,
     x: &Tensor,
     code: &Tensor,
     time: f64,
+    scheme: Scheme,
     steps: usize,
     arch: Arch,
 ) -> Result<Tensor> {
@@ -62,7 +63,7 @@ fn solve(
         .reshape((b * v, hidden))?;
     let flat = x.reshape((b * v, 3))?;
     let out = match arch {
-        Arch::Nmf => rk4::integrate(|y| func.velocity(y, &s), &flat, time, steps)?,
+        Arch::Nmf => scheme::integrate(scheme, |y| func.velocity(y, &s), &flat, time, steps)?,
         Arch::Mlp => (&flat + func.velocity(&flat, &s)?)?,
     };
     out.reshape((b, v, 3))
@@ -86,6 +87,19 @@ pub fn forward_arch(
     rk4_steps: usize,
     arch: Arch,
 ) -> Result<Stages> {
+    forward_scheme(model, points, template, Scheme::Rk4, rk4_steps, arch)
+}
+
+/// [`forward_arch`] with every NODE block integrated in `steps` steps of `scheme` (the
+/// fit engine's schemes, [`crate::fit::scheme`]; `Scheme::Rk4` is [`forward_arch`]).
+pub fn forward_scheme(
+    model: &NeuralMeshFlow,
+    points: &Tensor,
+    template: &Tensor,
+    scheme: Scheme,
+    steps: usize,
+    arch: Arch,
+) -> Result<Stages> {
     let (b, _, _) = points.dims3()?;
     let (v, _) = template.dims2()?;
     let codes = (0..b)
@@ -96,7 +110,7 @@ pub fn forward_arch(
     let start = template.unsqueeze(0)?.broadcast_as((b, v, 3))?.contiguous()?;
     let stages = model.flow(
         start,
-        |_, block, x| solve(block, &x, &code, time, rk4_steps, arch),
+        |_, block, x| solve(block, &x, &code, time, scheme, steps, arch),
         |norm, x| normalise(norm, &x, &code),
     )?;
     Ok(Stages { code, stages })
