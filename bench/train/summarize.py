@@ -68,12 +68,15 @@ def main():
         print()
         phased = [l for l in rows if l.get("phases")]
         for k in dict.fromkeys(key(l) for l in phased):
-            ph = [p for l in phased if key(l) == k for p in l["phases"]]
+            # Phases are timed on the wall clock; scaled by each step's on-CPU / wall ratio
+            # (1 thread, so a loaded machine stretches every phase alike).
+            ph = [{n: v * c / w for n, v in p.items()}
+                  for l in phased if key(l) == k for p, c, w in zip(l["phases"], l["cpu_ms"], l["wall_ms"])]
             names = list(ph[0])
-            med = {n: statistics.median(p[n] for p in ph) for n in names}
+            med = {n: statistics.median(p[n] for p in ph) / batch for n in names}
             total = sum(med.values())
-            print(f"- {k} phases (wall ms per step, medians of {len(ph)}): "
-                  + ", ".join(f"{n[:-3]} {v:.0f} ({100 * v / total:.0f}%)" for n, v in med.items()))
+            print(f"- {k} phases (on-CPU ms per sample, medians of {len(ph)} steps; sum {total:.1f}): "
+                  + ", ".join(f"{n[:-3]} {v:.1f} ({100 * v / total:.0f}%)" for n, v in med.items()))
         print()
         loads = [l["load_before"].split()[0] for l in rows] + [l["load_after"].split()[0] for l in rows]
         print(f"load average (1 min) over the runs: {min(map(float, loads)):.1f}–{max(map(float, loads)):.1f}\n")

@@ -10,6 +10,8 @@
 //! - `--via engine` runs the same step as the trainer's engine branch (draw the batch, the
 //!   gradient by `EngineStep`, `Adam::step`) with any scheme, and adds the phases of each step.
 //!
+//! `train_bench score --weights PATH --val N` scores saved weights the same three ways.
+//!
 //! `train_bench train --data DIR --size small --scheme S --steps-per-solve K --batch B
 //! --budget-cpu SECONDS --val N [--seed S] [--lr LR]` trains from the trainer's seeded
 //! initial weights through the engine until the steps have used SECONDS of on-CPU time,
@@ -312,6 +314,12 @@ fn train(args: &Args) {
             window.clear();
         }
     }
+    // The trained weights in a fresh model: `NeuralMeshFlow::forward` (dopri5 below) runs the
+    // fused dynamics kernel on a copy of the weights made when the model was built, which
+    // the training model's candle variables do not update.
+    let tensors: HashMap<String, Tensor> =
+        run.varmap.data().lock().unwrap().iter().map(|(k, v)| (k.clone(), v.as_tensor().copy().unwrap())).collect();
+    let trained = NeuralMeshFlow::from_tensors(&config.model, tensors).expect("trained model");
     let mut scores = serde_json::Map::new();
     let (points, samples) = (config.input_points, config.surface_samples);
     let ways = [
@@ -323,7 +331,7 @@ fn train(args: &Args) {
         if scores.contains_key(&name) {
             continue;
         }
-        let (c0, c2, cpu) = validate(&run.model, &val, &run.template, &run.faces, &how, points, samples);
+        let (c0, c2, cpu) = validate(&trained, &val, &run.template, &run.faces, &how, points, samples);
         scores.insert(name, serde_json::json!({"chamfer_p0": c0, "chamfer_p2": c2, "cpu_s": cpu}));
     }
     let line = serde_json::json!({
@@ -352,6 +360,29 @@ fn train(args: &Args) {
     }
 }
 
+/// `score --weights PATH --val N [--ways rk4:2,midpoint:1,dopri5]`: a saved model's val
+/// Chamfer, integrated each way.
+fn score(args: &Args) {
+    let data = PathBuf::from(args.get("data", ".cache/data"));
+    let weights = args.get("weights", "models/nmf-small.safetensors");
+    let model = NeuralMeshFlow::load(Path::new(&weights)).expect("weights");
+    let val = ShapeSet::load_spread(&data, "val", args.num("val", "24")).expect("val split");
+    let config = TrainConfig::cpu_default();
+    let mesh = Template::icosphere(config.template_level).expect("template");
+    let faces = mesh.mesh().triangles.clone();
+    let mut scores = serde_json::Map::new();
+    for way in args.get("ways", "rk4:2,midpoint:1,dopri5").split(',') {
+        let how = match way.split_once(':') {
+            Some((s, k)) => Integration::Fixed(Scheme::parse(s).expect("scheme"), k.parse().expect("steps")),
+            None => Integration::Dopri5,
+        };
+        let (c0, c2, cpu) =
+            validate(&model, &val, &mesh.flat_vertices(), &faces, &how, config.input_points, config.surface_samples);
+        scores.insert(way.to_string(), serde_json::json!({"chamfer_p0": c0, "chamfer_p2": c2, "cpu_s": cpu}));
+    }
+    println!("{}", serde_json::json!({"mode": "score", "weights": weights, "val_shapes": val.len(), "val": scores}));
+}
+
 fn save(varmap: &VarMap, config: &NmfConfig, path: &Path) {
     let tensors: HashMap<String, Tensor> =
         varmap.data().lock().unwrap().iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
@@ -371,6 +402,7 @@ fn main() {
     match mode {
         "speed" => speed(&args),
         "train" => train(&args),
+        "score" => score(&args),
         _ => {
             eprintln!("usage: train_bench speed|train --option value ... (see the file's documentation)");
             std::process::exit(2);
