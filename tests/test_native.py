@@ -224,6 +224,33 @@ def test_weld_smooth_and_sample_report_progress_and_cancel(native):
         native.weld(soup_vertices, soup_faces, tolerance=float("nan"))
 
 
+def test_remesh_reaches_the_face_budget_keeping_one_certified_shell(native):
+    """The certified remesh up and down from an icosphere: about the budget's faces, one
+    closed shell the checker finds soft-body ready; an open mesh is refused; it reports
+    progress and cancels."""
+    for level, budget in ((1, 2000), (4, 800)):
+        sphere = native.icosphere(level)
+        out = native.remesh(sphere["vertices"], sphere["faces"], budget)
+        assert out["remeshed"], out["notes"]
+        assert abs(len(out["faces"]) / budget - 1.0) < 0.25, (level, len(out["faces"]))
+        report = native.check(out["vertices"], out["faces"])
+        assert report["soft_body_ready"] and report["shells"] == 1, report["reasons"]
+        radius = np.linalg.norm(out["vertices"], axis=1)
+        assert radius.max() <= 1.0 + 1e-4 and radius.min() > 0.9  # on the input's surface
+    sphere = native.icosphere(2)
+    with pytest.raises(ValueError, match="not a certified closed surface"):
+        native.remesh(sphere["vertices"], sphere["faces"][:-1], 500)
+    with pytest.raises(ValueError, match="target_faces"):
+        native.remesh(sphere["vertices"], sphere["faces"], 0)
+    progress = native.Progress()
+    native.remesh(sphere["vertices"], sphere["faces"], 500, progress=progress)
+    assert progress.fraction == 1.0
+    cancelled = native.Progress()
+    cancelled.cancel()
+    with pytest.raises(native.Cancelled):
+        native.remesh(sphere["vertices"], sphere["faces"], 500, progress=cancelled)
+
+
 def test_progress_object(native):
     progress = native.Progress()
     assert progress.fraction == 0.0 and not progress.cancelled

@@ -35,6 +35,7 @@ fn meshflow_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_api::write_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::weld, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::smooth, m)?)?;
+    m.add_function(wrap_pyfunction!(mesh_api::remesh, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::sample_surface, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_api::icosphere, m)?)?;
     m.add_function(wrap_pyfunction!(surface_api::reconstruct, m)?)?;

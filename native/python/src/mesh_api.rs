@@ -1,4 +1,4 @@
-//! Mesh functions: check, I/O, weld, smooth, sampling, icospheres.
+//! Mesh functions: check, I/O, weld, smooth, remesh to a face budget, sampling, icospheres.
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -197,6 +197,46 @@ pub fn smooth<'py>(
                 .map_err(cancelled)
         })?;
         convert::vec3_array(py, &smoothed.positions)
+    })
+}
+
+/// remesh(vertices, faces, target_faces, threads=0, progress=None) -> {"vertices", "faces",
+/// "remeshed", "stage", "notes"}: the certified isotropic remesh of the core (the one the
+/// reconstruction ends with) applied to a closed mesh: about `target_faces` even triangles,
+/// the same shells and genus, every pass certified closed, oriented and intersection-free,
+/// vertices projected back onto the input's surface. Unlike a voxel remesh it keeps walls
+/// thinner than its edge length. The input must earn that certificate itself (else
+/// `ValueError` with the checker's reasons). `"remeshed"` is False when no pass could be
+/// certified and the (certified) input came back. A `Progress`'s `cancel()` raises
+/// `Cancelled` within a few milliseconds of work.
+#[pyfunction]
+#[pyo3(signature = (vertices, faces, target_faces, threads = 0, progress = None))]
+pub fn remesh<'py>(
+    py: Python<'py>,
+    vertices: &Bound<'py, PyAny>,
+    faces: &Bound<'py, PyAny>,
+    target_faces: i64,
+    threads: i64,
+    progress: Option<&Bound<'py, PyProgress>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    guarded(|| {
+        const MAX_FACES: i64 = 10_000_000;
+        let target_faces = usize::try_from(target_faces)
+            .ok()
+            .filter(|&f| f >= 4 && f as i64 <= MAX_FACES)
+            .ok_or_else(|| value_error(format!("target_faces must be between 4 and {MAX_FACES}, got {target_faces}")))?;
+        let threads = threads::validate(threads)?;
+        let mesh = convert::mesh(vertices, faces)?;
+        let progress = progress_of(progress);
+        let outcome = run_detached(py, || {
+            threads::run(threads, || meshflow_mesh::wrap::remesh::remesh_to_faces(&mesh, target_faces, &progress))?
+                .map_err(mesh_error)
+        })?;
+        let dict = convert::mesh_dict(py, &outcome.mesh)?;
+        dict.set_item("remeshed", !outcome.is_iso)?;
+        dict.set_item("stage", outcome.stage)?;
+        dict.set_item("notes", outcome.notes)?;
+        Ok(dict)
     })
 }
 

@@ -42,7 +42,7 @@
 use crate::certificate::{Certificate, Failure};
 use crate::check::geometry::{exactly_degenerate_mask, unwelded_and_canonical_vertices};
 use crate::check::self_intersection;
-use crate::error::Result;
+use crate::error::{MeshError, Result};
 use crate::kdtree::KdTree;
 use crate::mesh::Mesh;
 use crate::progress::{Progress, ProgressSpan};
@@ -159,6 +159,90 @@ pub fn remesh(iso: &Mesh, target: f32, target_faces: usize, span: ProgressSpan<'
     }
     let is_iso = stage == "iso-surface";
     Ok(Remeshed { mesh: certified, is_iso, stage, notes })
+}
+
+/// Subdivisions at most before [`remesh_to_faces`] remeshes (each has 4x the faces).
+pub const MAX_SUBDIVISIONS: usize = 4;
+
+/// Remeshes any mesh that earns [`Certificate::TEMPLATE`] (closed, oriented,
+/// intersection-free, outward) to about `target_faces` even faces, keeping its shells and
+/// genus, every pass certified: [`remesh`] with `mesh` as the surface to keep.
+///
+/// Why: a volumetric remesh (a voxel level set) loses every wall thinner than its voxel and
+/// leaves islands and slivers; this one only edits the surface (splits, link-condition
+/// collapses, flips, tangential moves projected back onto `mesh`), so a thin wall stays one
+/// wall. `mesh` is first split 1-to-4 at its edge midpoints (which leaves its shape as it
+/// is) until its mean edge is no longer than the target's, at most [`MAX_SUBDIVISIONS`]
+/// times: the projection looks for the closest point among the triangles around the nearest
+/// vertices of the surface kept, which must be finer than the remeshed one for that point to
+/// be the closest. An input that is not certified is refused with the checker's reasons.
+pub fn remesh_to_faces(mesh: &Mesh, target_faces: usize, progress: &Progress) -> Result<Remeshed> {
+    mesh.validate()?;
+    if mesh.triangles.is_empty() {
+        return Err(MeshError::Invalid("the mesh has no faces".to_string()));
+    }
+    if let Err(failure) = Certificate::TEMPLATE.judge(mesh, progress)? {
+        return Err(MeshError::Invalid(format!(
+            "the mesh is not a certified closed surface ({}), so it cannot be remeshed keeping its shells",
+            failure.reasons.join(", ")
+        )));
+    }
+    let target = target_edge_length(mesh, target_faces);
+    let mut reference = mesh.clone();
+    let mut subdivisions = 0;
+    while subdivisions < MAX_SUBDIVISIONS && mean_edge_length(&reference) > target {
+        progress.checkpoint()?;
+        reference = subdivide_midpoints(&reference);
+        subdivisions += 1;
+    }
+    let mut outcome = remesh(&reference, target, target_faces, ProgressSpan::whole(progress))?;
+    if subdivisions > 0 {
+        outcome.notes.insert(0, format!("input split at its edge midpoints {subdivisions} times first"));
+    }
+    if outcome.is_iso && subdivisions > 0 {
+        // No pass was certified, so the split input is what came back: certify it too (its
+        // midpoints are rounded to f32), else return the certified input itself.
+        if Certificate::TEMPLATE.judge(&outcome.mesh, progress)?.is_err() {
+            outcome.mesh = mesh.clone();
+            outcome.notes.push("the split input failed certification; the input is returned as it was".to_string());
+        }
+    }
+    ProgressSpan::whole(progress).set(1.0);
+    Ok(outcome)
+}
+
+/// Mean edge length (each interior edge counted from both of its faces).
+fn mean_edge_length(mesh: &Mesh) -> f32 {
+    let mut total = 0f64;
+    for f in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.corners(f);
+        total += ((b - a).length() + (c - b).length() + (a - c).length()) as f64;
+    }
+    (total / (3 * mesh.triangles.len().max(1)) as f64) as f32
+}
+
+/// Every triangle split into four at its edge midpoints (one new vertex per edge, shared by
+/// the faces on both sides): the same surface with half the edge length.
+pub fn subdivide_midpoints(mesh: &Mesh) -> Mesh {
+    let mut positions = mesh.positions.clone();
+    let mut midpoint: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+    let mut triangles = Vec::with_capacity(mesh.triangles.len() * 4);
+    for t in &mesh.triangles {
+        let mut m = [0u32; 3];
+        for i in 0..3 {
+            let (a, b) = (t[i], t[(i + 1) % 3]);
+            let key = (a.min(b), a.max(b));
+            m[i] = *midpoint.entry(key).or_insert_with(|| {
+                positions.push((mesh.positions[a as usize] + mesh.positions[b as usize]) * 0.5);
+                (positions.len() - 1) as u32
+            });
+        }
+        triangles.push([t[0], m[0], m[2]]);
+        triangles.push([m[0], t[1], m[1]]);
+        triangles.push([m[2], m[1], t[2]]);
+        triangles.push([m[0], m[1], m[2]]);
+    }
+    Mesh::new(positions, triangles)
 }
 
 /// The edge length of the next pass, from this one's (`length`): scaled by
@@ -615,4 +699,96 @@ fn turn_within(before: Vec3, after: Vec3, cos_turn: f32) -> bool {
         return false;
     }
     before.dot(after) >= cos_turn * lb * la
+}
+
+#[cfg(test)]
+mod budget_tests {
+    use super::*;
+    use crate::wrap::shells;
+
+    fn topology(mesh: &Mesh) -> (usize, i64) {
+        let (_, measures) = shells::measure(mesh);
+        (measures.len(), measures.iter().map(|s| s.genus).sum())
+    }
+
+    #[test]
+    fn subdividing_keeps_the_surface_closed_and_certified() {
+        let sphere = crate::icosphere::icosphere(1).unwrap();
+        let split = subdivide_midpoints(&sphere);
+        assert_eq!(split.triangles.len(), 4 * sphere.triangles.len());
+        assert_eq!(split.positions.len(), sphere.positions.len() + 3 * sphere.triangles.len() / 2);
+        let progress = Progress::new();
+        assert!(Certificate::TEMPLATE.judge(&split, &progress).unwrap().is_ok());
+    }
+
+    #[test]
+    fn a_coarse_and_a_fine_sphere_reach_the_face_budget_as_one_certified_shell() {
+        let progress = Progress::new();
+        for (level, budget) in [(1u32, 2000usize), (4, 800)] {
+            let sphere = crate::icosphere::icosphere(level).unwrap();
+            let out = remesh_to_faces(&sphere, budget, &progress).unwrap();
+            assert!(!out.is_iso, "level {level}: {:?}", out.notes);
+            let faces = out.mesh.triangles.len() as f32;
+            assert!((faces / budget as f32 - 1.0).abs() < 0.25, "level {level}: {faces} faces for {budget}");
+            assert!(Certificate::TEMPLATE.judge(&out.mesh, &progress).unwrap().is_ok());
+            assert_eq!(topology(&out.mesh), (1, 0));
+        }
+    }
+
+    /// A closed cup-like shell whose wall (0.02 thick) is far thinner than the remesh's
+    /// edge (about 0.1 at 2,000 faces): a voxel remesh at that size loses the wall, this one
+    /// keeps one shell, certified.
+    #[test]
+    fn a_wall_thinner_than_the_edge_stays_one_certified_shell() {
+        // Two nested open hemispheres joined at the rim: a closed thin shell.
+        let (rings, segments, outer, inner) = (8usize, 24usize, 1.0f32, 0.98f32);
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        for &(radius, flip) in &[(outer, false), (inner, true)] {
+            let base = positions.len() as u32;
+            positions.push(Vec3::new(0.0, 0.0, -radius));
+            for r in 1..=rings {
+                let theta = std::f32::consts::FRAC_PI_2 * r as f32 / rings as f32;
+                for s in 0..segments {
+                    let phi = std::f32::consts::TAU * s as f32 / segments as f32;
+                    positions.push(Vec3::new(radius * theta.sin() * phi.cos(), radius * theta.sin() * phi.sin(), -radius * theta.cos()));
+                }
+            }
+            let ring = |r: usize, s: usize| base + 1 + ((r - 1) * segments + s % segments) as u32;
+            let mut push = |t: [u32; 3]| triangles.push(if flip { [t[0], t[2], t[1]] } else { t });
+            for s in 0..segments {
+                push([base, ring(1, s + 1), ring(1, s)]);
+            }
+            for r in 1..rings {
+                for s in 0..segments {
+                    push([ring(r, s), ring(r, s + 1), ring(r + 1, s + 1)]);
+                    push([ring(r, s), ring(r + 1, s + 1), ring(r + 1, s)]);
+                }
+            }
+        }
+        // The last ring of layer k (outer 0, inner 1), joined outer to inner by a strip.
+        let rim = |k: u32, s: usize| k * (1 + (rings * segments) as u32) + 1 + ((rings - 1) * segments + s % segments) as u32;
+        for s in 0..segments {
+            let (o0, o1, i0, i1) = (rim(0, s), rim(0, s + 1), rim(1, s), rim(1, s + 1));
+            triangles.push([o0, o1, i1]);
+            triangles.push([o0, i1, i0]);
+        }
+        let cup = Mesh::new(positions, triangles);
+        let progress = Progress::new();
+        let verdict = Certificate::TEMPLATE.judge(&cup, &progress).unwrap();
+        assert!(verdict.is_ok(), "the test shape itself: {:?}", verdict.err().map(|f| f.reasons));
+        let out = remesh_to_faces(&cup, 2000, &progress).unwrap();
+        assert!(Certificate::TEMPLATE.judge(&out.mesh, &progress).unwrap().is_ok());
+        assert_eq!(topology(&out.mesh), (1, 0));
+        assert!(out.mesh.triangles.len() > 1000, "{} faces, {:?}", out.mesh.triangles.len(), out.notes);
+    }
+
+    #[test]
+    fn an_uncertified_mesh_is_refused_with_the_reasons() {
+        let mut sphere = crate::icosphere::icosphere(2).unwrap();
+        sphere.triangles.pop();
+        let progress = Progress::new();
+        let error = remesh_to_faces(&sphere, 1000, &progress).err().expect("an open mesh must be refused").to_string();
+        assert!(error.contains("not a certified closed surface") && error.contains("boundary"), "{error}");
+    }
 }
