@@ -423,23 +423,68 @@ def test_the_running_estimate_leaves_out_the_start_frame(blender):
     assert cost.running_estimate([0.1, 1.0, 1.0, 1.0, 1.0, 3.0], 2) == (1.5, 3.0)
 
 
-def test_a_body_the_checker_rejects_is_announced_before_the_first_frame(factory_scene, tmp_path, capfd):
-    """The voxel remesh of the shipped vase reconstruction at a budget breaks its thin walls
-    into separate shells: the checker rejects the body, so the run can only FAIL, and the
-    operator says so before simulating (a 5,000-vertex run of it costs hours)."""
+def shipped_vase(body):
+    """The shipped vase: the add-on's own default reconstruction of its scan ("vase"), or its
+    reference mesh ("vase_gt"), as the active object."""
     import os
 
     from conftest import ADDON_MODULE, ROOT
 
-    bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = ""
-    assert bpy.ops.meshflow.reconstruct(filepath=os.path.join(ROOT, "blend-scenes", "samples", "vase.ply")) == {"FINISHED"}
-    result = bpy.context.active_object
+    samples = os.path.join(ROOT, "blend-scenes", "samples")
+    if body == "vase":
+        bpy.context.preferences.addons[ADDON_MODULE].preferences.model_path = ""
+        assert bpy.ops.meshflow.reconstruct(filepath=os.path.join(samples, "vase.ply")) == {"FINISHED"}
+        result = bpy.context.active_object
+        assert result.get("meshflow_certified") is True
+        return result
+    assert bpy.ops.wm.obj_import(filepath=os.path.join(samples, "vase_gt.obj")) == {"FINISHED"}
+    result = bpy.context.selected_objects[0]
+    bpy.context.view_layer.objects.active = result
+    return result
+
+
+@pytest.mark.parametrize("body, budgets", [("vase", (2000, 5000)), ("vase_gt", (400, 2000))])
+def test_a_thin_walled_vase_stays_one_soft_body_ready_shell_at_a_vertex_budget(factory_scene, tmp_path, body, budgets):
+    """Blender's voxel remesh breaks the vase's walls, thinner than a voxel, into 13 to 145
+    separate shells with slivers at 400 to 5,000 vertices; the budget body is then the native
+    library's certified surface remesh, which keeps the one closed shell: the checker finds it
+    soft-body ready, at the budget, without sliver edges. Two frames: the body, not the drop.
+    (The reconstruction at 400 and 1,000 is one certified shell too, but over the budget:
+    bench/droptest/RESULTS.md.)"""
+    source = shipped_vase(body)
+    for budget in budgets:
+        report = drop(source, tmp_path, frame_count=2, resolution="VERTEX_BUDGET", vertex_budget=budget,
+                      self_collision=False)
+        tested = report["tested"]
+        resolution, check = tested["resolution"], tested["precheck"]
+        assert resolution["method"] == "certified surface remesh", (budget, resolution)
+        assert resolution["voxel_shells"] > 1 and resolution["shells"] == 1, (budget, resolution)
+        assert check["soft_body_ready"] and check["shells"] == 1 and check["self_intersecting_faces"] == 0, (budget, check)
+        assert abs(tested["vertex_count"] - budget) <= 0.15 * budget, (budget, tested["vertex_count"])
+        assert resolution["shortest_edge_over_median"] > 0.05, (budget, resolution)  # slivers: < 0.05
+        assert "checker" not in tested["verdict"]["failed"], (budget, tested["verdict"])
+
+
+def test_a_body_the_checker_rejects_is_announced_before_the_first_frame(factory_scene, tmp_path, capfd):
+    """The vase reconstruction with one face removed (open, so the certified surface remesh
+    refuses it): its voxel remesh at a budget breaks the thin walls into separate shells, the
+    checker rejects the body, so the run can only FAIL, and the operator says so, and why,
+    before simulating (a 5,000-vertex run of such a body costs hours)."""
+    result = shipped_vase("vase")
+    bm = bmesh.new()
+    bm.from_mesh(result.data)
+    bm.faces.ensure_lookup_table()
+    bmesh.ops.delete(bm, geom=[bm.faces[0]], context="FACES_ONLY")
+    bm.to_mesh(result.data)
+    bm.free()
     capfd.readouterr()
     report = drop(result, tmp_path, frame_count=2, resolution="VERTEX_BUDGET", vertex_budget=400, self_collision=False)
     captured = capfd.readouterr()
     said = captured.out + captured.err
     assert not report["tested"]["precheck"]["soft_body_ready"]
+    assert report["tested"]["resolution"]["method"].startswith("voxel")
     assert "not soft-body ready" in said and "separate shells" in said and "drop it at Original resolution" in said, said
+    assert "certified surface remesh could not be used" in said and "boundary" in said, said
     assert "checker" in report["tested"]["verdict"]["failed"] and report["status"] == "FAIL"
     # A body the checker accepts gets no such line.
     capfd.readouterr()

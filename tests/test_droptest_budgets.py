@@ -88,6 +88,8 @@ def test_the_budget_path_passes_at_full_length(factory_scene, tmp_path, body, bu
         "estimated_s_per_frame": report["cost"]["estimated_before_s_per_frame"],
         "measured_s_per_frame": report["cost"]["measured_s_per_frame"], "wall_s": wall,
         "frame_seconds": report["cost"]["frame_seconds"],
+        "frame_cpu_seconds": report["cost"]["frame_cpu_seconds"], "cpu_share": report["cost"]["cpu_share"],
+        "resolution": tested["resolution"], "precheck": tested["precheck"],
         "load": os.getloadavg()[0], "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
     }
     log = os.environ.get("MESHFLOW_BUDGET_LOG")

@@ -58,6 +58,8 @@ class Calibration:
     overhead_s: float = 0.0
     # The recorded runs pooled into per_vertex2: (seconds net of overhead, frames x vertices^2).
     runs: dict = field(default_factory=lambda: {True: [], False: []})
+    # The last warm-up's frames (wall and CPU seconds), by self-collision setting, for reports.
+    warm_up: dict = field(default_factory=dict)
 
     def seconds_per_frame(self, vertices, self_collision):
         return self.overhead_s + self.per_vertex2[bool(self_collision)] * float(vertices) ** 2

@@ -32,6 +32,23 @@ def edge_length_ratio(positions, edges):
     return float(lengths.min() / median) if median > 0.0 else 0.0
 
 
+def shell_count(vertex_count, edges):
+    """Connected pieces of a mesh (vertices joined by edges; a vertex without edges is a
+    piece of its own): label propagation along the edges with pointer jumping."""
+    labels = np.arange(vertex_count, dtype=np.int64)
+    if len(edges) == 0:
+        return int(vertex_count)
+    i, j = edges[:, 0].astype(np.int64), edges[:, 1].astype(np.int64)
+    while True:
+        low = np.minimum(labels[i], labels[j])
+        before = labels.copy()
+        np.minimum.at(labels, i, low)
+        np.minimum.at(labels, j, low)
+        labels = labels[labels]
+        if np.array_equal(labels, before):
+            return int(len(np.unique(labels)))
+
+
 def relax(positions, triangles, edges, iterations=20, step=0.5):
     """Positions [V,3] float32 after `iterations` tangential umbrella steps of size `step`.
 

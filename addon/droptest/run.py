@@ -104,6 +104,10 @@ class DropTest:
         self.timing = {"setup_s": 0.0, "solver_s": 0.0, "read_s": 0.0, "measure_s": 0.0, "report_s": 0.0}
         # Solver seconds of every simulated frame, for the running estimate and calibration.
         self.frame_seconds = []
+        # CPU seconds of this process (every thread) in the same frames: with the wall
+        # seconds they say what share of the CPU the solver had, which a shared machine's
+        # load moves while the solver's work stays the same.
+        self.frame_cpu_seconds = []
         # The estimate shown before the first frame (from this machine's calibration).
         self.estimate_before_s = None
         self._window = None
@@ -196,13 +200,17 @@ class DropTest:
             bm.to_mesh(mesh)
             bm.free()
             body, _, _ = drop_scene.build_body(self.context, scratch, mesh, settings, "meshflow warm-up")
-            frame_seconds = []
+            frame_seconds, frame_cpu_seconds = [], []
             for frame in range(1, settings.frame_count + 1):
-                tick = time.perf_counter()
+                tick, cpu_tick = time.perf_counter(), time.process_time()
                 scratch.frame_set(frame)
                 self.context.evaluated_depsgraph_get()
                 frame_seconds.append(time.perf_counter() - tick)
+                frame_cpu_seconds.append(time.process_time() - cpu_tick)
             cost.CALIBRATION.record(len(body.data.vertices), frame_seconds, self_collision)
+            cost.CALIBRATION.warm_up[self_collision] = {
+                "vertices": len(body.data.vertices), "frame_seconds": frame_seconds,
+                "frame_cpu_seconds": frame_cpu_seconds, "overhead_s": cost.CALIBRATION.overhead_s}
         finally:
             window.scene = previous
             drop_scene.remove_drop_scene(scratch)
@@ -221,10 +229,13 @@ class DropTest:
             return None
         reasons = "; ".join(body.precheck["reasons"]) or "not soft-body ready"
         line = f"the body to drop is not soft-body ready ({reasons}): the verdict will be FAIL"
-        if body.resolution.get("mode") == "VERTEX_BUDGET":
-            voxel = body.resolution["voxel_size"]
-            line += (f". The voxel remesh at {body.resolution['vertex_budget']:,} vertices (voxel {voxel:.2g} of the size) "
-                     "broke it, as it does walls thinner than a voxel: drop it at Original resolution")
+        resolution = body.resolution
+        if resolution.get("mode") == "VERTEX_BUDGET" and resolution.get("method", "").startswith("voxel"):
+            line += (f". The voxel remesh at {resolution['vertex_budget']:,} vertices (voxel {resolution['voxel_size']:.2g} "
+                     "of the size) broke it, as it does walls thinner than a voxel")
+            if resolution.get("surface_remesh_error"):
+                line += f", and the certified surface remesh could not be used ({resolution['surface_remesh_error']})"
+            line += ": drop it at Original resolution"
         return line
 
     @property
@@ -282,10 +293,12 @@ class DropTest:
         context = context or self.context
         self.frame += 1
         start = time.perf_counter()
+        cpu_start = time.process_time()
         # Frames must be stepped in order: the soft body integrates from the previous one.
         self.scene.frame_set(self.frame)
         depsgraph = context.evaluated_depsgraph_get()
         solved = time.perf_counter()
+        self.frame_cpu_seconds.append(time.process_time() - cpu_start)
         self.timing["solver_s"] += solved - start
         self.frame_seconds.append(solved - start)
         for body in self.bodies:
@@ -364,6 +377,8 @@ class DropTest:
             # Per frame: the solver's cost climbs as the body speeds up and lands, then falls as
             # it settles, so the mean alone hides where a long run spends its time.
             "frame_seconds": list(self.frame_seconds),
+            "frame_cpu_seconds": list(self.frame_cpu_seconds),
+            "cpu_share": (sum(self.frame_cpu_seconds) / sum(self.frame_seconds) if sum(self.frame_seconds) > 0 else None),
             "estimated_before_s_per_frame": (self.estimate_before_s / self.settings.frame_count
                                              if self.estimate_before_s is not None else None),
             "measured_s_per_frame_per_vertex2": (measured_per_frame / self.vertex_count ** 2

@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from . import relax
+from . import precheck, relax
 from .settings import BODY_SIZE_M
 
 # Tangential relaxation steps after the voxel remesh (relax.py says why): 20 steps of 0.5
@@ -91,12 +91,51 @@ def _surface_area(mesh):
 
 
 def remesh_to_budget(context, scene, mesh, budget, attempts=6, tolerance=0.05):
-    """Voxel-remesh `mesh` (already placed) to about `budget` vertices; returns (mesh, info).
+    """Remesh `mesh` (already placed) to about `budget` vertices; returns (mesh, info).
 
-    A voxel remesh gives near-uniform edges, so pull/push/bend mean the same stiffness for
-    every input. Its vertex count scales as area / voxel_size^2; a few corrections land
-    within `tolerance` of the budget. `scene` must be the one the window shows.
+    First Blender's voxel remesh, tangentially relaxed (voxel_remesh): near-uniform edges,
+    so pull/push/bend mean the same stiffness for every input. A voxel level set loses every
+    wall thinner than its voxel, though: the shipped vase's budget bodies came out in 13 to 111
+    pieces with slivers, which the checker rejects and the solver crawls on. So when the voxel
+    body has another number of pieces than `mesh`, or the native checker rejects it, the body
+    is the native library's certified surface remesh instead (surface_remesh), which keeps the
+    input's shells and genus and every wall, provided the input is itself certified (closed,
+    oriented, intersection-free); else the voxel body stays and the pre-check says why.
+    `scene` must be the one the window shows.
     """
+    positions, _, edges = mesh_arrays(mesh)
+    pieces_before = relax.shell_count(len(positions), edges)
+    remeshed, info = voxel_remesh(context, scene, mesh, budget, attempts, tolerance)
+    positions, triangles, edges = mesh_arrays(remeshed)
+    info["original_shells"] = pieces_before
+    info["voxel_shells"] = relax.shell_count(len(positions), edges)
+    check = precheck.run_precheck(positions, triangles)
+    info["voxel_soft_body_ready"] = bool(check.get("soft_body_ready")) and check.get("self_intersecting_faces") == 0 \
+        if check["available"] else None
+    if info["voxel_shells"] == pieces_before and info["voxel_soft_body_ready"] is not False:
+        bpy.data.meshes.remove(mesh)
+        return remeshed, info
+    why = (f"the voxel remesh left {info['voxel_shells']} pieces where the mesh has {pieces_before}"
+           if info["voxel_shells"] != pieces_before else
+           "the checker rejects the voxel remesh (" + ("; ".join(check.get("reasons", [])) or "not soft-body ready") + ")")
+    try:
+        surface, surface_info = surface_remesh(mesh, budget, tolerance)
+    except (RuntimeError, ValueError) as error:
+        info["surface_remesh_error"] = str(error)
+        info["voxel_rejected"] = why
+        bpy.data.meshes.remove(mesh)
+        return remeshed, info
+    bpy.data.meshes.remove(remeshed)
+    bpy.data.meshes.remove(mesh)
+    surface_info.update(voxel_rejected=why, voxel_shells=info["voxel_shells"], original_shells=pieces_before,
+                        voxel_size=info["voxel_size"], voxel_vertex_count=info["vertex_count"])
+    return surface, surface_info
+
+
+def voxel_remesh(context, scene, mesh, budget, attempts=6, tolerance=0.05):
+    """Blender's voxel remesh of `mesh` at about `budget` vertices, tangentially relaxed:
+    (new mesh, info); `mesh` is left as it is. Its vertex count scales as area /
+    voxel_size^2; a few corrections land within `tolerance` of the budget."""
     area = _surface_area(mesh)
     if not area > 0.0:
         raise ValueError("the mesh has zero surface area and cannot be remeshed")
@@ -138,7 +177,49 @@ def remesh_to_budget(context, scene, mesh, budget, attempts=6, tolerance=0.05):
             "voxel_size": best[0] / BODY_SIZE_M, "relax_iterations": RELAX_ITERATIONS,
             "shortest_edge_over_median_remeshed": ratio_before,
             "shortest_edge_over_median": relax.edge_length_ratio(relaxed, edges)}
-    bpy.data.meshes.remove(mesh)
+    return remeshed, info
+
+
+# Tries of the certified surface remesh: each corrects the face target by the vertex count
+# the last one reached (its passes land within a few percent; frozen regions overrun).
+SURFACE_REMESH_ATTEMPTS = 2
+
+
+def surface_remesh(mesh, budget, tolerance=0.05):
+    """The native library's certified surface remesh of `mesh` at about `budget` vertices:
+    (new mesh, info); `mesh` is left as it is. Raises RuntimeError without the native
+    library (or one without remesh()), ValueError when the mesh is not certified closed.
+
+    A closed triangle mesh has about twice as many faces as vertices (F = 2V - 4 per genus-0
+    shell), so the face target is twice the budget. The result is not relaxed: its passes
+    already even out the edges, and a move they did not certify could push a thin wall
+    through the other side."""
+    native, error = precheck._native_module()
+    if native is None:
+        raise RuntimeError(error)
+    if not hasattr(native, "remesh"):
+        raise RuntimeError("meshflow_native has no remesh()")
+    positions, triangles, _ = mesh_arrays(mesh)
+    target_faces = 2 * budget
+    best = None
+    for _ in range(SURFACE_REMESH_ATTEMPTS):
+        out = native.remesh(positions, triangles, target_faces)
+        out["face_target"] = target_faces
+        count = len(out["vertices"])
+        if best is None or abs(count - budget) < abs(len(best["vertices"]) - budget):
+            best = out
+        if abs(count - budget) <= tolerance * budget or not out["remeshed"]:
+            break
+        target_faces = max(4, round(target_faces * budget / count))
+    remeshed = bpy.data.meshes.new(mesh.name)
+    remeshed.from_pydata(best["vertices"].astype(np.float64).tolist(), [], best["faces"].astype(np.int64).tolist())
+    remeshed.update()
+    _, _, edges = mesh_arrays(remeshed)
+    info = {"mode": "VERTEX_BUDGET", "method": "certified surface remesh", "vertex_budget": budget,
+            "vertex_count": len(remeshed.vertices), "original_vertex_count": len(mesh.vertices),
+            "face_target": best["face_target"], "remeshed": bool(best["remeshed"]), "stage": best["stage"],
+            "notes": list(best["notes"]), "shells": relax.shell_count(len(remeshed.vertices), edges),
+            "shortest_edge_over_median": relax.edge_length_ratio(best["vertices"], edges)}
     return remeshed, info
 
 

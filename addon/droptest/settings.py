@@ -96,7 +96,8 @@ class Thresholds:
 
 @dataclass(frozen=True)
 class Resolution:
-    """Which mesh the test drops: the copy as it is, or a voxel remesh at a vertex budget."""
+    """Which mesh the test drops: the copy as it is, or an even remesh at a vertex budget
+    (scene.remesh_to_budget: voxel, or the certified surface remesh where voxels break it)."""
 
     # 'ORIGINAL' or 'VERTEX_BUDGET'.
     mode: str = "ORIGINAL"

@@ -49,7 +49,7 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
     resolution: EnumProperty(
         name="Resolution",
         items=[("ORIGINAL", "Original", "Drop the mesh as it is (stiffness depends on its edge lengths)"),
-               ("VERTEX_BUDGET", "Vertex Budget", "Drop a voxel remesh at a fixed vertex count, so meshes compare at equal stiffness")],
+               ("VERTEX_BUDGET", "Vertex Budget", "Drop an even remesh at a fixed vertex count, so meshes compare at equal stiffness (a voxel remesh, or the certified surface remesh where the voxel one breaks thin walls)")],
         default="ORIGINAL")
     vertex_budget: IntProperty(name="Vertex Budget", default=droptest.Resolution.vertex_budget, min=50,
                                max=droptest.DropTestSettings.max_body_vertices,
