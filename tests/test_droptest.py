@@ -423,6 +423,34 @@ def test_the_running_estimate_leaves_out_the_start_frame(blender):
     assert cost.running_estimate([0.1, 1.0, 1.0, 1.0, 1.0, 3.0], 2) == (1.5, 3.0)
 
 
+def test_the_estimate_is_the_cpu_figure_at_the_latest_share_of_the_cpu(blender):
+    """The figure is CPU seconds per vertex squared; the estimate divides it by the share of
+    the CPU (CPU over wall seconds) of the latest measured frames, so a machine whose load
+    changed since the figure was measured gets its estimate from the new share, and the
+    figure itself does not take in the load."""
+    import sys
+
+    from conftest import ADDON_MODULE
+
+    cost = sys.modules[ADDON_MODULE + ".droptest.cost"]
+    calibration = cost.Calibration()
+    frames = cost.WARMUP_DROP_FRAMES
+    # 1,000 vertices, 1 CPU second per integrated frame at half a core (2 wall seconds).
+    assert calibration.record(1000, [0.1] + [2.0] * (frames - 1), True, [0.05] + [1.0] * (frames - 1))
+    assert calibration.share == 0.5
+    cpu_per_frame = (0.05 + frames - 1) / frames
+    assert calibration.cpu_seconds_per_frame(1000, True) == pytest.approx(cpu_per_frame)
+    assert calibration.seconds_per_frame(1000, True) == pytest.approx(cpu_per_frame / 0.5)
+    # A short run at a whole core: too short for the figure, but the share is the new one.
+    figure = calibration.per_vertex2[True]
+    assert not calibration.record(1000, [0.1, 1.0, 1.0], True, [0.1, 1.0, 1.0])
+    assert calibration.per_vertex2[True] == figure and calibration.share == 1.0
+    assert calibration.seconds_per_frame(1000, True) == pytest.approx(cpu_per_frame)
+    # Without CPU seconds the wall seconds stand for both (share 1).
+    assert calibration.record(1000, [0.1] + [3.0] * (frames - 1), True)
+    assert calibration.share == 1.0
+
+
 def shipped_vase(body):
     """The shipped vase: the add-on's own default reconstruction of its scan ("vase"), or its
     reference mesh ("vase_gt"), as the active object."""

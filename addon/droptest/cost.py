@@ -22,12 +22,23 @@ What keeps the figure robust:
   the cheap falling frames, and is not recorded.
 - The figure pools the last RECORDED_RUNS recorded runs (their seconds over their frames x
   vertices^2), so one run disturbed by a load spike on a shared machine does not decide it.
+- The figure is CPU seconds (every thread of the process), not wall seconds, and the estimate
+  divides it by the share of the CPU the solver had in the latest measured frames (CPU over
+  wall seconds): the solver's work per vertex squared is a property of Blender and the
+  machine, while the share is what a shared machine's load moves. Measured 2026-12-22 on a
+  2-core AMD EPYC VM (bench/droptest/RESULTS.md): 0.9-1.5e-6 CPU s per vertex squared for
+  icospheres and budget bodies from 162 to 5,003 vertices in one process (no trend with the
+  size), while the same frames' wall figure moved with the share (0.13-0.39 of a core at
+  load 8-29). A 5,048-vertex estimate 1.44x the measured wall time per frame came from a
+  warm-up at 30% of a core before a drop at 60-75%: a wall figure carried that over; the
+  CPU figure does not, and the share is measured afresh by every run.
 """
 from dataclasses import dataclass, field
 
 # Before anything was measured in this Blender process: the figure above (self collision on)
 # and a 980-vertex voxel remesh without it (about 2.5 s per frame once falling on a loaded
-# machine: 2.7e-6). Used only until a run on this machine replaces it.
+# machine: 2.7e-6), taken as CPU seconds at a whole core (share 1.0). Used only until a run
+# on this machine replaces them.
 DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2 = {True: 7.8e-7, False: 2.7e-6}
 
 # The warm-up before a process's first estimate (run.DropTest.warm_up): a 162-vertex sphere
@@ -49,32 +60,48 @@ RECENT_FRAMES = 4
 
 @dataclass
 class Calibration:
-    """Seconds per frame: a fixed part plus a part per vertex squared, by self-collision
-    setting, and whether each was measured on this machine."""
+    """CPU seconds per frame: a fixed part plus a part per vertex squared, by self-collision
+    setting, and whether each was measured on this machine; and the share of the CPU (CPU
+    over wall seconds) the solver had in the latest measured frames, which turns them into
+    the wall seconds the estimate shows."""
 
     per_vertex2: dict = field(default_factory=lambda: dict(DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2))
     measured: dict = field(default_factory=lambda: {True: False, False: False})
-    # Seconds of a frame that do not depend on the body (measured by the warm-up).
+    # CPU seconds of a frame that do not depend on the body (measured by the warm-up).
     overhead_s: float = 0.0
-    # The recorded runs pooled into per_vertex2: (seconds net of overhead, frames x vertices^2).
+    # The recorded runs pooled into per_vertex2: (CPU seconds net of overhead, frames x vertices^2).
     runs: dict = field(default_factory=lambda: {True: [], False: []})
+    # CPU seconds per wall second of the latest measured frames (1.0 until measured, which the
+    # default figures assume).
+    share: float = 1.0
     # The last warm-up's frames (wall and CPU seconds), by self-collision setting, for reports.
     warm_up: dict = field(default_factory=dict)
 
-    def seconds_per_frame(self, vertices, self_collision):
+    def cpu_seconds_per_frame(self, vertices, self_collision):
         return self.overhead_s + self.per_vertex2[bool(self_collision)] * float(vertices) ** 2
+
+    def seconds_per_frame(self, vertices, self_collision):
+        """Wall seconds per frame at the latest measured share of the CPU."""
+        return self.cpu_seconds_per_frame(vertices, self_collision) / self.share
 
     def estimate_s(self, vertices, frames, self_collision):
         return self.seconds_per_frame(vertices, self_collision) * frames
 
-    def record(self, vertices, frame_seconds, self_collision):
-        """Take a run's measured frame times into this machine's figure. Returns whether it
-        was taken: runs shorter than the landing, or with no vertices, are not."""
-        if vertices <= 0 or len(frame_seconds) < WARMUP_DROP_FRAMES:
+    def record(self, vertices, frame_seconds, self_collision, frame_cpu_seconds=None):
+        """Take a run's measured frames into this machine's figure: `frame_seconds` wall,
+        `frame_cpu_seconds` CPU seconds (None: the wall seconds stand for both). Returns
+        whether the figure took it: runs shorter than the landing, or with no vertices, are
+        not; the share is taken from any run of two frames or more."""
+        cpu = list(frame_seconds if frame_cpu_seconds is None else frame_cpu_seconds)
+        wall = sum(frame_seconds[1:])
+        if len(cpu) > 2 and wall > 0.0 and sum(cpu[1:]) > 0.0:
+            # Frame 1 (the cache's start frame, not integrated) left out, as in running_estimate.
+            self.share = sum(cpu[1:]) / wall
+        if vertices <= 0 or len(cpu) < WARMUP_DROP_FRAMES:
             return False
-        net = max(sum(frame_seconds) - self.overhead_s * len(frame_seconds), 0.1 * sum(frame_seconds))
+        net = max(sum(cpu) - self.overhead_s * len(cpu), 0.1 * sum(cpu))
         runs = self.runs[bool(self_collision)]
-        runs.insert(0, (net, len(frame_seconds) * float(vertices) ** 2))
+        runs.insert(0, (net, len(cpu) * float(vertices) ** 2))
         del runs[RECORDED_RUNS:]
         self.per_vertex2[bool(self_collision)] = sum(r[0] for r in runs) / sum(r[1] for r in runs)
         self.measured[bool(self_collision)] = True

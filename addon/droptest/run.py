@@ -188,10 +188,10 @@ class DropTest:
             # The fixed part of a frame: the same scene without the body (median of a few).
             empty = []
             for frame in range(1, cost.OVERHEAD_FRAMES + 1):
-                tick = time.perf_counter()
+                tick = time.process_time()
                 scratch.frame_set(frame)
                 self.context.evaluated_depsgraph_get()
-                empty.append(time.perf_counter() - tick)
+                empty.append(time.process_time() - tick)
             cost.CALIBRATION.overhead_s = sorted(empty)[len(empty) // 2]
             scratch.frame_set(1)
             mesh = bpy.data.meshes.new("meshflow warm-up")
@@ -207,7 +207,7 @@ class DropTest:
                 self.context.evaluated_depsgraph_get()
                 frame_seconds.append(time.perf_counter() - tick)
                 frame_cpu_seconds.append(time.process_time() - cpu_tick)
-            cost.CALIBRATION.record(len(body.data.vertices), frame_seconds, self_collision)
+            cost.CALIBRATION.record(len(body.data.vertices), frame_seconds, self_collision, frame_cpu_seconds)
             cost.CALIBRATION.warm_up[self_collision] = {
                 "vertices": len(body.data.vertices), "frame_seconds": frame_seconds,
                 "frame_cpu_seconds": frame_cpu_seconds, "overhead_s": cost.CALIBRATION.overhead_s}
@@ -386,7 +386,7 @@ class DropTest:
         }
         # A run cut short by a blow-up costs nothing per frame: it would calibrate nothing.
         if self.stopped_at_frame is None:
-            cost.CALIBRATION.record(self.vertex_count, self.frame_seconds, self_collision)
+            cost.CALIBRATION.record(self.vertex_count, self.frame_seconds, self_collision, self.frame_cpu_seconds)
         return result
 
     def discard(self):

@@ -182,7 +182,7 @@ def voxel_remesh(context, scene, mesh, budget, attempts=6, tolerance=0.05):
 
 # Tries of the certified surface remesh: each corrects the face target by the vertex count
 # the last one reached (its passes land within a few percent; frozen regions overrun).
-SURFACE_REMESH_ATTEMPTS = 2
+SURFACE_REMESH_ATTEMPTS = 3
 
 
 def surface_remesh(mesh, budget, tolerance=0.05):
