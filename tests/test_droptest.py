@@ -471,14 +471,14 @@ def shipped_vase(body):
     return result
 
 
-@pytest.mark.parametrize("body, budgets", [("vase", (2000, 5000)), ("vase_gt", (400, 2000))])
+@pytest.mark.parametrize("body, budgets", [("vase", (400, 2000, 5000)), ("vase_gt", (400, 2000))])
 def test_a_thin_walled_vase_stays_one_soft_body_ready_shell_at_a_vertex_budget(factory_scene, tmp_path, body, budgets):
     """Blender's voxel remesh breaks the vase's walls, thinner than a voxel, into 13 to 145
     separate shells with slivers at 400 to 5,000 vertices; the budget body is then the native
     library's certified surface remesh, which keeps the one closed shell: the checker finds it
-    soft-body ready, at the budget, without sliver edges. Two frames: the body, not the drop.
-    (The reconstruction at 400 and 1,000 is one certified shell too, but over the budget:
-    bench/droptest/RESULTS.md.)"""
+    soft-body ready, at the budget, without sliver edges (the reconstruction at 400 vertices,
+    far coarser than its walls are thick, in certified steps). Two frames: the body, not the
+    drop."""
     source = shipped_vase(body)
     for budget in budgets:
         report = drop(source, tmp_path, frame_count=2, resolution="VERTEX_BUDGET", vertex_budget=budget,

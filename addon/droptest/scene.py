@@ -183,6 +183,15 @@ def voxel_remesh(context, scene, mesh, budget, attempts=6, tolerance=0.05):
 # Tries of the certified surface remesh: each corrects the face target by the vertex count
 # the last one reached (its passes land within a few percent; frozen regions overrun).
 SURFACE_REMESH_ATTEMPTS = 3
+# When the tries still overrun the budget, the remesh coarsens in steps instead: each step a
+# certified remesh of the last step's body to at most COARSEN_RATIO times fewer vertices, at
+# most COARSEN_STEPS steps. Why: far below the input's resolution, the passes that coarsen a
+# thin wall's rim and base push faces through the opposite wall, and those regions stay
+# frozen at the input's fine triangles: the vase reconstruction (2,508 vertices) remeshed to
+# 400 came out with 2,457. Each step freezes only at its own input's triangles, one step
+# finer: 1,203, 670, 596, 421, 410 vertices, every step certified.
+COARSEN_RATIO = 2.0
+COARSEN_STEPS = 8
 
 
 def surface_remesh(mesh, budget, tolerance=0.05):
@@ -211,6 +220,21 @@ def surface_remesh(mesh, budget, tolerance=0.05):
         if abs(count - budget) <= tolerance * budget or not out["remeshed"]:
             break
         target_faces = max(4, round(target_faces * budget / count))
+    steps = []
+    if len(best["vertices"]) > (1.0 + tolerance) * budget and best["remeshed"]:
+        vertices, faces, count = positions, triangles, len(positions)
+        for _ in range(COARSEN_STEPS):
+            step_budget = max(budget, int(count / COARSEN_RATIO))
+            out = native.remesh(vertices, faces, 2 * step_budget)
+            if len(out["vertices"]) >= count:
+                break
+            vertices, faces, count = out["vertices"], out["faces"], len(out["vertices"])
+            out["face_target"] = 2 * step_budget
+            steps.append(count)
+            if abs(count - budget) < abs(len(best["vertices"]) - budget):
+                best = out
+            if count <= (1.0 + tolerance) * budget:
+                break
     remeshed = bpy.data.meshes.new(mesh.name)
     remeshed.from_pydata(best["vertices"].astype(np.float64).tolist(), [], best["faces"].astype(np.int64).tolist())
     remeshed.update()
@@ -218,7 +242,7 @@ def surface_remesh(mesh, budget, tolerance=0.05):
     info = {"mode": "VERTEX_BUDGET", "method": "certified surface remesh", "vertex_budget": budget,
             "vertex_count": len(remeshed.vertices), "original_vertex_count": len(mesh.vertices),
             "face_target": best["face_target"], "remeshed": bool(best["remeshed"]), "stage": best["stage"],
-            "notes": list(best["notes"]), "shells": relax.shell_count(len(remeshed.vertices), edges),
+            "notes": list(best["notes"]), "coarsened_in_steps": steps, "shells": relax.shell_count(len(remeshed.vertices), edges),
             "shortest_edge_over_median": relax.edge_length_ratio(best["vertices"], edges)}
     return remeshed, info
 
