@@ -11,13 +11,24 @@ use std::path::Path;
 use meshflow_mesh::io::read_points;
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::wrap::grid::Grid;
-use meshflow_mesh::wrap::{auto_radius, cloud, distance, persistence, LEAK_RATIO, MAX_GRID_NODES};
+use meshflow_mesh::wrap::{auto_radius, cloud, distance, persistence, support, LEAK_RATIO, MAX_GRID_NODES};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let ladder: Vec<f32> = std::env::var("LADDER")
         .map(|l| l.split(',').map(|s| s.parse().unwrap()).collect())
         .unwrap_or_else(|_| persistence::LADDER_SPACINGS.to_vec());
+    // Without SUPPORT (or SUPPORT=none): the default rule, no support test. SUPPORT=a,b[,all]:
+    // the support test with tau = a d + b sigma (all: every unsupported piece that touches
+    // the outside is carved, not only the plugs of tunnels).
+    let support = match std::env::var("SUPPORT").as_deref() {
+        Ok("none") => None,
+        Ok(s) => {
+            let v: Vec<&str> = s.split(',').collect();
+            Some(support::SupportRule { spacings: v[0].parse().unwrap(), noises: v[1].parse().unwrap(), plugs_only: v.get(2) != Some(&"all") })
+        }
+        Err(_) => None,
+    };
     let list = std::fs::read_to_string(&args[0]).unwrap();
     for line in list.lines() {
         let f: Vec<&str> = line.split('\t').collect();
@@ -29,10 +40,16 @@ fn main() {
         let d = stats.spacing;
         let radii: Vec<f32> = ladder.iter().map(|s| s * d).collect();
         let base = auto_radius(d, stats.noise);
-        let (grid, _) = Grid::fit_for_range(stats.bounds, base, *radii.last().unwrap(), MAX_GRID_NODES).unwrap();
-        let distance = distance::band_distance(&grid, &stats.points, *radii.last().unwrap());
-        let curve = persistence::genus_curve(&grid, &distance, &radii, LEAK_RATIO, &progress).unwrap();
-        let chosen = persistence::choose_radius(&stats, MAX_GRID_NODES, &progress)
+        // CURVE=0: only the default rule's choice (the whole curve costs every rung's closing).
+        let (h, curve) = if std::env::var("CURVE").as_deref() == Ok("0") {
+            (0.0, Vec::new())
+        } else {
+            let (grid, _) = Grid::fit_for_range(stats.bounds, base, *radii.last().unwrap(), MAX_GRID_NODES).unwrap();
+            let distance = distance::band_distance(&grid, &stats.points, *radii.last().unwrap());
+            let support = support.map(|s| s.at(d, stats.noise));
+            (grid.h, persistence::genus_curve(&grid, &distance, &radii, LEAK_RATIO, support, &progress).unwrap())
+        };
+        let chosen = persistence::choose_radius_with(&stats, MAX_GRID_NODES, support, &progress)
             .map(|c| {
                 let s = &c.ladder[c.ladder.iter().position(|s| s.radius == c.radius).unwrap()];
                 format!("[{},{},{}]", c.radius / d, s.genus, s.components)
@@ -42,7 +59,7 @@ fn main() {
         let c: Vec<String> = curve.iter().map(|s| format!("{}", s.components)).collect();
         println!(
             "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"chosen\":{},\"ms\":{}}}",
-            f[0], f[1], f[2], args[2], d, stats.noise, grid.h, base, ladder, g.join(","), c.join(","), chosen,
+            f[0], f[1], f[2], args[2], d, stats.noise, h, base, ladder, g.join(","), c.join(","), chosen,
             t.elapsed().as_millis()
         );
     }

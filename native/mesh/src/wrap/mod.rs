@@ -10,7 +10,9 @@
 //!    of a ladder (3 d to 12 d, quarter steps to 5 d) whose genus the next radii keep
 //!    (read through a median of three rungs, so one odd rung does not count) ([`persistence`]: the
 //!    sampling's gaps close right after the closing stops leaking, real holes survive);
-//!    each rung's genus is counted on the grid ([`euler`]) without a surface;
+//!    each rung's genus is counted on the grid ([`euler`]) without a surface
+//!    ([`support`], a test that carves out the fillings no point supports, is measured
+//!    but not part of the default);
 //! 3. [`grid`] with voxel from [`auto_radius`] (capped node count), [`distance`] to the
 //!    points near them, [`closing`]: dilate by `r`, flood the outside, erode by an exact
 //!    distance transform ([`edt`]): a field positive inside the closed shape;
@@ -46,6 +48,7 @@ pub mod persistence;
 pub mod quality;
 pub mod remesh;
 pub mod shells;
+pub mod support;
 pub mod tetra;
 pub mod thicken;
 

@@ -9,7 +9,9 @@
 //! ladder of radii on one grid, counts the genus of each closed shape exactly and
 //! cheaply ([`super::euler`]), and takes the smallest radius whose genus then stays the
 //! same over a wide enough range: tunnels that die right after the sampling scale are
-//! gaps, the ones that outlive the range are holes.
+//! gaps, the ones that outlive the range are holes. [`choose_radius_with`] can first carve
+//! out of each rung's closing the fillings no point supports ([`super::support`], not
+//! the default).
 use std::collections::BTreeMap;
 
 use super::closing;
@@ -17,6 +19,7 @@ use super::cloud::CloudStats;
 use super::distance;
 use super::euler;
 use super::grid::{Grid, NODES_PER_RADIUS};
+use super::support::{self, SupportRule};
 use super::thicken::{self, Thickened};
 use crate::error::{MeshError, Result};
 use crate::progress::Progress;
@@ -68,12 +71,13 @@ pub fn genus_curve(
     distance: &[f32],
     radii: &[f32],
     leak_ratio: f64,
+    support: Option<support::Support>,
     progress: &Progress,
 ) -> Result<Vec<RadiusSample>> {
     let mut samples = Vec::with_capacity(radii.len());
     for &radius in radii {
         progress.checkpoint()?;
-        let field = closing::close(grid, distance, radius);
+        let field = supported_closing(grid, distance, radius, support);
         let closed = encloses(&field, grid, leak_ratio);
         let topology = if closed {
             let thick = thicken::thicken(grid, &field.values, grid.h);
@@ -84,6 +88,26 @@ pub fn genus_curve(
         samples.push(RadiusSample { radius, encloses: closed, components: topology.components, genus: topology.genus });
     }
     Ok(samples)
+}
+
+/// The closing of radius `radius` with its unsupported fillings carved out when `tau`
+/// is given ([`support::carve_unsupported`], judged on the field thickened as the
+/// template will be; `inside_nodes` and `max_depth` are those of the carved field).
+pub fn supported_closing(
+    grid: &Grid,
+    distance: &[f32],
+    radius: f32,
+    support: Option<support::Support>,
+) -> closing::ClosedField {
+    let mut field = closing::close(grid, distance, radius);
+    if let Some(s) = support {
+        let grow = thicken::THICKEN_VOXELS * grid.h;
+        if support::carve_unsupported(grid, distance, &mut field.values, radius, s.tau, grow, s.plugs_only) > 0 {
+            field.inside_nodes = field.values.iter().filter(|&&f| f > 0.0).count();
+            field.max_depth = field.values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        }
+    }
+    field
 }
 
 /// The default closing: the radius, the grid it runs on and its thickened field.
@@ -105,8 +129,23 @@ pub struct Chosen {
 /// closing. Errors: no rung encloses (`NoClosedSurface`: a flat or open patch, or gaps
 /// wider than the widest closing), or the chosen radius is over [`MAX_RADIUS_SHARE`] of
 /// the cloud's size (`NoClosedSurface`: too few points for a surface).
+/// The raw closings' genus curve is read: the support test ([`super::support`]) is not
+/// part of the default (measured in docs/cloud-template.md: it gained one clean shape of
+/// 78 and no noisy one, and can hollow a thin tube or widen its radius).
 pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) -> Result<Chosen> {
+    choose_radius_with(stats, max_nodes, None, progress)
+}
+
+/// [`choose_radius`] with the support test `support` (`None`: the default, the raw
+/// closings' genus curve), for measuring the test (`examples/genus_sweep.rs`).
+pub fn choose_radius_with(
+    stats: &CloudStats,
+    max_nodes: usize,
+    support: Option<SupportRule>,
+    progress: &Progress,
+) -> Result<Chosen> {
     let d = stats.spacing;
+    let tau = support.map(|s| s.at(d, stats.noise));
     let voxel_radius = super::auto_radius(d, stats.noise);
     let mut radii: Vec<f32> = LADDER_SPACINGS.iter().map(|s| s * d).collect();
     let widest = radii[radii.len() - 1];
@@ -130,7 +169,7 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
     let mut decided: Option<usize> = None;
     for (k, &radius) in radii.iter().enumerate() {
         progress.checkpoint()?;
-        let field = closing::close(&grid, &distance, radius);
+        let field = supported_closing(&grid, &distance, radius, tau);
         deepest = deepest.max(field.max_depth);
         let closed = encloses(&field, &grid, super::LEAK_RATIO);
         let topology = if closed {
@@ -181,7 +220,7 @@ pub fn choose_radius(stats: &CloudStats, max_nodes: usize, progress: &Progress) 
         }
     };
     // The chosen rung's field again (one closing; cheaper than keeping a field per rung).
-    let field = thicken::thicken(&grid, &closing::close(&grid, &distance, radii[index]).values, grid.h);
+    let field = thicken::thicken(&grid, &supported_closing(&grid, &distance, radii[index], tau).values, grid.h);
     let radius = radii[index];
     let extent = (stats.bounds.1 - stats.bounds.0).max_element();
     if radius > MAX_RADIUS_SHARE * extent {
