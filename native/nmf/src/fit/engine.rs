@@ -2,7 +2,8 @@
 //! hand-written backward instead of candle autograd.
 //!
 //! - Forward: InstanceNorm 0, then for each deform block its two NODE blocks by RK4 (3/8
-//!   rule, as `train::rk4`) and its InstanceNorm. The backward runs the dynamics'
+//!   rule, as `train::rk4`; or the cheaper midpoint or Euler rule, [`super::scheme`]) and
+//!   its InstanceNorm. The backward runs the dynamics'
 //!   vector-Jacobian product ([`super::dynamics_grad`]) through each RK4 stage. Where the
 //!   activations of every stage of every solve fit in [`KEEP_ACTIVATIONS_BYTES`] (the
 //!   level-3 template of the shipped model: 95 MB), the forward keeps them and the backward
@@ -22,8 +23,10 @@ use rayon::prelude::*;
 
 use super::dynamics_grad::{self, Activations, DynamicsGrad, DynamicsView, PackedWeights, VjpScratch};
 use super::loss_grad::{ChamferGrad, SurfaceSamples};
+use super::normal_term::NormalTerm;
 use super::params::{DynamicsRanges, FlowLayout};
 use super::regularise::MeshRegulariser;
+use super::scheme::Scheme;
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use meshflow_mesh::rng::SplitMix64;
@@ -47,12 +50,15 @@ pub struct LossSettings {
     pub laplacian: f64,
     /// Weight of M_p2's mean squared edge length (added to the normalised Chamfer).
     pub edge_length: f64,
+    /// Weight of the normal term on M_p2's samples ([`super::normal_term`]; added to the
+    /// normalised Chamfer), applied when the step is given the target's normals.
+    pub normal: f64,
 }
 
 impl LossSettings {
     /// The training loss alone: Chamfer terms with `weights`, no regulariser.
     pub fn chamfer(surface_samples: usize, weights: [f64; 3]) -> Self {
-        LossSettings { surface_samples, weights, laplacian: 0.0, edge_length: 0.0 }
+        LossSettings { surface_samples, weights, laplacian: 0.0, edge_length: 0.0, normal: 0.0 }
     }
 }
 
@@ -69,12 +75,13 @@ pub struct StepTimes {
 /// One chunk of points: its share of every buffer the dynamics need.
 struct Chunk {
     rows: usize,
-    /// RK4 steps per solve.
+    /// RK steps per solve.
     steps: usize,
+    scheme: Scheme,
     /// Whether `act` holds every stage of every solve ([`KEEP_ACTIVATIONS_BYTES`]).
     keep: bool,
     /// Kept: the activations of every stage, `[node][step][stage]`. Otherwise those of the
-    /// four stages of one step, recomputed by the backward from the step's checkpoint.
+    /// stages of one step, recomputed by the backward from the step's checkpoint.
     act: Vec<Activations>,
     /// Kept: every stage's input state, `[node][step][stage][rows × 3]`; otherwise empty.
     kept_stages: Vec<f32>,
@@ -92,6 +99,7 @@ struct Chunk {
 pub struct FitEngine {
     config: NmfConfig,
     rk4_steps: usize,
+    scheme: Scheme,
     layout: FlowLayout,
     /// The fitted parameters (layout [`FlowLayout`]); read them with [`FitEngine::params`].
     params: Vec<f32>,
@@ -124,6 +132,11 @@ pub struct FitEngine {
     chamfer: ChamferGrad,
     vertex_points: Vec<Vec3>,
     regulariser: MeshRegulariser,
+    normal_term: NormalTerm,
+    /// The input normals paired with M_p2's samples, reused between steps.
+    paired_normals: Vec<Vec3>,
+    /// L_n of the last loss (NaN when it had no normals).
+    normal_loss: f64,
     /// L_v, L_p1, L_p2 of the last loss (unweighted).
     terms: [f64; 3],
     loss: LossSettings,
@@ -160,6 +173,23 @@ impl FitEngine {
         loss: LossSettings,
         keep_bytes: usize,
     ) -> Result<Self> {
+        Self::with_scheme(config, params, code, template, faces, Scheme::Rk4, rk4_steps, loss, keep_bytes)
+    }
+
+    /// [`FitEngine::with_activation_budget`] integrating with `scheme` in `rk4_steps` steps
+    /// per solve ([`Scheme`]; the buffers hold its stages).
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_scheme(
+        config: &NmfConfig,
+        params: Vec<f32>,
+        code: &[f32],
+        template: &[f32],
+        faces: &[[u32; 3]],
+        scheme: Scheme,
+        rk4_steps: usize,
+        loss: LossSettings,
+        keep_bytes: usize,
+    ) -> Result<Self> {
         let layout = FlowLayout::new(config);
         if params.len() != layout.len || code.len() != config.latent || template.len() % 3 != 0 || rk4_steps == 0 {
             return Err(NmfError::Input(format!(
@@ -184,7 +214,8 @@ impl FitEngine {
         let chunk_count = threads.min(n / MIN_CHUNK_ROWS).max(1);
         let chunk_rows = n.div_ceil(chunk_count);
         let hidden = config.hidden;
-        let evals = 6 * rk4_steps * 4;
+        let stages = scheme.stages();
+        let evals = 6 * rk4_steps * stages;
         let keep = evals.saturating_mul(Activations::bytes(n, hidden)) <= keep_bytes;
         let chunks = (0..n.div_ceil(chunk_rows))
             .map(|c| {
@@ -193,8 +224,9 @@ impl FitEngine {
                 Chunk {
                     rows,
                     steps: rk4_steps,
+                    scheme,
                     keep,
-                    act: (0..if keep { evals } else { 4 }).map(|_| Activations::new(rows, hidden)).collect(),
+                    act: (0..if keep { evals } else { stages }).map(|_| Activations::new(rows, hidden)).collect(),
                     kept_stages: if keep { vec![0.0; evals * rows * 3] } else { Vec::new() },
                     scratch: VjpScratch::new(rows, hidden),
                     grad: DynamicsGrad::zeros(hidden),
@@ -210,7 +242,11 @@ impl FitEngine {
         Ok(FitEngine {
             config: config.clone(),
             rk4_steps,
+            scheme,
             regulariser: MeshRegulariser::new(faces, n),
+            normal_term: NormalTerm::default(),
+            paired_normals: Vec::new(),
+            normal_loss: f64::NAN,
             terms: [f64::NAN; 3],
             params,
             grad: vec![0.0; len],
@@ -242,6 +278,11 @@ impl FitEngine {
         })
     }
 
+    /// The scheme each NODE block is integrated with.
+    pub fn scheme(&self) -> Scheme {
+        self.scheme
+    }
+
     pub fn layout(&self) -> &FlowLayout {
         &self.layout
     }
@@ -260,7 +301,17 @@ impl FitEngine {
     /// faces), with `loss` as its loss settings: the step of coarse-to-fine fitting. The
     /// buffers are allocated for the new vertex count.
     pub fn on_template(self, template: &[f32], faces: &[[u32; 3]], loss: LossSettings) -> Result<Self> {
-        let mut next = FitEngine::new(&self.config, self.params, &self.code, template, faces, self.rk4_steps, loss)?;
+        let mut next = FitEngine::with_scheme(
+            &self.config,
+            self.params,
+            &self.code,
+            template,
+            faces,
+            self.scheme,
+            self.rk4_steps,
+            loss,
+            KEEP_ACTIVATIONS_BYTES,
+        )?;
         next.adam_m = self.adam_m;
         next.adam_v = self.adam_v;
         next.adam_steps = self.adam_steps;
@@ -281,6 +332,11 @@ impl FitEngine {
     /// L_v, L_p1, L_p2 (unweighted Chamfer terms) of the last [`FitEngine::loss_and_gradient`].
     pub fn terms(&self) -> [f64; 3] {
         self.terms
+    }
+
+    /// The normal term L_n (unweighted) of the last loss; NaN when it had none.
+    pub fn normal_loss(&self) -> f64 {
+        self.normal_loss
     }
 
     /// Replaces the shape code (length `latent`): the next step is for another shape (training
@@ -313,10 +369,29 @@ impl FitEngine {
     /// `rng`, and its gradient (left in [`FitEngine::gradient`]). A non-finite loss (a
     /// degenerate or exploded flow) returns NaN and leaves the gradient undefined.
     pub fn loss_and_gradient(&mut self, target: &[Vec3], rng: &mut SplitMix64) -> Result<f64> {
+        self.loss_and_gradient_with_normals(target, None, rng)
+    }
+
+    /// [`FitEngine::loss_and_gradient`] with the target's unit normals (one per target point)
+    /// where the input has them: the loss then includes the normal term at the weight
+    /// `LossSettings::normal` (nothing when that is 0).
+    pub fn loss_and_gradient_with_normals(
+        &mut self,
+        target: &[Vec3],
+        normals: Option<&[Vec3]>,
+        rng: &mut SplitMix64,
+    ) -> Result<f64> {
+        if normals.is_some_and(|n| n.len() != target.len()) {
+            return Err(NmfError::Input(format!(
+                "fit engine: {} target normals for {} target points",
+                normals.map_or(0, |n| n.len()),
+                target.len()
+            )));
+        }
         let start = std::time::Instant::now();
         self.forward();
         let forward_done = std::time::Instant::now();
-        let loss = self.loss(target, rng)?;
+        let loss = self.loss(target, normals, rng)?;
         let loss_done = std::time::Instant::now();
         self.times.forward = (forward_done - start).as_secs_f64();
         self.times.loss = (loss_done - forward_done).as_secs_f64();
@@ -520,7 +595,7 @@ impl FitEngine {
 
     /// The loss of the last forward and ∂loss/∂stage in `self.stage_grads`; `None` when a
     /// stage is degenerate (not finite, or no area to sample).
-    fn loss(&mut self, target: &[Vec3], rng: &mut SplitMix64) -> Result<Option<f64>> {
+    fn loss(&mut self, target: &[Vec3], normals: Option<&[Vec3]>, rng: &mut SplitMix64) -> Result<Option<f64>> {
         if target.is_empty() {
             return Err(NmfError::Input("fit engine: the target has no points".into()));
         }
@@ -544,6 +619,8 @@ impl FitEngine {
         }
         total += self.loss.weights[0] * l_v;
         self.terms = [l_v, f64::NAN, f64::NAN];
+        self.normal_loss = f64::NAN;
+        let mut normal_loss = 0.0f64;
         // L_p1, L_p2: points drawn on M_p1 and M_p2.
         for stage in 1..3 {
             if !self.samples.draw(&self.stages[stage], &self.faces, self.loss.surface_samples, rng) {
@@ -552,13 +629,27 @@ impl FitEngine {
             let Some(l) = self.chamfer.evaluate(&self.samples.points, &target_tree, target) else {
                 return Ok(None);
             };
+            if let (2, Some(normals), true) = (stage, normals, self.loss.normal > 0.0) {
+                self.paired_normals.clear();
+                self.paired_normals.extend(self.chamfer.nearest_target().iter().map(|&(j, _)| normals[j as usize]));
+                let w = self.loss.normal;
+                let l_n = self.normal_term.evaluate(
+                    &self.stages[2],
+                    &self.samples.corners,
+                    &self.paired_normals,
+                    w as f32,
+                    &mut self.stage_grads[2],
+                );
+                self.normal_loss = l_n;
+                normal_loss = w * l_n;
+            }
             let alpha = (self.loss.weights[stage] / wsum) as f32;
             self.chamfer.grad.iter_mut().for_each(|g| *g *= alpha);
             self.samples.scatter(&self.chamfer.grad, &mut self.stage_grads[stage]);
             total += self.loss.weights[stage] * l;
             self.terms[stage] = l;
         }
-        let mut loss = total / wsum;
+        let mut loss = total / wsum + normal_loss;
         // Regularisers on M_p2, added to the normalised Chamfer.
         if self.loss.laplacian > 0.0 {
             let w = self.loss.laplacian;
@@ -609,7 +700,7 @@ fn mean3(points: &[f32]) -> [f32; 3] {
 impl Chunk {
     /// Index into `act` of stage 0 of RK4 step `step` of NODE block `node`.
     fn act_base(&self, node: usize, step: usize) -> usize {
-        if self.keep { (node * self.steps + step) * 4 } else { 0 }
+        if self.keep { (node * self.steps + step) * self.scheme.stages() } else { 0 }
     }
 
     /// `k[s] = f(stage[s])`, activations into `act[base + s]`.
@@ -619,9 +710,29 @@ impl Chunk {
         dynamics_grad::forward(view, packed, stage, &mut self.act[base + s], k);
     }
 
+    /// Every stage state and slope of one RK step of the chunk's scheme from `self.stage[0]`:
+    /// `stage[s]` and `k[s]` for each of its stages.
+    fn step_stages(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, dt: f32) {
+        match self.scheme {
+            Scheme::Rk4 => {
+                self.rk4_stages(view, packed, base, dt);
+                self.eval(view, packed, base, 3);
+            }
+            Scheme::Midpoint => {
+                self.eval(view, packed, base, 0);
+                let [y, y2, ..] = &mut self.stage;
+                for ((o, &y), &k1) in y2.iter_mut().zip(y.iter()).zip(&self.k[0]) {
+                    *o = y + k1 * (dt * 0.5);
+                }
+                self.eval(view, packed, base, 1);
+            }
+            Scheme::Euler => self.eval(view, packed, base, 0),
+        }
+    }
+
     /// The stage states of one RK4 (3/8 rule) step from `self.stage[0]`, with `k[0..3]`
     /// (the expression order of `train::rk4`, so both give the same floats).
-    fn stages(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, dt: f32) {
+    fn rk4_stages(&mut self, view: &DynamicsView, packed: &PackedWeights, base: usize, dt: f32) {
         let third = (1.0f64 / 3.0) as f32;
         self.eval(view, packed, base, 0);
         let [y, y2, ..] = &mut self.stage;
@@ -648,16 +759,21 @@ impl Chunk {
             self.checkpoints[at..at + n].copy_from_slice(y);
             self.stage[0].copy_from_slice(y);
             let base = self.act_base(node, step);
-            self.stages(view, packed, base, dt);
-            self.eval(view, packed, base, 3);
+            self.step_stages(view, packed, base, dt);
             if self.keep {
-                for s in 0..4 {
+                for s in 0..self.scheme.stages() {
                     self.kept_stages[(base + s) * n..(base + s + 1) * n].copy_from_slice(&self.stage[s]);
                 }
             }
             let [k1, k2, k3, k4] = &self.k;
-            for i in 0..n {
-                y[i] += ((k2[i] + k3[i]) * 3.0 + (k1[i] + k4[i])) * (dt * 0.125);
+            match self.scheme {
+                Scheme::Rk4 => {
+                    for i in 0..n {
+                        y[i] += ((k2[i] + k3[i]) * 3.0 + (k1[i] + k4[i])) * (dt * 0.125);
+                    }
+                }
+                Scheme::Midpoint => y.iter_mut().zip(&k2[..n]).for_each(|(y, &k)| *y += k * dt),
+                Scheme::Euler => y.iter_mut().zip(&k1[..n]).for_each(|(y, &k)| *y += k * dt),
             }
         }
     }
@@ -670,14 +786,43 @@ impl Chunk {
         for (step, &dt) in dts.iter().enumerate().rev() {
             let base = self.act_base(node, step);
             if self.keep {
-                for s in 0..4 {
+                for s in 0..self.scheme.stages() {
                     self.stage[s].copy_from_slice(&self.kept_stages[(base + s) * n..(base + s + 1) * n]);
                 }
             } else {
                 let at = (node * dts.len() + step) * n;
                 self.stage[0].copy_from_slice(&self.checkpoints[at..at + n]);
-                self.stages(view, packed, base, dt);
-                self.eval(view, packed, base, 3);
+                self.step_stages(view, packed, base, dt);
+            }
+            match self.scheme {
+                Scheme::Rk4 => {}
+                Scheme::Midpoint => {
+                    // y' = y + dt k2, stage 2 = y + dt/2 k1.
+                    for i in 0..n {
+                        self.gk[1][i] = g[i] * dt;
+                    }
+                    self.vjp(view, packed, base, 1);
+                    for i in 0..n {
+                        let d = self.gtmp[i];
+                        g[i] += d;
+                        self.gk[0][i] = (dt * 0.5) * d;
+                    }
+                    self.vjp(view, packed, base, 0);
+                    for i in 0..n {
+                        g[i] += self.gtmp[i];
+                    }
+                    continue;
+                }
+                Scheme::Euler => {
+                    for i in 0..n {
+                        self.gk[0][i] = g[i] * dt;
+                    }
+                    self.vjp(view, packed, base, 0);
+                    for i in 0..n {
+                        g[i] += self.gtmp[i];
+                    }
+                    continue;
+                }
             }
             let c = dt * 0.125;
             for i in 0..n {

@@ -29,12 +29,14 @@
 pub mod dynamics_grad;
 pub mod engine;
 pub mod loss_grad;
+pub mod normal_term;
 pub mod params;
 #[cfg(test)]
 mod parity_tests;
 pub mod profile;
 pub mod regularise;
 pub mod schedule;
+pub mod scheme;
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -49,14 +51,14 @@ use crate::network::checkpoint::LoadedCheckpoint;
 use crate::network::config::NmfConfig;
 use crate::error::{NmfError, Result};
 use crate::network::model::{NeuralMeshFlow, ProgressSpan};
-use crate::reconstruct::{certified_reconstruction, prepare_input, resample, PreparedInput, Reconstruction, ReconstructOptions};
+use crate::reconstruct::{certified_reconstruction, prepare_input, resample, resample_indices, PreparedInput, Reconstruction, ReconstructOptions};
 use crate::template::Template;
 use crate::train::adam::Adam;
 use crate::train::chamfer::{chamfer_distance, chamfer_loss};
-use crate::train::rk4;
 use meshflow_mesh::rng::SplitMix64;
 use crate::train::surface_sampling::sample_surface;
 pub use schedule::RateSchedule;
+pub use scheme::Scheme;
 use schedule::RateController;
 
 /// The default time budget of a fit, in seconds.
@@ -82,8 +84,15 @@ pub struct FitOptions {
     pub target_points: usize,
     /// Points sampled on M_p1 and M_p2 for L_p1, L_p2.
     pub surface_samples: usize,
-    /// RK4 steps per NODE solve while fitting (the shipped model was trained with 2).
+    /// RK steps per NODE solve while fitting (the shipped model was trained with 2 of RK4).
+    /// Default 1, with `scheme` midpoint: see there.
     pub rk4_steps: usize,
+    /// The scheme of those steps ([`Scheme`]). Default: the explicit midpoint rule, 1 step
+    /// per solve, 0.27× the dynamics work of training's RK4 with 2 steps. On 10 validation
+    /// shapes at equal cost (75 such steps against 20 of RK4 × 2) the certified output's
+    /// Chamfer was 0.42× (median) that of RK4 × 2, better on 10 of 10, with 2.0% of faces
+    /// under 10° against 2.5% (bench/fit/RESULTS.md, "Fewer FLOPs per step").
+    pub scheme: Scheme,
     /// Icosphere level of the template the loss is computed on first (3, as in training).
     pub template_level: u32,
     /// Coarse-to-fine: the finest level of the loss's template. The fit starts on
@@ -106,6 +115,12 @@ pub struct FitOptions {
     pub laplacian_weight: f64,
     /// Weight of M_p2's mean squared edge length ([`regularise`]; 0: none).
     pub edge_weight: f64,
+    /// Weight of the normal term ([`normal_term`]) where the input has normals (0: none;
+    /// inputs without normals are fitted without it). Default 0: at 0.1 with the default
+    /// scheme it lowered the Chamfer on 7 of 10 validation shapes (0.81× median, 0.90× mean)
+    /// but raised it by 37–47% on the two with thin parts (a stool, an airliner); 1
+    /// over-constrained (bench/fit/RESULTS.md, "The normal term").
+    pub normal_weight: f64,
     /// Weights of L_v, L_p1, L_p2.
     pub loss_weights: [f64; 3],
     /// Samples per side of the before/after Chamfer ([`surface_chamfer`]).
@@ -138,7 +153,8 @@ impl Default for FitOptions {
             learning_rate: 1e-3,
             target_points: 2048,
             surface_samples: 2048,
-            rk4_steps: 2,
+            rk4_steps: 1,
+            scheme: Scheme::Midpoint,
             template_level: 3,
             final_template_level: 3,
             points_growth: 1,
@@ -146,6 +162,7 @@ impl Default for FitOptions {
             keep_best: false,
             laplacian_weight: 10.0,
             edge_weight: 0.0,
+            normal_weight: 0.0,
             loss_weights: [1.0, 2.0, 7.0],
             chamfer_samples: CHAMFER_SAMPLES,
             seed: 0,
@@ -198,14 +215,18 @@ impl FitOptions {
             return bad(format!("points_growth must be in 1..=16, got {}", self.points_growth));
         }
         self.schedule.validate()?;
-        for (name, w) in [("laplacian_weight", self.laplacian_weight), ("edge_weight", self.edge_weight)] {
+        for (name, w) in [
+            ("laplacian_weight", self.laplacian_weight),
+            ("edge_weight", self.edge_weight),
+            ("normal_weight", self.normal_weight),
+        ] {
             if !(w.is_finite() && w >= 0.0) {
                 return bad(format!("{name} must be non-negative and finite, got {w}"));
             }
         }
         if self.backend == FitBackend::Autograd && !self.is_plain_step() {
             return bad("the autograd backend runs the plain training step only: one template level, a constant rate, \
-                 no best-iterate and no regulariser"
+                 no best-iterate, no regulariser and no normal term"
                 .into());
         }
         if self.loss_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || self.loss_weights.iter().sum::<f64>() <= 0.0 {
@@ -224,6 +245,7 @@ impl FitOptions {
             && !self.keep_best
             && self.laplacian_weight == 0.0
             && self.edge_weight == 0.0
+            && self.normal_weight == 0.0
     }
 
     /// These options reduced to the plain training step (see [`FitOptions::is_plain_step`]).
@@ -234,6 +256,7 @@ impl FitOptions {
             keep_best: false,
             laplacian_weight: 0.0,
             edge_weight: 0.0,
+            normal_weight: 0.0,
             ..self.clone()
         }
     }
@@ -246,6 +269,7 @@ impl FitOptions {
             weights: self.loss_weights,
             laplacian: self.laplacian_weight,
             edge_length: self.edge_weight,
+            normal: self.normal_weight,
         };
         (self.target_points * growth, loss)
     }
@@ -318,9 +342,22 @@ pub fn is_fitted_parameter(key: &str) -> bool {
 /// input, and the generator the step's surface samples then come from. Every fit loop and the
 /// profile's backends use it, so the same seed gives each of them the same targets and samples.
 pub(crate) fn step_draw(input: &PreparedInput, seed: u64, step: usize, count: usize) -> (SplitMix64, Vec<Vec3>) {
-    let mut rng = SplitMix64::new(seed ^ 0xF17_0000_0000 ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let target = resample(&input.unit_points, count, rng.next_u64());
+    let (rng, target, _) = step_draw_with_normals(input, seed, step, count);
     (rng, target)
+}
+
+/// [`step_draw`] with the drawn points' unit normals where the input has normals.
+pub(crate) fn step_draw_with_normals(
+    input: &PreparedInput,
+    seed: u64,
+    step: usize,
+    count: usize,
+) -> (SplitMix64, Vec<Vec3>, Option<Vec<Vec3>>) {
+    let mut rng = SplitMix64::new(seed ^ 0xF17_0000_0000 ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let picked = resample_indices(input.unit_points.len(), count, rng.next_u64());
+    let target = picked.iter().map(|&i| input.unit_points[i]).collect();
+    let normals = input.unit_normals.as_ref().map(|n| picked.iter().map(|&i| n[i]).collect());
+    (rng, target, normals)
 }
 
 /// Chamfer-L2 (squared distances, mean per direction, summed; the training definition)
@@ -368,15 +405,22 @@ fn varmap_tensors(varmap: &VarMap) -> HashMap<String, Tensor> {
 }
 
 /// M_p0, M_p1, M_p2 ([V, 3] each) of `template` for the fixed code `code` ([1, latent]):
-/// the training forward pass of one shape, with z given instead of encoded.
-fn flow_stages(model: &NeuralMeshFlow, code: &Tensor, template: &Tensor, rk4_steps: usize) -> Result<[Tensor; 3]> {
+/// the training forward pass of one shape, with z given instead of encoded, each NODE block
+/// integrated by `scheme`.
+fn flow_stages(
+    model: &NeuralMeshFlow,
+    code: &Tensor,
+    template: &Tensor,
+    scheme: Scheme,
+    rk4_steps: usize,
+) -> Result<[Tensor; 3]> {
     let time = model.solve_time();
     let stages = model.flow(
         template.clone(),
         |_, node, x| {
             let dynamics = node.odefunc();
             let s = dynamics.shape_condition(code)?;
-            rk4::integrate(|y| dynamics.velocity(y, &s), &x, time, rk4_steps)
+            scheme::integrate(scheme, |y| dynamics.velocity(y, &s), &x, time, rk4_steps)
         },
         |norm, x| norm.forward(&x, code),
     )?;
@@ -435,14 +479,16 @@ pub fn fit_tensors(
     let mut engine = match options.backend {
         FitBackend::Engine => {
             let layout = params::FlowLayout::new(config);
-            Some(engine::FitEngine::new(
+            Some(engine::FitEngine::with_scheme(
                 config,
                 layout.gather(tensors)?,
                 &code.flatten_all()?.to_vec1::<f32>()?,
                 &template.flat_vertices(),
                 &faces,
+                options.scheme,
                 options.rk4_steps,
                 loss_settings,
+                engine::KEEP_ACTIVATIONS_BYTES,
             )?)
         }
         FitBackend::Autograd => None,
@@ -492,9 +538,9 @@ pub fn fit_tensors(
             level = wanted;
         }
         let step_start = Instant::now();
-        let (mut rng, target) = step_draw(&input, options.seed, iterations, target_points);
+        let (mut rng, target, normals) = step_draw_with_normals(&input, options.seed, iterations, target_points);
         let loss = if let Some(engine) = engine.as_mut() {
-            let loss = engine.loss_and_gradient(&target, &mut rng)?;
+            let loss = engine.loss_and_gradient_with_normals(&target, normals.as_deref(), &mut rng)?;
             if loss.is_finite() {
                 if options.keep_best && loss < best.0 {
                     best.0 = loss;
@@ -518,7 +564,7 @@ pub fn fit_tensors(
         } else {
             let target: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
             let target = Tensor::from_vec(target, (1, options.target_points, 3), &Device::Cpu)?;
-            let [s0, s1, s2] = flow_stages(&model, &code, &template, options.rk4_steps)?;
+            let [s0, s1, s2] = flow_stages(&model, &code, &template, options.scheme, options.rk4_steps)?;
             let l_v = chamfer_loss(&s0.unsqueeze(0)?, &target)?;
             let p1 = sample_surface(&s1.unsqueeze(0)?, &faces, options.surface_samples, &mut rng)?;
             let l_p1 = chamfer_loss(&p1, &target)?;
@@ -621,12 +667,14 @@ mod tests {
         let before: HashMap<String, Vec<f32>> =
             model.tensors.iter().map(|(k, t)| (k.clone(), t.flatten_all().unwrap().to_vec1().unwrap())).collect();
         let mut seen = Vec::new();
-        let result = fit_with_observer(&model, &vase(), &quick(3), &Progress::new(), &mut |it| seen.push(it.iteration))
+        // 8 steps of the default midpoint rule cost about as much as 2 of RK4 × 2 (a step of
+        // it is 0.27× one of those); its first 3 did not yet lower the vase's Chamfer.
+        let result = fit_with_observer(&model, &vase(), &quick(8), &Progress::new(), &mut |it| seen.push(it.iteration))
             .unwrap();
         let stats = &result.stats;
-        assert_eq!(stats.iterations, 3, "the iteration budget is the limit here");
+        assert_eq!(stats.iterations, 8, "the iteration budget is the limit here");
         assert_eq!(stats.stopped_by, FitStop::Iterations);
-        assert_eq!(seen, (1..=3).collect::<Vec<_>>());
+        assert_eq!(seen, (1..=8).collect::<Vec<_>>());
         assert!(
             stats.chamfer_after < stats.chamfer_before,
             "Chamfer {} -> {}",

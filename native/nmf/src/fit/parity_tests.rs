@@ -114,6 +114,17 @@ fn the_dynamics_vjp_matches_candle_autograd() {
 /// on the shipped model and the bundled vase, same target and same surface draws.
 #[test]
 fn the_fit_gradient_matches_candle_autograd() {
+    fit_gradient_matches_candle_autograd(Scheme::Rk4);
+}
+
+/// The same for the cheaper schemes (their backward is its own code in the engine).
+#[test]
+fn the_midpoint_and_euler_fit_gradients_match_candle_autograd() {
+    fit_gradient_matches_candle_autograd(Scheme::Midpoint);
+    fit_gradient_matches_candle_autograd(Scheme::Euler);
+}
+
+fn fit_gradient_matches_candle_autograd(scheme: Scheme) {
     let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/nmf-small.safetensors");
     let checkpoint = crate::network::checkpoint::load(&path).unwrap();
     let cloud_path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../blend-scenes/samples/vase.ply");
@@ -135,7 +146,7 @@ fn the_fit_gradient_matches_candle_autograd() {
     let target_flat: Vec<f32> = target.iter().flat_map(|p| p.to_array()).collect();
     let target_t = Tensor::from_vec(target_flat, (1, 2048, 3), &Device::Cpu).unwrap();
     let mut rng = SplitMix64::new(99);
-    let [s0, s1, s2] = flow_stages(&model, &code_t, &template_t, 2).unwrap();
+    let [s0, s1, s2] = flow_stages(&model, &code_t, &template_t, scheme, 2).unwrap();
     let l_v = chamfer_loss(&s0.unsqueeze(0).unwrap(), &target_t).unwrap();
     let p1 = sample_surface(&s1.unsqueeze(0).unwrap(), &faces, 2048, &mut rng).unwrap();
     let l_p1 = chamfer_loss(&p1, &target_t).unwrap();
@@ -147,26 +158,29 @@ fn the_fit_gradient_matches_candle_autograd() {
 
     // The engine.
     let layout = FlowLayout::new(config);
-    let mut engine = FitEngine::new(
+    let mut engine = FitEngine::with_scheme(
         config,
         layout.gather(&checkpoint.tensors).unwrap(),
         &code,
         &template.flat_vertices(),
         &faces,
+        scheme,
         2,
         LossSettings::chamfer(2048, [1.0, 2.0, 7.0]),
+        crate::fit::engine::KEEP_ACTIVATIONS_BYTES,
     )
     .unwrap();
     let mut rng = SplitMix64::new(99);
     let loss = engine.loss_and_gradient(&target, &mut rng).unwrap();
     assert!(engine.keeps_activations(), "the shipped model's level-3 fit keeps its activations");
     // The checkpointed path (activations recomputed in the backward) gives the same floats.
-    let mut recompute = FitEngine::with_activation_budget(
+    let mut recompute = FitEngine::with_scheme(
         config,
         layout.gather(&checkpoint.tensors).unwrap(),
         &code,
         &template.flat_vertices(),
         &faces,
+        scheme,
         2,
         LossSettings::chamfer(2048, [1.0, 2.0, 7.0]),
         0,
@@ -175,9 +189,9 @@ fn the_fit_gradient_matches_candle_autograd() {
     assert!(!recompute.keeps_activations());
     assert_eq!(recompute.loss_and_gradient(&target, &mut SplitMix64::new(99)).unwrap(), loss);
     assert_eq!(recompute.gradient(), engine.gradient(), "kept and recomputed activations");
-    assert!((loss - loss_candle).abs() < 1e-4 * loss_candle, "loss {loss} vs candle {loss_candle}");
+    assert!((loss - loss_candle).abs() < 1e-4 * loss_candle, "{scheme:?}: loss {loss} vs candle {loss_candle}");
     for (k, stage) in [&s0, &s1, &s2].into_iter().enumerate() {
-        assert!(relative_error(&engine.stages()[k], &values(stage)) < 1e-5, "stage {k}");
+        assert!(relative_error(&engine.stages()[k], &values(stage)) < 1e-5, "{scheme:?}: stage {k}");
     }
     let data = varmap.data().lock().unwrap();
     let mut worst: HashMap<String, f32> = HashMap::new();
@@ -190,7 +204,46 @@ fn the_fit_gradient_matches_candle_autograd() {
     // (db3.l2's first layer, whose gradient is a sum with heavy cancellation).
     let mut sorted: Vec<_> = worst.iter().collect();
     sorted.sort_by(|a, b| b.1.total_cmp(a.1));
-    eprintln!("worst relative gradient errors: {:?}", &sorted[..6]);
+    eprintln!("{scheme:?}: worst relative gradient errors: {:?}", &sorted[..6]);
     let bad: Vec<_> = worst.iter().filter(|(_, &e)| e > 5e-3).collect();
-    assert!(bad.is_empty(), "gradients off: {bad:?}");
+    assert!(bad.is_empty(), "{scheme:?}: gradients off: {bad:?}");
+}
+
+/// The normal term is added to the loss only when the step is given the target's normals
+/// and its weight is positive, by exactly `weight · L_n`, and it changes the gradient.
+#[test]
+fn the_normal_term_enters_only_with_normals() {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let checkpoint = crate::network::checkpoint::load(&root.join("models/nmf-small.safetensors")).unwrap();
+    let cloud = meshflow_mesh::io::read_points(&root.join("blend-scenes/samples/vase.ply")).unwrap();
+    let input = prepare_input(&cloud, &FitOptions::default().reconstruct).unwrap();
+    let normals_all = input.unit_normals.as_ref().expect("the sample vase has normals");
+    let config = &checkpoint.config;
+    let code = NeuralMeshFlow::from_tensors(config, checkpoint.tensors.clone()).unwrap().encode(&input.encoder_input).unwrap();
+    let template = Template::icosphere(3).unwrap();
+    let picked = resample_indices(input.unit_points.len(), 1024, 3);
+    let target: Vec<_> = picked.iter().map(|&i| input.unit_points[i]).collect();
+    let normals: Vec<_> = picked.iter().map(|&i| normals_all[i]).collect();
+    let layout = FlowLayout::new(config);
+    let settings = LossSettings { normal: 0.1, ..LossSettings::chamfer(1024, [1.0, 2.0, 7.0]) };
+    let mut engine = FitEngine::new(
+        config,
+        layout.gather(&checkpoint.tensors).unwrap(),
+        &code,
+        &template.flat_vertices(),
+        &template.mesh().triangles,
+        2,
+        settings,
+    )
+    .unwrap();
+    let without = engine.loss_and_gradient_with_normals(&target, None, &mut SplitMix64::new(7)).unwrap();
+    assert!(engine.normal_loss().is_nan());
+    let grad_without = engine.gradient().to_vec();
+    let with = engine.loss_and_gradient_with_normals(&target, Some(&normals), &mut SplitMix64::new(7)).unwrap();
+    let l_n = engine.normal_loss();
+    assert!(l_n > 0.0 && l_n < 1.0, "L_n = {l_n}");
+    assert!((with - without - 0.1 * l_n).abs() < 1e-9, "{with} − {without} vs 0.1 · {l_n}");
+    assert!(relative_error(engine.gradient(), &grad_without) > 1e-4, "the normal term moved no gradient");
+    let err = engine.loss_and_gradient_with_normals(&target, Some(&normals[1..]), &mut SplitMix64::new(7)).unwrap_err();
+    assert!(err.to_string().contains("normals"), "{err}");
 }
