@@ -104,6 +104,10 @@ class DropTest:
         self.timing = {"setup_s": 0.0, "solver_s": 0.0, "read_s": 0.0, "measure_s": 0.0, "report_s": 0.0}
         # Solver seconds of every simulated frame, for the running estimate and calibration.
         self.frame_seconds = []
+        # CPU seconds of this process (every thread) in the same frames: with the wall
+        # seconds they say what share of the CPU the solver had, which a shared machine's
+        # load moves while the solver's work stays the same.
+        self.frame_cpu_seconds = []
         # The estimate shown before the first frame (from this machine's calibration).
         self.estimate_before_s = None
         self._window = None
@@ -184,10 +188,10 @@ class DropTest:
             # The fixed part of a frame: the same scene without the body (median of a few).
             empty = []
             for frame in range(1, cost.OVERHEAD_FRAMES + 1):
-                tick = time.perf_counter()
+                tick = time.process_time()
                 scratch.frame_set(frame)
                 self.context.evaluated_depsgraph_get()
-                empty.append(time.perf_counter() - tick)
+                empty.append(time.process_time() - tick)
             cost.CALIBRATION.overhead_s = sorted(empty)[len(empty) // 2]
             scratch.frame_set(1)
             mesh = bpy.data.meshes.new("meshflow warm-up")
@@ -196,18 +200,43 @@ class DropTest:
             bm.to_mesh(mesh)
             bm.free()
             body, _, _ = drop_scene.build_body(self.context, scratch, mesh, settings, "meshflow warm-up")
-            frame_seconds = []
+            frame_seconds, frame_cpu_seconds = [], []
             for frame in range(1, settings.frame_count + 1):
-                tick = time.perf_counter()
+                tick, cpu_tick = time.perf_counter(), time.process_time()
                 scratch.frame_set(frame)
                 self.context.evaluated_depsgraph_get()
                 frame_seconds.append(time.perf_counter() - tick)
-            cost.CALIBRATION.record(len(body.data.vertices), frame_seconds, self_collision)
+                frame_cpu_seconds.append(time.process_time() - cpu_tick)
+            cost.CALIBRATION.record(len(body.data.vertices), frame_seconds, self_collision, frame_cpu_seconds)
+            cost.CALIBRATION.warm_up[self_collision] = {
+                "vertices": len(body.data.vertices), "frame_seconds": frame_seconds,
+                "frame_cpu_seconds": frame_cpu_seconds, "overhead_s": cost.CALIBRATION.overhead_s}
         finally:
             window.scene = previous
             drop_scene.remove_drop_scene(scratch)
         self.timing["warm_up_s"] = time.perf_counter() - start
         return self.timing["warm_up_s"]
+
+    def precheck_warning(self):
+        """One line when the checker already rejects the tested body before its first frame
+        (its verdict will be FAIL whatever the solver does), else None. For a remeshed body
+        the line says what broke it: a voxel remesh loses walls thinner than its voxel, and
+        the islands and slivers it leaves also make the solver crawl, so the artist can stop
+        a run of hours at once."""
+        body = self.bodies[0] if self.bodies else None
+        if body is None or not body.precheck.get("available") or \
+                (body.precheck["soft_body_ready"] and body.precheck["self_intersecting_faces"] == 0):
+            return None
+        reasons = "; ".join(body.precheck["reasons"]) or "not soft-body ready"
+        line = f"the body to drop is not soft-body ready ({reasons}): the verdict will be FAIL"
+        resolution = body.resolution
+        if resolution.get("mode") == "VERTEX_BUDGET" and resolution.get("method", "").startswith("voxel"):
+            line += (f". The voxel remesh at {resolution['vertex_budget']:,} vertices (voxel {resolution['voxel_size']:.2g} "
+                     "of the size) broke it, as it does walls thinner than a voxel")
+            if resolution.get("surface_remesh_error"):
+                line += f", and the certified surface remesh could not be used ({resolution['surface_remesh_error']})"
+            line += ": drop it at Original resolution"
+        return line
 
     @property
     def vertex_count(self):
@@ -264,10 +293,12 @@ class DropTest:
         context = context or self.context
         self.frame += 1
         start = time.perf_counter()
+        cpu_start = time.process_time()
         # Frames must be stepped in order: the soft body integrates from the previous one.
         self.scene.frame_set(self.frame)
         depsgraph = context.evaluated_depsgraph_get()
         solved = time.perf_counter()
+        self.frame_cpu_seconds.append(time.process_time() - cpu_start)
         self.timing["solver_s"] += solved - start
         self.frame_seconds.append(solved - start)
         for body in self.bodies:
@@ -334,7 +365,7 @@ class DropTest:
         """Estimated against measured solver time, and this run recorded as the calibration."""
         simulated = len(self.frame_seconds)
         measured_per_frame = sum(self.frame_seconds) / simulated if simulated else None
-        warm = cost.running_estimate(self.frame_seconds[:cost.WARMUP_FRAMES], 0)
+        warm = cost.running_estimate(self.frame_seconds[:1 + cost.WARMUP_FRAMES], 0)
         self_collision = self.settings.material.use_self_collision
         result = {
             "vertices": self.vertex_count,
@@ -343,6 +374,11 @@ class DropTest:
             "estimated_after_warmup_s_per_frame": warm[0] if warm else None,
             "measured_s_per_frame": measured_per_frame,
             "measured_s": sum(self.frame_seconds),
+            # Per frame: the solver's cost climbs as the body speeds up and lands, then falls as
+            # it settles, so the mean alone hides where a long run spends its time.
+            "frame_seconds": list(self.frame_seconds),
+            "frame_cpu_seconds": list(self.frame_cpu_seconds),
+            "cpu_share": (sum(self.frame_cpu_seconds) / sum(self.frame_seconds) if sum(self.frame_seconds) > 0 else None),
             "estimated_before_s_per_frame": (self.estimate_before_s / self.settings.frame_count
                                              if self.estimate_before_s is not None else None),
             "measured_s_per_frame_per_vertex2": (measured_per_frame / self.vertex_count ** 2
@@ -350,7 +386,7 @@ class DropTest:
         }
         # A run cut short by a blow-up costs nothing per frame: it would calibrate nothing.
         if self.stopped_at_frame is None:
-            cost.CALIBRATION.record(self.vertex_count, self.frame_seconds, self_collision)
+            cost.CALIBRATION.record(self.vertex_count, self.frame_seconds, self_collision, self.frame_cpu_seconds)
         return result
 
     def discard(self):

@@ -49,7 +49,7 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
     resolution: EnumProperty(
         name="Resolution",
         items=[("ORIGINAL", "Original", "Drop the mesh as it is (stiffness depends on its edge lengths)"),
-               ("VERTEX_BUDGET", "Vertex Budget", "Drop a voxel remesh at a fixed vertex count, so meshes compare at equal stiffness")],
+               ("VERTEX_BUDGET", "Vertex Budget", "Drop an even remesh at a fixed vertex count, so meshes compare at equal stiffness (a voxel remesh, or the certified surface remesh where the voxel one breaks thin walls)")],
         default="ORIGINAL")
     vertex_budget: IntProperty(name="Vertex Budget", default=droptest.Resolution.vertex_budget, min=50,
                                max=droptest.DropTestSettings.max_body_vertices,
@@ -134,6 +134,11 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
         self.report({"INFO"}, message)
         if bpy.app.background:
             print(f"meshflow: {message}", file=sys.stderr, flush=True)
+        warning = test.precheck_warning()
+        if warning:
+            self.report({"WARNING"}, f"Drop test of '{test.source.name}': {warning}")
+            if bpy.app.background:
+                print(f"meshflow: {warning}", file=sys.stderr, flush=True)
 
     def execute(self, context):
         if native_job.refuse_repeat(self):
