@@ -34,7 +34,7 @@ export CARGO_ZIGBUILD_CACHE_DIR := $(ROOT)/.cache/cargo-zigbuild
 # script so that no shell tool (GNU sed) is needed; evaluated when a recipe uses it.
 ADDON_ZIP = $(shell $(PY) tools/release/package_addon.py --print-host-zip)
 
-.PHONY: all build test test-rust test-python venv release-venv demo addon wheel release release-check data clean
+.PHONY: all build test test-rust test-python venv release-venv demo addon wheel release release-wheels release-check data clean
 
 all: build
 
@@ -80,9 +80,9 @@ addon: wheel
 	$(PY) tools/release/package_addon.py --out $(ROOT)/dist $(WHEEL_DIR)/meshflow_native-*.whl
 
 # The four release zips (Windows x64, macOS arm64 and x64, Linux x64), cross-built on this
-# x86_64 Linux machine (docs/platforms.md): each wheel by maturin with zig as linker, one
-# target at a time, into target/<triple>/; then the zips, Blender's validation, the structural
-# checks of every wheel (tools/release/binary_check.py) and auditwheel on the Linux one.
+# x86_64 Linux machine (docs/platforms.md): each wheel by maturin with zig as linker; then the
+# zips, Blender's validation, the structural checks of every wheel
+# (tools/release/binary_check.py), auditwheel on the Linux one, and the size of each zip.
 # The macOS minimum versions are set, not left to rustc's defaults: 11.0 is the first macOS on
 # Apple silicon, 10.13 the oldest Intel macOS the build claims (Blender 4.2 itself needs 11.2);
 # zig links each module for exactly that version and maturin writes it into the wheel tag.
@@ -91,24 +91,43 @@ addon: wheel
 # the libcharset that libiconv re-exports, two needless load commands.
 RELEASE_DIR := $(ROOT)/target/wheels-release
 RELEASE_TARGETS := x86_64-unknown-linux-gnu x86_64-pc-windows-gnu aarch64-apple-darwin x86_64-apple-darwin
-release: venv release-venv
-	rm -rf $(RELEASE_DIR) && mkdir -p $(RELEASE_DIR)
-	for target in $(RELEASE_TARGETS); do \
-		rustup target add $$target >/dev/null || exit 1; \
-		compat=$$(case $$target in *linux*) echo --compatibility manylinux_2_28;; esac); \
-		macos=$$(case $$target in aarch64-apple-*) echo MACOSX_DEPLOYMENT_TARGET=11.0;; \
-			x86_64-apple-*) echo MACOSX_DEPLOYMENT_TARGET=10.13;; esac); \
-		link=$$(case $$target in *-apple-*) echo -- -C link-arg=-Wl,-dead_strip_dylibs;; esac); \
-		env $$macos $(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml \
-			--zig --target $$target $$compat -o $(RELEASE_DIR) $$link || exit 1; \
-	done
-	$(PY) tools/release/package_addon.py --out $(ROOT)/dist $(RELEASE_DIR)/meshflow_native-*.whl
+RELEASE_WHEELS = $(strip $(foreach t,$(RELEASE_TARGETS),$(wildcard $(RELEASE_DIR)/$(t)/meshflow_native-*.whl)))
+# One make target per platform (release-wheel-TRIPLE), its wheel in its own folder, replaced
+# only when that platform is rebuilt: `make release-wheel-x86_64-apple-darwin` redoes one and
+# keeps the others. The cross targets compile in their own cargo target dirs
+# (target/cross/TRIPLE): cargo locks a whole target dir, host part included, so in one dir the
+# platforms could only build one after another; this way `make -j2 release` builds two side by
+# side. The Linux wheel shares target/ with `make wheel` (the same cargo invocation). The
+# Blender venv (bpy) is needed only for the zips, not for the wheels.
+APPLE_LINK_ARGS := -- -C link-arg=-Wl,-dead_strip_dylibs
+release-wheels: $(addprefix release-wheel-,$(RELEASE_TARGETS))
+release-wheel-%: release-venv
+	rustup target add $* >/dev/null
+	rm -rf $(RELEASE_DIR)/$* && mkdir -p $(RELEASE_DIR)/$*
+	@echo "release: $* started $$(date -u +%H:%M:%S) UTC"
+	$(if $(findstring -apple-,$*),MACOSX_DEPLOYMENT_TARGET=$(if $(findstring aarch64,$*),11.0,10.13)) \
+	$(if $(findstring linux,$*),,CARGO_TARGET_DIR=$(ROOT)/target/cross/$*) \
+		$(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml \
+		--zig --target $* $(if $(findstring linux,$*),--compatibility manylinux_2_28) -o $(RELEASE_DIR)/$* \
+		$(if $(findstring -apple-,$*),$(APPLE_LINK_ARGS))
+	@echo "release: $* finished $$(date -u +%H:%M:%S) UTC"
+
+release: venv release-wheels
+	$(PY) tools/release/package_addon.py --out $(ROOT)/dist $(RELEASE_WHEELS)
 	$(MAKE) release-check
 
-# What can be checked here of artefacts that cannot run here (also part of `make test`,
-# tests/test_release_artifacts.py, for whichever zips exist).
-release-check: release-venv
-	$(RELEASE_PY) tools/release/binary_check.py --auditwheel $(RELEASE_DIR)/meshflow_native-*.whl
+# What can be checked here of artefacts that cannot run here: every wheel's module
+# (tools/release/binary_check.py, auditwheel on the Linux one), then the zips in dist/
+# (tests/test_release_artifacts.py, also part of `make test` for whichever zips exist; here
+# MESHFLOW_RELEASE_PLATFORMS makes each of the targets' zips required, not skipped).
+RELEASE_PLATFORMS = $(strip $(foreach t,$(RELEASE_TARGETS),$(or \
+	$(if $(findstring linux,$(t)),linux-x64),$(if $(findstring windows,$(t)),windows-x64),\
+	$(if $(findstring aarch64-apple,$(t)),macos-arm64),$(if $(findstring x86_64-apple,$(t)),macos-x64))))
+release-check: venv release-venv
+	@test -n "$(RELEASE_WHEELS)" || { echo "release-check: no wheels in $(RELEASE_DIR) (make release-wheels)"; exit 1; }
+	$(RELEASE_PY) tools/release/binary_check.py --auditwheel $(RELEASE_WHEELS)
+	MESHFLOW_RELEASE_PLATFORMS="$(RELEASE_PLATFORMS)" $(PY) -m pytest -q tests/test_release_artifacts.py
+	@ls -l $(ROOT)/dist/*.zip
 
 # The Python module and the add-on, in the real bpy module, installed from the zip into a
 # clean Blender profile (tests/conftest.py).

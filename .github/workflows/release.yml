@@ -30,7 +30,7 @@ jobs:
           name: zips
           path: |
             dist/meshflow-*.zip
-            target/wheels-release/*.whl
+            target/wheels-release/*/*.whl
 
   test:
     # Each platform installs the zip that `make release` cross-built for it into a clean
