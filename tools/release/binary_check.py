@@ -3,7 +3,9 @@ run: the file is a shared library of the right format and CPU, exports the CPyth
 `PyInit_meshflow_native`, and links only libraries that every supported system of its
 platform has (plus, for the abi3 module, the stable-ABI Python library where that platform
 links one). For Linux it also checks the glibc symbol versions against the wheel's manylinux
-tag. Pure Python (ELF, PE and Mach-O are read by hand), so it runs in any venv on any OS.
+tag, and that the tag admits glibc 2.28; for macOS the minimum OS against the tag, and that the
+tag admits macOS 11.2. Pure Python (ELF, PE and Mach-O are read by hand), so it runs in any
+venv on any OS.
 
     python tools/release/binary_check.py WHEEL...
     python tools/release/binary_check.py --auditwheel WHEEL...   # also auditwheel's verdict
@@ -44,6 +46,8 @@ MACOS_ALLOWED = {"/usr/lib/libSystem.B.dylib", "/usr/lib/libc++.1.dylib", "/usr/
 MACOS_ALLOWED_PREFIXES = ("/System/Library/Frameworks/",)
 # Blender 4.2, the add-on's blender_version_min, runs on macOS 11.2 and later.
 MACOS_MIN_SUPPORTED = (11, 2)
+# The oldest glibc the Linux wheel must load on: 2.28, RHEL/Rocky 8's, which Blender supports.
+GLIBC_MIN_SUPPORTED = (2, 28)
 
 
 @dataclass
@@ -295,6 +299,9 @@ def check_binary(binary: Binary, platform_tag: str) -> list[str]:
             if too_new:
                 problems.append("needs glibc " + ", ".join(".".join(map(str, v)) for v in too_new)
                                 + f", newer than its tag's {tag[0]}.{tag[1]}")
+            if tag > GLIBC_MIN_SUPPORTED:
+                problems.append(f"tag {platform_tag} excludes glibc {GLIBC_MIN_SUPPORTED[0]}.{GLIBC_MIN_SUPPORTED[1]}"
+                                " (RHEL/Rocky 8), which Blender supports")
         elif not platform_tag.startswith("musllinux"):
             problems.append(f"tag {platform_tag} is not a manylinux tag")
     elif fmt == "pe":
