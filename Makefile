@@ -45,8 +45,16 @@ $(VENV)/.installed: requirements-dev.txt
 	$(PY) -m pip install -q -r requirements-dev.txt
 	touch $@
 
-# One release build; `cargo test --release` reuses it (debug candle is far too slow).
-build:
+# This machine's target triple; on x86_64 Linux every build links through zig
+# (.cargo/config.toml), whose toolchain is the release venv's.
+HOST_TRIPLE := $(shell rustc --print host-tuple)
+ifeq ($(HOST_TRIPLE),x86_64-unknown-linux-gnu)
+LINKER_TOOLS := release-venv
+WHEEL_TAG := --compatibility manylinux_2_28
+endif
+
+# One release build; `cargo test --release` and the wheel reuse it (debug candle is far too slow).
+build: $(LINKER_TOOLS)
 	cargo build --release --locked
 
 test-rust: build
@@ -60,17 +68,16 @@ $(RELEASE_VENV)/.installed: tools/release/requirements.txt
 	touch $@
 
 # The pyo3 module, an abi3 (CPython 3.11+) wheel, built by maturin into target/wheels/ for
-# this machine. On x86_64 Linux it links through zig against glibc 2.28's symbols, so the
+# this machine from the same target/release/ build as the CLI and the tests. On x86_64 Linux
+# that build is linked through zig against glibc 2.28's symbols (.cargo/config.toml), so the
 # wheel is manylinux_2_28 (Rocky/RHEL 8 and every newer Linux Blender runs on) whatever glibc
-# the build machine has; maturin refuses to tag it if a newer symbol slips in. That build goes
-# to target/x86_64-unknown-linux-gnu/ (an explicit --target), beside the CLI's target/release/.
-# Elsewhere (a macOS or Windows maintainer's machine, the release workflow) it is a native build.
+# the build machine has; maturin refuses the tag if a newer symbol slips in, and
+# binary_check.py runs auditwheel on it. Elsewhere (a macOS or Windows maintainer's machine,
+# the release workflow) it is a native build.
 WHEEL_DIR := $(ROOT)/target/wheels
-HOST_TRIPLE = $(shell rustc -vV | $(PY) -c "import sys; print([l.split()[1] for l in sys.stdin if l.startswith('host:')][0])")
 wheel: venv release-venv
 	rm -f $(WHEEL_DIR)/meshflow_native-*.whl
-	$(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml -o $(WHEEL_DIR) \
-		$(if $(filter x86_64-unknown-linux-gnu,$(HOST_TRIPLE)),--zig --target x86_64-unknown-linux-gnu --compatibility manylinux_2_28,-i $(PY))
+	$(MATURIN) build --release --locked --strip --quiet -m native/python/Cargo.toml -o $(WHEEL_DIR) -i $(PY) $(WHEEL_TAG)
 	$(RELEASE_PY) tools/release/binary_check.py --auditwheel $(WHEEL_DIR)/meshflow_native-*.whl
 
 # This machine's extension zip in dist/, built with Blender's own `extension build
