@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
+use meshflow_nmf::fit::Scheme;
 use meshflow_nmf::train::flow::Arch;
 use meshflow_nmf::train::trainer::{export, TrainBackend};
 use meshflow_nmf::train::{TrainConfig, Trainer};
@@ -73,6 +74,23 @@ pub enum BackendArg {
     Autograd,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum SchemeArg {
+    /// Kutta's 3/8 rule, 4 dynamics evaluations per step
+    Rk4,
+    /// The explicit midpoint rule, 2 dynamics evaluations per step
+    Midpoint,
+}
+
+impl From<SchemeArg> for Scheme {
+    fn from(s: SchemeArg) -> Scheme {
+        match s {
+            SchemeArg::Rk4 => Scheme::Rk4,
+            SchemeArg::Midpoint => Scheme::Midpoint,
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// The built data set (`make data`)
@@ -99,7 +117,11 @@ pub struct TrainArgs {
     /// Points sampled from each predicted surface (L_p1, L_p2)
     #[arg(long)]
     pub samples: Option<usize>,
-    /// RK4 steps per NODE solve
+    /// How each NODE solve is integrated in training: rk4 (the shipped model's) or midpoint
+    /// (half the dynamics evaluations per step; inference solves with dopri5 either way)
+    #[arg(long, value_enum)]
+    pub scheme: Option<SchemeArg>,
+    /// Steps of the scheme per NODE solve
     #[arg(long)]
     pub rk4_steps: Option<usize>,
     #[arg(long)]
@@ -143,6 +165,9 @@ fn config_from(args: &TrainArgs) -> TrainConfig {
     }
     if let Some(v) = args.samples {
         c.surface_samples = v;
+    }
+    if let Some(v) = args.scheme {
+        c.scheme = v.into();
     }
     if let Some(v) = args.rk4_steps {
         c.rk4_steps = v;
@@ -210,6 +235,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             "batch": config.batch,
             "input_points": config.input_points,
             "surface_samples": config.surface_samples,
+            "scheme": config.scheme.name(),
             "rk4_steps": config.rk4_steps,
             "template_level": config.template_level,
             "threads": candle_core_threads(),
@@ -265,6 +291,8 @@ mod tests {
             "tiny",
             "--batch",
             "3",
+            "--scheme",
+            "midpoint",
             "--rk4-steps",
             "4",
             "--lr",
@@ -278,6 +306,8 @@ mod tests {
             (64, 3, 4, 7)
         );
         assert_eq!(c.learning_rate, 0.001);
+        assert_eq!(c.scheme, Scheme::Midpoint);
+        assert_eq!(config_from(&parse(&[])).scheme, Scheme::Rk4);
 
         let err = run(parse(&["--data", "/nonexistent-meshflow-data"]))
             .unwrap_err()

@@ -9,10 +9,12 @@
 //! if the certified output, solved accurately, still gets closer to the input per second
 //! (bench/fit/RESULTS.md, "Fewer FLOPs per step").
 use candle_core::{Result, Tensor};
+use serde::{Deserialize, Serialize};
 
 use crate::train::rk4;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Scheme {
     /// Kutta's 3/8 rule, as `train::rk4` (4 stages).
     #[default]

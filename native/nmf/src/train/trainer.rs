@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{NmfError, Result};
 use crate::fit::engine::LossSettings;
+use crate::fit::scheme::Scheme;
 use crate::network::config::NmfConfig;
 use crate::network::model::NeuralMeshFlow;
 use crate::template::Template;
@@ -56,7 +57,12 @@ pub struct TrainConfig {
     pub input_points: usize,
     /// Points sampled from the M_p1 and M_p2 surfaces for L_p1, L_p2.
     pub surface_samples: usize,
-    /// RK4 steps per NODE solve (6 solves per forward pass).
+    /// How each NODE solve is integrated in training (the fit engine's schemes); runs before
+    /// this field existed used RK4. Inference solves with dopri5 whatever trained the weights.
+    #[serde(default)]
+    pub scheme: Scheme,
+    /// Steps of `scheme` per NODE solve (6 solves per forward pass); the name is the one the
+    /// run folders' configs have always carried.
     pub rk4_steps: usize,
     /// Icosphere level of the training template (3 = 642 vertices, as the paper).
     pub template_level: u32,
@@ -103,6 +109,7 @@ impl TrainConfig {
             batch: 8,
             input_points: 2048,
             surface_samples: 2048,
+            scheme: Scheme::Rk4,
             rk4_steps: 2,
             template_level: 3,
             loss_weights: [1.0, 2.0, 7.0],
@@ -297,10 +304,11 @@ impl PointCloudTask {
         let template =
             Tensor::from_vec(template_mesh.flat_vertices(), (template_mesh.vertex_count(), 3), &Device::Cpu)?;
         let faces = template_mesh.mesh().triangles.clone();
-        let engine_step = EngineStep::new(
+        let engine_step = EngineStep::with_scheme(
             &config.model,
             template_mesh.flat_vertices(),
             faces.clone(),
+            config.scheme,
             config.rk4_steps,
             LossSettings::chamfer(config.surface_samples, config.loss_weights),
         );
@@ -315,7 +323,7 @@ impl PointCloudTask {
         rng: &mut SplitMix64,
     ) -> Result<(StepLosses, Option<GradStore>)> {
         let points = batch_tensor(clouds, &Device::Cpu)?;
-        let out = flow::forward_arch(&self.model, &points, &self.template, config.rk4_steps, config.arch)?;
+        let out = flow::forward_scheme(&self.model, &points, &self.template, config.scheme, config.rk4_steps, config.arch)?;
         let l_v = chamfer_loss(&out.stages[0], &points)?;
         let p1 = sample_surface(&out.stages[1], &self.faces, config.surface_samples, rng)?;
         let l_p1 = chamfer_loss(&p1, &points)?;
@@ -384,7 +392,7 @@ impl TrainingTask for PointCloudTask {
             let end = (start + b).min(self.val.len());
             let clouds: Vec<Vec<f32>> = (start..end).map(|i| self.val.first(i, config.input_points)).collect();
             let points = batch_tensor(&clouds, &Device::Cpu)?;
-            let out = flow::forward_arch(&self.model, &points, &self.template, config.rk4_steps, config.arch)?;
+            let out = flow::forward_scheme(&self.model, &points, &self.template, config.scheme, config.rk4_steps, config.arch)?;
             let p2 = sample_surface(&out.stages[2], &self.faces, config.surface_samples, &mut rng)?;
             for (k, cloud) in clouds.iter().enumerate() {
                 let v0 = out.stages[0].get(k)?.flatten_all()?.to_vec1::<f32>()?;
@@ -568,6 +576,30 @@ mod tests {
         export(&run, &exported).unwrap();
         let model = NeuralMeshFlow::load(&exported).unwrap();
         assert_eq!(model.config(), &tiny_config(40).model);
+        std::fs::remove_dir_all(&root).ok();
+    }
+
+    /// The midpoint rule trains too (5.9x the samples per CPU second of the autograd RK4 x 2
+    /// step, bench/train/RESULTS.md), and a run folder written before `scheme` existed reads
+    /// as RK4, the integrator it was trained with.
+    #[test]
+    fn midpoint_training_lowers_the_loss_and_older_configs_read_as_rk4() {
+        let root = std::env::temp_dir().join(format!("meshflow-train-midpoint-{}", std::process::id()));
+        std::fs::remove_dir_all(&root).ok();
+        let data = root.join("data");
+        ellipsoid_data(&data);
+        let config = TrainConfig { scheme: Scheme::Midpoint, ..tiny_config(40) };
+        let mut trainer = Trainer::open(&root.join("run"), &data, config).unwrap();
+        let before = trainer.validate().unwrap();
+        trainer.run().unwrap();
+        let after = trainer.validate().unwrap();
+        assert!(after.chamfer_p2 < 0.7 * before.chamfer_p2, "val Chamfer {} -> {}", before.chamfer_p2, after.chamfer_p2);
+
+        let mut json = serde_json::to_value(tiny_config(1)).unwrap();
+        assert_eq!(json["scheme"], "rk4");
+        json.as_object_mut().unwrap().remove("scheme");
+        let older: TrainConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(older.scheme, Scheme::Rk4);
         std::fs::remove_dir_all(&root).ok();
     }
 
