@@ -97,6 +97,10 @@ def process_cpu(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+class EndedBeforeCancel(RuntimeError):
+    """The job finished before its cancel was sent (a faster machine than the delay assumed)."""
+
+
 def cli_latency(args, delay):
     """(wall, CPU) seconds from SIGINT (sent `delay` s after the start) to the exit of
     `meshflow args`; CPU is what the process spent meanwhile, which a loaded machine does
@@ -105,7 +109,7 @@ def cli_latency(args, delay):
         child = subprocess.Popen([MESHFLOW, *args], stdout=subprocess.DEVNULL, stderr=err, cwd=REPO)
         time.sleep(delay)
         if child.poll() is not None:
-            raise RuntimeError(f"meshflow {args} ended before the cancel; use a longer job")
+            raise EndedBeforeCancel(f"meshflow {args} ended before the cancel")
         cpu_before = process_cpu(child.pid)
         sent = time.perf_counter()
         child.send_signal(signal.SIGINT)
@@ -137,7 +141,7 @@ def python_latency(native, call, delay):
     worker.start()
     time.sleep(delay)
     if not worker.is_alive():
-        raise RuntimeError("the job ended before the cancel; use a longer job")
+        raise EndedBeforeCancel("the job ended before the cancel")
     cpu_before = time.process_time()
     asked = time.perf_counter()
     progress.cancel()
@@ -158,7 +162,7 @@ def cases(native, paths, folder):
     write_png(disc_png, paths["disc"])
     cli = [
         ("check: 30,000 copies of a triangle", ["check", paths["copies"]], (0.5, 1.0, 2.0)),
-        ("check: 100,000-face fan", ["check", paths["fan"]], (0.5, 1.0, 2.0)),
+        ("check: 100,000-face fan", ["check", paths["fan"]], (0.3, 0.6, 1.2)),  # 1.8 s idle
         ("reading a 100 MB OBJ", ["check", paths["big"]], (0.1, 0.2, 0.3)),
         ("reconstruct (auto topology)", ["reconstruct", paths["cloud"], "-o", out, "--time-budget", "60"],
          (0.3, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5)),
@@ -222,7 +226,17 @@ def write_png(path, rgba):
 def measure(name, run_once, delays, runs):
     walls, cpus = [], []
     for i in range(runs):
-        wall, cpu = run_once(delays[i % len(delays)])
+        # On an idle machine a job can end before its later delays; such a run is repeated
+        # with the delay halved, so every run still measures a cancel in flight.
+        delay = delays[i % len(delays)]
+        while True:
+            try:
+                wall, cpu = run_once(delay)
+                break
+            except EndedBeforeCancel:
+                if delay < 0.02:
+                    raise
+                delay /= 2
         walls.append(wall)
         cpus.append(cpu)
     row = (name, statistics.median(walls), max(walls), statistics.median(cpus), max(cpus), runs)
@@ -259,10 +273,10 @@ def main():
     with open(args.out, "w") as f:
         f.write("# Cancel latency: Ctrl-C on the CLI, Progress.cancel() in Python (Esc in the add-on)\n\n")
         f.write(f"`bench/cancel/bench_cancel.py --runs {args.runs}`, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-                f"{cpu}, {os.cpu_count()} cores shared with other jobs, load {load_before[0]:.1f} before and "
+                f"{cpu}, {os.cpu_count()} cores, load {load_before[0]:.1f} before and "
                 f"{load_after[0]:.1f} after. Seconds from the cancel to the end of the job (CLI: the process's exit "
                 f"with status 130; Python: the worker thread's `Cancelled`), and the CPU time the job spent meanwhile "
-                f"(on a machine this loaded the wall time is several times the CPU time); each run cancels after a different delay "
+                f"(on a loaded machine the wall time can be several times the CPU time); each run cancels after a different delay "
                 f"so the cancel lands in different phases. Goal: {GOAL_S} s. In the add-on, Esc calls the same "
                 f"`Progress.cancel()` and the modal timer sees the end within one more 0.1 s period.\n\n")
         for title, key in (("CLI, Ctrl-C (SIGINT)", "cli"), ("Python module, `Progress.cancel()` (threads=1)", "python")):
