@@ -79,25 +79,8 @@ fn outside_of(grid: &Grid, distance: &[f32], radius: f32) -> Vec<bool> {
         }
     }
     while let Some(node) = queue.pop() {
-        let [i, j, k] = grid.coords(node as usize);
-        let node = node as usize;
-        if i > 0 {
-            visit(node - 1, &mut outside, &mut queue);
-        }
-        if i + 1 < nx {
-            visit(node + 1, &mut outside, &mut queue);
-        }
-        if j > 0 {
-            visit(node - nx, &mut outside, &mut queue);
-        }
-        if j + 1 < ny {
-            visit(node + nx, &mut outside, &mut queue);
-        }
-        if k > 0 {
-            visit(node - nx * ny, &mut outside, &mut queue);
-        }
-        if k + 1 < nz {
-            visit(node + nx * ny, &mut outside, &mut queue);
+        for n in grid.face_neighbours(node as usize) {
+            visit(n, &mut outside, &mut queue);
         }
     }
     outside

@@ -83,6 +83,25 @@ impl Grid {
         [i, rest % self.dims[1], rest / self.dims[1]]
     }
 
+    /// The nodes that share a face of the node's cell (6-connectivity): its neighbours along
+    /// ±x, ±y, ±z that lie inside the grid.
+    #[inline]
+    pub fn face_neighbours(&self, index: usize) -> impl Iterator<Item = usize> {
+        let [nx, ny, nz] = self.dims;
+        let [i, j, k] = self.coords(index);
+        let (row, layer) = (nx, nx * ny);
+        [
+            (i > 0).then(|| index - 1),
+            (i + 1 < nx).then(|| index + 1),
+            (j > 0).then(|| index - row),
+            (j + 1 < ny).then(|| index + row),
+            (k > 0).then(|| index - layer),
+            (k + 1 < nz).then(|| index + layer),
+        ]
+        .into_iter()
+        .flatten()
+    }
+
     #[inline]
     pub fn position(&self, i: usize, j: usize, k: usize) -> Vec3 {
         self.origin + self.h * Vec3::new(i as f32, j as f32, k as f32)

@@ -124,27 +124,7 @@ pub fn carve_unsupported(
         while let Some(node) = stack.pop() {
             members.push(node);
             void |= distance[node] > radius;
-            let [i, j, k] = grid.coords(node);
-            let mut neighbours = [usize::MAX; 6];
-            if i > 0 {
-                neighbours[0] = node - 1;
-            }
-            if i + 1 < nx {
-                neighbours[1] = node + 1;
-            }
-            if j > 0 {
-                neighbours[2] = node - nx;
-            }
-            if j + 1 < ny {
-                neighbours[3] = node + nx;
-            }
-            if k > 0 {
-                neighbours[4] = node - nx * ny;
-            }
-            if k + 1 < nz {
-                neighbours[5] = node + nx * ny;
-            }
-            for n in neighbours.into_iter().filter(|&n| n != usize::MAX) {
+            for n in grid.face_neighbours(node) {
                 if values[n] <= -grow {
                     touches = true;
                 } else if !piece[n] && distance[n] > tau {
@@ -199,36 +179,13 @@ pub fn carve_unsupported(
 /// mouths).
 fn plugs_a_tunnel(grid: &Grid, values: &[f32], members: &[usize], piece: &[bool], grow: f32, radius: f32) -> bool {
     let [nx, ny, nz] = grid.dims;
-    let neighbours6 = |node: usize| {
-        let [i, j, k] = grid.coords(node);
-        let mut out = [usize::MAX; 6];
-        if i > 0 {
-            out[0] = node - 1;
-        }
-        if i + 1 < nx {
-            out[1] = node + 1;
-        }
-        if j > 0 {
-            out[2] = node - nx;
-        }
-        if j + 1 < ny {
-            out[3] = node + nx;
-        }
-        if k > 0 {
-            out[4] = node - nx * ny;
-        }
-        if k + 1 < nz {
-            out[5] = node + nx * ny;
-        }
-        out
-    };
     // Depth of every member from the outside, in 6-steps through the piece.
     let mut depth: std::collections::HashMap<usize, u32> = std::collections::HashMap::with_capacity(members.len());
     let mut contact: std::collections::HashSet<usize> = std::collections::HashSet::new();
     let mut queue = std::collections::VecDeque::new();
     for &m in members {
         let mut at_mouth = false;
-        for n in neighbours6(m).into_iter().filter(|&n| n != usize::MAX) {
+        for n in grid.face_neighbours(m) {
             if values[n] <= -grow {
                 contact.insert(n);
                 at_mouth = true;
@@ -245,7 +202,7 @@ fn plugs_a_tunnel(grid: &Grid, values: &[f32], members: &[usize], piece: &[bool]
         if dm > limit {
             return false;
         }
-        for n in neighbours6(m).into_iter().filter(|&n| n != usize::MAX) {
+        for n in grid.face_neighbours(m) {
             if piece[n] && !depth.contains_key(&n) {
                 depth.insert(n, dm + 1);
                 queue.push_back(n);
