@@ -5,7 +5,8 @@
 //! `cargo run --release -p meshflow-mesh --example genus_sweep -- LIST.tsv DIR COND`
 //! reads `DIR/<id>.<COND>.npy` for each line `id<TAB>genus<TAB>category` of LIST.tsv.
 //! Each line also gives the default rule's choice (`chosen`: radius in spacings, genus,
-//! components of the rung `persistence::choose_radius` takes).
+//! components of the rung `persistence::choose_radius` takes; `rungs`: genus and components of
+//! each rung that rule computed, `null` where the closing leaked).
 use std::path::Path;
 
 use meshflow_mesh::io::read_points;
@@ -52,9 +53,14 @@ fn main() {
         let chosen = persistence::choose_radius_with(&stats, MAX_GRID_NODES, support, &progress)
             .map(|c| {
                 let s = &c.ladder[c.ladder.iter().position(|s| s.radius == c.radius).unwrap()];
-                format!("[{},{},{}]", c.radius / d, s.genus, s.components)
+                let rungs: Vec<String> = c
+                    .ladder
+                    .iter()
+                    .map(|s| if s.encloses { format!("[{},{}]", s.genus, s.components) } else { "null".into() })
+                    .collect();
+                format!("[{},{},{}],\"rungs\":[{}]", c.radius / d, s.genus, s.components, rungs.join(","))
             })
-            .unwrap_or_else(|_| "null".into());
+            .unwrap_or_else(|_| "null,\"rungs\":[]".into());
         let g: Vec<String> = curve.iter().map(|s| if s.encloses { format!("{}", s.genus) } else { "null".into() }).collect();
         let c: Vec<String> = curve.iter().map(|s| format!("{}", s.components)).collect();
         println!(

@@ -9,7 +9,9 @@
 //! 2. closing radius `r`: half the user's `close_gaps`, or by default the smallest radius
 //!    of a ladder (3 d to 12 d, quarter steps to 5 d) whose genus the next radii keep
 //!    (read through a median of three rungs, so one odd rung does not count) ([`persistence`]: the
-//!    sampling's gaps close right after the closing stops leaking, real holes survive);
+//!    sampling's gaps close right after the closing stops leaking, real holes survive), or
+//!    the first enclosing radius when the rungs from there to that one only lose tunnels
+//!    ([`enclosure`]: narrow holes that close one by one);
 //!    each rung's genus is counted on the grid ([`euler`]) without a surface
 //!    ([`support`], a test that carves out the fillings no point supports, is measured
 //!    but not part of the default);
@@ -43,6 +45,7 @@ pub mod closing;
 pub mod cloud;
 pub mod distance;
 pub mod edt;
+pub mod enclosure;
 pub mod euler;
 pub mod grid;
 pub mod persistence;

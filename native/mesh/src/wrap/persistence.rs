@@ -17,6 +17,7 @@ use std::collections::BTreeMap;
 use super::closing;
 use super::cloud::CloudStats;
 use super::distance;
+use super::enclosure;
 use super::euler;
 use super::grid::{Grid, NODES_PER_RADIUS};
 use super::support::{self, SupportRule};
@@ -129,6 +130,8 @@ pub struct Chosen {
 /// closing. Errors: no rung encloses (`NoClosedSurface`: a flat or open patch, or gaps
 /// wider than the widest closing), or the chosen radius is over [`MAX_RADIUS_SHARE`] of
 /// the cloud's size (`NoClosedSurface`: too few points for a surface).
+/// Then [`enclosure::first_enclosing_rung`] may move the choice down to the rung where the
+/// closing first enclosed (holes that close one by one right after the sampling's gaps).
 /// The raw closings' genus curve is read: the support test ([`super::support`]) is not
 /// part of the default (measured in docs/cloud-template.md: it gained one clean shape of
 /// 78 and no noisy one, and can hollow a thin tube or widen its radius).
@@ -218,6 +221,17 @@ pub fn choose_radius_with(
             let index = ladder.iter().position(|s| s.encloses && count[&s.genus] == most).unwrap_or(0);
             (index, format!("no {STABLE_RUNGS} radii in a row agreed; the most frequent genus"))
         }
+    };
+    // Holes that close one by one right after the closing stops leaking ([`enclosure`]).
+    let (index, why) = match enclosure::first_enclosing_rung(&ladder, index) {
+        early if early != index => (
+            early,
+            format!(
+                "the first enclosing radius: it and the next agree, and the radii up to {:.2} x spacing ({why}) only close tunnels",
+                ladder[index].radius / d
+            ),
+        ),
+        _ => (index, why),
     };
     // The chosen rung's field again (one closing; cheaper than keeping a field per rung).
     let field = thicken::thicken(&grid, &supported_closing(&grid, &distance, radii[index], tau).values, grid.h);

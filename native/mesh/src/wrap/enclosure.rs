@@ -1,0 +1,85 @@
+//! The genus at the radius where the closing first encloses a volume, when the ladder's
+//! later rungs only lose tunnels from there.
+//!
+//! On a clean, evenly sampled cloud the sampling's own gaps are sealed by the time the
+//! closing stops leaking (that is what "encloses" measures), so the tunnels still open at
+//! the first enclosing rung are the shape's. Holes only a little wider than the sampling's
+//! largest empty discs (a plate's holes of 5 spacings' radius, on a grid of 2 spacings)
+//! then close one by one over the next rungs (the thickening's 3/4 voxel and the grid's
+//! resolution close a hole at about its radius less one spacing), and the run test of
+//! [`super::persistence`] finds its three agreeing rungs only after some of them closed:
+//! a plate with 5 holes read 5, 5, 4, 4, 3, 3, 3 from 3.75 d and was given genus 3.
+//! A leaking start (the noisy plates' 68, 16, 2, ...; a pore at one radius) does not
+//! agree with its next rung, so it is not taken.
+use super::persistence::RadiusSample;
+
+/// Rungs in a row from the first enclosing one that must agree on their genus and
+/// number of pieces.
+pub const EARLY_AGREEING: usize = 2;
+
+/// The rung to take instead of the run test's `chosen`: the first enclosing rung `e`
+/// when a leaking rung comes before it (so it is where the closing stopped leaking), it
+/// comes before `chosen`, the [`EARLY_AGREEING`] rungs from `e` enclose and agree
+/// on genus and pieces, and every rung from `e` to `chosen` encloses and has no more
+/// tunnels than the rung before it. Otherwise `chosen`. Reads only rungs up to `chosen`.
+pub fn first_enclosing_rung(ladder: &[RadiusSample], chosen: usize) -> usize {
+    let Some(e) = ladder.iter().position(|s| s.encloses) else {
+        return chosen;
+    };
+    // Rung 0 enclosing says nothing about when the sampling's gaps sealed (a noisy frame of
+    // genus 3 read 4, 4, 3, 3, ... from the ladder's first rung on).
+    if e == 0 || e >= chosen || e + EARLY_AGREEING > ladder.len() {
+        return chosen;
+    }
+    let agree = (e..e + EARLY_AGREEING)
+        .all(|j| ladder[j].encloses && ladder[j].genus == ladder[e].genus && ladder[j].components == ladder[e].components);
+    let never_rises = (e..chosen).all(|j| ladder[j].encloses && ladder[j + 1].encloses && ladder[j + 1].genus <= ladder[j].genus);
+    if agree && never_rises {
+        e
+    } else {
+        chosen
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ladder(genus: &[Option<i64>]) -> Vec<RadiusSample> {
+        genus
+            .iter()
+            .enumerate()
+            .map(|(i, g)| RadiusSample { radius: 3.0 + i as f32, encloses: g.is_some(), components: 1, genus: g.unwrap_or(0) })
+            .collect()
+    }
+
+    #[test]
+    fn holes_that_close_one_by_one_keep_the_first_enclosing_genus() {
+        // A 5-holed plate, clean: the run test's three agreeing rungs come at genus 3.
+        let l = ladder(&[None, None, None, Some(5), Some(5), Some(4), Some(4), Some(3), Some(3), Some(3)]);
+        assert_eq!(first_enclosing_rung(&l, 7), 3);
+    }
+
+    #[test]
+    fn a_leaking_start_or_a_rising_curve_keeps_the_run() {
+        // The first enclosing rungs disagree (sampling tunnels still open).
+        let l = ladder(&[None, Some(68), Some(16), Some(2), Some(2), Some(2)]);
+        assert_eq!(first_enclosing_rung(&l, 3), 3);
+        // A rung with more tunnels between them (strands touching): not only closing holes.
+        let l = ladder(&[None, Some(2), Some(2), Some(3), Some(1), Some(1), Some(1)]);
+        assert_eq!(first_enclosing_rung(&l, 4), 4);
+        // An open rung between them.
+        let l = ladder(&[None, Some(2), Some(2), None, Some(1), Some(1), Some(1)]);
+        assert_eq!(first_enclosing_rung(&l, 4), 4);
+        // Pieces that disagree (one of two objects still leaking).
+        let mut l = ladder(&[None, Some(0), Some(0), Some(0), Some(0)]);
+        l[1].components = 2;
+        assert_eq!(first_enclosing_rung(&l, 2), 2);
+        // Nothing before the run.
+        let l = ladder(&[None, Some(1), Some(1), Some(1)]);
+        assert_eq!(first_enclosing_rung(&l, 1), 1);
+        // Enclosing from the ladder's first rung: no leak seen, so no early rung.
+        let l = ladder(&[Some(4), Some(4), Some(3), Some(3), Some(3)]);
+        assert_eq!(first_enclosing_rung(&l, 2), 2);
+    }
+}
