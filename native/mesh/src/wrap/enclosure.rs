@@ -10,7 +10,9 @@
 //! [`super::persistence`] finds its three agreeing rungs only after some of them closed:
 //! a plate with 5 holes read 5, 5, 4, 4, 3, 3, 3 from 3.75 d and was given genus 3.
 //! A leaking start (the noisy plates' 68, 16, 2, ...; a pore at one radius) does not
-//! agree with its next rung, so it is not taken.
+//! agree with its next rung, so it is not taken. The other way round, a run whose genus is
+//! above that of an agreeing start is parts that touch as the radius grows
+//! ([`unbridged_rung`]).
 use super::persistence::RadiusSample;
 
 /// Rungs in a row from the first enclosing one that must agree on their genus and
@@ -41,6 +43,30 @@ pub fn first_enclosing_rung(ladder: &[RadiusSample], chosen: usize) -> usize {
     }
 }
 
+/// The rung to take instead of `chosen` (the run test's, after [`first_enclosing_rung`])
+/// when it has more tunnels than the first enclosing rung `e`, rungs `e` and `e + 1`
+/// agree on their genus and pieces, and `chosen` has as many pieces: a closing only
+/// creates tunnels by bridging, so tunnels born as the radius grows are parts that touch
+/// (a noisy knot's strands: 1, 1, 5, 8, 5, 1, … from 3 d, where the run test took the 5s;
+/// a noisy horse's legs: 0, 0, 1, 2, 2, 3, …), not holes. Unlike
+/// [`first_enclosing_rung`] this holds from the ladder's first rung on: the start's genus
+/// is the lower one. Otherwise `chosen`.
+pub fn unbridged_rung(ladder: &[RadiusSample], chosen: usize) -> usize {
+    let Some(e) = ladder.iter().position(|s| s.encloses) else {
+        return chosen;
+    };
+    if e >= chosen || e + EARLY_AGREEING > ladder.len() {
+        return chosen;
+    }
+    let agree = (e..e + EARLY_AGREEING)
+        .all(|j| ladder[j].encloses && ladder[j].genus == ladder[e].genus && ladder[j].components == ladder[e].components);
+    if agree && ladder[chosen].genus > ladder[e].genus && ladder[chosen].components == ladder[e].components {
+        e
+    } else {
+        chosen
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,6 +84,24 @@ mod tests {
         // A 5-holed plate, clean: the run test's three agreeing rungs come at genus 3.
         let l = ladder(&[None, None, None, Some(5), Some(5), Some(4), Some(4), Some(3), Some(3), Some(3)]);
         assert_eq!(first_enclosing_rung(&l, 7), 3);
+    }
+
+    #[test]
+    fn tunnels_born_as_the_radius_grows_are_bridges() {
+        // A noisy knot: the run test's three rungs of 5 come after a start of 1, 1.
+        let l = ladder(&[Some(1), Some(1), Some(5), Some(8), Some(5), Some(1), Some(1)]);
+        assert_eq!(unbridged_rung(&l, 2), 0);
+        // A start that falls to the run (sampling tunnels, or holes closing) is not bridging.
+        let l = ladder(&[Some(4), Some(4), Some(3), Some(3), Some(3)]);
+        assert_eq!(unbridged_rung(&l, 2), 2);
+        // A start that does not agree with its next rung says nothing.
+        let l = ladder(&[Some(0), Some(1), Some(2), Some(2), Some(2)]);
+        assert_eq!(unbridged_rung(&l, 2), 2);
+        // Pieces that differ: a part still apart at the start.
+        let mut l = ladder(&[Some(0), Some(0), Some(1), Some(1), Some(1)]);
+        l[0].components = 2;
+        l[1].components = 2;
+        assert_eq!(unbridged_rung(&l, 2), 2);
     }
 
     #[test]

@@ -233,6 +233,19 @@ pub fn choose_radius_with(
         ),
         _ => (index, why),
     };
+    // Tunnels born as the radius grows are parts that touch, not holes.
+    let (index, why) = match enclosure::unbridged_rung(&ladder, index) {
+        early if early != index => (
+            early,
+            format!(
+                "the first enclosing radius: it and the next agree on genus {}, the {} tunnels at {:.2} x spacing ({why}) are parts that touch",
+                ladder[early].genus,
+                ladder[index].genus,
+                ladder[index].radius / d
+            ),
+        ),
+        _ => (index, why),
+    };
     // The chosen rung's field again (one closing; cheaper than keeping a field per rung).
     let field = thicken::thicken(&grid, &supported_closing(&grid, &distance, radii[index], tau).values, grid.h);
     let radius = radii[index];
