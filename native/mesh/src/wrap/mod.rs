@@ -11,7 +11,8 @@
 //!    (read through a median of three rungs, so one odd rung does not count) ([`persistence`]: the
 //!    sampling's gaps close right after the closing stops leaking, real holes survive), or
 //!    the first enclosing radius when the rungs from there to that one only lose tunnels
-//!    ([`enclosure`]: narrow holes that close one by one);
+//!    ([`enclosure`]: narrow holes that close one by one), or gain tunnels from an agreeing
+//!    start (parts that touch);
 //!    each rung's genus is counted on the grid ([`euler`]) without a surface
 //!    ([`support`], a test that carves out the fillings no point supports, is measured
 //!    but not part of the default);

@@ -131,7 +131,9 @@ pub struct Chosen {
 /// wider than the widest closing), or the chosen radius is over [`MAX_RADIUS_SHARE`] of
 /// the cloud's size (`NoClosedSurface`: too few points for a surface).
 /// Then [`enclosure::first_enclosing_rung`] may move the choice down to the rung where the
-/// closing first enclosed (holes that close one by one right after the sampling's gaps).
+/// closing first enclosed (holes that close one by one right after the sampling's gaps),
+/// and [`enclosure::unbridged_rung`] when the run has more tunnels than an agreeing start
+/// (parts that touch as the radius grows).
 /// The raw closings' genus curve is read: the support test ([`super::support`]) is not
 /// part of the default (measured in docs/cloud-template.md: it gained one clean shape of
 /// 78 and no noisy one, and can hollow a thin tube or widen its radius).
