@@ -49,17 +49,21 @@ fn main() {
             let support = support.map(|s| s.at(d, stats.noise));
             (grid.h, persistence::genus_curve(&grid, &distance, &radii, LEAK_RATIO, support, &progress).unwrap())
         };
+        let mut error = String::new();
         let chosen = persistence::choose_radius_with(&stats, MAX_GRID_NODES, support, &progress)
             .map(|c| {
                 let s = &c.ladder[c.ladder.iter().position(|s| s.radius == c.radius).unwrap()];
                 format!("[{},{},{}]", c.radius / d, s.genus, s.components)
             })
-            .unwrap_or_else(|_| "null".into());
+            .unwrap_or_else(|e| {
+                error = e.to_string();
+                "null".into()
+            });
         let g: Vec<String> = curve.iter().map(|s| if s.encloses { format!("{}", s.genus) } else { "null".into() }).collect();
         let c: Vec<String> = curve.iter().map(|s| format!("{}", s.components)).collect();
         println!(
-            "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"chosen\":{},\"ms\":{}}}",
-            f[0], f[1], f[2], args[2], d, stats.noise, h, base, ladder, g.join(","), c.join(","), chosen,
+            "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"chosen\":{},\"error\":{:?},\"ms\":{}}}",
+            f[0], f[1], f[2], args[2], d, stats.noise, h, base, ladder, g.join(","), c.join(","), chosen, error,
             t.elapsed().as_millis()
         );
     }

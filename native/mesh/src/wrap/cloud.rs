@@ -143,7 +143,7 @@ fn reject_degenerate(points: &[Vec3], given: usize) -> Result<()> {
 }
 
 /// Standard deviations along the principal axes, largest first.
-fn principal_spreads(points: &[Vec3]) -> [f32; 3] {
+pub(crate) fn principal_spreads(points: &[Vec3]) -> [f32; 3] {
     let n = points.len() as f64;
     let mean = points.iter().fold([0f64; 3], |a, p| [a[0] + p.x as f64, a[1] + p.y as f64, a[2] + p.z as f64]);
     let mean = mean.map(|m| m / n);

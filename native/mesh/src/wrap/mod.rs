@@ -52,6 +52,7 @@ pub mod shells;
 pub mod support;
 pub mod tetra;
 pub mod thicken;
+pub mod thin;
 
 #[cfg(test)]
 mod tests;

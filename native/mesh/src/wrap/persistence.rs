@@ -21,6 +21,7 @@ use super::euler;
 use super::grid::{Grid, NODES_PER_RADIUS};
 use super::support::{self, SupportRule};
 use super::thicken::{self, Thickened};
+use super::thin;
 use crate::error::{MeshError, Result};
 use crate::progress::Progress;
 
@@ -164,32 +165,24 @@ pub fn choose_radius_with(
         ));
     }
     let distance = distance::band_distance(&grid, &stats.points, radii[radii.len() - 1]);
-    let mut ladder: Vec<RadiusSample> = Vec::with_capacity(radii.len());
-    let mut deepest = 0.0f32;
-    let mut decided: Option<usize> = None;
-    for (k, &radius) in radii.iter().enumerate() {
-        progress.checkpoint()?;
-        let field = supported_closing(&grid, &distance, radius, tau);
-        deepest = deepest.max(field.max_depth);
-        let closed = encloses(&field, &grid, super::LEAK_RATIO);
-        let topology = if closed {
-            let thick = thicken::thicken(&grid, &field.values, grid.h);
-            euler::topology(&grid, &thick.values)
-        } else {
-            euler::Topology { components: 0, genus: 0 }
-        };
-        drop(field);
-        ladder.push(RadiusSample { radius, encloses: closed, components: topology.components, genus: topology.genus });
-        // The filtered value of rung k - 1 is final now that rung k is known (and that of
-        // the last rung once it is computed).
-        if k >= 1 {
-            decided = stable_run(&ladder, k - 1);
-        }
-        if decided.is_none() && k + 1 == radii.len() {
-            decided = stable_run(&ladder, k);
-        }
-        if decided.is_some() {
-            break;
+    let (mut ladder, mut decided, deepest) = read_ladder(&grid, &distance, &radii, tau, None, progress)?;
+    // Thin solids (`super::thin`): no rung encloses a voxel-deep volume, but the points
+    // have a thickness and the closing is deep enough somewhere for a thin part: the
+    // ladder again, with the volume rule at that depth.
+    let mut thin_depth = None;
+    let mut not_thin = None;
+    if !ladder.iter().any(|s| s.encloses) {
+        not_thin = thin::not_thin_solid(stats, deepest, grid.h);
+        if not_thin.is_none() {
+            let depth = thin::THIN_DEPTH_VOXELS * grid.h;
+            (ladder, decided, _) = read_ladder(&grid, &distance, &radii, tau, Some(depth), progress)?;
+            thin_depth = Some(depth);
+            notes.push(format!(
+                "read as a thin solid (no closing encloses a voxel-deep volume; the deepest is {deepest:.4}, voxel {:.4}): \
+                 the template is the closing grown by {:.4}, its parts at least {depth:.4} deep kept",
+                grid.h,
+                thicken::THICKEN_VOXELS * grid.h
+            ));
         }
     }
     let (index, why) = match decided {
@@ -209,10 +202,11 @@ pub fn choose_radius_with(
             let Some(&most) = count.values().max() else {
                 return Err(MeshError::NoClosedSurface(format!(
                     "the points enclose no volume (closed with radii up to {:.4}, the deepest inside point is {:.4} deep, \
-                     under one voxel {:.4}): a flat or open patch, or gaps wider than the widest default closing",
+                     under one voxel {:.4}; {}): a flat or open patch, or gaps wider than the widest default closing",
                     radii[radii.len() - 1],
                     deepest.max(0.0),
-                    grid.h
+                    grid.h,
+                    not_thin.unwrap_or_else(|| "not even as a thin solid".into())
                 )));
             };
             let index = ladder.iter().position(|s| s.encloses && count[&s.genus] == most).unwrap_or(0);
@@ -220,7 +214,11 @@ pub fn choose_radius_with(
         }
     };
     // The chosen rung's field again (one closing; cheaper than keeping a field per rung).
-    let field = thicken::thicken(&grid, &supported_closing(&grid, &distance, radii[index], tau).values, grid.h);
+    let field = thicken::thicken(
+        &grid,
+        &supported_closing(&grid, &distance, radii[index], tau).values,
+        thin_depth.unwrap_or(grid.h),
+    );
     let radius = radii[index];
     let extent = (stats.bounds.1 - stats.bounds.0).max_element();
     if radius > MAX_RADIUS_SHARE * extent {
@@ -233,8 +231,9 @@ pub fn choose_radius_with(
         )));
     }
     let rule = format!(
-        "{:.1} x spacing {d:.4}: {why} (genus by radius: {})",
+        "{:.1} x spacing {d:.4}: {why}{} (genus by radius: {})",
         radius / d,
+        if thin_depth.is_some() { ", as a thin solid" } else { "" },
         ladder
             .iter()
             .map(|s| if s.encloses { format!("{:.1}d {}", s.radius / d, s.genus) } else { format!("{:.1}d open", s.radius / d) })
@@ -242,6 +241,61 @@ pub fn choose_radius_with(
             .join(", ")
     );
     Ok(Chosen { grid, radius, field, rule, ladder, notes })
+}
+
+/// The ladder's rungs `radii` on `grid`, computed in order until [`stable_run`] decides:
+/// the rungs computed, the decided rung, and the deepest inside point of any rung's
+/// closing. `thin`: `None` for the default enclosing test ([`encloses`]) and volume rule
+/// (a voxel deep); `Some(depth)` for a thin solid ([`super::thin`]): a rung encloses when
+/// its closing is `depth` deep somewhere and the thickened pieces that deep are at least
+/// [`super::LEAK_RATIO`] of the nodes near the points, and the volume rule keeps pieces
+/// `depth` deep.
+fn read_ladder(
+    grid: &Grid,
+    distance: &[f32],
+    radii: &[f32],
+    tau: Option<support::Support>,
+    thin: Option<f32>,
+    progress: &Progress,
+) -> Result<(Vec<RadiusSample>, Option<usize>, f32)> {
+    let mut ladder: Vec<RadiusSample> = Vec::with_capacity(radii.len());
+    let mut deepest = 0.0f32;
+    let mut decided: Option<usize> = None;
+    for (k, &radius) in radii.iter().enumerate() {
+        progress.checkpoint()?;
+        let field = supported_closing(grid, distance, radius, tau);
+        deepest = deepest.max(field.max_depth);
+        let (closed, topology) = match thin {
+            None if encloses(&field, grid, super::LEAK_RATIO) => {
+                let thick = thicken::thicken(grid, &field.values, grid.h);
+                (true, euler::topology(grid, &thick.values))
+            }
+            Some(depth) if field.max_depth >= depth => {
+                let thick = thicken::thicken(grid, &field.values, depth);
+                let inside = thick.values.iter().filter(|&&f| f > 0.0).count();
+                if inside as f64 >= super::LEAK_RATIO * field.band_nodes as f64 {
+                    (true, euler::topology(grid, &thick.values))
+                } else {
+                    (false, euler::Topology { components: 0, genus: 0 })
+                }
+            }
+            _ => (false, euler::Topology { components: 0, genus: 0 }),
+        };
+        drop(field);
+        ladder.push(RadiusSample { radius, encloses: closed, components: topology.components, genus: topology.genus });
+        // The filtered value of rung k - 1 is final now that rung k is known (and that of
+        // the last rung once it is computed).
+        if k >= 1 {
+            decided = stable_run(&ladder, k - 1);
+        }
+        if decided.is_none() && k + 1 == radii.len() {
+            decided = stable_run(&ladder, k);
+        }
+        if decided.is_some() {
+            break;
+        }
+    }
+    Ok((ladder, decided, deepest))
 }
 
 /// The genus of enclosing rung `i` as the run test reads it: with [`MEDIAN_FILTERED`],

@@ -276,3 +276,46 @@ fn the_grid_genus_count_matches_the_extracted_surface() {
         }
     }
 }
+
+/// A thin blade sampled on both faces: a piece of a cylinder of radius 1 (half a turn,
+/// 0.6 high), `thickness` thick, `n` points uniform on its two faces, with noise uniform
+/// in ±`noise`·√3 per axis (standard deviation `noise`).
+fn thin_blade(thickness: f32, n: usize, noise: f32, seed: u64) -> Vec<Vec3> {
+    let mut rng = SplitMix64::new(seed);
+    let spread = noise * 3f32.sqrt();
+    (0..n)
+        .map(|i| {
+            let r = 1.0 + if i % 2 == 0 { thickness / 2.0 } else { -thickness / 2.0 };
+            let a = rng.next_f32() * std::f32::consts::PI;
+            let p = Vec3::new(r * a.cos(), rng.symmetric(0.3), r * a.sin());
+            p + Vec3::new(rng.symmetric(spread), rng.symmetric(spread), rng.symmetric(spread))
+        })
+        .collect()
+}
+
+#[test]
+fn a_noisy_thin_solid_gets_a_thin_closed_shell() {
+    // Thinner than the noise and than a voxel: no closing encloses a voxel-deep volume.
+    let points = thin_blade(0.004, 2_500, 0.005, 21);
+    let t = build(&points);
+    assert_eq!((t.report.shells, t.report.genus), (1, 0), "{:?}", t.report);
+    assert!(t.report.notes.iter().any(|n| n.contains("thin solid")), "{:?}", t.report.notes);
+    assert!(t.report.closing_radius_rule.contains("thin solid"), "{}", t.report.closing_radius_rule);
+    // Its points are near the shell: the template sits about a voxel around them.
+    let far = points.iter().map(|p| t.mesh.positions.iter().map(|v| (*v - *p).length()).fold(f32::MAX, f32::min));
+    assert!(far.fold(0.0, f32::max) < 3.0 * t.report.voxel, "{:?}", t.report.voxel);
+}
+
+#[test]
+fn a_noisy_flat_patch_keeps_its_error() {
+    // The same noise on a flat square: within its noise of one plane, so no thin solid.
+    let mut rng = SplitMix64::new(22);
+    let spread = 0.007 * 3f32.sqrt();
+    let square: Vec<Vec3> = (0..2_500)
+        .map(|_| Vec3::new(rng.symmetric(1.0), rng.symmetric(spread), rng.symmetric(1.0)))
+        .collect();
+    match cloud_template(&square, &TemplateOptions::default(), &Progress::new()) {
+        Err(MeshError::NoClosedSurface(why)) => assert!(why.contains("no volume") && why.contains("flat patch"), "{why}"),
+        other => panic!("expected NoClosedSurface, got {:?}", other.map(|t| t.report)),
+    }
+}
