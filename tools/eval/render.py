@@ -5,6 +5,16 @@ the evaluation's outputs (matplotlib, shaded faces; runs in .cache/venv-bench):
         --ids proc-torus-0003 proc-mug-0011 --cond clean \
         --method "Alpha Wrap=.cache/eval/clean/alpha-wrap-meshes" --method "Poisson d5=.cache/eval/clean/poisson-d5-meshes"
 
+The default path's failure pictures (docs/images/eval-default-path-failures-<cond>.png) are
+made from an eval root's surface.jsonl and meshes by `STAGES=failure-pictures tools/eval/run.sh`:
+
+    .cache/venv-bench/bin/python tools/eval/render.py --out docs/images/eval-default-path-failures-noisy.png \
+        --failures .cache/eval/noisy/surface.jsonl --inputs .cache/eval/inputs/noisy \
+        --method "default path=.cache/eval/noisy/surface-meshes" --rows "default path=.cache/eval/noisy/surface.jsonl"
+
+(--failures: the ids of that JSONL's judged rows, ground truth one closed shell of known genus,
+without the right topology or without an output, in the file's order.)
+
 The cloud is the method's input (the data set's points, or --inputs for the noisy set); each
 mesh is drawn with its faces lit from one direction, so holes, bridges and blobs show. The
 title of each panel gives the shape id, the faces, and (with --rows) the row's genus and Chamfer.
@@ -63,15 +73,35 @@ def setup(ax, pts, title):
     ax.set_title(title, fontsize=7)
 
 
+def failed_ids(path):
+    """Ids of the judged rows (the ground truth one closed shell of known genus, as eval.py's
+    tables judge them) that have the wrong topology or no output (an error row)."""
+    out = []
+    for line in open(path):
+        if not line.strip():
+            continue
+        r = json.loads(line)
+        judged = r.get("gt_closed") and r.get("gt_shells") == 1 and r.get("gt_genus") is not None
+        if judged and not r.get("right_topology"):
+            out.append(r["id"])
+    return out
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True)
-    p.add_argument("--ids", nargs="+", required=True)
+    p.add_argument("--ids", nargs="+", default=[])
+    p.add_argument("--failures", help="JSONL of meshflow eval rows: add the ids of its judged rows with the wrong "
+                   "topology or no output")
     p.add_argument("--data", default=".cache/data")
     p.add_argument("--inputs", help="folder of <id>.npy input clouds (default: the data set's points)")
     p.add_argument("--method", action="append", default=[], help="LABEL=FOLDER of <id>.obj/.ply meshes")
     p.add_argument("--rows", action="append", default=[], help="LABEL=JSONL of meshflow eval rows, for the titles")
     args = p.parse_args()
+    if args.failures:
+        args.ids += [sid for sid in failed_ids(args.failures) if sid not in args.ids]
+    if not args.ids:
+        p.error("no shapes to draw (give --ids, or --failures with a failed row)")
     methods = [m.rsplit("=", 1) for m in args.method]
     rows = {}
     for spec in args.rows:

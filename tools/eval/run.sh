@@ -6,7 +6,10 @@
 #   tools/eval/run.sh                 # everything that is not done yet (resumes per shape)
 #   STAGES="nmf poisson" tools/eval/run.sh
 #
-# Stages: inputs nmf laplace mlp poisson alpha-wrap surface fit save tables (surface: the default path,
+# Stages: inputs nmf laplace mlp poisson alpha-wrap surface fit save tables, and failure-pictures
+# (not run by default: docs/images/eval-default-path-failures-<clean|noisy>.png, the judged shapes
+# the surface stage got wrong or gave no output for, input beside output, from $ROOT's
+# surface.jsonl and surface-meshes) (surface: the default path,
 # `meshflow eval --method surface --faces 5000`, on the ids in $ROOT/<cond>-subset.txt when that file exists). Results: .cache/eval/<clean|noisy>/<method>.jsonl
 # (one line per shape; shapes already there are skipped, so an interrupted run resumes).
 # The committed copies of the per-shape results are in tools/eval/results/ (copy them back into
@@ -128,6 +131,15 @@ for cond in clean noisy; do
         fi
     fi
 done
+if has failure-pictures; then
+    for cond in clean noisy; do
+        inputs=()
+        [ "$cond" = noisy ] && inputs=(--inputs "$ROOT/inputs/noisy")
+        $NICE "$PY" tools/eval/render.py --out "docs/images/eval-default-path-failures-$cond.png" \
+            --failures "$ROOT/$cond/surface.jsonl" "${inputs[@]}" \
+            --method "default path=$ROOT/$cond/surface-meshes" --rows "default path=$ROOT/$cond/surface.jsonl"
+    done
+fi
 # save: the per-shape results into tools/eval/results/ (committed; a file is replaced only by
 # one with at least as many shapes). The tables are made from that folder, so they can be
 # regenerated on a machine without .cache/eval.
