@@ -16,7 +16,7 @@
 //! it (the grid's rounding alone makes a clean open hemisphere 0.7 of a voxel deep, and
 //! noisy sheets reach 0.6-0.85 of a voxel like the thin solids). What does: a single
 //! clean sheet has no spread across its surface (measured noise under
-//! [`THIN_NOISE_VOXELS`] of a voxel: 0.03 voxel for a clean hemisphere, 0.07 for a slab
+//! [`THIN_NOISE_VOXELS`] of a voxel: 0.03 voxel for a clean hemisphere, 0.05 for a slab
 //! 0.004 thick) and keeps its "no volume" error; a cloud that lies within
 //! [`FLAT_NOISES`] times its own noise of one plane keeps the flat-patch error, thin or
 //! not (a noisy square 1.17, the thin solids of the data set 2 and more, but also the
