@@ -155,10 +155,14 @@ DEMO_BLENDER := BLENDER_USER_RESOURCES=$(DEMO_PROFILE)/resources BLENDER_USER_CO
 # the default 72 (the 2562-vertex reconstruction's 60 frames took ~5 minutes of Blender's
 # soft-body solver on a busy 2-core machine). A verdict needs the landing (frame ~21), the
 # rebound and 6 frames settled on the floor (a 162-vertex sphere settles from frame ~36), so
-# fewer frames than 48 would end the demo with "too short to judge".
+# fewer frames than 48 would end the demo with "too short to judge". Both bodies drop at a
+# vertex budget of DEMO_DROP_BUDGET (even edges, so equal stiffness): at Original resolution the
+# reconstruction's 2,508 uneven vertices and its walls of about 1% of its size squash through
+# themselves without self collision (min volume -0.01) and swell with it (bench/droptest/RESULTS.md).
 DEMO_INPUT := blend-scenes/samples/vase.ply
 DEMO_GT := blend-scenes/samples/vase_gt.obj
 DEMO_DROP_FRAMES := 48
+DEMO_DROP_BUDGET := 1000
 
 demo: build addon
 	@mkdir -p out/droptest
@@ -166,7 +170,7 @@ demo: build addon
 	$(MESHFLOW) check out/vase_meshflow.obj --json > out/vase_meshflow.check.json
 	$(DEMO_BLENDER) --install $(ADDON_ZIP) render $(DEMO_INPUT) out/vase_meshflow.obj -o out/vase_side_by_side.png
 	$(DEMO_BLENDER) droptest out/vase_meshflow.obj --reference $(DEMO_GT) --frames $(DEMO_DROP_FRAMES) \
-		--report out/droptest/vase.json
+		--vertex-budget $(DEMO_DROP_BUDGET) --report out/droptest/vase.json
 	@echo "make demo: wrote out/vase_meshflow.obj (+ .json, .check.json), out/vase_side_by_side.png, out/droptest/vase.{json,png}"
 
 # The training data set (data/README.md): fetched from the package registries by a committed,

@@ -6,7 +6,7 @@
                                                 [--topology auto|sphere|preview] [--faces 5000] [--close-gaps W]
                                                 [--template MESH] [--template-level 4] [--fit [--time-budget S] [--iterations N]]
     blender -b -P addon/cli.py -- image IMAGE -o OUT.obj [--svr-model PATH] [--model PATH]
-    blender -b -P addon/cli.py -- droptest MESH [--reference MESH] [--frames N] [--report OUT.json]
+    blender -b -P addon/cli.py -- droptest MESH [--reference MESH] [--frames N] [--self-collision] [--report OUT.json]
     blender -b -P addon/cli.py -- render INPUT [INPUT ...] -o OUT.png [--reconstruct --model PATH]
 
 Every command takes `--json`: stdout then holds exactly one JSON object (errors too, as
@@ -142,6 +142,8 @@ def parse(argv):
     drop.add_argument("--reference", help="a reference mesh (e.g. the ground truth) to compare the drop with")
     drop.add_argument("--frames", type=int)
     drop.add_argument("--vertex-budget", type=int, help="drop a remesh at this vertex count instead of the mesh itself")
+    drop.add_argument("--self-collision", action="store_true",
+                      help="turn on Blender's soft-body self collision (off by default: vertices^2 cost, swells thin walls)")
     drop.add_argument("--report", help="JSON report path (the PNG plot goes beside it)")
 
     render = with_json(sub.add_parser("render", help="render meshes and point clouds side by side (a reconstruction beside its input)"))
@@ -449,6 +451,8 @@ def run_droptest(args):
             props["frame_count"] = args.frames
         if args.vertex_budget is not None:
             props.update(resolution="VERTEX_BUDGET", vertex_budget=args.vertex_budget)
+        if args.self_collision:
+            props["self_collision"] = True
         call(bpy.ops.meshflow.drop_test, **props)
         with open(report_path, encoding="utf-8") as report_file:
             report = json.load(report_file)

@@ -123,7 +123,8 @@ def test_welded_sphere_passes(factory_scene, tmp_path):
     body = scene.objects[tested["body_object"]]
     soft = body.soft_body
     assert (round(soft.pull, 3), round(soft.push, 3), soft.bend) == (0.9, 0.9, 10.0)
-    assert not soft.use_goal and soft.use_self_collision
+    # Self collision is off by default (settings.py says why).
+    assert not soft.use_goal and not soft.use_self_collision
     floors = [obj for obj in scene.objects if any(m.type == "COLLISION" for m in obj.modifiers)]
     assert len(floors) == 1
     assert (scene.frame_start, scene.frame_end) == (1, FRAMES)
@@ -156,9 +157,9 @@ def test_triangle_soup_collapses_and_fails(factory_scene, tmp_path):
     assert intact["tested"]["summary"]["min_squash_ratio"] > 0.8
     assert not collapsed["tested"]["precheck"]["soft_body_ready"]
 
-    # With the paper's self collision, Blender's solver turns the coincident vertices into
-    # NaN at once; the test detects it, stops stepping and fails the run as unstable.
-    exploded = drop(soup, tmp_path)
+    # With self collision, Blender's solver turns the coincident vertices into NaN at once;
+    # the test detects it, stops stepping and fails the run as unstable.
+    exploded = drop(soup, tmp_path, self_collision=True)
     assert not exploded["passed"]
     assert exploded["tested"]["summary"]["exploded"]
     assert "stable" in failed_checks(exploded)
@@ -400,14 +401,14 @@ def test_the_estimate_is_calibrated_robustly(factory_scene, tmp_path):
 
     calibration = sys.modules[ADDON_MODULE + ".droptest.cost"].CALIBRATION
     drop(make_object("first", sphere), tmp_path, frame_count=4)  # the warm-up runs before it
-    assert calibration.measured[True]
-    assert 0.0 < calibration.overhead_s < calibration.seconds_per_frame(162, True)
-    figure, pooled = calibration.per_vertex2[True], list(calibration.runs[True])
+    assert calibration.measured[False]
+    assert 0.0 < calibration.overhead_s < calibration.seconds_per_frame(162, False)
+    figure, pooled = calibration.figure[False], list(calibration.runs[False])
     drop(make_object("short", sphere), tmp_path, frame_count=10)
-    assert calibration.per_vertex2[True] == figure and calibration.runs[True] == pooled
+    assert calibration.figure[False] == figure and calibration.runs[False] == pooled
     drop(make_object("full", sphere), tmp_path, frame_count=30)
-    assert len(calibration.runs[True]) == min(len(pooled) + 1, 3)
-    assert calibration.per_vertex2[True] != figure
+    assert len(calibration.runs[False]) == min(len(pooled) + 1, 3)
+    assert calibration.figure[False] != figure
 
 
 def test_the_running_estimate_leaves_out_the_start_frame(blender):
@@ -442,13 +443,21 @@ def test_the_estimate_is_the_cpu_figure_at_the_latest_share_of_the_cpu(blender):
     assert calibration.cpu_seconds_per_frame(1000, True) == pytest.approx(cpu_per_frame)
     assert calibration.seconds_per_frame(1000, True) == pytest.approx(cpu_per_frame / 0.5)
     # A short run at a whole core: too short for the figure, but the share is the new one.
-    figure = calibration.per_vertex2[True]
+    figure = calibration.figure[True]
     assert not calibration.record(1000, [0.1, 1.0, 1.0], True, [0.1, 1.0, 1.0])
-    assert calibration.per_vertex2[True] == figure and calibration.share == 1.0
+    assert calibration.figure[True] == figure and calibration.share == 1.0
     assert calibration.seconds_per_frame(1000, True) == pytest.approx(cpu_per_frame)
     # Without CPU seconds the wall seconds stand for both (share 1).
     assert calibration.record(1000, [0.1] + [3.0] * (frames - 1), True)
     assert calibration.share == 1.0
+    # Without self collision the part that grows with the body is linear in its vertices:
+    # twice the vertices, twice that part (the fixed part stays).
+    linear = cost.Calibration()
+    linear.overhead_s = 0.01
+    assert linear.record(1000, [0.1] + [0.31] * (frames - 1), False, [0.1] + [0.31] * (frames - 1))
+    grow = linear.cpu_seconds_per_frame(2000, False) - linear.overhead_s
+    assert grow == pytest.approx(2 * (linear.cpu_seconds_per_frame(1000, False) - linear.overhead_s))
+    assert cost.EXPONENT == {True: 2, False: 1}
 
 
 def shipped_vase(body):

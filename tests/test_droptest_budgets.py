@@ -1,16 +1,18 @@
 """Opt-in: the drop test's budget path at every budget from 400 to 10,000 vertices, full
-length, with the panel's settings (self collision on), on a UV sphere and on the shipped
-samples (the add-on's own reconstruction of the vase scan, and the vase's reference mesh).
+length, with the panel's settings (self collision off, as in the paper's settings), on a UV
+sphere and on the shipped samples (the add-on's own reconstruction of the vase scan, and the
+vase's reference mesh).
 
-Blender's soft body with self collision costs about c x vertices^2 seconds per frame
-(droptest/cost.py): minutes per run at 2,000 vertices, hours at 10,000 on a 2-core machine.
-So these runs are not part of `make test`; the lean CI versions are in test_droptest.py.
+Blender's soft body without self collision costs about c x vertices seconds per frame
+(droptest/cost.py): about 25 minutes of solver time for all fifteen drops on a 2-core machine;
+with self collision (MESHFLOW_BUDGET_SELF_COLLISION=1) c x vertices^2, hours at 10,000. So
+these runs are not part of `make test`; the lean CI versions are in test_droptest.py.
 
     MESHFLOW_BUDGET_DROPS=1 .venv/bin/python -m pytest -q tests/test_droptest_budgets.py
         MESHFLOW_BUDGETS="400 1000 2000 5000 10000"   which budgets (default: all five)
         MESHFLOW_BUDGET_BODIES="uv_sphere vase"       which bodies (uv_sphere, vase, vase_gt)
         MESHFLOW_BUDGET_FRAMES=48                     frames per drop (48: lands ~22, settles ~40)
-        MESHFLOW_BUDGET_SELF_COLLISION=1              0 runs without self collision
+        MESHFLOW_BUDGET_SELF_COLLISION=0              1 runs with self collision
         MESHFLOW_BUDGET_LOG=runs.jsonl                one JSON line per run (for RESULTS.md)
 
 Each run must PASS: contact, bounce and settling, no blow-up, every check within its
@@ -33,7 +35,7 @@ pytestmark = pytest.mark.skipif(
 BUDGETS = [int(b) for b in os.environ.get("MESHFLOW_BUDGETS", "400 1000 2000 5000 10000").split()]
 BODIES = os.environ.get("MESHFLOW_BUDGET_BODIES", "uv_sphere vase vase_gt").split()
 FRAMES = int(os.environ.get("MESHFLOW_BUDGET_FRAMES", "48"))
-SELF_COLLISION = os.environ.get("MESHFLOW_BUDGET_SELF_COLLISION", "1") != "0"
+SELF_COLLISION = os.environ.get("MESHFLOW_BUDGET_SELF_COLLISION", "0") == "1"
 SAMPLES = os.path.join(ROOT, "blend-scenes", "samples")
 
 
@@ -89,6 +91,8 @@ def test_the_budget_path_passes_at_full_length(factory_scene, tmp_path, body, bu
         "measured_s_per_frame": report["cost"]["measured_s_per_frame"], "wall_s": wall,
         "frame_seconds": report["cost"]["frame_seconds"],
         "frame_cpu_seconds": report["cost"]["frame_cpu_seconds"], "cpu_share": report["cost"]["cpu_share"],
+        "model": report["cost"].get("model"), "final_volume_ratio": summary.get("final_volume_ratio"),
+        "settled": summary.get("settled"), "bounce_count": summary.get("bounce_count"),
         "resolution": tested["resolution"], "precheck": tested["precheck"],
         "load": os.getloadavg()[0], "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
     }

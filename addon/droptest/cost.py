@@ -4,19 +4,26 @@ measured, not assumed. No bpy.
 Why measured: the solver's cost depends on the machine, its load, self collision and the
 body (its adaptive step takes more sub-steps as the body speeds up and touches the floor),
 so a fixed constant was 10x off (0.18 ms per vertex-frame assumed; 2.0 ms measured on a
-2,562-vertex body with self collision). The cost per frame grows with the square of the
-vertex count, not linearly: 72-frame drops of icospheres with self collision took 17 ms,
-0.32 s and 5.1 s per frame at 162, 642 and 2,562 vertices (6.5e-7, 7.8e-7 and 7.8e-7 s per
-vertex squared; bpy 5.0.1, 2-core AMD EPYC). So the figure kept is seconds per frame per
-vertex squared. Every finished run records its measured figure here, per self-collision
-setting, and the next estimate before a run uses it; before the first run of a process a
-short warm-up (a 162-vertex sphere through its landing) measures it. During a run the
-estimate is the recent frames' cost times the frames left.
+2,562-vertex body with self collision).
+
+How it grows with the vertex count depends on self collision (EXPONENT):
+- With self collision, with the square of the count: Blender tests every pair of vertices
+  per force evaluation. 72-frame drops of icospheres took 17 ms, 0.32 s and 5.1 s per frame
+  at 162, 642 and 2,562 vertices (6.5e-7, 7.8e-7 and 7.8e-7 s per vertex squared; bpy 5.0.1,
+  2-core AMD EPYC).
+- Without it (the default, settings.py), linearly: springs per edge, floor collision per
+  vertex. bench/droptest/RESULTS.md has the budget drops from 400 to 10,000 vertices.
+So the figure kept is CPU seconds per frame per vertex^EXPONENT. Every finished run records
+its measured figure here, per self-collision setting, and the next estimate before a run
+uses it; before the first run of a process a short warm-up (a 162-vertex sphere through its
+landing) measures it. During a run the estimate is the recent frames' cost times the frames
+left.
 
 What keeps the figure robust:
 - A frame also costs a fixed part that does not grow with the body (depsgraph evaluation,
   the floor's collision data): at 162 vertices it is a noticeable share of the frame, and
-  counted as vertex-squared cost it would be multiplied by (V / 162)^2 at a large body. The
+  counted as vertex-squared cost it would be multiplied by (V / 162)^2 at a large body (V / 162
+  without self collision). The
   warm-up measures it on the scene without the body, and the figure is what remains.
 - A run too short to reach the landing (fewer than WARMUP_DROP_FRAMES frames) measured only
   the cheap falling frames, and is not recorded.
@@ -35,15 +42,26 @@ What keeps the figure robust:
 """
 from dataclasses import dataclass, field
 
-# Before anything was measured in this Blender process: the figure above (self collision on)
-# and a 980-vertex voxel remesh without it (about 2.5 s per frame once falling on a loaded
-# machine: 2.7e-6), taken as CPU seconds at a whole core (share 1.0). Used only until a run
-# on this machine replaces them.
-DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2 = {True: 7.8e-7, False: 2.7e-6}
+# The power of the vertex count that a frame's cost grows with, by self-collision setting.
+EXPONENT = {True: 2, False: 1}
 
-# The warm-up before a process's first estimate (run.DropTest.warm_up): a 162-vertex sphere
-# dropped this many frames, through its landing at frame ~22 (the dearest frames). About 1-3 s.
+# Before anything was measured in this Blender process: the figure above (self collision on,
+# per vertex squared) and, without it, a 1,001-vertex budget body of the vase's reference
+# mesh (0.30 CPU s per frame, 2026-12-22: 3.0e-4 per vertex), taken as CPU seconds at a whole
+# core (share 1.0). Used only until a run on this machine replaces them.
+DEFAULT_CPU_SECONDS_PER_FRAME = {True: 7.8e-7, False: 3.0e-4}
+
+# The warm-up before a process's first estimate (run.DropTest.warm_up): a small body dropped
+# this many frames, through its landing at frame ~22 (the dearest frames).
 WARMUP_DROP_FRAMES = 26
+# The warm-up body, by self-collision setting: 0 drops a 162-vertex icosphere as it is (1-3 s
+# with self collision); a budget drops the budget path's body of a UV sphere at that many
+# vertices. Without self collision the icosphere is no guide to the bodies the drop test
+# drops: 6.8e-5 CPU s per vertex-frame at 162 vertices and 1.2e-4 at 642, against 2.2-2.9e-4
+# for the budget bodies of the UV sphere and both vases at 400 vertices (2026-12-22,
+# bench/droptest/RESULTS.md), so its figure put the first estimate of a process at 0.14-0.30 of
+# the measured time. The 408-vertex UV-sphere body costs about 3 CPU s over its 26 frames.
+WARMUP_BUDGET = {True: 0, False: 400}
 # Frames of the warm-up scene without its body, to measure the fixed part of a frame.
 OVERHEAD_FRAMES = 5
 # Recorded runs pooled into the figure, newest first.
@@ -60,16 +78,17 @@ RECENT_FRAMES = 4
 
 @dataclass
 class Calibration:
-    """CPU seconds per frame: a fixed part plus a part per vertex squared, by self-collision
-    setting, and whether each was measured on this machine; and the share of the CPU (CPU
+    """CPU seconds per frame: a fixed part plus a part per vertex^EXPONENT (squared with self
+    collision, linear without), by self-collision setting, and whether each was measured on this machine; and the share of the CPU (CPU
     over wall seconds) the solver had in the latest measured frames, which turns them into
     the wall seconds the estimate shows."""
 
-    per_vertex2: dict = field(default_factory=lambda: dict(DEFAULT_SECONDS_PER_FRAME_PER_VERTEX2))
+    # CPU seconds per frame per vertex^EXPONENT[setting].
+    figure: dict = field(default_factory=lambda: dict(DEFAULT_CPU_SECONDS_PER_FRAME))
     measured: dict = field(default_factory=lambda: {True: False, False: False})
     # CPU seconds of a frame that do not depend on the body (measured by the warm-up).
     overhead_s: float = 0.0
-    # The recorded runs pooled into per_vertex2: (CPU seconds net of overhead, frames x vertices^2).
+    # The recorded runs pooled into figure: (CPU seconds net of overhead, frames x vertices^EXPONENT).
     runs: dict = field(default_factory=lambda: {True: [], False: []})
     # CPU seconds per wall second of the latest measured frames (1.0 until measured, which the
     # default figures assume).
@@ -78,7 +97,7 @@ class Calibration:
     warm_up: dict = field(default_factory=dict)
 
     def cpu_seconds_per_frame(self, vertices, self_collision):
-        return self.overhead_s + self.per_vertex2[bool(self_collision)] * float(vertices) ** 2
+        return self.overhead_s + self.figure[bool(self_collision)] * size(vertices, self_collision)
 
     def seconds_per_frame(self, vertices, self_collision):
         """Wall seconds per frame at the latest measured share of the CPU."""
@@ -101,9 +120,9 @@ class Calibration:
             return False
         net = max(sum(cpu) - self.overhead_s * len(cpu), 0.1 * sum(cpu))
         runs = self.runs[bool(self_collision)]
-        runs.insert(0, (net, len(cpu) * float(vertices) ** 2))
+        runs.insert(0, (net, len(cpu) * size(vertices, self_collision)))
         del runs[RECORDED_RUNS:]
-        self.per_vertex2[bool(self_collision)] = sum(r[0] for r in runs) / sum(r[1] for r in runs)
+        self.figure[bool(self_collision)] = sum(r[0] for r in runs) / sum(r[1] for r in runs)
         self.measured[bool(self_collision)] = True
         return True
 
@@ -113,6 +132,11 @@ class Calibration:
         per_frame = seconds / frames if frames else 0.0
         source = "measured on this machine" if self.measured[bool(self_collision)] else "not yet measured here"
         return f"~{format_duration(seconds)} ({per_frame:.2g} s/frame, {source})"
+
+
+def size(vertices, self_collision):
+    """What a frame's cost is proportional to: vertices^EXPONENT[self_collision]."""
+    return float(vertices) ** EXPONENT[bool(self_collision)]
 
 
 CALIBRATION = Calibration()

@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 
 from . import cost, measure, precheck, relax, scene as drop_scene
-from .settings import BODY_SIZE_M, DropTestSettings
+from .settings import BODY_SIZE_M, DropTestSettings, Resolution
 from .verdict import judge
 
 REPORT_FORMAT = "meshflow-drop-test/1"
@@ -110,6 +110,7 @@ class DropTest:
         self.frame_cpu_seconds = []
         # The estimate shown before the first frame (from this machine's calibration).
         self.estimate_before_s = None
+        self.estimate_figure = self.estimate_share = self.estimate_measured = None
         self._window = None
         self._previous_scene = None
 
@@ -164,6 +165,10 @@ class DropTest:
             raise
         self.estimate_before_s = cost.CALIBRATION.estimate_s(
             self.vertex_count, self.settings.frame_count, self.settings.material.use_self_collision)
+        self_collision = bool(self.settings.material.use_self_collision)
+        self.estimate_figure = cost.CALIBRATION.figure[self_collision]
+        self.estimate_share = cost.CALIBRATION.share
+        self.estimate_measured = cost.CALIBRATION.measured[self_collision]
         # The warm-up is the solver's time, not the test's own overhead.
         self.timing["setup_s"] += time.perf_counter() - start - self.timing.get("warm_up_s", 0.0)
 
@@ -196,7 +201,14 @@ class DropTest:
             scratch.frame_set(1)
             mesh = bpy.data.meshes.new("meshflow warm-up")
             bm = bmesh.new()
-            bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)
+            if cost.WARMUP_BUDGET[self_collision]:
+                # The budget path's body of a UV sphere (cost.py says why not the icosphere).
+                bmesh.ops.create_uvsphere(bm, u_segments=32, v_segments=16, radius=1.0)
+                settings = DropTestSettings(frame_count=cost.WARMUP_DROP_FRAMES, material=self.settings.material,
+                                            resolution=Resolution(mode="VERTEX_BUDGET",
+                                                                  vertex_budget=cost.WARMUP_BUDGET[self_collision]))
+            else:
+                bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)
             bm.to_mesh(mesh)
             bm.free()
             body, _, _ = drop_scene.build_body(self.context, scratch, mesh, settings, "meshflow warm-up")
@@ -383,6 +395,13 @@ class DropTest:
                                              if self.estimate_before_s is not None else None),
             "measured_s_per_frame_per_vertex2": (measured_per_frame / self.vertex_count ** 2
                                                  if simulated and self.vertex_count else None),
+            # What the estimate before the run was made of: the figure per vertex^exponent (CPU
+            # seconds), the fixed part, the share of the CPU and this process's warm-up, so a
+            # run's estimate can be replayed (bench/droptest/replay_estimate.py).
+            "model": {"exponent": cost.EXPONENT[bool(self_collision)], "figure": self.estimate_figure,
+                      "overhead_s": cost.CALIBRATION.overhead_s, "share": self.estimate_share,
+                      "figure_measured": self.estimate_measured,
+                      "warm_up": cost.CALIBRATION.warm_up.get(bool(self_collision))},
         }
         # A run cut short by a blow-up costs nothing per frame: it would calibrate nothing.
         if self.stopped_at_frame is None:

@@ -34,8 +34,17 @@ class SoftBodyMaterial:
     # they shear flat; triangles are unaffected.
     use_stiff_quads: bool = True
     shear: float = 1.0
-    # Self collision stops the shell from passing through itself when it squashes.
-    use_self_collision: bool = True
+    # Self collision: off by default, as in the paper's settings (which name only pull, push
+    # and bending). Decided by measurement (bench/droptest/RESULTS.md, docs/blender.md): with
+    # Blender's self collision every vertex carries a ball of ball_size x its mean edge, and
+    # where a wall is thinner than two balls (the shipped vase at every vertex budget) the
+    # wall's two sides repel each other, so the closed shell swells (final volume 1.32-1.44 of
+    # rest at 400 and 1,000 vertices: FAIL) where the same bodies without it pass. Its cost is
+    # vertices^2 (every pair tested per force evaluation: about 140 CPU s per frame at 10,000
+    # vertices, hours per drop) against linear without. Kept as an option (the panel's Self
+    # Collision) for bodies that fold onto themselves, which a closed, intersection-free
+    # shell dropped from its own height does not.
+    use_self_collision: bool = False
     ball_size: float = 0.49
     ball_stiff: float = 1.0
     ball_damp: float = 0.5
@@ -114,9 +123,10 @@ class DropTestSettings:
     # Height of the body's lowest point above the floor, in body sizes (the paper's videos
     # drop objects from roughly their own height).
     drop_height: float = 1.0
-    # Blender's soft body with self collision costs about 5 s per frame at 2,562 vertices and
-    # grows with the square of the count (cost.py): above this many vertices a drop takes
-    # hours, so the test asks for a vertex budget instead of freezing Blender.
+    # Blender's soft body costs about 0.3 CPU s per frame per 1,000 vertices without self
+    # collision and grows with the square of the count with it (5 s per frame at 2,562, cost.py):
+    # above this many vertices a drop takes hours, so the test asks for a vertex budget instead
+    # of freezing Blender.
     max_body_vertices: int = 50_000
     material: SoftBodyMaterial = field(default_factory=SoftBodyMaterial)
     floor: FloorMaterial = field(default_factory=FloorMaterial)

@@ -56,8 +56,9 @@ class MESHFLOW_OT_drop_test(bpy.types.Operator):
                                description="Target vertex count of the remeshed copy")
     reference_object: StringProperty(name="Reference", default="",
                                      description="Name of a mesh (e.g. the ground truth) dropped beside it for comparison")
-    self_collision: BoolProperty(name="Self Collision", default=True,
-                                 description="Soft-body self collision (the paper's setup); off is faster")
+    self_collision: BoolProperty(name="Self Collision", default=droptest.SoftBodyMaterial.use_self_collision,
+                                 description="Soft-body self collision (not in the paper's settings): cost grows with "
+                                             "vertices squared, and it swells walls thinner than its balls")
     keep_scene: BoolProperty(name="Keep Scene", default=True,
                              description="Keep the drop-test scene (with its cached simulation) to inspect it")
 

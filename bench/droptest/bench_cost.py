@@ -1,5 +1,6 @@
 """Where the drop test's solver time goes as the body grows: each frame's wall and CPU
-seconds, for bodies of several sizes dropped in one Blender process (self collision on).
+seconds, for bodies of several sizes dropped in one Blender process (the drop test's default
+settings: self collision off; --self-collision turns it on).
 
     .venv/bin/python bench/droptest/bench_cost.py [--frames 26] [--bodies ico:2 ico:3 uv:1000 uv:2000] [--out FILE.jsonl]
 
@@ -74,6 +75,7 @@ def main():
     parser.add_argument("--frames", type=int, default=26)
     parser.add_argument("--bodies", nargs="+", default=["ico:2", "ico:3", "uv:1000", "uv:2000"])
     parser.add_argument("--out")
+    parser.add_argument("--self-collision", action="store_true")
     args = parser.parse_args(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else [])
     droptest = load_droptest()
     from droptest import cost
@@ -86,7 +88,8 @@ def main():
         else:
             source = {"uv": uv_sphere, "vase": vase, "vase_gt": vase_gt}[kind]()
             resolution = droptest.Resolution(mode="VERTEX_BUDGET", vertex_budget=int(size))
-        settings = droptest.DropTestSettings(frame_count=args.frames, resolution=resolution)
+        settings = droptest.DropTestSettings(frame_count=args.frames, resolution=resolution,
+                                             material=droptest.SoftBodyMaterial(use_self_collision=args.self_collision))
         test = droptest.DropTest(bpy.context, source, settings)
         load_before = os.getloadavg()[0]
         test.setup()
@@ -109,7 +112,8 @@ def main():
                "frame_cpu_seconds": report["cost"]["frame_cpu_seconds"],
                "contact_frame": report["tested"]["summary"]["contact_frame"],
                "status": report["status"], "wall_s": wall,
-               "warm_up": cost.CALIBRATION.warm_up.get(True),
+               "self_collision": args.self_collision,
+               "warm_up": cost.CALIBRATION.warm_up.get(args.self_collision),
                "load_before": load_before, "load_after": os.getloadavg()[0],
                "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "cpu": cpu_name(), "cores": os.cpu_count(),
                "bpy": bpy.app.version_string}
