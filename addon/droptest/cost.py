@@ -11,8 +11,12 @@ How it grows with the vertex count depends on self collision (EXPONENT):
   per force evaluation. 72-frame drops of icospheres took 17 ms, 0.32 s and 5.1 s per frame
   at 162, 642 and 2,562 vertices (6.5e-7, 7.8e-7 and 7.8e-7 s per vertex squared; bpy 5.0.1,
   2-core AMD EPYC).
-- Without it (the default, settings.py), linearly: springs per edge, floor collision per
-  vertex. bench/droptest/RESULTS.md has the budget drops from 400 to 10,000 vertices.
+- Without it (the default, settings.py), as vertices^1.25: springs per edge and floor
+  collision per vertex, times the solver's adaptive steps, which grow as the edges shorten.
+  Measured on 48-frame budget drops (2026-12-22, bench/droptest/RESULTS.md): from one budget
+  to the next (400 to 5,000 vertices) the CPU seconds per frame grew as vertices^1.16-1.36 for
+  the UV sphere's and the vase reconstruction's bodies and for icospheres; replayed on those
+  runs, vertices^1.25 put 9 of 13 estimates within +-30% (vertices^1: 6 of 13).
 So the figure kept is CPU seconds per frame per vertex^EXPONENT. Every finished run records
 its measured figure here, per self-collision setting, and the next estimate before a run
 uses it; before the first run of a process a short warm-up (a 162-vertex sphere through its
@@ -43,13 +47,13 @@ What keeps the figure robust:
 from dataclasses import dataclass, field
 
 # The power of the vertex count that a frame's cost grows with, by self-collision setting.
-EXPONENT = {True: 2, False: 1}
+EXPONENT = {True: 2, False: 1.25}
 
 # Before anything was measured in this Blender process: the figure above (self collision on,
-# per vertex squared) and, without it, a 1,001-vertex budget body of the vase's reference
-# mesh (0.30 CPU s per frame, 2026-12-22: 3.0e-4 per vertex), taken as CPU seconds at a whole
-# core (share 1.0). Used only until a run on this machine replaces them.
-DEFAULT_CPU_SECONDS_PER_FRAME = {True: 7.8e-7, False: 3.0e-4}
+# per vertex squared) and, without it, the 980-vertex budget body of the UV sphere (0.385 CPU s
+# per frame, 2026-12-22: 0.385 / 980^1.25 = 7.0e-5), taken as CPU seconds at a whole core
+# (share 1.0). Used only until a run on this machine replaces them.
+DEFAULT_CPU_SECONDS_PER_FRAME = {True: 7.8e-7, False: 7.0e-5}
 
 # The warm-up before a process's first estimate (run.DropTest.warm_up): a small body dropped
 # this many frames, through its landing at frame ~22 (the dearest frames).

@@ -35,15 +35,24 @@ class SoftBodyMaterial:
     use_stiff_quads: bool = True
     shear: float = 1.0
     # Self collision: off by default, as in the paper's settings (which name only pull, push
-    # and bending). Decided by measurement (bench/droptest/RESULTS.md, docs/blender.md): with
-    # Blender's self collision every vertex carries a ball of ball_size x its mean edge, and
-    # where a wall is thinner than two balls (the shipped vase at every vertex budget) the
-    # wall's two sides repel each other, so the closed shell swells (final volume 1.32-1.44 of
-    # rest at 400 and 1,000 vertices: FAIL) where the same bodies without it pass. Its cost is
-    # vertices^2 (every pair tested per force evaluation: about 140 CPU s per frame at 10,000
-    # vertices, hours per drop) against linear without. Kept as an option (the panel's Self
-    # Collision) for bodies that fold onto themselves, which a closed, intersection-free
-    # shell dropped from its own height does not.
+    # and bending). Decided by measurement (bench/droptest/RESULTS.md, docs/blender.md, 2026-12-22):
+    # - Blender gives every vertex a ball of ball_size x its mean edge; where a wall is thinner
+    #   than two balls (the shipped vase: walls of about 1% of its size, a fifth of an edge)
+    #   the wall's two sides repel each other and the closed shell swells: the vase's budget
+    #   bodies at 400 and 1,000 vertices ended at 1.32-1.44 of their rest volume (3 of 4 FAIL);
+    #   without it all four pass (the reconstruction at 400 in 72 frames: it bounces once and
+    #   is still in the air at frame 48). From 2,000 vertices (the reconstruction) and 5,000
+    #   (the reference mesh) they fail without it too: the walls squash flat on impact (the
+    #   springs act per edge, so a finer body is softer), which no ball size here prevented.
+    # - A ball below the wall (collision_type MANUAL, 0.004 m on the 2 m body) does not hold the
+    #   wall either: the reconstruction's 2,000-vertex body squashed to 0.31 of its volume with
+    #   it and 0.32 without, at 5x the cost.
+    # - Its cost is vertices^2 (every pair tested per force evaluation: about 140 CPU s per
+    #   frame at 10,000 vertices, hours per drop) against vertices^1.25 without (1.8 CPU s per
+    #   frame at 5,000), so only without it does every budget up to 10,000 finish.
+    # Kept as an option (the panel's Self Collision, the CLI's --self-collision) for bodies that
+    # fold onto themselves, which a closed, intersection-free shell dropped from its own height
+    # does not.
     use_self_collision: bool = False
     ball_size: float = 0.49
     ball_stiff: float = 1.0

@@ -12,7 +12,9 @@ before it, and takes the run. Two models side by side: the figure in CPU seconds
 the latest share of the CPU (the add-on's model), and the figure in wall seconds (every
 record in wall seconds). Ratios are estimate over the measured wall seconds per frame of the
 run; the goal is 0.7-1.3. `--exponent P` replays with vertices^P in place of cost.EXPONENT
-for the runs' self-collision setting, to compare growth models on the same runs.
+for the runs' self-collision setting, to compare growth models on the same runs;
+`--warm-up-from FILE:INDEX` starts every file from the first frames of a logged run (the warm-up
+a process would have had from that body) instead of its own warm-up.
 """
 import argparse
 import importlib.util
@@ -30,11 +32,21 @@ def warm_up_of(row):
     return row.get("warm_up") or model.get("warm_up")
 
 
-def replay(path):
+def warm_up_from_run(spec):
+    """FILE:INDEX: the first cost.WARMUP_DROP_FRAMES frames of that logged run, as a warm-up."""
+    path, index = spec.rsplit(":", 1)
+    rows = [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
+    row = rows[int(index)]
+    frames = cost.WARMUP_DROP_FRAMES
+    return {"vertices": row["vertices"], "frame_seconds": row["frame_seconds"][:frames],
+            "frame_cpu_seconds": row["frame_cpu_seconds"][:frames], "overhead_s": warm_up_of(row).get("overhead_s", 0.0)}
+
+
+def replay(path, warm_up=None):
     rows = [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
     self_collision = bool(rows[0].get("self_collision", True))
     cpu_model, wall_model = cost.Calibration(), cost.Calibration()
-    warm = warm_up_of(rows[0])
+    warm = warm_up or warm_up_of(rows[0])
     if warm is None:
         raise SystemExit(f"{path}: its first run carries no warm-up to start the replay from")
     for model, cpu in ((cpu_model, warm["frame_cpu_seconds"]), (wall_model, None)):
@@ -60,7 +72,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+")
     parser.add_argument("--exponent", type=float, help="replay with vertices^P (default: cost.EXPONENT)")
+    parser.add_argument("--warm-up-from", metavar="FILE:INDEX",
+                        help="start every file from this logged run's first frames instead of its own warm-up")
     args = parser.parse_args()
+    warm_up = warm_up_from_run(args.warm_up_from) if args.warm_up_from else None
     if args.exponent is not None:
         cost.EXPONENT[True] = cost.EXPONENT[False] = args.exponent
     print("| runs | body | vertices | frames | CPU s / frame | estimate, CPU figure / share (s/frame) | estimate, wall figure | "
@@ -68,7 +83,7 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     ratios = []
     for path in args.runs:
-        for r in replay(path):
+        for r in replay(path, warm_up):
             ratios.append(r["cpu_estimate"] / r["measured"])
             print(f"| {r['file']} | {r['body']} | {r['vertices']} | {r['frames']} | {r['cpu_per_frame']:.3g} | "
                   f"{r['cpu_estimate']:.3g} | {r['wall_estimate']:.3g} | {r['measured']:.3g} | "
