@@ -81,6 +81,11 @@ def test_droptest_writes_its_report(blender, native, tmp_path):
     assert report["status"] == "INCONCLUSIVE" and not report["passed"]
     assert run.returncode == 1, run.stderr
     assert "TOO SHORT TO JUDGE" in run.stdout and "no floor contact in 12 frames" in run.stderr
+    # Self collision is off unless asked for (the drop test's default, settings.py).
+    assert report["settings"]["material"]["use_self_collision"] is False
+    run = run_cli("droptest", path, "--frames", "4", "--self-collision", "--report", report_path)
+    with open(report_path, encoding="utf-8") as report_file:
+        assert json.load(report_file)["settings"]["material"]["use_self_collision"] is True, run.stderr
 
 
 def test_droptest_failed_verdict_exits_1(blender, native, tmp_path):
