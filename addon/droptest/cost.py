@@ -16,7 +16,8 @@ How it grows with the vertex count depends on self collision (EXPONENT):
   Measured on 48-frame budget drops (2026-12-22, bench/droptest/RESULTS.md): from one budget
   to the next (400 to 5,000 vertices) the CPU seconds per frame grew as vertices^1.16-1.36 for
   the UV sphere's and the vase reconstruction's bodies and for icospheres; replayed on the
-  15 drops from 400 to 10,000 vertices, vertices^1.25 put 11 within +-30% (vertices^1: 6).
+  16 drops from 400 to 10,000 vertices, vertices^1.25 put 12 within +-30% (vertices^1: 7,
+  vertices^1.5: 10).
 So the figure kept is CPU seconds per frame per vertex^EXPONENT. Every finished run records
 its measured figure here, per self-collision setting, and the next estimate before a run
 uses it; before the first run of a process a short warm-up (a 162-vertex sphere through its
