@@ -11,7 +11,10 @@ these runs are not part of `make test`; the lean CI versions are in test_droptes
     MESHFLOW_BUDGET_DROPS=1 .venv/bin/python -m pytest -q tests/test_droptest_budgets.py
         MESHFLOW_BUDGETS="400 1000 2000 5000 10000"   which budgets (default: all five)
         MESHFLOW_BUDGET_BODIES="uv_sphere vase"       which bodies (uv_sphere, vase, vase_gt)
-        MESHFLOW_BUDGET_FRAMES=48                     frames per drop (48: lands ~22, settles ~40)
+        MESHFLOW_BUDGET_FRAMES=72                     frames per drop (the drop test's default; in 48 the
+                                                      400-vertex vase, which bounces once, and the
+                                                      10,000-vertex UV sphere, which recovers slowly,
+                                                      have not settled)
         MESHFLOW_BUDGET_SELF_COLLISION=0              1 runs with self collision
         MESHFLOW_BUDGET_LOG=runs.jsonl                one JSON line per run (for RESULTS.md)
 
@@ -34,7 +37,7 @@ pytestmark = pytest.mark.skipif(
 
 BUDGETS = [int(b) for b in os.environ.get("MESHFLOW_BUDGETS", "400 1000 2000 5000 10000").split()]
 BODIES = os.environ.get("MESHFLOW_BUDGET_BODIES", "uv_sphere vase vase_gt").split()
-FRAMES = int(os.environ.get("MESHFLOW_BUDGET_FRAMES", "48"))
+FRAMES = int(os.environ.get("MESHFLOW_BUDGET_FRAMES", "72"))
 SELF_COLLISION = os.environ.get("MESHFLOW_BUDGET_SELF_COLLISION", "0") == "1"
 SAMPLES = os.path.join(ROOT, "blend-scenes", "samples")
 
