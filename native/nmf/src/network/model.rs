@@ -293,3 +293,68 @@ fn check_points(what: &str, flat: &[f32]) -> Result<usize> {
     }
     Ok(flat.len() / 3)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::trainer::initial_varmap;
+    use meshflow_mesh::rng::SplitMix64;
+
+    fn flow(model: &NeuralMeshFlow, points: &[f32], template: &[f32], dynamics: Dynamics) -> [Vec<f32>; 3] {
+        let progress = Progress::new();
+        model
+            .forward(points, template, &Solver::Rk4 { steps: 2 }, dynamics, ProgressSpan::whole(&progress))
+            .unwrap()
+            .stages
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    /// A model built on a training `VarMap` shares its variables with the optimiser, which
+    /// changes them in place: the fused kernel must integrate the weights as they are when it
+    /// runs, as the candle dynamics do, not a copy taken when the model was built.
+    #[test]
+    fn fused_dynamics_follow_weights_changed_after_construction() {
+        let config = NmfConfig {
+            hidden: 16,
+            latent: 16,
+            encoder_conv: [16, 16, 16, 16],
+            encoder_fc: [16, 16],
+            norm_hidden: 8,
+            time: crate::network::config::PAPER_TIME,
+        };
+        let varmap = initial_varmap(&config, &mut SplitMix64::new(3)).unwrap();
+        let model = NeuralMeshFlow::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu)).unwrap();
+        let mut rng = SplitMix64::new(9);
+        let points: Vec<f32> = (0..200 * 3).map(|_| rng.symmetric(0.8)).collect();
+        let template = crate::template::Template::icosphere(1).unwrap().flat_vertices();
+
+        let before = flow(&model, &points, &template, Dynamics::Fused);
+        let candle_before = flow(&model, &points, &template, Dynamics::Candle);
+        for k in 0..3 {
+            assert!(max_diff(&before[k], &candle_before[k]) <= 1e-5, "stage {k} before the update");
+        }
+
+        // What an optimiser step does: every variable overwritten in place.
+        let other = initial_varmap(&config, &mut SplitMix64::new(4)).unwrap();
+        let new_values = other.data().lock().unwrap();
+        for (key, var) in varmap.data().lock().unwrap().iter() {
+            var.set(new_values[key].as_tensor()).unwrap();
+        }
+        let after = flow(&model, &points, &template, Dynamics::Fused);
+        let candle_after = flow(&model, &points, &template, Dynamics::Candle);
+        assert!(max_diff(&after[2], &before[2]) > 1e-2, "the update changes the flow");
+        for k in 0..3 {
+            let d = max_diff(&after[k], &candle_after[k]);
+            assert!(d <= 1e-5, "stage {k}: fused differs from candle by {d} after the update");
+        }
+        // And a model loaded from those values (fixed tensors, copied once) agrees.
+        let tensors: HashMap<String, Tensor> =
+            new_values.iter().map(|(k, v)| (k.clone(), v.as_tensor().copy().unwrap())).collect();
+        let loaded = NeuralMeshFlow::from_tensors(&config, tensors).unwrap();
+        let reloaded = flow(&loaded, &points, &template, Dynamics::Fused);
+        assert!(max_diff(&reloaded[2], &after[2]) <= 1e-5);
+    }
+}

@@ -24,14 +24,17 @@ pub enum Dynamics {
 #[derive(Debug, Clone)]
 pub struct NodeBlock {
     odefunc: OdeFunc,
-    /// The same weights in the fused kernel's layout, copied once at load.
-    fused_weights: OdeFuncWeights,
+    /// The same weights in the fused kernel's layout, copied once at load; `None` when the
+    /// weights are variables (a model built from a training `VarMap`), whose values an
+    /// optimiser changes in place after construction: each fused solve then copies them
+    /// afresh, so it integrates the weights as they are now.
+    fused_weights: Option<OdeFuncWeights>,
 }
 
 impl NodeBlock {
     pub fn new(hidden: usize, latent: usize, vb: VarBuilder) -> candle_core::Result<Self> {
         let odefunc = OdeFunc::new(hidden, latent, vb.pp("odefunc"))?;
-        let fused_weights = odefunc.weights()?;
+        let fused_weights = if odefunc.has_variables() { None } else { Some(odefunc.weights()?) };
         Ok(NodeBlock { odefunc, fused_weights })
     }
 
@@ -70,7 +73,15 @@ impl NodeBlock {
         let n_points = points.len() / 3;
         match dynamics {
             Dynamics::Fused => {
-                let mut field = FusedDynamics::try_new(&self.fused_weights, code, n_points).map_err(NmfError::Input)?;
+                let live;
+                let weights = match &self.fused_weights {
+                    Some(w) => w,
+                    None => {
+                        live = self.odefunc.weights()?;
+                        &live
+                    }
+                };
+                let mut field = FusedDynamics::try_new(weights, code, n_points).map_err(NmfError::Input)?;
                 ode::solve_until(&mut field, points, 0.0, time, method, cancel).map_err(cancelled)
             }
             Dynamics::Candle => {

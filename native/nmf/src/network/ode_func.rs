@@ -57,6 +57,14 @@ impl OdeFunc {
         Ok(ConditionedOdeFunc { func: self, s: self.shape_condition(code)? })
     }
 
+    /// Whether any weight is a variable (`candle_core::Var`, e.g. from a training `VarMap`),
+    /// whose values can change after this function was built.
+    pub fn has_variables(&self) -> bool {
+        [&self.l1, &self.cond, &self.l2, &self.l3, &self.l4]
+            .iter()
+            .any(|l| l.weight().is_variable() || l.bias().is_some_and(|b| b.is_variable()))
+    }
+
     /// Weights in torch Linear layout, for the fused CPU kernel.
     pub fn weights(&self) -> Result<OdeFuncWeights> {
         let flat = |t: &Tensor| t.flatten_all()?.to_vec1::<f32>();
