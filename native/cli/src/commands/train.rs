@@ -138,6 +138,11 @@ pub struct TrainArgs {
     pub checkpoint_secs: Option<f64>,
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Start a new run from these weights (a model .safetensors of the same size, e.g.
+    /// models/nmf-small.safetensors) instead of the seeded initialisation; Adam's moments,
+    /// the step count and the learning-rate schedule start afresh
+    #[arg(long, value_name = "MODEL")]
+    pub init_weights: Option<PathBuf>,
     /// Fail unless the run directory holds a checkpoint to resume from
     #[arg(long)]
     pub resume: bool,
@@ -190,6 +195,7 @@ fn config_from(args: &TrainArgs) -> TrainConfig {
     if let Some(v) = args.seed {
         c.seed = v;
     }
+    c.init_weights = args.init_weights.clone();
     c
 }
 
@@ -308,6 +314,9 @@ mod tests {
         assert_eq!(c.learning_rate, 0.001);
         assert_eq!(c.scheme, Scheme::Midpoint);
         assert_eq!(config_from(&parse(&[])).scheme, Scheme::Rk4);
+        assert_eq!(config_from(&parse(&[])).init_weights, None);
+        let c = config_from(&parse(&["--init-weights", "models/nmf-small.safetensors"]));
+        assert_eq!(c.init_weights, Some(PathBuf::from("models/nmf-small.safetensors")));
 
         let err = run(parse(&["--data", "/nonexistent-meshflow-data"]))
             .unwrap_err()

@@ -80,6 +80,12 @@ pub struct TrainConfig {
     pub val_shapes: usize,
     pub checkpoint_seconds: f64,
     pub seed: u64,
+    /// Weights the run starts from instead of the seeded initialisation (a model file
+    /// `NeuralMeshFlow::load` reads, same sizes); Adam's moments start at zero and the step
+    /// count, learning-rate schedule and batch order at step 0. Runs before this field existed
+    /// started from the seeded weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_weights: Option<PathBuf>,
 }
 
 /// How a training step's gradient is computed. Both minimise the same loss.
@@ -123,6 +129,7 @@ impl TrainConfig {
             val_shapes: 48,
             checkpoint_seconds: 180.0,
             seed: 1,
+            init_weights: None,
         }
     }
 
@@ -259,6 +266,28 @@ pub fn initial_varmap(config: &NmfConfig, rng: &mut SplitMix64) -> Result<VarMap
     Ok(varmap)
 }
 
+/// Overwrites every variable of `varmap` with the tensor of the same key in the model file
+/// `path`, whose sizes must be `model`'s.
+fn load_initial_weights(varmap: &VarMap, model: &NmfConfig, path: &Path) -> Result<()> {
+    let loaded = crate::network::checkpoint::load(path)?;
+    if &loaded.config != model {
+        return Err(NmfError::Config(format!(
+            "{}: its sizes {:?} differ from the run's {:?}",
+            path.display(),
+            loaded.config,
+            model
+        )));
+    }
+    let data = varmap.data().lock().expect("varmap lock");
+    for (key, var) in data.iter() {
+        let t = loaded.tensors.get(key).ok_or_else(|| {
+            NmfError::Config(format!("{}: no tensor {key}", path.display()))
+        })?;
+        var.set(&t.to_dtype(DType::F32)?.reshape(var.shape())?)?;
+    }
+    Ok(())
+}
+
 /// What the point-cloud NMF brings to the training loop ([`Training`]): the network and its
 /// variables, the train and val shapes, the template, and the engine's step.
 pub struct PointCloudTask {
@@ -297,6 +326,9 @@ impl PointCloudTask {
     fn new(config: &TrainConfig, data_dir: &Path, train_limit: Option<usize>) -> Result<Self> {
         let mut rng = SplitMix64::new(config.seed);
         let varmap = initial_varmap(&config.model, &mut rng)?;
+        if let Some(path) = &config.init_weights {
+            load_initial_weights(&varmap, &config.model, path)?;
+        }
         let model = NeuralMeshFlow::new(&config.model, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
         let train = ShapeSet::load(data_dir, "train", train_limit)?;
         let val = ShapeSet::load_spread(data_dir, "val", config.val_shapes)?;
@@ -576,6 +608,29 @@ mod tests {
         export(&run, &exported).unwrap();
         let model = NeuralMeshFlow::load(&exported).unwrap();
         assert_eq!(model.config(), &tiny_config(40).model);
+
+        // A new run started from the exported weights: step 0, exactly the file's weights,
+        // and it trains on from there.
+        let config = TrainConfig { init_weights: Some(exported.clone()), ..tiny_config(5) };
+        let mut continued = Trainer::open(&root.join("continued"), &data, config).unwrap();
+        assert_eq!(continued.state.step, 0);
+        let file = crate::network::checkpoint::load(&exported).unwrap();
+        for (key, var) in continued.task().varmap.data().lock().unwrap().iter() {
+            let d = (var.as_tensor() - &file.tensors[key]).unwrap().abs().unwrap().max_all().unwrap();
+            assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0, "{key}");
+        }
+        let best = resumed.state.best_val.unwrap();
+        let start = continued.validate().unwrap().chamfer_p2;
+        assert!((start - best).abs() <= 1e-6 * best, "the exported best ({best}) scores {start} as a start");
+        continued.run().unwrap();
+        assert_eq!(continued.state.step, 5);
+        let wrong = TrainConfig {
+            init_weights: Some(exported.clone()),
+            model: NmfConfig { hidden: 8, ..tiny_config(1).model },
+            ..tiny_config(1)
+        };
+        let err = Trainer::open(&root.join("wrong-size"), &data, wrong).err().unwrap().to_string();
+        assert!(err.contains("sizes"), "{err}");
         std::fs::remove_dir_all(&root).ok();
     }
 
