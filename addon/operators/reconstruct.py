@@ -267,6 +267,10 @@ class MESHFLOW_OT_reconstruct(native_job.NativeJobOperator, bpy.types.Operator):
                         + (f" after {rounds} stricter re-solve{'s' if rounds > 1 else ''}" if rounds else ""))
         else:
             self.report({"WARNING"}, summary + ", NOT certified: " + "; ".join(result.get("defects", [])))
+        # Fewer faces than asked: the last subdivision could not be certified (thin walls).
+        stopped = result.get("surface", {}).get("subdivision_stopped")
+        if stopped:
+            self.report({"WARNING"}, f'"{obj.name}": {stopped}')
         return {"FINISHED"}
 
 

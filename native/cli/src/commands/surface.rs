@@ -85,6 +85,9 @@ pub fn run(args: &ReconstructArgs, points: &PointCloud, kind: &str, read_ms: f64
     } else {
         print_reconstructed(args, points.len(), kind, &surface.mesh, r.timings.total_ms);
         println!("  topology {}: genus {}, {} shell(s) ({})", r.topology, r.genus, r.shells, r.genus_reason);
+        if let Some(why) = &r.subdivision_stopped {
+            println!("  {why}");
+        }
         for (i, stage) in r.stages.iter().enumerate() {
             let f = &stage.flow;
             println!(

@@ -6,6 +6,8 @@
 //! any genus (`Template`, checked first) — then refines it coarse to fine: a certified
 //! flow ([`crate::refine`]) at each level, midpoint subdivision between levels, until the
 //! face budget is met. Every stage's answer is certified; the result is the last stage's.
+//! A subdivision that fails the checker ends the ladder there: the result is then the
+//! coarser certified mesh, and [`SurfaceReport::subdivision_stopped`] says why.
 //! Clouds of more than [`thinned_points`] (at least [`crate::thinning::THINNED_POINTS`]) points are first thinned to one real point per
 //! voxel-grid cell ([`crate::thinning`]): the template and the flow then cost what a few
 //! hundred thousand points cost, at the detail they can resolve.
@@ -137,6 +139,9 @@ pub struct SurfaceReport {
     /// every point was used).
     pub input_points: usize,
     pub thinning: Option<ThinningReport>,
+    /// Why the result has fewer faces than its last stage asked for, when the subdivision
+    /// into that stage could not be certified (`None`: every stage ran).
+    pub subdivision_stopped: Option<String>,
 }
 
 /// A certified reconstruction.
@@ -148,6 +153,23 @@ pub struct Surface {
     /// The checker's report on `mesh`.
     pub check: Report,
     pub report: SurfaceReport,
+}
+
+/// The next level of a certified flow: its mesh split 1-to-4 ([`subdivide::midpoint`]) as a
+/// new flow, or, when the split fails the checker, `Ok(Err(why))` and the caller keeps the
+/// flow it has. The split moves no surface, but its midpoints are rounded to f32: where two
+/// sheets of the flowed mesh nearly touch (a thin wall flowed from a sphere), the split can
+/// fail the exact checker. A cancel is `Err(Cancelled)`.
+fn subdivide_certified(flow: &CertifiedFlow, progress: &Progress) -> Result<std::result::Result<CertifiedFlow, String>> {
+    let faces = flow.mesh().face_count();
+    match CertifiedFlow::new(subdivide::midpoint(flow.mesh()), progress) {
+        Ok(finer) => Ok(Ok(finer)),
+        Err(MeshError::Invalid(why)) => Ok(Err(format!(
+            "kept the certified {faces}-face mesh: its subdivision to {} faces failed the checker ({why})",
+            4 * faces
+        ))),
+        Err(other) => Err(other),
+    }
 }
 
 /// The icosphere level whose face count (20·4^L) is nearest `faces` in ratio, within 1..=MAX_LEVEL.
@@ -295,9 +317,20 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
     let stages = levels as usize + 1;
     let mut reports = Vec::with_capacity(stages);
     let flow_span = span.part(0.15, 1.0);
+    let mut subdivisions_done = 0u32;
+    let mut subdivision_stopped = None;
     for stage in 0..stages {
         if stage > 0 {
-            flow = CertifiedFlow::new(subdivide::midpoint(flow.mesh()), progress)?;
+            match subdivide_certified(&flow, progress)? {
+                Ok(finer) => {
+                    flow = finer;
+                    subdivisions_done += 1;
+                }
+                Err(why) => {
+                    subdivision_stopped = Some(why);
+                    break;
+                }
+            }
         }
         let part = flow_span.part(stage as f32 / stages as f32, (stage + 1) as f32 / stages as f32);
         let mut stage_opts = stage_options(stage, stages, options.time_budget);
@@ -308,7 +341,9 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
     }
     let refine_ms = t.elapsed().as_secs_f64() * 1e3;
     let (mesh, check) = flow.into_parts();
+    // The icosphere level the result reached: the asked one less the subdivisions not made.
     let uvs = sphere_final_level
+        .map(|level| level - (levels - subdivisions_done))
         .map(|level| icosphere(level).map(|s| s.positions.iter().map(|&p| sphere_uv(p)).collect()))
         .transpose()?;
     span.set(1.0);
@@ -327,6 +362,7 @@ pub fn reconstruct_surface(points: &[Vec3], options: &SurfaceOptions, progress: 
         template: template_report,
         input_points,
         thinning,
+        subdivision_stopped,
     };
     Ok(Surface { mesh, uvs, check, report })
 }

@@ -146,3 +146,37 @@ fn auto_topology_progress_is_one_monotone_bar() {
     }
     assert_eq!(progress.fraction(), 1.0);
 }
+
+/// A slab 6e-7 thick (a few f32 steps at these coordinates), tilted: certified as it is,
+/// while its 1-to-4 split rounds midpoints onto existing vertices and flattens side faces.
+fn slab_whose_split_fails() -> Mesh {
+    let positions = vec![
+        Vec3::new(2.2982147, -2.7465127, -2.3238795),
+        Vec3::new(1.5129982, -2.6799736, -3.0772555),
+        Vec3::new(1.8016112, -3.2670293, -3.4299157),
+        Vec3::new(2.5868275, -3.3335683, -2.6765397),
+        Vec3::new(2.2982144, -2.7465131, -2.3238792),
+        Vec3::new(1.5129979, -2.679974, -3.0772552),
+        Vec3::new(1.8016108, -3.2670298, -3.4299154),
+        Vec3::new(2.5868273, -3.3335688, -2.6765394),
+    ];
+    let triangles = vec![
+        [0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7],
+        [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7],
+    ];
+    Mesh::new(positions, triangles)
+}
+
+#[test]
+fn a_split_that_fails_the_checker_keeps_the_certified_coarser_mesh() {
+    let progress = Progress::new();
+    let slab = slab_whose_split_fails();
+    let flow = CertifiedFlow::new(slab.clone(), &progress).expect("the slab itself is certified");
+    let why = subdivide_certified(&flow, &progress).unwrap().expect_err("the slab's split is not certifiable");
+    assert!(why.contains("kept the certified 12-face mesh") && why.contains("48 faces"), "{why}");
+    assert_eq!(flow.mesh().positions, slab.positions, "the flow keeps its mesh");
+
+    let sphere = CertifiedFlow::new(icosphere(2).unwrap(), &progress).unwrap();
+    let finer = subdivide_certified(&sphere, &progress).unwrap().expect("an icosphere's split is certified");
+    assert_eq!(finer.mesh().face_count(), 4 * sphere.mesh().face_count());
+}
