@@ -70,14 +70,7 @@ pub fn unbridged_rung(ladder: &[RadiusSample], chosen: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn ladder(genus: &[Option<i64>]) -> Vec<RadiusSample> {
-        genus
-            .iter()
-            .enumerate()
-            .map(|(i, g)| RadiusSample { radius: 3.0 + i as f32, encloses: g.is_some(), components: 1, genus: g.unwrap_or(0) })
-            .collect()
-    }
+    use crate::wrap::persistence::tests::ladder;
 
     #[test]
     fn holes_that_close_one_by_one_keep_the_first_enclosing_genus() {

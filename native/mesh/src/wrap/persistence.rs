@@ -375,10 +375,11 @@ fn stable_run(ladder: &[RadiusSample], last: usize) -> Option<usize> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn ladder(genus: &[Option<i64>]) -> Vec<RadiusSample> {
+    /// A ladder at radii 3, 4, 5, ... with one piece per rung; `None` is a rung that leaks.
+    pub(crate) fn ladder(genus: &[Option<i64>]) -> Vec<RadiusSample> {
         genus
             .iter()
             .enumerate()

@@ -47,6 +47,13 @@ impl NmfConfig {
         }
     }
 
+    /// A network of width 16 everywhere (InstanceNorm MLP `norm_hidden`), for tests that
+    /// build, train or differentiate a whole model in milliseconds.
+    #[cfg(test)]
+    pub(crate) fn tiny(norm_hidden: usize) -> Self {
+        NmfConfig { hidden: 16, latent: 16, encoder_conv: [16; 4], encoder_fc: [16, 16], norm_hidden, time: PAPER_TIME }
+    }
+
     /// A compact network for weights this project trains on a CPU: ~16× fewer dynamics
     /// FLOPs than the paper's, same structure.
     pub fn small() -> Self {

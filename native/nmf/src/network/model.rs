@@ -317,14 +317,7 @@ mod tests {
     /// runs, as the candle dynamics do, not a copy taken when the model was built.
     #[test]
     fn fused_dynamics_follow_weights_changed_after_construction() {
-        let config = NmfConfig {
-            hidden: 16,
-            latent: 16,
-            encoder_conv: [16, 16, 16, 16],
-            encoder_fc: [16, 16],
-            norm_hidden: 8,
-            time: crate::network::config::PAPER_TIME,
-        };
+        let config = NmfConfig::tiny(8);
         let varmap = initial_varmap(&config, &mut SplitMix64::new(3)).unwrap();
         let model = NeuralMeshFlow::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu)).unwrap();
         let mut rng = SplitMix64::new(9);

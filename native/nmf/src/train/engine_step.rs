@@ -201,14 +201,7 @@ mod tests {
     }
 
     fn engine_step_matches_autograd(scheme: Scheme, steps: usize) {
-        let config = NmfConfig {
-            hidden: 16,
-            latent: 16,
-            encoder_conv: [16, 16, 16, 16],
-            encoder_fc: [16, 16],
-            norm_hidden: 8,
-            time: crate::network::config::PAPER_TIME,
-        };
+        let config = NmfConfig::tiny(8);
         let mut rng = SplitMix64::new(4);
         let varmap = initial_varmap(&config, &mut rng).unwrap();
         let model = NeuralMeshFlow::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu)).unwrap();

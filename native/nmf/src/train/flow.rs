@@ -148,15 +148,8 @@ mod tests {
     /// plain values) would silently freeze the layers before it.
     #[test]
     fn every_parameter_receives_a_gradient() {
-        let config = NmfConfig {
-            // Wide enough that no layer's ReLUs are all inactive for both shapes.
-            hidden: 16,
-            latent: 16,
-            encoder_conv: [16, 16, 16, 16],
-            encoder_fc: [16, 16],
-            norm_hidden: 16,
-            time: crate::network::config::PAPER_TIME,
-        };
+        // Wide enough that no layer's ReLUs are all inactive for both shapes.
+        let config = NmfConfig::tiny(16);
         let mut rng = SplitMix64::new(2);
         let varmap = initial_varmap(&config, &mut rng).unwrap();
         let model = NeuralMeshFlow::new(&config, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu)).unwrap();

@@ -542,14 +542,7 @@ mod tests {
 
     fn tiny_config(max_steps: u64) -> TrainConfig {
         TrainConfig {
-            model: NmfConfig {
-                hidden: 16,
-                latent: 16,
-                encoder_conv: [16, 16, 16, 16],
-                encoder_fc: [16, 16],
-                norm_hidden: 8,
-                time: crate::network::config::PAPER_TIME,
-            },
+            model: NmfConfig::tiny(8),
             batch: 2,
             input_points: 200,
             surface_samples: 200,
