@@ -114,6 +114,15 @@ pub fn triangles(what: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<[u32; 3]>> 
     )))
 }
 
+/// A Python integer argument that counts something, within `lo..=hi`; else a `ValueError`
+/// that names the argument and the range.
+pub fn count_in(name: &str, value: i64, lo: i64, hi: i64) -> PyResult<usize> {
+    usize::try_from(value)
+        .ok()
+        .filter(|_| (lo..=hi).contains(&value))
+        .ok_or_else(|| value_error(format!("{name} must be between {lo} and {hi}, got {value}")))
+}
+
 /// Vertices + faces -> a validated `Mesh` (indices in range).
 pub fn mesh(vertices: &Bound<'_, PyAny>, faces: &Bound<'_, PyAny>) -> PyResult<Mesh> {
     let mesh = Mesh::new(positions("vertices", vertices)?, triangles("faces", faces)?);

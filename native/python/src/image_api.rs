@@ -138,9 +138,7 @@ pub fn reconstruct_image<'py>(
     guarded(|| {
         let level = u32::try_from(template_level)
             .map_err(|_| value_error(format!("template_level must be 0 or more, got {template_level}")))?;
-        let rounds = usize::try_from(max_certification_rounds).ok().filter(|&r| r <= 20).ok_or_else(|| {
-            value_error(format!("max_certification_rounds must be between 0 and 20, got {max_certification_rounds}"))
-        })?;
+        let rounds = convert::count_in("max_certification_rounds", max_certification_rounds, 0, 20)?;
         let threads = threads::validate(threads)?;
         let input = input_image(py, image)?;
         let nmf = nmf_model_of(py, nmf_model)?;

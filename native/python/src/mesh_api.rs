@@ -177,10 +177,7 @@ pub fn smooth<'py>(
     progress: Option<&Bound<'py, PyProgress>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     guarded(|| {
-        let iterations = u32::try_from(iterations)
-            .ok()
-            .filter(|&i| i <= 100_000)
-            .ok_or_else(|| value_error(format!("iterations must be between 0 and 100000, got {iterations}")))?;
+        let iterations = convert::count_in("iterations", iterations, 0, 100_000)? as u32;
         if !(lam.is_finite() && lam > 0.0 && lam <= 1.0) {
             return Err(value_error(format!("lam must be in (0, 1], got {lam}")));
         }
@@ -220,11 +217,7 @@ pub fn remesh<'py>(
     progress: Option<&Bound<'py, PyProgress>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     guarded(|| {
-        const MAX_FACES: i64 = 10_000_000;
-        let target_faces = usize::try_from(target_faces)
-            .ok()
-            .filter(|&f| f >= 4 && f as i64 <= MAX_FACES)
-            .ok_or_else(|| value_error(format!("target_faces must be between 4 and {MAX_FACES}, got {target_faces}")))?;
+        let target_faces = convert::count_in("target_faces", target_faces, 4, 10_000_000)?;
         let threads = threads::validate(threads)?;
         let mesh = convert::mesh(vertices, faces)?;
         let progress = progress_of(progress);
@@ -254,11 +247,7 @@ pub fn sample_surface<'py>(
     progress: Option<&Bound<'py, PyProgress>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     guarded(|| {
-        const MAX_SAMPLES: i64 = 100_000_000;
-        let count = usize::try_from(n)
-            .ok()
-            .filter(|_| n <= MAX_SAMPLES)
-            .ok_or_else(|| value_error(format!("n must be between 0 and {MAX_SAMPLES}, got {n}")))?;
+        let count = convert::count_in("n", n, 0, 100_000_000)?;
         let mesh = convert::mesh(vertices, faces)?;
         let progress = progress_of(progress);
         let cloud = run_detached(py, || sample::sample_surface_with(&mesh, count, seed, &progress).map_err(cancelled))?;
