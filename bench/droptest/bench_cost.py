@@ -23,7 +23,7 @@ import bpy
 import bmesh
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_droptest import load_droptest, sphere  # noqa: E402
+from bench_droptest import emit_row, load_droptest, sphere  # noqa: E402
 from bench_estimate import cpu_name  # noqa: E402
 
 
@@ -117,11 +117,7 @@ def main():
                "load_before": load_before, "load_after": os.getloadavg()[0],
                "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "cpu": cpu_name(), "cores": os.cpu_count(),
                "bpy": bpy.app.version_string}
-        line = json.dumps(row)
-        print(line, flush=True)
-        if args.out:
-            with open(args.out, "a", encoding="utf-8") as out:
-                out.write(line + "\n")
+        emit_row(row, args.out)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ measuring), the cost an artist pays anyway. Goal: overhead <= 5% of the bake. Me
 """
 import argparse
 import importlib.util
+import json
 import os
 import statistics
 import sys
@@ -34,6 +35,16 @@ def load_droptest():
     sys.modules["droptest"] = module
     spec.loader.exec_module(module)
     return module
+
+
+def emit_row(row, out_path, prefix=""):
+    """One result row as a JSON line: printed (after `prefix`), and appended to `out_path`
+    when one is given, so an interrupted series keeps the rows it has."""
+    line = json.dumps(row)
+    print(prefix + line, flush=True)
+    if out_path:
+        with open(out_path, "a", encoding="utf-8") as out:
+            out.write(line + "\n")
 
 
 def sphere(level):

@@ -10,7 +10,6 @@ shipped vase scan, its reference mesh. The bodies are built by `DropTest.setup` 
 functions the operator calls), so this measures exactly what a drop would simulate.
 """
 import argparse
-import json
 import os
 import sys
 import time
@@ -19,7 +18,7 @@ import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_cost import uv_sphere, vase, vase_gt  # noqa: E402
-from bench_droptest import load_droptest  # noqa: E402
+from bench_droptest import emit_row, load_droptest  # noqa: E402
 
 
 def main():
@@ -49,11 +48,7 @@ def main():
                    "surface_remesh_notes": len(resolution.get("notes", [])), "setup_s": seconds,
                    "load": os.getloadavg()[0], "utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime())}
             test.discard()
-            line = json.dumps(row)
-            print(line, flush=True)
-            if args.out:
-                with open(args.out, "a", encoding="utf-8") as out:
-                    out.write(line + "\n")
+            emit_row(row, args.out)
 
 
 if __name__ == "__main__":

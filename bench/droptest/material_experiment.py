@@ -8,11 +8,11 @@ as a 1,000-vertex one); `ballR` (self collision with collision_type MANUAL, ball
 on the 2 m body, e.g. ball0.004). Appends one JSON line to
 results/material-experiments-20261222.jsonl (the volume series included).
 """
-import json, os, sys, time
+import os, statistics, sys, time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import bpy
-from bench_droptest import load_droptest
+from bench_droptest import emit_row, load_droptest
 from bench_cost import vase, vase_gt
 args = sys.argv[sys.argv.index("--") + 1:]
 kind, budget, mode = args[0], int(args[1]), args[2]
@@ -40,8 +40,6 @@ row = dict(kind=kind, budget=budget, mode=mode, vertices=v, mass=body.soft_body.
            reason=report["reason"], failed=report["tested"]["verdict"]["failed"],
            min_volume=s["min_volume_ratio"], final_volume=s["final_volume_ratio"], min_squash=s["min_squash_ratio"],
            contact=s["contact_frame"], settle=s["settle_frame"], wall=time.perf_counter() - t0,
-           cpu_per_frame=sum(report["cost"]["frame_cpu_seconds"][1:]) / 47, load=os.getloadavg()[0],
+           cpu_per_frame=statistics.mean(report["cost"]["frame_cpu_seconds"][1:]), load=os.getloadavg()[0],
            utc=time.strftime("%Y-%m-%d %H:%M", time.gmtime()), volume=report["tested"]["series"]["volume_ratio"])
-print("ROW " + json.dumps(row), flush=True)
-with open(os.path.join(HERE, "results", "material-experiments-20261222.jsonl"), "a") as f:
-    f.write(json.dumps(row) + "\n")
+emit_row(row, os.path.join(HERE, "results", "material-experiments-20261222.jsonl"), prefix="ROW ")
