@@ -74,6 +74,7 @@ class Body:
             "scale_to_body_size": self.scale,
             "resolution": self.resolution,
             "vertex_count": self.vertex_count,
+            "point_mass_kg": float(self.obj.soft_body.mass),
             "triangle_count": int(len(self.rest.triangles)),
             "edge_count": int(len(self.rest.edges)),
             "rest_volume_in_size_units": self.rest.volume / BODY_SIZE_M**3,

@@ -247,6 +247,12 @@ def surface_remesh(mesh, budget, tolerance=0.05):
     return remeshed, info
 
 
+def point_mass(material, vertex_count):
+    """Blender's per-point mass (kg) for a body of `vertex_count` points: the body's mass
+    spread evenly, within the range Blender accepts."""
+    return min(max(material.body_mass / max(vertex_count, 1), 1e-3), 50000.0)
+
+
 def configure_soft_body(body, settings):
     modifier = body.modifiers.new("Softbody", "SOFT_BODY")
     soft = body.soft_body
@@ -256,9 +262,10 @@ def configure_soft_body(body, settings):
     soft.pull = material.pull
     soft.push = material.push
     soft.bend = material.bend
-    soft.mass = material.mass
+    # The body's mass spread over its points, and air drag per kg of it (settings.py says why).
+    soft.mass = point_mass(material, len(body.data.vertices))
     soft.damping = material.damping
-    soft.friction = material.air_friction
+    soft.friction = material.air_friction * soft.mass
     soft.use_stiff_quads = material.use_stiff_quads
     soft.shear = material.shear
     soft.use_self_collision = material.use_self_collision

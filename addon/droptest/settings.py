@@ -22,13 +22,26 @@ class SoftBodyMaterial:
     pull: float = 0.9
     push: float = 0.9
     bend: float = 10.0
-    # Blender's default point mass (kg per vertex). The paper gives none; a heavier point
-    # only slows the springs' response, so the default keeps the paper's stiffness meaning.
-    mass: float = 1.0
+    # Mass of the whole body in kg, spread evenly over its points (Blender's `mass` is per
+    # point: body_mass / vertices). The paper gives none. Why not Blender's 1 kg per point:
+    # then a body's mass grows with its vertex count while its springs stay per edge (their
+    # force is stiffness x strain, whatever the edge's length), so a finer copy of the same
+    # shape is a heavier body on the same springs, and its thin walls give: the vase's budget
+    # bodies at 1 kg per point squashed through their own wall from 1,985 vertices (min volume
+    # 0.34; the reference mesh's at 5,000: -0.32), while the solver was converged there (error
+    # limit 0.1 -> 0.001 and 10 -> 100 steps per frame changed the min volume by 0.01). With
+    # the point mass at 0.25 kg the same 1,985-vertex body held (0.55; 0.36 kg: 0.49), and the
+    # reference mesh's 5,000-vertex body at 0.14 kg kept 0.77 (bench/droptest/RESULTS.md,
+    # "Why the fine vase bodies collapsed", 2026-12-22). 400 kg keeps the 400-vertex budget
+    # bodies at Blender's 1 kg per point, where every body passed.
+    body_mass: float = 400.0
     # Edge spring damping: Blender's default 0.5 lets the shell ring briefly after impact
     # and then settle, which is how a rubber ball behaves; higher values make it putty.
     damping: float = 0.5
-    # `friction` is air drag in Blender, not contact friction. Default 0.5.
+    # `friction` is air drag in Blender, not contact friction: a force per velocity, whatever
+    # the point's mass, so it is set per kg of point mass (Blender's default 0.5 at 1 kg).
+    # Without that, lighter points fall slower: at 0.1 kg per point and friction 0.5 the vase
+    # landed at frame 26 instead of 22.
     air_friction: float = 0.5
     # Quads (a remeshed copy is all quads) need shear springs across their diagonals, or
     # they shear flat; triangles are unaffected.
@@ -150,6 +163,8 @@ class DropTestSettings:
             raise ValueError(f"fps must be positive, got {self.fps}")
         if not self.drop_height > 0.0:
             raise ValueError(f"drop height must be positive, got {self.drop_height}")
+        if not self.material.body_mass > 0.0:
+            raise ValueError(f"body mass must be positive, got {self.material.body_mass}")
         if self.resolution.mode not in ("ORIGINAL", "VERTEX_BUDGET"):
             raise ValueError(f"resolution mode must be ORIGINAL or VERTEX_BUDGET, got {self.resolution.mode!r}")
         if self.resolution.mode == "VERTEX_BUDGET" and not 50 <= self.resolution.vertex_budget <= self.max_body_vertices:
