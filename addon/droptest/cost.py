@@ -80,6 +80,21 @@ RECORDED_RUNS = 3
 WARMUP_FRAMES = 2
 RECENT_FRAMES = 4
 
+# The estimate from the body's own first frames (warmup_estimate), shown from frame
+# BODY_WARMUP_SKIP + BODY_WARMUP_FRAMES + 1 until the body lands: the mean seconds of
+# BODY_WARMUP_FRAMES integrated frames after the first BODY_WARMUP_SKIP, times LANDING_FACTOR.
+# Why skip: Blender's auto step sizes its steps by the points' velocities, so the first frames
+# of the fall, started at rest, are cheap: the 442-vertex vase body at 1 kg per point took
+# 0.006-0.03 CPU s for frames 2-7, then 0.085-0.098 for every later falling frame; the
+# 1,985-vertex body at 0.2 kg 0.11 and 0.02 for frames 2 and 3, then 0.78-1.0. Why a factor:
+# the landing and the rebound cost more steps than the fall. The factor is the median, over the
+# UV sphere's budget drops only, of the whole drop's mean CPU seconds per integrated frame over
+# the window's; the vase bodies judge it (bench/droptest/replay_warmup.py, RESULTS.md,
+# 2026-12-22).
+BODY_WARMUP_SKIP = 6
+BODY_WARMUP_FRAMES = 4
+LANDING_FACTOR = 1.08
+
 
 @dataclass
 class Calibration:
@@ -156,6 +171,16 @@ def running_estimate(frame_seconds, frames_left):
     recent = integrated[-RECENT_FRAMES:]
     per_frame = sum(recent) / len(recent)
     return per_frame, per_frame * frames_left
+
+
+def warmup_estimate(frame_seconds):
+    """Seconds per frame for the whole drop from its own first frames (frame_seconds[0] is the
+    start frame, not integrated), or None before BODY_WARMUP_SKIP + BODY_WARMUP_FRAMES
+    integrated frames were measured."""
+    window = frame_seconds[1 + BODY_WARMUP_SKIP:1 + BODY_WARMUP_SKIP + BODY_WARMUP_FRAMES]
+    if len(window) < BODY_WARMUP_FRAMES:
+        return None
+    return LANDING_FACTOR * sum(window) / len(window)
 
 
 def format_duration(seconds):

@@ -256,10 +256,24 @@ class DropTest:
         """Vertices the solver moves: every dropped body's."""
         return sum(body.vertex_count for body in self.bodies)
 
+    def landed(self):
+        """Whether the tested body's lowest point has come within contact height of the floor."""
+        body = self.bodies[0] if self.bodies else None
+        if body is None or not body.measurer.rows:
+            return False
+        limit = self.settings.thresholds.contact_height
+        return any(row[0] <= limit for row in body.measurer.rows)
+
     def estimate(self):
-        """(seconds per frame, seconds left): measured from the recent frames once the
-        warm-up frames ran, else from this machine's calibration."""
-        running = cost.running_estimate(self.frame_seconds, self.settings.frame_count - self.frame)
+        """(seconds per frame, seconds left): until the body lands, from its own first frames
+        times the landing's extra cost (cost.warmup_estimate) once they ran; after that, from
+        the recent frames; before either, from this machine's calibration."""
+        frames_left = self.settings.frame_count - self.frame
+        if not self.landed():
+            warm = cost.warmup_estimate(self.frame_seconds)
+            if warm is not None:
+                return warm, warm * frames_left
+        running = cost.running_estimate(self.frame_seconds, frames_left)
         if running is not None:
             return running
         per_frame = cost.CALIBRATION.seconds_per_frame(self.vertex_count, self.settings.material.use_self_collision)
@@ -378,13 +392,15 @@ class DropTest:
         """Estimated against measured solver time, and this run recorded as the calibration."""
         simulated = len(self.frame_seconds)
         measured_per_frame = sum(self.frame_seconds) / simulated if simulated else None
-        warm = cost.running_estimate(self.frame_seconds[:1 + cost.WARMUP_FRAMES], 0)
+        warm = cost.warmup_estimate(self.frame_seconds)
         self_collision = self.settings.material.use_self_collision
         result = {
             "vertices": self.vertex_count,
             "frames_simulated": simulated,
             "estimated_before_s": self.estimate_before_s,
-            "estimated_after_warmup_s_per_frame": warm[0] if warm else None,
+            # From the body's own first frames (cost.warmup_estimate), wall and CPU seconds.
+            "estimated_after_warmup_s_per_frame": warm,
+            "estimated_after_warmup_cpu_s_per_frame": cost.warmup_estimate(self.frame_cpu_seconds),
             "measured_s_per_frame": measured_per_frame,
             "measured_s": sum(self.frame_seconds),
             # Per frame: the solver's cost climbs as the body speeds up and lands, then falls as

@@ -269,6 +269,10 @@ def configure_soft_body(body, settings):
     soft.use_stiff_quads = material.use_stiff_quads
     soft.shear = material.shear
     soft.use_self_collision = material.use_self_collision
+    soft.use_auto_step = True
+    soft.error_threshold = material.error_threshold
+    soft.step_min = material.step_min
+    soft.step_max = material.step_max
     soft.ball_size = material.ball_size
     soft.ball_stiff = material.ball_stiff
     soft.ball_damp = material.ball_damp

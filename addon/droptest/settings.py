@@ -54,9 +54,10 @@ class SoftBodyMaterial:
     #   the wall's two sides repel each other and the closed shell swells: the vase's budget
     #   bodies at 400 and 1,000 vertices ended at 1.32-1.44 of their rest volume (3 of 4 FAIL);
     #   without it all four pass (the reconstruction at 400 in 72 frames: it bounces once and
-    #   is still in the air at frame 48). From 2,000 vertices (the reconstruction) and 5,000
-    #   (the reference mesh) they fail without it too: the walls squash flat on impact (the
-    #   springs act per edge, so a finer body is softer), which no ball size here prevented.
+    #   is still in the air at frame 48). At Blender's 1 kg per point they failed without it
+    #   too from 2,000 vertices (the reconstruction) and 5,000 (the reference mesh): the walls
+    #   squashed through each other on impact, which no ball size here prevented; the cause
+    #   was the point mass (body_mass above), not the missing self collision.
     # - A ball below the wall (collision_type MANUAL, 0.004 m on the 2 m body) does not hold the
     #   wall either: the reconstruction's 2,000-vertex body squashed to 0.31 of its volume with
     #   it and 0.32 without, at 5x the cost.
@@ -67,6 +68,16 @@ class SoftBodyMaterial:
     # fold onto themselves, which a closed, intersection-free shell dropped from its own height
     # does not.
     use_self_collision: bool = False
+    # Blender's solver (not the paper's material, so chosen by measurement): its adaptive
+    # Runge-Kutta step with Blender's error limit 0.1 and at least 10 steps per frame, but up
+    # to 3,000 steps instead of Blender's 300. Why: lighter points on the same springs need
+    # shorter steps, and at 300 every 5,000- and 10,000-vertex budget body blew up before it
+    # landed (frames 2-4, 0.04-0.08 kg per point); with 3,000 the 5,003-vertex vase body fell
+    # intact. Where 300 steps suffice the solver takes no more (the cap is a cap). A tighter
+    # error limit changed nothing at 1 kg per point (0.1 -> 0.001: min volume 0.34 -> 0.34).
+    error_threshold: float = 0.1
+    step_min: int = 10
+    step_max: int = 3000
     ball_size: float = 0.49
     ball_stiff: float = 1.0
     ball_damp: float = 0.5

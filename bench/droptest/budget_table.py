@@ -3,7 +3,7 @@
     python bench/droptest/budget_table.py RUNS.jsonl [RUNS.jsonl ...]
 
 Each file holds the JSON lines `tests/test_droptest_budgets.py` writes with MESHFLOW_BUDGET_LOG
-(one per drop). One row per drop, in the order given: the verdict and what decided it, the
+or `solver_experiment.py` writes with --out (one per drop). One row per drop, in the order given: the verdict and what decided it, the
 landing and settling frames, the volume, and the solver's CPU seconds per frame (frame 1, the
 point cache's start frame, left out) with the share of the CPU it had.
 """
@@ -20,6 +20,11 @@ def main():
             if not line.strip():
                 continue
             r = json.loads(line)
+            # solver_experiment.py's names for the same fields.
+            for name, alias in (("contact_frame", "contact"), ("settle_frame", "settle"),
+                                ("min_volume_ratio", "min_volume"), ("final_volume_ratio", "final_volume")):
+                r.setdefault(name, r.get(alias))
+            r.setdefault("self_collision", False)
             cpu = r["frame_cpu_seconds"][1:]
             wall = r["frame_seconds"][1:]
             if r["status"] == "PASS":
@@ -32,7 +37,7 @@ def main():
             final = r.get("final_volume_ratio")
             print(f"| {r['body']} | {r['budget']:,} | {r['vertices']:,} | {r['frames']} | {'on' if r['self_collision'] else 'off'} | "
                   f"**{result}** | {r['contact_frame']} | {r['settle_frame'] if r['settle_frame'] is not None else '-'} | "
-                  f"{r['min_volume_ratio']:.2f} / {final:.2f} | {r['max_penetration']:.3f} | {sum(cpu) / len(cpu):.3g} | "
+                  f"{r['min_volume_ratio']:.2f} / {final if final is not None else float('nan'):.2f} | {r['max_penetration'] if r['max_penetration'] is not None else float('nan'):.3f} | {sum(cpu) / len(cpu):.3g} | "
                   f"{sum(cpu) / sum(wall):.2f} | {r['wall_s']:.0f} | {r['utc'][11:]} | {r['load']:.0f} |")
 
 
