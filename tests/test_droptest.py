@@ -424,6 +424,38 @@ def test_the_running_estimate_leaves_out_the_start_frame(blender):
     assert cost.running_estimate([0.1, 1.0, 1.0, 1.0, 1.0, 3.0], 2) == (1.5, 3.0)
 
 
+def test_the_estimate_from_the_bodys_own_frames_leaves_out_the_start_at_rest(blender):
+    """Until the body lands the estimate is its own falling frames times the landing's extra
+    cost: frame 1 (not integrated) and the next BODY_WARMUP_SKIP frames (started at rest, so
+    Blender's velocity-sized steps are cheap) are left out of the window."""
+    import sys
+
+    from conftest import ADDON_MODULE
+
+    cost = sys.modules[ADDON_MODULE + ".droptest.cost"]
+    skip, frames = cost.BODY_WARMUP_SKIP, cost.BODY_WARMUP_FRAMES
+    assert cost.warmup_estimate([0.1] + [0.01] * skip + [1.0] * (frames - 1)) is None
+    measured = [0.1] + [0.01] * skip + [1.0, 1.0, 3.0, 3.0][:frames] + [50.0]
+    window = measured[1 + skip:1 + skip + frames]
+    assert cost.warmup_estimate(measured) == pytest.approx(cost.LANDING_FACTOR * sum(window) / frames)
+
+
+def test_the_point_mass_spreads_the_body_mass(blender):
+    """Blender's mass is per point: the drop test spreads the body's mass over its points, so
+    a finer copy of the same shape weighs the same."""
+    import sys
+
+    from conftest import ADDON_MODULE
+
+    droptest = sys.modules[ADDON_MODULE + ".droptest"]
+    scene = sys.modules[ADDON_MODULE + ".droptest.scene"]
+    material = droptest.SoftBodyMaterial(body_mass=400.0)
+    assert scene.point_mass(material, 400) == pytest.approx(1.0)
+    assert scene.point_mass(material, 10000) == pytest.approx(0.04)
+    with pytest.raises(ValueError, match="body mass"):
+        droptest.DropTestSettings(material=droptest.SoftBodyMaterial(body_mass=0.0)).validate()
+
+
 def test_the_estimate_is_the_cpu_figure_at_the_latest_share_of_the_cpu(blender):
     """The figure is CPU seconds per vertex squared; the estimate divides it by the share of
     the CPU (CPU over wall seconds) of the latest measured frames, so a machine whose load

@@ -42,9 +42,10 @@ def warm_up_from_run(spec):
             "frame_cpu_seconds": row["frame_cpu_seconds"][:frames], "overhead_s": warm_up_of(row).get("overhead_s", 0.0)}
 
 
-def replay(path, warm_up=None):
-    rows = [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
-    self_collision = bool(rows[0].get("self_collision", True))
+def replay(path, warm_up=None, rows=None):
+    rows = rows or [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
+    # solver_experiment.py's rows name no self-collision setting: their model's exponent does.
+    self_collision = bool(rows[0].get("self_collision", (rows[0].get("model") or {}).get("exponent", 2) == 2))
     cpu_model, wall_model = cost.Calibration(), cost.Calibration()
     warm = warm_up or warm_up_of(rows[0])
     if warm is None:
@@ -74,6 +75,8 @@ def main():
     parser.add_argument("--exponent", type=float, help="replay with vertices^P (default: cost.EXPONENT)")
     parser.add_argument("--warm-up-from", metavar="FILE:INDEX",
                         help="start every file from this logged run's first frames instead of its own warm-up")
+    parser.add_argument("--per-row", action="store_true",
+                        help="every line is a process of its own (solver_experiment.py): replay each from its own warm-up")
     args = parser.parse_args()
     warm_up = warm_up_from_run(args.warm_up_from) if args.warm_up_from else None
     if args.exponent is not None:
@@ -83,7 +86,10 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     ratios = []
     for path in args.runs:
-        for r in replay(path, warm_up):
+        lines = [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
+        lines = [row for row in lines if "blew up" not in row.get("reason", "")]
+        groups = [[row] for row in lines] if args.per_row else [lines]
+        for r in (r for group in groups for r in replay(path, warm_up, group)):
             ratios.append(r["cpu_estimate"] / r["measured"])
             print(f"| {r['file']} | {r['body']} | {r['vertices']} | {r['frames']} | {r['cpu_per_frame']:.3g} | "
                   f"{r['cpu_estimate']:.3g} | {r['wall_estimate']:.3g} | {r['measured']:.3g} | "
