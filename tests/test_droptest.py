@@ -304,8 +304,10 @@ def test_a_run_too_short_to_judge_is_not_a_pass(factory_scene, tmp_path, frames,
 
 
 def test_landing_without_settling_is_not_a_pass(factory_scene, tmp_path):
-    # 28 frames: it lands at ~22 and is still rebounding at the end.
-    report = drop(make_object("bouncing", sphere), tmp_path, frame_count=28)
+    # 26 frames: it lands at ~22, too few frames after that to have settled (6 on the floor).
+    # (At Blender's 1 kg per point it was still rebounding at 28; at the body mass's 2.5 kg
+    # per point this 162-vertex sphere lies still from its landing.)
+    report = drop(make_object("bouncing", sphere), tmp_path, frame_count=26)
     summary = report["tested"]["summary"]
     assert report["status"] == "INCONCLUSIVE" and not report["passed"]
     assert summary["contact_frame"] is not None and summary["settle_frame"] is None
@@ -319,13 +321,15 @@ def uv_sphere(bm):
 
 
 def sliver_sphere(bm):
-    """The 642-vertex icosphere with one vertex moved to 1/1000 of its edge from a neighbour:
-    one spring 1,000 times shorter than the rest, as Blender's voxel remesher leaves them."""
+    """The 642-vertex icosphere with one vertex moved to 1/10,000 of its edge from a
+    neighbour: one spring 10,000 times shorter than the rest. (A 1/1,000 sliver, as Blender's
+    voxel remesher leaves them, blew the solver up at its 300 steps per frame; the drop test's
+    3,000 hold it.)"""
     sphere(bm, subdivisions=4)
     bm.verts.ensure_lookup_table()
     vertex = bm.verts[0]
     neighbour = vertex.link_edges[0].other_vert(vertex)
-    vertex.co = neighbour.co + (vertex.co - neighbour.co) * 0.001
+    vertex.co = neighbour.co + (vertex.co - neighbour.co) * 0.0001
 
 
 def test_a_solver_blow_up_is_reported_as_such_with_finite_values(factory_scene, tmp_path):
@@ -335,7 +339,9 @@ def test_a_solver_blow_up_is_reported_as_such_with_finite_values(factory_scene, 
     assert report["status"] == "FAIL" and summary["exploded"]
     assert "stable" in failed_checks(report)
     stable = next(c for c in report["tested"]["verdict"]["checks"] if c["name"] == "stable")
-    assert "solver blew up at frame" in stable["message"] and "shortest edge is 0.00" in stable["message"]
+    import re
+    named = re.search(r"shortest edge is ([0-9.e+-]+) of the median", stable["message"])
+    assert "solver blew up at frame" in stable["message"] and named and float(named.group(1)) < 0.001
     assert summary["first_invalid_frame"] is not None and summary["first_invalid_frame"] <= 6
     # Only frames before the blow-up are measured: no bounce "height" of 1e11 sizes.
     assert all(abs(h) < 10 for h in summary["bounce_heights"])

@@ -42,8 +42,9 @@ _NEEDS_SETTLING = ("final_volume", "final_squash", "bounce")
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
 
 # Shortest edge over the median edge below which a blow-up is blamed on sliver springs: the
-# sliver that blows up a 642-vertex sphere at frame 2 is 0.001, a 100x shorter edge 0.01
-# still falls intact.
+# sliver that blew up a 642-vertex sphere at frame 2 at Blender's 300 solver steps per frame
+# was 0.001 (the drop test's 3,000 steps hold it; 0.0001 still blows up), a 100x shorter edge
+# 0.01 still falls intact.
 SLIVER_EDGE_RATIO = 0.01
 
 
