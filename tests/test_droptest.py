@@ -488,14 +488,15 @@ def test_the_estimate_is_the_cpu_figure_at_the_latest_share_of_the_cpu(blender):
     # Without CPU seconds the wall seconds stand for both (share 1).
     assert calibration.record(1000, [0.1] + [3.0] * (frames - 1), True)
     assert calibration.share == 1.0
-    # Without self collision the part that grows with the body is vertices^1.25: twice the
-    # vertices, 2^1.25 times that part (the fixed part stays).
+    # Without self collision the part that grows with the body is vertices^EXPONENT[False]:
+    # twice the vertices, 2^EXPONENT[False] times that part (the fixed part stays).
     linear = cost.Calibration()
     linear.overhead_s = 0.01
     assert linear.record(1000, [0.1] + [0.31] * (frames - 1), False, [0.1] + [0.31] * (frames - 1))
     grow = linear.cpu_seconds_per_frame(2000, False) - linear.overhead_s
-    assert grow == pytest.approx(2 ** 1.25 * (linear.cpu_seconds_per_frame(1000, False) - linear.overhead_s))
-    assert cost.EXPONENT == {True: 2, False: 1.25}
+    exponent = cost.EXPONENT[False]
+    assert grow == pytest.approx(2 ** exponent * (linear.cpu_seconds_per_frame(1000, False) - linear.overhead_s))
+    assert cost.EXPONENT[True] == 2 and 1.0 < exponent < 2.0
 
 
 def shipped_vase(body):

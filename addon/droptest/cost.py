@@ -11,13 +11,16 @@ How it grows with the vertex count depends on self collision (EXPONENT):
   per force evaluation. 72-frame drops of icospheres took 17 ms, 0.32 s and 5.1 s per frame
   at 162, 642 and 2,562 vertices (6.5e-7, 7.8e-7 and 7.8e-7 s per vertex squared; bpy 5.0.1,
   2-core AMD EPYC).
-- Without it (the default, settings.py), as vertices^1.25: springs per edge and floor
-  collision per vertex, times the solver's adaptive steps, which grow as the edges shorten.
-  Measured on 48-frame budget drops (2026-12-22, bench/droptest/RESULTS.md): from one budget
-  to the next (400 to 5,000 vertices) the CPU seconds per frame grew as vertices^1.16-1.36 for
-  the UV sphere's and the vase reconstruction's bodies and for icospheres; replayed on the
-  16 drops from 400 to 10,000 vertices, vertices^1.25 put 12 within +-30% (vertices^1: 7,
-  vertices^1.5: 10).
+- Without it (the default, settings.py), as vertices^1.65: springs per edge and floor
+  collision per vertex, times the solver's adaptive steps, which grow as the points get
+  lighter (the body's mass is spread over its points: 0.04 kg each at 10,000 vertices) and the
+  edges shorter. At Blender's 1 kg per point it had been vertices^1.25 (48-frame budget drops,
+  2026-12-22). With the body mass, fitted on the UV sphere's 72-frame budget drops (400 to
+  2,000 vertices, 2026-12-22, bench/droptest/replay_estimate.py --fit-exponent uv): 1.65; the
+  vase bodies it was not fitted on came out at 0.69-1.87 of the measured time, the body itself
+  being the difference (at 1,000 vertices the reference mesh's body costs 0.29 CPU s per frame,
+  the reconstruction's 0.38 and the UV sphere's 0.58). The estimate from the body's own frames
+  (warmup_estimate) takes over from frame 11.
 So the figure kept is CPU seconds per frame per vertex^EXPONENT. Every finished run records
 its measured figure here, per self-collision setting, and the next estimate before a run
 uses it; before the first run of a process a short warm-up (a 162-vertex sphere through its
@@ -48,13 +51,13 @@ What keeps the figure robust:
 from dataclasses import dataclass, field
 
 # The power of the vertex count that a frame's cost grows with, by self-collision setting.
-EXPONENT = {True: 2, False: 1.25}
+EXPONENT = {True: 2, False: 1.65}
 
 # Before anything was measured in this Blender process: the figure above (self collision on,
-# per vertex squared) and, without it, the 980-vertex budget body of the UV sphere (0.385 CPU s
-# per frame, 2026-12-22: 0.385 / 980^1.25 = 7.0e-5), taken as CPU seconds at a whole core
-# (share 1.0). Used only until a run on this machine replaces them.
-DEFAULT_CPU_SECONDS_PER_FRAME = {True: 7.8e-7, False: 7.0e-5}
+# per vertex squared) and, without it, the 980-vertex budget body of the UV sphere (0.581 CPU s
+# per frame, 2026-12-22, 0.41 kg per point: 0.581 / 980^1.65 = 6.7e-6), taken as CPU seconds at
+# a whole core (share 1.0). Used only until a run on this machine replaces them.
+DEFAULT_CPU_SECONDS_PER_FRAME = {True: 7.8e-7, False: 6.7e-6}
 
 # The warm-up before a process's first estimate (run.DropTest.warm_up): a small body dropped
 # this many frames, through its landing at frame ~22 (the dearest frames).
@@ -93,7 +96,7 @@ RECENT_FRAMES = 4
 # 2026-12-22).
 BODY_WARMUP_SKIP = 6
 BODY_WARMUP_FRAMES = 4
-LANDING_FACTOR = 1.08
+LANDING_FACTOR = 1.09
 
 
 @dataclass

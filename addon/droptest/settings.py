@@ -62,8 +62,9 @@ class SoftBodyMaterial:
     #   wall either: the reconstruction's 2,000-vertex body squashed to 0.31 of its volume with
     #   it and 0.32 without, at 5x the cost.
     # - Its cost is vertices^2 (every pair tested per force evaluation: about 140 CPU s per
-    #   frame at 10,000 vertices, hours per drop) against vertices^1.25 without (1.8 CPU s per
-    #   frame at 5,000), so only without it does every budget up to 10,000 finish.
+    #   frame at 10,000 vertices at 1 kg per point, hours per drop) against vertices^1.65
+    #   without (4.8-10.4 CPU s per frame at 5,000 with the body mass, 21-33 at 10,000), so only
+    #   without it does every budget up to 10,000 finish.
     # Kept as an option (the panel's Self Collision, the CLI's --self-collision) for bodies that
     # fold onto themselves, which a closed, intersection-free shell dropped from its own height
     # does not.
@@ -156,8 +157,9 @@ class DropTestSettings:
     # Height of the body's lowest point above the floor, in body sizes (the paper's videos
     # drop objects from roughly their own height).
     drop_height: float = 1.0
-    # Blender's soft body costs about 0.3 CPU s per frame per 1,000 vertices without self
-    # collision and grows with the square of the count with it (5 s per frame at 2,562, cost.py):
+    # Blender's soft body costs about 0.3-0.6 CPU s per frame at 1,000 vertices without self
+    # collision, growing as vertices^1.65, and with the square of the count with it (5 s per
+    # frame at 2,562, cost.py):
     # above this many vertices a drop takes hours, so the test asks for a vertex budget instead
     # of freezing Blender.
     max_body_vertices: int = 50_000

@@ -19,6 +19,7 @@ a process would have had from that body) instead of its own warm-up.
 import argparse
 import importlib.util
 import json
+import math
 import os
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -77,7 +78,24 @@ def main():
                         help="start every file from this logged run's first frames instead of its own warm-up")
     parser.add_argument("--per-row", action="store_true",
                         help="every line is a process of its own (solver_experiment.py): replay each from its own warm-up")
+    parser.add_argument("--fit-exponent", nargs="+", metavar="BODY",
+                        help="pick the exponent (1.0-2.5 in steps of 0.05) whose estimates for these bodies' drops "
+                             "have the least squared log error, and replay every drop with it")
     args = parser.parse_args()
+    if args.fit_exponent:
+        def error(exponent):
+            cost.EXPONENT[True] = cost.EXPONENT[False] = exponent
+            total = 0.0
+            for path in args.runs:
+                lines = [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
+                lines = [row for row in lines if "blew up" not in row.get("reason", "")]
+                for group in ([[row] for row in lines] if args.per_row else [lines]):
+                    for r in replay(path, None, group):
+                        if r["body"] in args.fit_exponent:
+                            total += math.log(r["cpu_estimate"] / r["measured"]) ** 2
+            return total
+        args.exponent = min((1.0 + 0.05 * i for i in range(31)), key=error)
+        print(f"exponent {args.exponent:.2f}, fitted on the drops of {', '.join(args.fit_exponent)}\n")
     warm_up = warm_up_from_run(args.warm_up_from) if args.warm_up_from else None
     if args.exponent is not None:
         cost.EXPONENT[True] = cost.EXPONENT[False] = args.exponent
