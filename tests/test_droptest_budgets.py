@@ -3,9 +3,10 @@ length, with the panel's settings (self collision off, as in the paper's setting
 sphere and on the shipped samples (the add-on's own reconstruction of the vase scan, and the
 vase's reference mesh).
 
-Blender's soft body without self collision costs about c x vertices seconds per frame
-(droptest/cost.py): about 25 minutes of solver time for all fifteen drops on a 2-core machine;
-with self collision (MESHFLOW_BUDGET_SELF_COLLISION=1) c x vertices^2, hours at 10,000. So
+Blender's soft body without self collision costs about c x vertices^1.65 seconds per frame
+(droptest/cost.py; 21-53 CPU s per frame at 10,000 vertices with the body mass): CPU hours for
+all fifteen drops on a 2-core machine; with self collision (MESHFLOW_BUDGET_SELF_COLLISION=1)
+c x vertices^2. So
 these runs are not part of `make test`; the lean CI versions are in test_droptest.py.
 
     MESHFLOW_BUDGET_DROPS=1 .venv/bin/python -m pytest -q tests/test_droptest_budgets.py
