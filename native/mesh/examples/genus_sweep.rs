@@ -12,7 +12,7 @@ use std::path::Path;
 use meshflow_mesh::io::read_points;
 use meshflow_mesh::progress::Progress;
 use meshflow_mesh::wrap::grid::Grid;
-use meshflow_mesh::wrap::{auto_radius, cloud, distance, persistence, support, LEAK_RATIO, MAX_GRID_NODES};
+use meshflow_mesh::wrap::{auto_radius, cloud, distance, euler, holes, persistence, support, LEAK_RATIO, MAX_GRID_NODES};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -51,9 +51,21 @@ fn main() {
             (grid.h, persistence::genus_curve(&grid, &distance, &radii, LEAK_RATIO, support, &progress).unwrap())
         };
         let mut error = String::new();
+        let mut holes_out = String::new();
         let chosen = persistence::choose_radius_with(&stats, MAX_GRID_NODES, support, &progress)
-            .map(|c| {
+            .map(|mut c| {
                 let s = &c.ladder[c.ladder.iter().position(|s| s.radius == c.radius).unwrap()];
+                // HOLES=1: the chosen rung after the hole test (`wrap::holes`): genus,
+                // pieces, lines accepted, groups reopened.
+                if std::env::var("HOLES").as_deref() == Ok("1") {
+                    let t0 = std::time::Instant::now();
+                    let r = holes::reopen_holes(&c.grid, &stats.points, d, c.radius, &mut c.field.values);
+                    let t = euler::topology(&c.grid, &c.field.values);
+                    holes_out = format!(
+                        ",\"holes\":[{},{},{},{},{},{}]",
+                        t.genus, t.components, r.candidates, r.lines, r.reopened, t0.elapsed().as_millis()
+                    );
+                }
                 let rungs: Vec<String> = c
                     .ladder
                     .iter()
@@ -68,8 +80,8 @@ fn main() {
         let g: Vec<String> = curve.iter().map(|s| if s.encloses { format!("{}", s.genus) } else { "null".into() }).collect();
         let c: Vec<String> = curve.iter().map(|s| format!("{}", s.components)).collect();
         println!(
-            "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"chosen\":{},\"error\":{:?},\"ms\":{}}}",
-            f[0], f[1], f[2], args[2], d, stats.noise, h, base, ladder, g.join(","), c.join(","), chosen, error,
+            "{{\"id\":\"{}\",\"gt\":{},\"cat\":\"{}\",\"cond\":\"{}\",\"d\":{},\"noise\":{},\"h\":{},\"base\":{},\"ladder\":{:?},\"genus\":[{}],\"comp\":[{}],\"chosen\":{}{},\"error\":{:?},\"ms\":{}}}",
+            f[0], f[1], f[2], args[2], d, stats.noise, h, base, ladder, g.join(","), c.join(","), chosen, holes_out, error,
             t.elapsed().as_millis()
         );
     }

@@ -49,6 +49,7 @@ pub mod edt;
 pub mod enclosure;
 pub mod euler;
 pub mod grid;
+pub mod holes;
 pub mod persistence;
 pub mod quality;
 pub mod remesh;
@@ -203,7 +204,12 @@ pub fn cloud_template_within(points: &[Vec3], options: &TemplateOptions, span: P
             (grid, radius, thick)
         }
         None => {
-            let chosen = persistence::choose_radius(&stats, options.max_grid_nodes, progress)?;
+            let mut chosen = persistence::choose_radius(&stats, options.max_grid_nodes, progress)?;
+            // Holes the closing filled whose sampled walls the points show ([`holes`]).
+            let reopened = holes::reopen_holes(&chosen.grid, &stats.points, stats.spacing, chosen.radius, &mut chosen.field.values);
+            if reopened.reopened > 0 {
+                report.notes.push(format!("{} holes reopened (walled passages the closing filled)", reopened.reopened));
+            }
             report.notes.extend(chosen.notes);
             report.closing_radius_rule = chosen.rule;
             report.radius_ladder = chosen.ladder;
