@@ -278,7 +278,7 @@ pub fn reopen_holes(grid: &Grid, points: &[Vec3], spacing: f32, radius: f32, val
     let ring = RING_SPACINGS * spacing;
     let widest = radius + grid.h;
     let max_len = MAX_LINE_SPACINGS * spacing;
-    // Inside nodes next to the outside.
+    // Every inside node; its distance to the points is tested first.
     let candidates: Vec<usize> = (0..values.len())
         .into_par_iter()
         .filter(|&n| values[n] > 0.0)
