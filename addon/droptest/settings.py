@@ -33,7 +33,12 @@ class SoftBodyMaterial:
     # the point mass at 0.25 kg the same 1,985-vertex body held (0.55; 0.36 kg: 0.49), and the
     # reference mesh's 5,000-vertex body at 0.14 kg kept 0.77 (bench/droptest/RESULTS.md,
     # "Why the fine vase bodies collapsed", 2026-12-22). 400 kg keeps the 400-vertex budget
-    # bodies at Blender's 1 kg per point, where every body passed.
+    # bodies at Blender's 1 kg per point, where every body passed. Measured with it (72 frames):
+    # PASS for the UV sphere at 400-5,000 vertices, the reference mesh at 400-5,000 and the
+    # reconstruction at 400-2,000 and at its own 2,508; the reconstruction's 5,003- and
+    # 9,953-vertex bodies keep their volume (min 0.51 / 0.79) but settle at 0.737 / 0.724 of
+    # their rest height (FAIL, limit 0.75): a bending spring spans two edges, so a finer thin
+    # wall still folds more easily, which a mass does not make up.
     body_mass: float = 400.0
     # Edge spring damping: Blender's default 0.5 lets the shell ring briefly after impact
     # and then settle, which is how a rubber ball behaves; higher values make it putty.
