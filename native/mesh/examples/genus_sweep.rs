@@ -59,7 +59,7 @@ fn main() {
                 // pieces, lines accepted, groups reopened.
                 if std::env::var("HOLES").as_deref() == Ok("1") {
                     let t0 = std::time::Instant::now();
-                    let r = holes::reopen_holes(&c.grid, &stats.points, d, c.radius, &mut c.field.values);
+                    let r = holes::reopen_holes(&c.grid, &stats.points, d, c.radius, &mut c.field.values, &progress).unwrap();
                     let t = euler::topology(&c.grid, &c.field.values);
                     holes_out = format!(
                         ",\"holes\":[{},{},{},{},{},{}]",

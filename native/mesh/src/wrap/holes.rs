@@ -31,7 +31,9 @@ use rayon::prelude::*;
 
 use super::euler;
 use super::grid::Grid;
+use crate::error::Result;
 use crate::kdtree::KdTree;
+use crate::progress::Progress;
 use crate::Vec3;
 
 /// Neighbours of a point whose plane fit gives its normal.
@@ -268,10 +270,21 @@ fn hole_line(
 /// `> 0`), the holes the closing filled whose walls the points show (see the module
 /// documentation). `spacing` is the cloud's `d`. The field keeps its number of pieces;
 /// each reopened group adds tunnels.
-pub fn reopen_holes(grid: &Grid, points: &[Vec3], spacing: f32, radius: f32, values: &mut [f32]) -> HoleReport {
+///
+/// Polls `progress`'s cancel on every candidate node and before every group's count:
+/// `Err(Cancelled)` with `values` as they were or with whole groups carved (each group
+/// leaves the field closed and certified either way).
+pub fn reopen_holes(
+    grid: &Grid,
+    points: &[Vec3],
+    spacing: f32,
+    radius: f32,
+    values: &mut [f32],
+    progress: &Progress,
+) -> Result<HoleReport> {
     let mut report = HoleReport::default();
     let Ok(tree) = KdTree::new(points) else {
-        return report;
+        return Ok(report);
     };
     let normals = normals(&tree, points);
     let clear = CLEAR_SPACINGS * spacing;
@@ -287,6 +300,9 @@ pub fn reopen_holes(grid: &Grid, points: &[Vec3], spacing: f32, radius: f32, val
     let lines: Vec<Line> = candidates
         .par_iter()
         .map_init(Vec::new, |found, &n| {
+            if progress.is_cancelled() {
+                return None;
+            }
             let [i, j, k] = grid.coords(n);
             let x = grid.position(i, j, k);
             let (_, q2) = tree.nearest(x)?;
@@ -299,9 +315,10 @@ pub fn reopen_holes(grid: &Grid, points: &[Vec3], spacing: f32, radius: f32, val
         })
         .flatten()
         .collect();
+    progress.checkpoint()?;
     report.lines = lines.len();
     if lines.is_empty() {
-        return report;
+        return Ok(report);
     }
     // The nodes to carve: those within the line's clearance of its samples (at least the
     // nearest node), inside.
@@ -365,6 +382,7 @@ pub fn reopen_holes(grid: &Grid, points: &[Vec3], spacing: f32, radius: f32, val
     let mut current = before;
     let outside = -0.5 * grid.h;
     for members in &groups {
+        progress.checkpoint()?;
         let saved: Vec<f32> = members.iter().map(|&n| values[n]).collect();
         for &n in members {
             values[n] = outside;
@@ -381,13 +399,13 @@ pub fn reopen_holes(grid: &Grid, points: &[Vec3], spacing: f32, radius: f32, val
         }
     }
     report.genus_after = current.genus;
-    report
+    Ok(report)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::progress::Progress;
+    use crate::error::MeshError;
     use crate::sample::sample_surface;
     use crate::wrap::{auto_radius, closing, cloud, distance::band_distance, tetra, thicken};
 
@@ -431,7 +449,7 @@ mod tests {
         let field = closing::close(&grid, &distance, radius);
         let mut thick = thicken::thicken(&grid, &field.values, grid.h);
         let before = euler::topology(&grid, &thick.values);
-        reopen_holes(&grid, &stats.points, stats.spacing, radius, &mut thick.values);
+        reopen_holes(&grid, &stats.points, stats.spacing, radius, &mut thick.values, &Progress::new()).unwrap();
         let after = euler::topology(&grid, &thick.values);
         ((before.genus, before.components), (after.genus, after.components))
     }
@@ -456,5 +474,22 @@ mod tests {
         let rod = |p: Vec3| ((p.y * p.y + p.z * p.z).sqrt() - 0.1).max(p.x.abs() - 0.8);
         let points = sampled(rod, 4_000, 3);
         assert_eq!(reopened(&points, 0.16), ((0, 1), (0, 1)));
+    }
+
+    #[test]
+    fn a_cancel_stops_the_hole_test() {
+        let points = sampled(plate(0.1), 6_000, 7);
+        let stats = cloud::analyse(&points, &Progress::new()).unwrap();
+        let radius = 0.16;
+        let (grid, _) =
+            Grid::fit_for_range(stats.bounds, auto_radius(stats.spacing, stats.noise), radius, 1 << 22).unwrap();
+        let field = closing::close(&grid, &band_distance(&grid, &stats.points, radius), radius);
+        let mut thick = thicken::thicken(&grid, &field.values, grid.h);
+        let before = thick.values.clone();
+        let cancelled = Progress::new();
+        cancelled.cancel();
+        let result = reopen_holes(&grid, &stats.points, stats.spacing, radius, &mut thick.values, &cancelled);
+        assert!(matches!(result, Err(MeshError::Cancelled)), "{result:?}");
+        assert_eq!(thick.values, before, "nothing carved after the cancel");
     }
 }

@@ -206,7 +206,8 @@ pub fn cloud_template_within(points: &[Vec3], options: &TemplateOptions, span: P
         None => {
             let mut chosen = persistence::choose_radius(&stats, options.max_grid_nodes, progress)?;
             // Holes the closing filled whose sampled walls the points show ([`holes`]).
-            let reopened = holes::reopen_holes(&chosen.grid, &stats.points, stats.spacing, chosen.radius, &mut chosen.field.values);
+            let reopened =
+                holes::reopen_holes(&chosen.grid, &stats.points, stats.spacing, chosen.radius, &mut chosen.field.values, progress)?;
             if reopened.reopened > 0 {
                 report.notes.push(format!("{} holes reopened (walled passages the closing filled)", reopened.reopened));
             }
