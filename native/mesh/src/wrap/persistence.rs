@@ -218,32 +218,35 @@ pub fn choose_radius_with(
             (index, format!("no {STABLE_RUNGS} radii in a row agreed; the most frequent genus"))
         }
     };
-    // Holes that close one by one right after the closing stops leaking ([`enclosure`]);
-    // measured on the default ladder only, so a thin solid's ladder keeps the run test's.
-    let (index, why) = match enclosure::first_enclosing_rung(&ladder, index) {
-        _ if thin_depth.is_some() => (index, why),
-        early if early != index => (
-            early,
-            format!(
-                "the first enclosing radius: it and the next agree, and the radii up to {:.2} x spacing ({why}) only close tunnels",
-                ladder[index].radius / d
+    // The first-enclosing-rung rules ([`enclosure`]) were measured on the default ladder
+    // only, so a thin solid's ladder keeps the run test's choice.
+    let (index, why) = if thin_depth.is_some() {
+        (index, why)
+    } else {
+        // Holes that close one by one right after the closing stops leaking.
+        let (index, why) = match enclosure::first_enclosing_rung(&ladder, index) {
+            early if early != index => (
+                early,
+                format!(
+                    "the first enclosing radius: it and the next agree, and the radii up to {:.2} x spacing ({why}) only close tunnels",
+                    ladder[index].radius / d
+                ),
             ),
-        ),
-        _ => (index, why),
-    };
-    // Tunnels born as the radius grows are parts that touch, not holes.
-    let (index, why) = match enclosure::unbridged_rung(&ladder, index) {
-        _ if thin_depth.is_some() => (index, why),
-        early if early != index => (
-            early,
-            format!(
-                "the first enclosing radius: it and the next agree on genus {}, the {} tunnels at {:.2} x spacing ({why}) are parts that touch",
-                ladder[early].genus,
-                ladder[index].genus,
-                ladder[index].radius / d
+            _ => (index, why),
+        };
+        // Tunnels born as the radius grows are parts that touch, not holes.
+        match enclosure::unbridged_rung(&ladder, index) {
+            early if early != index => (
+                early,
+                format!(
+                    "the first enclosing radius: it and the next agree on genus {}, the {} tunnels at {:.2} x spacing ({why}) are parts that touch",
+                    ladder[early].genus,
+                    ladder[index].genus,
+                    ladder[index].radius / d
+                ),
             ),
-        ),
-        _ => (index, why),
+            _ => (index, why),
+        }
     };
     // The chosen rung's field again (one closing; cheaper than keeping a field per rung).
     let field = thicken::thicken(
