@@ -175,8 +175,10 @@ class DropTest:
 
     def warm_up(self):
         """Measure this machine's solver once per Blender process and self-collision setting,
-        before the first estimate: a 162-vertex sphere dropped for `cost.WARMUP_DROP_FRAMES`
-        frames (through its landing, the dearest frames) in a scratch scene, then removed.
+        before the first estimate: a small body (`cost.WARMUP_BUDGET`: the 162-vertex icosphere
+        with self collision, the UV sphere's 400-vertex budget body without) dropped for
+        `cost.WARMUP_DROP_FRAMES` frames (through its landing, the dearest frames) in a scratch
+        scene, then removed.
         Returns the seconds it took (0 when already measured)."""
         self_collision = self.settings.material.use_self_collision
         if cost.CALIBRATION.measured[self_collision]:
@@ -185,7 +187,11 @@ class DropTest:
         if window is None:
             return 0.0
         start = time.perf_counter()
-        settings = DropTestSettings(frame_count=cost.WARMUP_DROP_FRAMES, material=self.settings.material)
+        # The warm-up body (cost.py says which, and why not the icosphere without self collision).
+        budget = cost.WARMUP_BUDGET[self_collision]
+        resolution = Resolution(mode="VERTEX_BUDGET", vertex_budget=budget) if budget else Resolution()
+        settings = DropTestSettings(frame_count=cost.WARMUP_DROP_FRAMES, material=self.settings.material,
+                                    resolution=resolution)
         scratch = drop_scene.new_drop_scene("meshflow solver warm-up", settings)
         previous = window.scene
         try:
@@ -202,12 +208,9 @@ class DropTest:
             scratch.frame_set(1)
             mesh = bpy.data.meshes.new("meshflow warm-up")
             bm = bmesh.new()
-            if cost.WARMUP_BUDGET[self_collision]:
-                # The budget path's body of a UV sphere (cost.py says why not the icosphere).
+            if budget:
+                # The budget path's body of a UV sphere.
                 bmesh.ops.create_uvsphere(bm, u_segments=32, v_segments=16, radius=1.0)
-                settings = DropTestSettings(frame_count=cost.WARMUP_DROP_FRAMES, material=self.settings.material,
-                                            resolution=Resolution(mode="VERTEX_BUDGET",
-                                                                  vertex_budget=cost.WARMUP_BUDGET[self_collision]))
             else:
                 bmesh.ops.create_icosphere(bm, subdivisions=3, radius=1.0)
             bm.to_mesh(mesh)
