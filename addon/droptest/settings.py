@@ -34,7 +34,7 @@ class SoftBodyMaterial:
     # reference mesh's 5,000-vertex body at 0.14 kg kept 0.77 (bench/droptest/RESULTS.md,
     # "Why the fine vase bodies collapsed", 2026-12-22). 400 kg keeps the 400-vertex budget
     # bodies at Blender's 1 kg per point, where every body passed. Measured with it (72 frames):
-    # PASS for the UV sphere at 400-5,000 vertices, the reference mesh at 400-5,000 and the
+    # PASS for the UV sphere at 400-5,000 vertices, the reference mesh at 400-10,000 and the
     # reconstruction at 400-2,000 and at its own 2,508; the reconstruction's 5,003- and
     # 9,953-vertex bodies keep their volume (min 0.51 / 0.79) but settle at 0.737 / 0.724 of
     # their rest height (FAIL, limit 0.75): a bending spring spans two edges, so a finer thin

@@ -1,5 +1,7 @@
 """One 48-frame drop of a vase budget body with one soft-body setting changed from the drop
-test's defaults (self collision off, 1 kg per point), to see what holds a thin wall:
+test's defaults, to see what holds a thin wall (its committed rows were taken when the defaults
+were self collision off and 1 kg per point; the drop test now spreads a body mass over the
+points, so `default` drops today's body and `constmass` overrides it):
 
     PYTHONPATH=<meshflow_native> .venv/bin/python bench/droptest/material_experiment.py -- vase 2000 MODE
 
